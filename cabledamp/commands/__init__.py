@@ -1,0 +1,1 @@
+"""One module per console command; each exposes ``add_arguments`` and ``run``."""

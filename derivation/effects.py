@@ -1,0 +1,146 @@
+"""The contract's named effects, each an addition to the model value of Eqs. (1)-(6).
+
+An effect is on when its keys are in the parameter set (`EFFECT_KEYS`).  Applying one returns a
+new `Model`: added generalized-force terms, coordinates, first-order states, parameters or a
+wrapped definition.  Every later stage (linearization, CasADi functions, generated C, simulation,
+identification) sees the effect through the same path as the paper's model.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import sympy as sp
+from cabledamp.derivation import symbols as s
+from cabledamp.derivation.model import Model, Term, paper_model
+
+from cabledamp.errors import InputError
+
+EFFECT_NAMES: tuple[str, ...] = (
+    "coulomb_friction",
+    "cable_slack",
+    "actuator_lag",
+    "measurement_delay",
+    "second_beam_mode",
+)
+
+EFFECT_KEYS: dict[str, tuple[str, ...]] = {
+    "coulomb_friction": ("tau_c1", "tau_c2"),
+    "cable_slack": ("cable_slack",),
+    "actuator_lag": ("T_a1", "T_a2"),
+    "measurement_delay": ("tau_d",),
+    "second_beam_mode": ("m_2", "k_2", "b_2"),
+}
+
+# effect parameter symbols
+tau_c1, tau_c2 = sp.symbols("tau_c1 tau_c2", real=True)
+T_a1, T_a2 = sp.symbols("T_a1 T_a2", real=True)
+tau_d = sp.Symbol("tau_d", real=True)
+m_2, k_2, b_2 = sp.symbols("m_2 k_2 b_2", real=True)
+# states effects add
+M1_lag, M2_lag = sp.symbols("M_1lag M_2lag", real=True)
+q_2, qd_2 = sp.symbols("q_2 qd_2", real=True)
+
+
+def coulomb_friction(model: Model) -> Model:
+    """Dry friction in both drives: -tau_ci sign(phid_i) besides b_Mi phid_i."""
+    terms = model.terms + (
+        Term("coulomb_friction_1", s.phi1, -tau_c1 * sp.sign(s.phid1)),
+        Term("coulomb_friction_2", s.phi2, -tau_c2 * sp.sign(s.phid2)),
+    )
+    return model.with_changes(terms=terms, params=model.params + (tau_c1, tau_c2))
+
+
+def cable_slack(model: Model) -> Model:
+    """A cable cannot push: F_i = max(0, k_L/L_i xi_i + b_L/L_i xid_i)."""
+    defs = dict(model.definitions)
+    defs[s.F1] = sp.Max(0, defs[s.F1])
+    defs[s.F2] = sp.Max(0, defs[s.F2])
+    return model.with_changes(definitions=defs)
+
+
+def actuator_lag(model: Model) -> Model:
+    """Drive torque follows k_ti i_i through a first-order lag of time constant T_ai."""
+    defs = dict(model.definitions)
+    rate1 = (defs[s.M1] - M1_lag) / T_a1
+    rate2 = (defs[s.M2] - M2_lag) / T_a2
+    defs[s.M1] = M1_lag
+    defs[s.M2] = M2_lag
+    return model.with_changes(
+        definitions=defs,
+        extra_states=model.extra_states + (M1_lag, M2_lag),
+        extra_rates=model.extra_rates + (rate1, rate2),
+        params=model.params + (T_a1, T_a2),
+    )
+
+
+def measurement_delay(model: Model) -> Model:
+    """The recorded x_n lags the true tip position by tau_d (an output map, no new state)."""
+    delays = dict(model.output_delays)
+    delays["x_n"] = tau_d
+    return model.with_changes(output_delays=delays, params=model.params + (tau_d,))
+
+
+def second_beam_mode(model: Model) -> Model:
+    """A second bending mode: modal mass m_2 coupled to the tip through k_2, b_2."""
+    coupling = k_2 * (s.x_n - q_2) + b_2 * (s.xd_n - qd_2)
+    terms = model.terms + (
+        Term("second_mode_on_tip", s.x_n, -coupling),
+        Term("second_mode_coupling", q_2, coupling),
+    )
+    return model.with_changes(
+        coords=model.coords + (q_2,),
+        speeds=model.speeds + (qd_2,),
+        masses=model.masses + (m_2,),
+        terms=terms,
+        params=model.params + (m_2, k_2, b_2),
+    )
+
+
+APPLY: dict[str, Callable[[Model], Model]] = {
+    "coulomb_friction": coulomb_friction,
+    "cable_slack": cable_slack,
+    "actuator_lag": actuator_lag,
+    "measurement_delay": measurement_delay,
+    "second_beam_mode": second_beam_mode,
+}
+
+
+def active_effects(params: dict[str, float], source: str = "<parameters>") -> tuple[str, ...]:
+    """The effects switched on by a parameter set (all of an effect's keys, or none)."""
+    on = []
+    for name in EFFECT_NAMES:
+        keys = EFFECT_KEYS[name]
+        present = [key for key in keys if key in params]
+        if name == "cable_slack":
+            if params.get("cable_slack", 0.0):
+                on.append(name)
+            continue
+        if present and len(present) < len(keys):
+            missing = next(key for key in keys if key not in params)
+            raise InputError(source, missing, f"{name} needs all of {', '.join(keys)}")
+        if present:
+            on.append(name)
+    return tuple(on)
+
+
+def with_effects(model: Model, names: tuple[str, ...] | list[str]) -> Model:
+    """Apply named effects in the contract's order."""
+    for name in EFFECT_NAMES:
+        if name in names:
+            model = APPLY[name](model)
+            model = model.with_changes(effects=model.effects + (name,))
+    return model
+
+
+def build_model(params: dict[str, float] | None = None) -> Model:
+    """The model for a parameter set: Eqs. (1)-(6) plus the effects its keys switch on."""
+    model = paper_model()
+    if params is None:
+        return model
+    return with_effects(model, active_effects(params))
+
+
+def param_values(model: Model, params: dict[str, float]) -> list[float]:
+    """Numeric values of `model.params` (contract keys, then effect keys) from a parameter set."""
+    return [float(params[str(sym)]) for sym in model.params]
