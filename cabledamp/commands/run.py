@@ -1,0 +1,56 @@
+"""``cabledamp run``: the main job on the bundled defaults (or --params).
+
+Derive the model and check the paper, design the controllers, generate the C, compile and test
+it, and write a report with plots (``--out DIR``, default ``cabledamp-report``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from cabledamp.commands.common import add_json_option, add_params_option, params_from, write_json
+from cabledamp.report import SECTIONS, assemble, claims_markdown, run_section, write_report
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of the command."""
+    add_params_option(parser)
+    add_json_option(parser)
+    parser.add_argument(
+        "--out", default="cabledamp-report", help="report folder (default: cabledamp-report)"
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run every stage, print progress, write DIR/report.md."""
+    from rich.console import Console
+
+    params = params_from(args)
+    outdir = Path(args.out)
+    outdir.mkdir(parents=True, exist_ok=True)
+    console = Console(stderr=True)
+    results = []
+    for title, module, function in SECTIONS:
+        with console.status(f"{title} ..."):
+            res = run_section(title, module, function, params, outdir)
+        console.print(f"[green]done[/green] {title} ({res.seconds:.1f} s)")
+        results.append(res)
+    claims_md, rows = claims_markdown(params)
+    source = args.params or "bundled defaults (the paper's identified values)"
+    report = outdir / "report.md"
+    write_report(report, assemble(params, results, claims_md, source))
+    n_match = sum(r["status"] == "match" for r in rows)
+    print(f"{n_match} of {len(rows)} stated numbers reproduced")
+    print(f"report: {report}")
+    write_json(
+        args.json,
+        {
+            "report": str(report),
+            "stages": {r.title: {"seconds": r.seconds} for r in results},
+            "claims": rows,
+        },
+    )
+    sys.stdout.flush()
+    return 0
