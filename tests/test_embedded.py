@@ -1,0 +1,166 @@
+"""The embedded controller: its model value, its limits, and its loop on the nonlinear plant."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import sympy as sp
+from cabledamp.derivation import control_design as cd
+from cabledamp.derivation.embedded_controller import (
+    EmbeddedController,
+    design_embedded_controller,
+    linear_loop,
+)
+
+from cabledamp import closed_loop as cl
+from cabledamp.errors import InputError
+
+
+@pytest.fixture(scope="module")
+def other_params():
+    """A stand unlike the paper's: heavier, stiffer beam, asymmetric drives, 2 kHz, 15 N."""
+    from cabledamp.params import load_params
+
+    p = dict(load_params())
+    p.update(
+        m=1.4,
+        k=7000.0,
+        b=1.1,
+        k_L=12000.0,
+        b_L=90.0,
+        r_2=0.025,
+        dx_1=0.8,
+        dx_2=1.2,
+        y_2=0.1,
+        k_t2=0.25,
+        Ts=5e-4,
+        F_pre=15.0,
+        i_max=8.0,
+    )
+    return p
+
+
+@pytest.fixture(scope="module")
+def ctrl_default():
+    from cabledamp.params import load_params
+
+    return design_embedded_controller(load_params())
+
+
+def _eval(ctrl: EmbeddedController, y, s):
+    subs = dict(zip(ctrl.y, y, strict=True)) | dict(zip(ctrl.s, s, strict=True))
+    u = np.array([float(e.xreplace(subs)) for e in ctrl.u])
+    sn = np.array([float(e.xreplace(subs)) for e in ctrl.s_next])
+    return u, sn
+
+
+def test_model_value_shape(ctrl_default):
+    c = ctrl_default
+    assert c.Ts == pytest.approx(1e-3)
+    assert len(c.y) == 4 and len(c.u) == 2
+    assert len(c.s) == len(c.s_next) == len(c.s0)
+    allowed = set(c.y) | set(c.s)
+    for e in c.u + c.s_next:
+        assert e.free_symbols <= allowed
+    assert all(e.has(sp.Min) and e.has(sp.Max) for e in c.u)
+
+
+def test_rest_is_a_fixed_point(ctrl_default):
+    c = ctrl_default
+    u, sn = _eval(c, c.info["y_op"], c.s0)
+    assert np.allclose(u, c.info["u_pre"], rtol=1e-9, atol=1e-9)
+    assert np.allclose(sn, c.s0, atol=1e-9)
+    # preload: both cables at F_pre through the drive torques
+    p_i1, p_i2 = c.info["u_pre"]
+    assert p_i1 > 0 > p_i2
+
+
+def test_limits_floor_and_saturation(ctrl_default, params):
+    c = ctrl_default
+    y_op = np.array(c.info["y_op"])
+    lim = c.info
+    for dx in (1e-2, -1e-2, 1e-3, -1e-3):
+        y = y_op + np.array([dx, 0, 0, 0])
+        u, _ = _eval(c, y, c.s0)
+        tension1 = params["k_t1"] * u[0] / params["r_1"]
+        tension2 = -params["k_t2"] * u[1] / params["r_2"]
+        assert tension1 >= lim["F_min"] - 1e-9 and tension2 >= lim["F_min"] - 1e-9
+        assert np.all(np.abs(u) <= lim["i_max"] + 1e-12)
+    u_big, _ = _eval(c, y_op + np.array([-1e-2, 0, 0, 0]), c.s0)
+    u_small, _ = _eval(c, y_op + np.array([1e-2, 0, 0, 0]), c.s0)
+    # one of the two pushes hits a limit on each drive
+    assert {round(u_big[0], 9), round(u_small[0], 9)} & {
+        round(lim["i_max"], 9),
+        round(lim["i1_floor"], 9),
+    }
+
+
+def test_casadi_translation_matches_sympy(ctrl_default):
+    c = ctrl_default
+    f = cl.controller_function(c)
+    rng = np.random.default_rng(3)
+    y = np.array(c.info["y_op"]) + rng.normal(scale=[1e-4, 1e-3, 1e-3, 1e-4])
+    s = rng.normal(scale=1e-4, size=len(c.s))
+    u_ref, s_ref = _eval(c, y, s)
+    u, sn = f(y, s)
+    assert np.allclose(np.array(u).ravel(), u_ref, rtol=1e-12, atol=1e-12)
+    assert np.allclose(np.array(sn).ravel(), s_ref, rtol=1e-10, atol=1e-14)
+
+
+def test_discrete_poles_placed(ctrl_default):
+    info = ctrl_default.info
+    wanted = np.exp(np.asarray(info["poles_s_wanted"]) * ctrl_default.Ts)
+    assert cd.match_error(np.asarray(info["poles_z"]), wanted) < 1e-6
+    assert np.max(np.abs(info["observer_poles_z"])) < 1.0
+    assert np.max(np.abs(np.linalg.eigvals(linear_loop(ctrl_default)["A"]))) < 1.0
+
+
+def test_bad_limits_are_input_errors(params):
+    p = dict(params, F_min=200.0)
+    with pytest.raises(InputError):
+        design_embedded_controller(p)
+    p = dict(params, F_pre=100.0)
+    with pytest.raises(InputError):
+        design_embedded_controller(p)
+
+
+def _resonance_reduction_db(p, ctrl):
+    fb = np.sqrt(p["k"] / p["m"]) / (2 * np.pi)
+    s = 2j * np.pi * fb
+    beam = abs(1.0 / (p["m"] * s * s + p["b"] * s + p["k"]))
+    n = int(round(1.2 / ctrl.Ts))
+    res = cl.simulate_embedded(p, ctrl, n, lambda t: np.sin(2 * np.pi * fb * t), substeps=4)
+    amp = abs(cl.sine_response(res.t, res.x_n, fb, 0.6))
+    return 20 * np.log10(amp / beam), res
+
+
+@pytest.mark.parametrize("which", ["default", "other"])
+def test_nonlinear_loop_stable_and_20db(which, params, other_params):
+    p = params if which == "default" else other_params
+    ctrl = design_embedded_controller(p)
+    red, res = _resonance_reduction_db(p, ctrl)
+    assert red <= -20.0
+    assert np.all(np.isfinite(res.traj.states))
+    # cables stay taut, currents inside the drive limits
+    assert res.forces.min() > 0.0
+    assert np.abs(res.u).max() <= ctrl.info["i_max"] + 1e-12
+    # stability: after an impulse-like force the stand returns to its operating point
+    n = int(round(0.6 / ctrl.Ts))
+    res2 = cl.simulate_embedded(p, ctrl, n, lambda t: np.where(t < 0.01, 5.0, 0.0), substeps=2)
+    dev = np.abs(res2.x_n - ctrl.info["x_op"][0])
+    assert dev[-50:].max() < 1e-3 * dev.max()
+
+
+def test_embedded_close_to_continuous(params):
+    """At the beam's resonance the 1 kHz loop is within 2 dB of the ideal continuous one."""
+    ctrl = design_embedded_controller(params)
+    red, _ = _resonance_reduction_db(params, ctrl)
+    des = cd.design(params, "experiment")
+    fb = np.sqrt(params["k"] / params["m"]) / (2 * np.pi)
+    res = cl.simulate_state_feedback(
+        params, des, 1200, 1e-3, lambda t: np.sin(2 * np.pi * fb * t), substeps=4
+    )
+    s = 2j * np.pi * fb
+    beam = abs(1.0 / (params["m"] * s * s + params["b"] * s + params["k"]))
+    red_c = 20 * np.log10(abs(cl.sine_response(res.t, res.x_n, fb, 0.6)) / beam)
+    assert abs(red - red_c) < 2.0
