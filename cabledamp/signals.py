@@ -39,8 +39,8 @@ def highpass(signal: np.ndarray, fs: float, cutoff: float, order: int = 2) -> np
 
 
 def remove_drift(signal: np.ndarray, fs: float, cutoff: float = DRIFT_CUTOFF) -> np.ndarray:
-    """Subtract the content below ``cutoff`` (the paper's 0.3 Hz drift), zero phase."""
-    return highpass(signal, fs, cutoff)
+    """Subtract the content below ``cutoff`` (the paper's 0.3 Hz drift): 4th-order, zero phase."""
+    return highpass(signal, fs, cutoff, order=4)
 
 
 def derivative(signal: np.ndarray, fs: float, order: int = 1) -> np.ndarray:
