@@ -1,0 +1,66 @@
+"""The plant functions of the generated C, translated from the model value `build_model(params)`.
+
+* ``cabledamp_plant_ode(x, u, d, p) -> xdot``: Eqs. (1)-(6), exact geometry (3)-(5), with every
+  effect the parameter set switches on (`codegen.casadi_functions.plant_ode`, reused).
+* ``cabledamp_plant_step(x, u, d, p) -> x_next``: one fixed step of T_s seconds, classical RK4 with
+  ``substeps`` sub-steps, inputs held over the step (`codegen.casadi_functions.rk4_step` with the
+  step length substituted as a constant, so the generated C has T_s built in).
+* ``cabledamp_plant_linearization(x, u, d, p) -> (A, B, E)``: the Jacobians of the right-hand
+  side with respect to x, u and d at an operating point (Eq. (26)), densified so that every entry
+  is stored (column-major, CasADi's convention).
+
+Sizes: x has ``len(model.states)`` entries (6 for the paper's model, then the states effects add),
+u = [i_1, i_2], d = [x, xd, w], p = ``model.params`` (the contract's 19 keys in the order of the
+parameter file table, then the effect keys in `cabledamp.derivation.effects.EFFECT_KEYS` order).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+from cabledamp.codegen.casadi_functions import linearization, plant_ode, rk4_step
+from cabledamp.derivation.model import Model
+
+ODE_NAME = "cabledamp_plant_ode"
+STEP_NAME = "cabledamp_plant_step"
+LIN_NAME = "cabledamp_plant_linearization"
+
+
+@dataclass(frozen=True)
+class PlantFunctions:
+    """The three CasADi functions of ``plant.c`` and the step settings they were built with."""
+
+    ode: ca.Function
+    step: ca.Function
+    linearization: ca.Function
+    Ts: float
+    substeps: int
+
+    def as_list(self) -> list[ca.Function]:
+        """In the order they are emitted into ``plant.c``."""
+        return [self.ode, self.step, self.linearization]
+
+
+def plant_step(ode: ca.Function, Ts: float, substeps: int, name: str = STEP_NAME) -> ca.Function:
+    """x_next = RK4 over T_s (``substeps`` sub-steps) of ``ode``, inputs held, T_s built in."""
+    if not Ts > 0.0:
+        raise ValueError(f"the plant step needs T_s > 0, got {Ts!r}")
+    if int(substeps) != substeps or substeps < 1:
+        raise ValueError(f"substeps must be a positive integer, got {substeps!r}")
+    rk4 = rk4_step(ode, int(substeps))
+    syms = [ca.SX.sym(n, ode.size1_in(i)) for i, n in enumerate(("x", "u", "d", "p"))]
+    x_next = rk4(*syms, float(Ts))
+    return ca.Function(name, syms, [x_next], ["x", "u", "d", "p"], ["x_next"])
+
+
+def plant_functions(model: Model, Ts: float, substeps: int = 2) -> PlantFunctions:
+    """``cabledamp_plant_ode``, ``cabledamp_plant_step`` and ``cabledamp_plant_linearization``."""
+    ode = plant_ode(model, ODE_NAME)
+    return PlantFunctions(
+        ode=ode,
+        step=plant_step(ode, Ts, substeps),
+        linearization=linearization(model, LIN_NAME),
+        Ts=float(Ts),
+        substeps=int(substeps),
+    )

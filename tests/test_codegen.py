@@ -1,0 +1,383 @@
+"""Generated C: up to date, deterministic, strict-clean, allocation-free, equal to Python."""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import casadi as ca
+import jinja2
+import numpy as np
+import pytest
+from cabledamp.codegen import emit, render
+from cabledamp.codegen.casadi_functions import plant_ode, rk4_step
+from cabledamp.codegen.generate import Options, build_sources, check, generate, read_manifest
+from cabledamp.derivation.effects import build_model, param_values
+
+from cabledamp.cli import main
+from cabledamp.params import load_params, to_toml
+
+ROOT = Path(__file__).resolve().parents[1]
+CHECKED_IN = ROOT / "generated"
+CC = os.environ.get("CC", "cc")
+STRICT = ["-std=c99", "-Wall", "-Wextra", "-pedantic", "-Werror"]
+CASADI_FILES = {"plant.c", "controller.c"}
+LIB_SOURCES = ["plant.c", "controller.c", "cabledamp.c"]
+
+
+def compile_folder(src: Path, build: Path, extra: list[str]) -> dict[str, Path]:
+    """Compile every C file with the strict flags (CasADi's files may add -Wno-unused-parameter)."""
+    build.mkdir(parents=True, exist_ok=True)
+    objs = {}
+    for name in [*LIB_SOURCES, "harness.c", "test_cabledamp.c"]:
+        flags = STRICT + (["-Wno-unused-parameter"] if name in CASADI_FILES else []) + extra
+        obj = build / (name[:-2] + ".o")
+        subprocess.run(
+            [CC, *flags, "-c", str(src / name), "-o", str(obj)],
+            check=True,
+            capture_output=True,
+            text=True,
+        )
+        objs[name] = obj
+    lib = [str(objs[n]) for n in LIB_SOURCES]
+    for exe, main_obj in (("harness", "harness.c"), ("tests", "test_cabledamp.c")):
+        subprocess.run(
+            [CC, *extra, str(objs[main_obj]), *lib, "-lm", "-o", str(build / exe)],
+            check=True,
+            capture_output=True,
+            text=True,
+        )
+    return objs
+
+
+def run_c_tests(build: Path, env: dict[str, str] | None = None) -> str:
+    proc = subprocess.run(
+        [str(build / "tests")], capture_output=True, text=True, env=env, timeout=60
+    )
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    m = re.search(r"^(\d+) passed, (\d+) failed$", proc.stdout, re.M)
+    assert m, proc.stdout
+    assert int(m.group(1)) > 100 and int(m.group(2)) == 0
+    return proc.stdout + proc.stderr
+
+
+def run_harness(build: Path, folder: Path, out: Path, prefix: list[str] | None = None):
+    return subprocess.run(
+        [
+            *(prefix or []),
+            str(build / "harness"),
+            str(folder / "tip_force.csv"),
+            str(out),
+            str(folder / "closed_loop_reference.csv"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+
+
+@pytest.fixture(scope="module")
+def fresh(tmp_path_factory) -> Path:
+    """The bundled defaults generated into a temporary folder."""
+    out = tmp_path_factory.mktemp("gen") / "generated"
+    result = generate(load_params(), out)
+    assert result.written
+    return out
+
+
+@pytest.fixture(scope="module")
+def built(fresh, tmp_path_factory) -> tuple[Path, dict[str, Path]]:
+    build = tmp_path_factory.mktemp("build")
+    return build, compile_folder(fresh, build, ["-O2"])
+
+
+# --- always up to date -------------------------------------------------------------------
+def test_checked_in_folder_equals_a_fresh_generation(fresh):
+    names = sorted(p.name for p in fresh.iterdir())
+    assert {"plant.c", "plant.h", "controller.c", "controller.h", "MANIFEST"} <= set(names)
+    differing = [
+        n
+        for n in names
+        if not (CHECKED_IN / n).is_file()
+        or (CHECKED_IN / n).read_bytes() != (fresh / n).read_bytes()
+    ]
+    assert differing == [], f"generated/ is stale; run `cabledamp generate` ({differing})"
+
+
+def test_deterministic_across_hash_seeds(tmp_path, fresh):
+    outs = []
+    for seed in ("1", "4242"):
+        out = tmp_path / f"seed{seed}"
+        env = {**os.environ, "PYTHONHASHSEED": seed}
+        cmd = [sys.executable, "-m", "cabledamp.cli", "generate", "--out", str(out)]
+        subprocess.run(cmd, check=True, env=env, capture_output=True, cwd=tmp_path)
+        outs.append(out)
+    for p in fresh.iterdir():
+        assert (outs[0] / p.name).read_bytes() == p.read_bytes(), p.name
+        assert (outs[1] / p.name).read_bytes() == p.read_bytes(), p.name
+
+
+def test_noop_regeneration_is_skipped_and_a_damaged_file_is_restored(fresh):
+    params = load_params()
+    again = generate(params, fresh)
+    assert not again.written and again.as_dict()["up_to_date"]
+    original = (fresh / "plant.c").read_bytes()
+    (fresh / "plant.c").write_bytes(original + b"/* edited */\n")
+    assert check(params, fresh).differing == ["plant.c"]
+    redone = generate(params, fresh)
+    assert redone.written
+    assert (fresh / "plant.c").read_bytes() == original
+    chash, files = read_manifest(fresh)
+    assert chash == redone.content_hash and "plant.c" in files
+
+
+def test_check_command_lists_differing_files_and_exits_1(fresh, tmp_path, capsys):
+    copy = tmp_path / "copy"
+    shutil.copytree(fresh, copy)
+    report = tmp_path / "check.json"
+    assert main(["generate", "--check", "--out", str(copy), "--json", str(report)]) == 0
+    text = report.read_text()
+    assert '"differing": []' in text and "content_hash" in text
+    h = copy / "controller.h"
+    h.write_bytes(h.read_bytes().replace(b"CABLEDAMP_TS 0.001", b"CABLEDAMP_TS 0.002"))
+    (copy / "harness.c").unlink()
+    capsys.readouterr()
+    assert main(["generate", "--check", "--out", str(copy)]) == 1
+    out = capsys.readouterr().out
+    assert "controller.h" in out and "harness.c" in out and "plant.c" not in out
+
+
+def test_bad_parameter_file_exits_2_and_writes_nothing(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(to_toml(load_params()).replace("k = 4604.75", "k = -1.0"))
+    out = tmp_path / "never"
+    assert main(["generate", "--params", str(bad), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "bad.toml" in err and "'k'" in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()
+
+
+# --- build checks ----------------------------------------------------------------------------
+def test_strict_flags_and_c_unit_tests(built):
+    build, _ = built
+    out = run_c_tests(build)
+    assert "FAIL" not in out
+
+
+def test_harness_equals_the_python_closed_loop(fresh, built, tmp_path):
+    build, _ = built
+    proc = run_harness(build, fresh, tmp_path / "cl.csv")
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "closed loop matches the reference" in proc.stdout
+    c_rows = np.loadtxt(tmp_path / "cl.csv", delimiter=",", skiprows=1)
+    # the Python closed loop, recomputed here from the same CasADi functions
+    params = load_params()
+    src = build_sources(params)
+    w = np.loadtxt(fresh / "tip_force.csv", delimiter=",", skiprows=1)[:, 1]
+    x = np.array(c_rows[0, 1:4].tolist() + [0.0, 0.0, 0.0])
+    start = np.loadtxt(fresh / "closed_loop_reference.csv", delimiter=",", skiprows=1)[0]
+    assert np.allclose(x[:3], start[1:4], rtol=0, atol=0)
+    pv = param_values(src.model, params)
+    s = np.array(src.controller.s0)
+    py = []
+    for wk in w:
+        u, s_next = src.controller.step([x[0], x[1], x[2], 0.0], s)
+        u = np.array(u).ravel()
+        py.append([x[0], x[1], x[2], u[0], u[1]])
+        x = np.array(src.plant.step(x, u, [0.0, 0.0, wk], pv)).ravel()
+        s = np.array(s_next).ravel()
+    py = np.array(py)
+    assert c_rows.shape == (len(w), 6)
+    scale = np.abs(py).max(axis=0)
+    assert np.all(np.abs(c_rows[:, 1:] - py).max(axis=0) <= 1e-9 * scale)
+    assert scale[0] > 1e-6  # the tip force moved the beam
+
+
+def test_harness_rejects_bad_input(built, tmp_path):
+    build, _ = built
+    bad = tmp_path / "bad.csv"
+    bad.write_text("t,w\n0.0,1.0\n0.0015,nan\n")
+    proc = subprocess.run(
+        [str(build / "harness"), str(bad), str(tmp_path / "o.csv")], capture_output=True, text=True
+    )
+    assert proc.returncode == 2 and "row" in proc.stderr
+    assert not (tmp_path / "o.csv").exists()
+
+
+def test_no_heap_and_no_writable_globals(built):
+    _, objs = built
+    for name, obj in objs.items():
+        syms = subprocess.run(["nm", str(obj)], capture_output=True, text=True, check=True).stdout
+        table = [line.split() for line in syms.splitlines()]
+        undefined = {row[-1] for row in table if row[-2] == "U"}
+        assert not undefined & {"malloc", "calloc", "realloc", "free"}, name
+        writable = [row for row in table if len(row) == 3 and row[1] in "dDbBCGgSsV"]
+        assert writable == [], (name, writable)
+        if name in LIB_SOURCES:
+            exported = [row[2] for row in table if len(row) == 3 and row[1].isupper()]
+            assert exported and all(s.startswith("cabledamp_") for s in exported), exported
+
+
+def test_sanitizers_on_the_c_tests_and_harness(fresh, tmp_path):
+    build = tmp_path / "asan"
+    compile_folder(
+        fresh, build, ["-O1", "-g", "-fsanitize=address,undefined", "-fno-sanitize-recover=all"]
+    )
+    env = {
+        **os.environ,
+        "ASAN_OPTIONS": "detect_leaks=1:abort_on_error=0",
+        "UBSAN_OPTIONS": "print_stacktrace=1",
+    }
+    out = run_c_tests(build, env)
+    assert "runtime error" not in out and "AddressSanitizer" not in out
+    proc = subprocess.run(
+        [
+            str(build / "harness"),
+            str(fresh / "tip_force.csv"),
+            str(tmp_path / "o.csv"),
+            str(fresh / "closed_loop_reference.csv"),
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+    )
+    assert proc.returncode == 0 and "runtime error" not in proc.stderr, proc.stderr
+
+
+def test_valgrind_on_the_harness(fresh, built, tmp_path):
+    valgrind = shutil.which("valgrind")
+    if valgrind is None:
+        pytest.skip("the valgrind binary is not installed")
+    build, _ = built
+    proc = run_harness(
+        build,
+        fresh,
+        tmp_path / "v.csv",
+        [valgrind, "--error-exitcode=3", "--leak-check=full", "-q"],
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "closed loop matches the reference" in proc.stdout
+
+
+def test_cmake_configure_build_and_ctest(fresh, tmp_path):
+    if shutil.which("cmake") is None:
+        pytest.fail("cmake is required to test the generated CMakeLists.txt")
+    build = tmp_path / "cmake-build"
+    run = {"check": True, "capture_output": True, "text": True}
+    subprocess.run(["cmake", "-S", str(fresh), "-B", str(build)], **run)
+    subprocess.run(["cmake", "--build", str(build), "-j", "2"], **run)
+    proc = subprocess.run(["ctest", "--test-dir", str(build), "--output-on-failure"], **run)
+    assert "100% tests passed" in proc.stdout and "out of 2" in proc.stdout
+
+
+def test_cmake_add_subdirectory_links_the_library(fresh, tmp_path):
+    project = tmp_path / "app"
+    project.mkdir()
+    shutil.copytree(fresh, project / "generated")
+    (project / "CMakeLists.txt").write_text(
+        "cmake_minimum_required(VERSION 3.13)\nproject(app C)\nadd_subdirectory(generated)\n"
+        "add_executable(app main.c)\ntarget_link_libraries(app PRIVATE cabledamp)\n"
+    )
+    (project / "main.c").write_text(
+        '#include <stdio.h>\n#include "cabledamp.h"\n'
+        "int main(void) {\n  cabledamp_loop_t loop;\n  int k;\n"
+        "  cabledamp_loop_init(&loop, 0, 0);\n"
+        "  for (k = 0; k < 100; ++k) if (cabledamp_loop_step(&loop, 1.0)) return 1;\n"
+        '  printf("%.17g\\n", loop.plant.x[0]);\n  return 0;\n}\n'
+    )
+    build = tmp_path / "app-build"
+    run = {"check": True, "capture_output": True, "text": True}
+    subprocess.run(["cmake", "-S", str(project), "-B", str(build)], **run)
+    subprocess.run(["cmake", "--build", str(build)], **run)
+    out = subprocess.run([str(build / "app")], **run).stdout
+    assert np.isfinite(float(out)) and float(out) != 0.0
+    assert not (build / "generated" / "cabledamp_tests").exists()  # tests only when top level
+
+
+# --- regenerating after a model change --------------------------------------------------------
+def test_regenerate_after_an_effect_and_a_parameter_change(fresh, tmp_path):
+    params = load_params()
+    changed = dict(params)
+    changed.update({"k": params["k"] * 1.15, "tau_c1": 0.004, "tau_c2": 0.003})
+    changed.update({"T_a1": 2e-4, "T_a2": 3e-4})
+    pfile = tmp_path / "changed.toml"
+    pfile.write_text(to_toml(changed))
+    out = tmp_path / "changed"
+    assert main(["generate", "--params", str(pfile), "--out", str(out)]) == 0
+    differ = {p.name for p in out.iterdir() if p.read_bytes() != (fresh / p.name).read_bytes()}
+    assert {"plant.c", "plant.h", "controller.c", "cabledamp.c", "parameters.toml"} <= differ
+    assert "Makefile" not in differ and "CMakeLists.txt" not in differ
+    header = (out / "plant.h").read_text()
+    assert "#define CABLEDAMP_PLANT_NX 8" in header and "#define CABLEDAMP_PLANT_NP 23" in header
+    assert "/* tau_c1 */" in (out / "cabledamp.c").read_text()
+    assert "sign" in (out / "plant.c").read_text()  # the dry-friction term is in the C
+    build = tmp_path / "b"
+    compile_folder(out, build, ["-O2"])
+    run_c_tests(build)
+    proc = run_harness(build, out, tmp_path / "cl.csv")
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+
+
+# --- the pieces --------------------------------------------------------------------------------
+def test_emit_prefixes_every_public_symbol_and_makes_helpers_static(tmp_path):
+    x = ca.SX.sym("x", 2)
+    f = ca.Function("cabledamp_demo", [x], [ca.fmax(x[0], 0) ** 2 + ca.sign(x[1])])
+    paths = emit.emit_c([f], "demo", tmp_path, defines={"CABLEDAMP_DEMO_N": "2"})
+    assert [p.name for p in paths] == ["demo.c", "demo.h"]
+    header = paths[1].read_text()
+    assert header.startswith("#ifndef CABLEDAMP_DEMO_H") and "#define CABLEDAMP_DEMO_N 2" in header
+    obj = tmp_path / "demo.o"
+    subprocess.run(
+        [CC, *STRICT, "-Wno-unused-parameter", "-c", str(paths[0]), "-o", str(obj)], check=True
+    )
+    table = [
+        line.split()
+        for line in subprocess.run(
+            ["nm", str(obj)], capture_output=True, text=True, check=True
+        ).stdout.splitlines()
+    ]
+    defined = {row[2]: row[1] for row in table if len(row) == 3}
+    assert all(n.startswith("cabledamp_demo") for n in defined)
+    assert defined["cabledamp_demo_sq"] == "t" and defined["cabledamp_demo_fmax"] == "t"
+    assert defined["cabledamp_demo"] == "T" and defined["cabledamp_demo_casadi_version"] == "T"
+    again = tmp_path / "again"
+    emit.emit_c([f], "demo", again, defines={"CABLEDAMP_DEMO_N": "2"})
+    assert (again / "demo.c").read_bytes() == paths[0].read_bytes()
+    with pytest.raises(ValueError, match="cabledamp_"):
+        emit.emit_c([ca.Function("demo", [x], [x])], "demo", tmp_path)
+
+
+def test_emit_refuses_another_casadi_version(tmp_path, monkeypatch):
+    monkeypatch.setattr(emit.ca, "__version__", "3.6.0")
+    x = ca.SX.sym("x")
+    with pytest.raises(RuntimeError, match="3.8.2"):
+        emit.emit_c([ca.Function("cabledamp_demo", [x], [x])], "demo", tmp_path)
+    assert not (tmp_path / "demo.c").exists()
+
+
+def test_render_is_strict_and_stamps_the_preamble():
+    text = render.render("Makefile.j2", {})
+    assert text.startswith("# generated by cabledamp from template Makefile.j2 — do not edit\n")
+    with pytest.raises(jinja2.UndefinedError):
+        render.render("cabledamp.h.j2", {"Ts_c": "0.001"})
+    assert "cabledamp.h.j2" in render.template_names()
+
+
+def test_plant_step_is_rk4_over_ts_on_other_parameters():
+    params = load_params()
+    params.update({"m": 1.4, "k_L": 9000.0, "y_n": 0.8, "dx_2": 1.2, "Ts": 5e-4})
+    model = build_model(params)
+    src = build_sources(params, Options(substeps=3))
+    pv = param_values(model, params)
+    rng = np.random.default_rng(3)
+    x = rng.normal(scale=[1e-3, 0.05, 0.05, 0.05, 1.0, 1.0])
+    u, d = [2.0, -1.5], [1e-4, 0.0, 3.0]
+    ref = rk4_step(plant_ode(model), 3)(x, u, d, pv, 5e-4)
+    assert np.array_equal(np.array(src.plant.step(x, u, d, pv)), np.array(ref))
+    A, B, E = src.plant.linearization(x, u, d, pv)
+    assert A.is_dense() and B.is_dense() and E.is_dense()
+    assert src.controller.Ts == 5e-4
