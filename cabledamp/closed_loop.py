@@ -97,8 +97,13 @@ def simulate_embedded(
     x_cart: Signal | None = None,
     substeps: int = 4,
     model: Model | None = None,
+    meas_noise: np.ndarray | None = None,
 ) -> LoopResult:
-    """The discrete controller at T_s on the nonlinear plant for n_samples samples."""
+    """The discrete controller at T_s on the nonlinear plant for n_samples samples.
+
+    ``meas_noise`` (n_samples x 3) is added to the measured [x_n, phi1, phi2] the controller
+    sees (sensor noise); the returned states are the true ones.
+    """
     model = build_model(params) if model is None else model
     Ts = ctrl.Ts
     nx, ns = len(model.states), len(ctrl.s)
@@ -114,6 +119,7 @@ def simulate_embedded(
     X = ca.SX.sym("X", nx + ns + nb)
     dk = ca.SX.sym("dk", 3 * substeps)
     xk = ca.SX.sym("xk")
+    nk = ca.SX.sym("nk", 3)
     p = ca.SX.sym("p", len(model.params))
     xp, s, buf = X[:nx], X[nx : nx + ns], X[nx + ns :]
     if nb:
@@ -121,14 +127,14 @@ def simulate_embedded(
         xn_meas = (1 - frac) * hist[n0] + frac * hist[n0 + 1]
     else:
         xn_meas = xp[0]
-    y = ca.vertcat(xn_meas, xp[1], xp[2], xk)
+    y = ca.vertcat(xn_meas + nk[0], xp[1] + nk[1], xp[2] + nk[2], xk)
     u, s_next = ctl(y, s)
     h = Ts / substeps
     z = xp
     for j in range(substeps):
         z = step1(z, u, dk[3 * j : 3 * j + 3], p, h)
     buf_next = ca.vertcat(xp[0], buf[: nb - 1]) if nb else ca.SX(0, 1)
-    F = ca.Function("loop", [X, dk, xk, p], [ca.vertcat(z, s_next, buf_next), u])
+    F = ca.Function("loop", [X, dk, xk, nk, p], [ca.vertcat(z, s_next, buf_next), u])
     sim = F.mapaccum("loop_sim", n_samples - 1)
 
     t = np.arange(n_samples) * Ts
@@ -138,7 +144,8 @@ def simulate_embedded(
     dgrid = _d_grid(t[:-1], h, substeps, w, x_cart)
     xc = np.zeros(n_samples - 1) if x_cart is None else np.asarray(x_cart(t[:-1]), float)
     pv = np.array(param_values(model, params))
-    Xs, us = sim(X0, dgrid, xc[None, :], np.tile(pv[:, None], (1, n_samples - 1)))
+    noise = np.zeros((n_samples, 3)) if meas_noise is None else np.asarray(meas_noise, float)
+    Xs, us = sim(X0, dgrid, xc[None, :], noise[:-1].T, np.tile(pv[:, None], (1, n_samples - 1)))
     Xs = np.vstack([X0[None, :], np.array(Xs).T])
     us = np.array(us).T
     us = np.vstack([us, us[-1:]])

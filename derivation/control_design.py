@@ -47,19 +47,19 @@ DESIGNS: dict[str, dict[str, object]] = {
         "mode": "position",
         "f_hz": (30.0,),
         "zeta": 0.8,
-        "where": "Sec. 3.1, Eq. (34)",
+        "where": "Sec. 3.1 (34)",
     },
     "K_place2": {
         "mode": "torque",
         "f_hz": (30.0, 80.0, 90.0),
         "zeta": 0.8,
-        "where": "Sec. 3.2, Eq. (38)",
+        "where": "Sec. 3.2 (38)",
     },
     "experiment": {
         "mode": "torque",
         "f_hz": (30.0, 35.0, 40.0),
         "zeta": 0.5,
-        "where": "Sec. 4 (Fig. 16)",
+        "where": "Sec. 4",
     },
 }
 
@@ -165,6 +165,8 @@ def position_mode(torque: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         "C": np.array([[1.0, 0.0]]),
         "D_phi": D_phi,
         "D_x": np.array([D_x]),
+        "A6": A,
+        "B6": torque["B"],
     }
 
 

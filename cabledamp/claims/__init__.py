@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 from cabledamp.params import Params
 
-PROVIDERS: tuple[str, ...] = ("cabledamp.claims.beam",)
+PROVIDERS: tuple[str, ...] = ("cabledamp.claims.beam", "cabledamp.claims.control")
 
 
 @dataclass(frozen=True)
