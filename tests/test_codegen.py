@@ -381,3 +381,15 @@ def test_plant_step_is_rk4_over_ts_on_other_parameters():
     A, B, E = src.plant.linearization(x, u, d, pv)
     assert A.is_dense() and B.is_dense() and E.is_dense()
     assert src.controller.Ts == 5e-4
+
+
+def test_report_section_on_other_parameters(tmp_path):
+    from cabledamp.report_codegen import codegen_section
+
+    params = load_params()
+    params.update({"Ts": 5e-4, "m": 1.2, "b_L": 90.0, "F_pre": 25.0})
+    md = codegen_section(params, tmp_path)
+    assert "| overall | pass |" in md and " 0 failed" in md
+    assert "| sample time CABLEDAMP_TS | 0.0005 s |" in md
+    assert "closed loop matches the reference" in md
+    assert (tmp_path / "codegen_closed_loop.png").stat().st_size > 10_000
