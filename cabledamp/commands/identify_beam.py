@@ -1,0 +1,54 @@
+"""``cabledamp identify-beam``: beam parameters from a free-decay record (Sec. 2.1.1)."""
+
+from __future__ import annotations
+
+import argparse
+
+from cabledamp.beam_identification import identify_beam
+from cabledamp.commands.common import add_json_option, write_json
+from cabledamp.params import load_params, to_toml, write_atomic
+from cabledamp.records import DECAY_COLUMNS, read_record
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of the command."""
+    parser.add_argument("--data", required=True, metavar="decay.csv", help="record with t, a")
+    parser.add_argument("--E", type=float, required=True, help="Young's modulus, Pa")
+    parser.add_argument("--J", type=float, required=True, help="second moment of area, m^4")
+    parser.add_argument("--L", type=float, required=True, help="beam length, m")
+    parser.add_argument(
+        "--save-params",
+        metavar="OUT.toml",
+        help="write --params (or the bundled set) with the identified m, k, b",
+    )
+    parser.add_argument("--params", metavar="P", help="parameter file for --save-params")
+    add_json_option(parser)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Fit the decay, print Eqs. (7)-(13), write --json / --save-params."""
+    record = read_record(args.data, required=DECAY_COLUMNS)
+    result = identify_beam(record, args.E, args.J, args.L)
+    out = result.as_dict()
+    rows = [
+        ("Eq. (7)", "f_d", out["f_d_hz"], "Hz"),
+        ("Eq. (8)", "log decrement / period", out["log_decrement"], ""),
+        ("Eq. (9)", "zeta", out["zeta"], ""),
+        ("Eq. (10)", "f", out["f_hz"], "Hz"),
+        ("Eq. (11)", "k", out["k"], "N/m"),
+        ("Eq. (13)", "m", out["m"], "kg"),
+        ("Eq. (13)", "b", out["b"], "N s/m"),
+    ]
+    for where, name, value, unit in rows:
+        print(f"{where:<9} {name:<24} {value:>12.6g} {unit}")
+    fit = result.fit
+    print(
+        f"fit from t = {fit.t_start:.3g} s over {fit.t_span:.3g} s: offset {fit.offset:.4g}, "
+        f"amplitude {fit.amplitude:.4g}, residual NRMSE {fit.nrmse:.3g}"
+    )
+    if args.save_params:
+        params = load_params(args.params)
+        params.update(m=result.m, k=result.k, b=result.b)
+        write_atomic(args.save_params, to_toml(params, header=f"beam identified from {args.data}"))
+    write_json(args.json, out)
+    return 0
