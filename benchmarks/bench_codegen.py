@@ -1,0 +1,314 @@
+# ruff: noqa: E501  (the C timing driver below keeps its statements on one line each)
+"""Speed of the generated C against CasADi's Python API, a numpy right-hand side and hand-written C.
+
+    .venv/bin/python benchmarks/bench_codegen.py [--params P] [--repeat 5]
+
+Generates the folder for the parameter set into a temporary directory, compiles the generated
+plant and controller with ``-O2`` together with ``benchmarks/reference_plant.c`` (the same
+equations written by hand) and a timing driver, and reports ns per call of
+``cabledamp_plant_ode``, one ``cabledamp_plant_step`` (RK4, the generated sub-steps over T_s),
+``cabledamp_plant_linearization`` and ``cabledamp_controller_step``; the same evaluations through
+CasADi's Python API (``Function.__call__`` on numpy arrays); a numpy right-hand side
+(``sympy.lambdify`` of the model value, common subexpressions shared) with a numpy RK4; and the
+hand-written C.  Stack bytes per function come from ``gcc -fstack-usage`` (the public wrapper
+plus the static function it calls), work-array bytes from the generated ``*_SZ_*`` macros.
+Prints a Markdown table (the README's).
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import subprocess
+import sys
+import tempfile
+import timeit
+from pathlib import Path
+
+import numpy as np
+import sympy as sp
+from cabledamp.codegen.generate import build_sources, generate, initial_state
+from cabledamp.derivation.effects import param_values
+
+from cabledamp.params import load_params
+
+HERE = Path(__file__).resolve().parent
+
+DRIVER = r"""
+#define _POSIX_C_SOURCE 199309L
+#include <math.h>
+#include <stdio.h>
+#include <time.h>
+#include "cabledamp.h"
+
+void reference_plant_ode(const double *x, const double *u, const double *d, const double *p, double *xdot);
+void reference_plant_step(const double *x, const double *u, const double *d, const double *p, double h,
+                          int substeps, double *x_next);
+
+static double now(void) {
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return ts.tv_sec + 1e-9 * ts.tv_nsec;
+}
+
+#define TIME(label, N, BODY)                                                   \
+    do {                                                                       \
+        double best = 1e30;                                                    \
+        int rep_, k_;                                                          \
+        for (rep_ = 0; rep_ < REPEAT; ++rep_) {                                \
+            double t0 = now();                                                 \
+            for (k_ = 0; k_ < (N); ++k_) {                                     \
+                x[0] = x0[0] * (1.0 + 1e-9 * (k_ & 7));                        \
+                BODY;                                                          \
+            }                                                                  \
+            if ((now() - t0) / (N) < best) best = (now() - t0) / (N);          \
+        }                                                                      \
+        printf("%s %.1f\n", label, 1e9 * best);                                \
+    } while (0)
+
+int main(void) {
+    cabledamp_plant_t pl;
+    cabledamp_controller_t c;
+    double x[CABLEDAMP_PLANT_NX], x0[CABLEDAMP_PLANT_NX], xdot[CABLEDAMP_PLANT_NX], xr[CABLEDAMP_PLANT_NX];
+    double A[CABLEDAMP_PLANT_NX * CABLEDAMP_PLANT_NX], B[CABLEDAMP_PLANT_NX * CABLEDAMP_PLANT_NU];
+    double E[CABLEDAMP_PLANT_NX * CABLEDAMP_PLANT_ND];
+    double u[2] = {U0, U1}, d[3] = {0.0, 0.0, 0.5}, y[4], uc[2], dev = 0.0, sink = 0.0;
+    int i;
+    for (i = 0; i < CABLEDAMP_PLANT_NX; ++i) x0[i] = cabledamp_x0[i] + 1e-3 * (i + 1) * (i < 3 ? 0.01 : 1.0);
+    for (i = 0; i < CABLEDAMP_PLANT_NX; ++i) x[i] = x0[i];
+    cabledamp_plant_init(&pl, 0, x0);
+    cabledamp_controller_init(&c, 0);
+    cabledamp_plant_rhs(&pl, u, d, xdot);
+    reference_plant_ode(x0, u, d, cabledamp_default_p, xr);
+    for (i = 0; i < CABLEDAMP_PLANT_NX; ++i) dev = fabs(xdot[i] - xr[i]) > dev ? fabs(xdot[i] - xr[i]) : dev;
+    printf("reference_deviation_ode %.3g\n", dev);
+    TIME("generated_ode", 200000, { pl.x[0] = x[0]; cabledamp_plant_rhs(&pl, u, d, xdot); sink += xdot[3]; });
+    TIME("reference_ode", 200000, { reference_plant_ode(x, u, d, cabledamp_default_p, xr); sink += xr[3]; });
+    TIME("generated_step", 50000, { pl.x[0] = x[0]; pl.arg[0] = pl.x; cabledamp_plant_step(pl.arg, pl.res, pl.iw, pl.w, 0); sink += pl.x_next[3]; });
+    TIME("reference_step", 50000, { reference_plant_step(x, u, d, cabledamp_default_p, CABLEDAMP_PLANT_TS, CABLEDAMP_PLANT_SUBSTEPS, xr); sink += xr[3]; });
+    TIME("generated_linearization", 50000, { pl.x[0] = x[0]; cabledamp_plant_linearize(&pl, u, d, A, B, E); sink += A[3]; });
+    TIME("generated_controller", 200000, { y[0] = x[0]; y[1] = x[1]; y[2] = x[2]; y[3] = 0.0; cabledamp_controller_init(&c, 0); cabledamp_controller_update(&c, y, uc); sink += uc[0]; });
+    /* the step's wrapper arrays were set by cabledamp_plant_advance's helper */
+    pl.x[0] = x0[0];
+    cabledamp_plant_advance(&pl, u, d);
+    reference_plant_step(x0, u, d, cabledamp_default_p, CABLEDAMP_PLANT_TS, CABLEDAMP_PLANT_SUBSTEPS, xr);
+    dev = 0.0;
+    for (i = 0; i < CABLEDAMP_PLANT_NX; ++i) dev = fabs(pl.x[i] - xr[i]) > dev ? fabs(pl.x[i] - xr[i]) : dev;
+    printf("reference_deviation_step %.3g\n", dev);
+    printf("sink %g\n", sink);
+    return 0;
+}
+"""
+
+
+def stack_usage(su_files: list[Path]) -> dict[str, int]:
+    """{function: bytes} from gcc's -fstack-usage output."""
+    out: dict[str, int] = {}
+    for su in su_files:
+        for line in su.read_text().splitlines():
+            m = re.match(r".*:\d+:\d+:(\w+)\s+(\d+)\s+\w+", line)
+            if m:
+                out[m.group(1)] = int(m.group(2))
+    return out
+
+
+def best_ns(fn, number: int, repeat: int) -> float:
+    return 1e9 * min(timeit.repeat(fn, number=number, repeat=repeat)) / number
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--params", default=None)
+    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--cc", default="cc")
+    args = ap.parse_args()
+    params = load_params(args.params)
+    src = build_sources(params)
+    model = src.model
+    pv = np.array(param_values(model, params))
+    x0 = initial_state(src)
+    x0 = x0 + 1e-3 * np.arange(1, len(x0) + 1) * np.where(np.arange(len(x0)) < 3, 0.01, 1.0)
+    u_pre = np.array(src.controller.step([x0[0], x0[1], x0[2], 0.0], src.controller.s0)[0]).ravel()
+    d = np.array([0.0, 0.0, 0.5])
+
+    with tempfile.TemporaryDirectory(prefix="cabledamp-bench-") as tmp:
+        tmp = Path(tmp)
+        folder = tmp / "generated"
+        generate(params, folder)
+        (tmp / "bench.c").write_text(DRIVER)
+        objs = []
+        for name, extra in (
+            ("plant.c", ["-Wno-unused-parameter"]),
+            ("controller.c", ["-Wno-unused-parameter"]),
+            ("cabledamp.c", []),
+        ):
+            obj = tmp / (name[:-2] + ".o")
+            subprocess.run(
+                [
+                    args.cc,
+                    "-std=c99",
+                    "-O2",
+                    "-fstack-usage",
+                    *extra,
+                    "-c",
+                    str(folder / name),
+                    "-o",
+                    str(obj),
+                ],
+                check=True,
+                cwd=tmp,
+            )
+            objs.append(str(obj))
+        ref_obj = tmp / "reference_plant.o"
+        subprocess.run(
+            [
+                args.cc,
+                "-std=c99",
+                "-O2",
+                "-fstack-usage",
+                "-c",
+                str(HERE / "reference_plant.c"),
+                "-o",
+                str(ref_obj),
+            ],
+            check=True,
+            cwd=tmp,
+        )
+        exe = tmp / "bench"
+        subprocess.run(
+            [
+                args.cc,
+                "-std=c99",
+                "-O2",
+                f"-DREPEAT={args.repeat}",
+                f"-DU0={float(u_pre[0])!r}",
+                f"-DU1={float(u_pre[1])!r}",
+                "-I",
+                str(folder),
+                str(tmp / "bench.c"),
+                *objs,
+                str(ref_obj),
+                "-lm",
+                "-o",
+                str(exe),
+            ],
+            check=True,
+        )
+        lines = subprocess.run([str(exe)], check=True, capture_output=True, text=True).stdout
+        c = {k: float(v) for k, v in (line.split() for line in lines.splitlines())}
+        stack = stack_usage(sorted(tmp.glob("*.su")))
+        header = (folder / "plant.h").read_text() + (folder / "controller.h").read_text()
+        macros = {
+            m.group(1): int(m.group(2)) for m in re.finditer(r"#define (\w+_SZ_\w+) (\d+)", header)
+        }
+
+    # CasADi's Python API
+    ode, step, lin, ctrl = (
+        src.plant.ode,
+        src.plant.step,
+        src.plant.linearization,
+        src.controller.step,
+    )
+    y0 = np.array([x0[0], x0[1], x0[2], 0.0])
+    s0 = np.array(src.controller.s0)
+    py = {
+        "ode": best_ns(lambda: ode(x0, u_pre, d, pv), 2000, args.repeat),
+        "step": best_ns(lambda: step(x0, u_pre, d, pv), 2000, args.repeat),
+        "lin": best_ns(lambda: lin(x0, u_pre, d, pv), 2000, args.repeat),
+        "ctrl": best_ns(lambda: ctrl(y0, s0), 2000, args.repeat),
+    }
+    # numpy right-hand side: lambdify of the model value
+    syms = list(model.states) + list(model.inputs) + list(model.disturbances) + list(model.params)
+    f_np = sp.lambdify(syms, list(model.rhs()), modules="numpy", cse=True)
+    args_np = [*x0, *u_pre, *d, *pv]
+
+    def rhs_np(x: np.ndarray) -> np.ndarray:
+        return np.array(f_np(*x, *args_np[len(x0) :]))
+
+    def step_np(x: np.ndarray) -> np.ndarray:
+        h = src.plant.Ts / src.plant.substeps
+        z = x
+        for _ in range(src.plant.substeps):
+            k1 = rhs_np(z)
+            k2 = rhs_np(z + h / 2 * k1)
+            k3 = rhs_np(z + h / 2 * k2)
+            k4 = rhs_np(z + h * k3)
+            z = z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        return z
+
+    dev_np = float(np.max(np.abs(rhs_np(x0) - np.array(ode(x0, u_pre, d, pv)).ravel())))
+    npy = {
+        "ode": best_ns(lambda: rhs_np(x0), 2000, args.repeat),
+        "step": best_ns(lambda: step_np(x0), 200, args.repeat),
+    }
+
+    def work_bytes(fn: str) -> int:
+        m = {k: macros[f"{fn}_SZ_{k}"] for k in ("ARG", "RES", "IW", "W")}
+        return 8 * (m["ARG"] + m["RES"]) + 8 * m["IW"] + 8 * m["W"]
+
+    def stack_bytes(fn: str, inner: str) -> str:
+        return str(stack.get(fn, 0) + stack.get(inner, 0))
+
+    rows = [
+        (
+            "`cabledamp_plant_ode`",
+            c["generated_ode"],
+            c["reference_ode"],
+            py["ode"],
+            npy["ode"],
+            stack_bytes("cabledamp_plant_ode", "cabledamp_plant_f0"),
+            work_bytes("cabledamp_plant_ode"),
+        ),
+        (
+            f"`cabledamp_plant_step` (RK4, {src.plant.substeps} sub-steps)",
+            c["generated_step"],
+            c["reference_step"],
+            py["step"],
+            npy["step"],
+            stack_bytes("cabledamp_plant_step", "cabledamp_plant_f1"),
+            work_bytes("cabledamp_plant_step"),
+        ),
+        (
+            "`cabledamp_plant_linearization`",
+            c["generated_linearization"],
+            None,
+            py["lin"],
+            None,
+            stack_bytes("cabledamp_plant_linearization", "cabledamp_plant_f2"),
+            work_bytes("cabledamp_plant_linearization"),
+        ),
+        (
+            "`cabledamp_controller_step`",
+            c["generated_controller"],
+            None,
+            py["ctrl"],
+            None,
+            stack_bytes("cabledamp_controller_step", "cabledamp_controller_f0"),
+            work_bytes("cabledamp_controller_step"),
+        ),
+    ]
+
+    def fmt(v: float | None) -> str:
+        return "—" if v is None else f"{v:,.0f}" if v >= 100 else f"{v:.1f}"
+
+    print(
+        "| function | generated C -O2 [ns] | hand-written C -O2 [ns] | generated / hand | "
+        "CasADi Python [ns] | numpy lambdify [ns] | stack [B] | work arrays [B] |"
+    )
+    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
+    for name, gen, ref, pyv, npv, st, wb in rows:
+        ratio = "—" if ref is None else f"{gen / ref:.2f}"
+        print(
+            f"| {name} | {fmt(gen)} | {fmt(ref)} | {ratio} | {fmt(pyv)} | {fmt(npv)} | {st} | {wb} |"
+        )
+    print()
+    print(
+        f"hand-written vs generated: max |xdot difference| = {c['reference_deviation_ode']:.2g}, "
+        f"max |x_next difference| = {c['reference_deviation_step']:.2g}; "
+        f"numpy vs CasADi rhs: {dev_np:.2g}"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
