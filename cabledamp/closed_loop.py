@@ -286,7 +286,7 @@ def simulate_state_feedback(
 
 
 def sine_response(t: np.ndarray, y: np.ndarray, f_hz: float, t_settle: float) -> complex:
-    """Complex amplitude of y at f_hz by least squares on t >= t_settle (with an offset)."""
+    """Complex amplitude Y of y at f_hz, y ~ Re(Y e^{j 2 pi f t}) + offset, on t >= t_settle."""
     sel = t >= t_settle
     tt = t[sel]
     G = np.column_stack(

@@ -82,7 +82,7 @@ def bode_figure(
         ax.grid(True, which="both", alpha=0.3)
     if f_range is not None:
         ax_p.set_xlim(*f_range)
-    ax_m.legend(fontsize=8, loc="lower left")
+    ax_m.legend(fontsize=8, loc="best", framealpha=0.8)
     fig.tight_layout()
     return fig
 

@@ -8,15 +8,18 @@ H1 = G_wx / G_ww (`scipy.signal.csd`, `scipy.signal.welch`, Hann segments) and t
 Uncertainty of the estimate.  With output noise n uncorrelated with w, conditionally on the
 force actually applied (which matters for a sweep: each frequency is excited in a few segments
 only), the H1 error per bin is sum_k X_k* N_k / sum_k |X_k|^2, of variance
-G_nn / sum_k |X_k|^2; estimating G_nn by (1 - gamma^2) G_xx gives the relative standard error
+G_nn / (n_d G_ww), n_d the number of Welch segments.  Estimating G_nn by (1 - gamma^2) G_xx
+gives the relative standard error of the complex H1
 
     sigma_rel = sqrt((1 - gamma^2) / (gamma^2 n_d))
 
-(Bendat & Piersol, the normalized random error of H1; its real and imaginary parts carry
-sigma_rel / sqrt 2 each).  n_d is the number of independent segments, taken conservatively as
-the record length over the segment length (overlap not counted as independent).
-`SweepResult.agrees` compares against the linear response with 4 sigma_rel plus a stated
-allowance for the deterministic errors of the method (finite sweep rate, segment leakage).
+(Bendat & Piersol's normalized random error of H1).  For a sweep this bar is conservative:
+the coherence deficit also holds the segment leakage of the non-stationary excitation, so
+(1 - gamma^2) G_xx over-estimates the noise (on a known filter with 50 um-class noise, the
+actual error is about 0.4 of sigma_rel; with the true G_nn the formula is exact, see
+tests/test_sweep.py).  `SweepResult.agrees` compares against the linear response with
+4 sigma_rel plus a stated allowance for the deterministic errors of the method (finite sweep
+rate, segment leakage: 0.1-0.2 % measured noise-free on the stand's loops; 1 % allowed).
 """
 
 from __future__ import annotations
@@ -78,7 +81,7 @@ def h1_estimate(w: np.ndarray, y: np.ndarray, fs: float, nperseg: int) -> H1:
     H = Gwy / np.where(Gww > 0, Gww, np.inf)
     coh = np.abs(Gwy) ** 2 / np.where(Gww * Gyy > 0, Gww * Gyy, np.inf)
     coh = np.clip(coh, 1e-12, 1.0)
-    n_d = len(w) / nperseg
+    n_d = float((len(w) - nperseg) // (nperseg // 2) + 1)  # Welch's segment count
     rel = np.sqrt((1 - coh) / (coh * n_d))
     return H1(f, H, coh, n_d, rel)
 
