@@ -37,7 +37,7 @@ import numpy as np
 from cabledamp.codegen.casadi_functions import plant_ode, quantities
 from cabledamp.derivation import symbols as s
 from cabledamp.derivation.effects import param_values
-from cabledamp.derivation.model import paper_model
+from cabledamp.derivation.model import Model, paper_model
 from cabledamp.errors import InputError
 from cabledamp.params import PARAMETER_NAMES, Params
 from cabledamp.records import Record
@@ -115,8 +115,15 @@ class Identification:
 
 
 # --- geometry from the model value -----------------------------------------------------------
-_BASE_MODEL = paper_model()
+_BASE: list[Model] = []
 _GEOMETRY_FN: list[ca.Function] = []
+
+
+def base_model() -> Model:
+    """The effect-free model value of Eqs. (1)-(6) (built once, on first use)."""
+    if not _BASE:
+        _BASE.append(paper_model())
+    return _BASE[0]
 
 
 def geometry_function() -> ca.Function:
@@ -125,7 +132,7 @@ def geometry_function() -> ca.Function:
     Translated from the definitions of the model value (Eqs. (3)-(5)), built once.
     """
     if not _GEOMETRY_FN:
-        _GEOMETRY_FN.append(quantities(_BASE_MODEL, list(GEOMETRY), "cabledamp_geometry"))
+        _GEOMETRY_FN.append(quantities(base_model(), list(GEOMETRY), "cabledamp_geometry"))
     return _GEOMETRY_FN[0]
 
 
@@ -133,7 +140,7 @@ def cable_geometry(params: Params, states: np.ndarray) -> dict[str, np.ndarray]:
     """Exact Eqs. (3)-(5) along states (N x 6: x_n, phi1, phi2, xd_n, phid1, phid2)."""
     fn = geometry_function()
     n = states.shape[0]
-    p = np.array(param_values(_BASE_MODEL, params))
+    p = np.array(param_values(base_model(), params))
     out = np.array(
         fn.map(n)(states.T, np.zeros((2, n)), np.zeros((3, n)), np.tile(p[:, None], (1, n)))
     ).T
@@ -408,7 +415,7 @@ def _submodel_map(free: tuple[int, int], n: int) -> ca.Function:
         return _SUBMODEL[(free, n)]
     if len(_SUBMODEL) > 12:
         _SUBMODEL.clear()
-    model = _BASE_MODEL
+    model = base_model()
     ode = plant_ode(model)
     z = ca.SX.sym("z", 2)
     ma, mb = ca.SX.sym("ma", 6), ca.SX.sym("mb", 6)  # measured states at step start/end
@@ -454,7 +461,7 @@ def simulate_submodel(
     u, d = u[prep.keep], d[prep.keep]
     n = meas.shape[0] - 1
     sim = _submodel_map(free, n)
-    pv = np.array(param_values(_BASE_MODEL, params))
+    pv = np.array(param_values(base_model(), params))
     out = sim(
         meas[0, list(free)],
         meas[:-1].T,
@@ -511,7 +518,7 @@ def verify(
             prep.t[keep],
             u_drive[keep],
             d=d[keep],
-            model=_BASE_MODEL,
+            model=base_model(),
         )
         for name in ("x_n", "phi1", "phi2"):
             traces["full_" + name] = full[name]

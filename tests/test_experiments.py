@@ -9,6 +9,7 @@ import sys
 import numpy as np
 import pytest
 
+from cabledamp.cli import main
 from cabledamp.experiments import (
     ENCODER_BITS,
     decay_experiment,
@@ -110,12 +111,8 @@ def test_cli_writes_a_contract_record(tmp_path):
     out = tmp_path / "d2.csv"
     js = tmp_path / "d2.json"
     cmd = [sys.executable, "-m", "cabledamp.cli", "simulate-experiment", "--experiment"]
-    proc = subprocess.run(
-        cmd + ["drive2", "--out", str(out), "--duration", "3", "--json", str(js)],
-        capture_output=True,
-        text=True,
-    )
-    assert proc.returncode == 0, proc.stderr
+    args = ["simulate-experiment", "--experiment", "drive2", "--out", str(out)]
+    assert main(args + ["--duration", "3", "--json", str(js)]) == 0
     rec = read_record(out)
     assert len(rec) == 3000 and rec.fs == pytest.approx(1000.0)
     info = json.loads(js.read_text())

@@ -14,9 +14,11 @@ import math
 
 from cabledamp.commands.common import add_json_option, add_params_option, params_from, write_json
 from cabledamp.errors import InputError
-from cabledamp.identification import DEFAULT_CUTOFF, IDENTIFIED, identified_params, identify, verify
 from cabledamp.params import to_toml, write_atomic
 from cabledamp.records import read_record
+
+DEFAULT_CUTOFF = 50.0  # Hz, as cabledamp.identification.DEFAULT_CUTOFF (imported lazily)
+IDENTIFIED = ("k_L", "b_L", "I_1", "I_2", "b_M1", "b_M2", "k_t1", "k_t2")
 
 UNITS = {
     "k_L": "N",
@@ -69,6 +71,8 @@ def _fmt(v: float | None) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Identify, verify, print a table; --json, --report, --save-params write the results."""
+    from cabledamp.identification import identified_params, identify, verify
+
     params = params_from(args)
     if not (math.isfinite(args.cutoff) and args.cutoff > 0):
         raise InputError("identify", "cutoff", "must be a positive frequency in Hz")

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 
-from cabledamp.beam_identification import identify_beam
 from cabledamp.commands.common import add_json_option, write_json
 from cabledamp.params import load_params, to_toml, write_atomic
 from cabledamp.records import DECAY_COLUMNS, read_record
@@ -27,6 +26,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Fit the decay, print Eqs. (7)-(13), write --json / --save-params."""
+    from cabledamp.beam_identification import identify_beam
+
     record = read_record(args.data, required=DECAY_COLUMNS)
     result = identify_beam(record, args.E, args.J, args.L)
     out = result.as_dict()

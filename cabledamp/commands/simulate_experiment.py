@@ -11,13 +11,6 @@ import argparse
 
 from cabledamp.commands.common import add_json_option, add_params_option, params_from, write_json
 from cabledamp.derivation.effects import active_effects
-from cabledamp.experiments import (
-    decay_experiment,
-    preload_currents,
-    sample_grid,
-    sweep_experiment,
-    taut_amplitude,
-)
 from cabledamp.records import write_record
 
 
@@ -47,6 +40,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Simulate, write the record atomically, print a one-line summary."""
+    from cabledamp.experiments import (
+        decay_experiment,
+        preload_currents,
+        sample_grid,
+        sweep_experiment,
+        taut_amplitude,
+    )
+
     params = params_from(args)
     effects = list(active_effects(params))
     info: dict[str, object] = {"experiment": args.experiment, "out": args.out}
