@@ -13,16 +13,20 @@ One pipeline for a parameter set:
    model, parameters, controller, templates, generator sources and tool versions, and the sha256
    of every file.
 
-Everything is assembled in memory and written file by file atomically.  When the folder's
-MANIFEST already carries the content hash and every file still has its recorded sha256, nothing
-is rewritten (a no-op regeneration only derives the model and the controller).  Output is
-deterministic: no timestamps, no host names, fixed random seeds, sorted file lists.
+Everything is assembled in memory and written file by file atomically.  A no-op regeneration is
+fast: `input_hash` (parameters, options, templates, tool versions and the source text of the
+derivation and generator modules, no derivation) keys a remembered MANIFEST in `cache_dir`; when
+the folder's MANIFEST is that one and every file still has its recorded sha256, nothing is
+derived or rewritten.  The checked-in MANIFEST itself holds only the content hash of what was
+derived, so an edit that does not change the model, the controller or the code leaves it valid.
+Output is deterministic: no timestamps, no host names, fixed random seeds, sorted file lists.
 """
 
 from __future__ import annotations
 
 import hashlib
 import math
+import os
 import tempfile
 from dataclasses import dataclass, field
 from importlib import resources
@@ -64,6 +68,12 @@ GENERATOR_MODULES: tuple[str, ...] = (
     "generate.py",
     "plant_functions.py",
     "render.py",
+)
+# everything else the output depends on, for the fast no-op check (`input_hash`)
+INPUT_SOURCES: tuple[tuple[str, tuple[str, ...] | None], ...] = (
+    ("cabledamp", ("__init__.py", "errors.py", "params.py", "simulate.py")),
+    ("cabledamp.codegen", GENERATOR_MODULES),
+    ("cabledamp.derivation", None),  # every module of the derivation package
 )
 MANIFEST = "MANIFEST"
 
@@ -176,6 +186,32 @@ def content_hash(src: Sources) -> str:
     put("templates", template_digest([t for t, _ in TEMPLATES]))
     for name in GENERATOR_MODULES:
         put(name, _module_text(name))
+    return h.hexdigest()
+
+
+def input_hash(params: Params, options: Options | None = None) -> str:
+    """sha256 of what the folder is computed from, without deriving anything (fast no-op check).
+
+    Parameters, options, tool versions, templates and the source text of the modules that
+    derive the model and the controller and generate the code.
+    """
+    h = hashlib.sha256()
+    for label, data in (
+        ("cabledamp", cabledamp.__version__),
+        ("casadi", ca.__version__),
+        ("sympy", sp.__version__),
+        ("options", repr(options or Options())),
+        ("params", to_toml(params)),
+        ("templates", template_digest([t for t, _ in TEMPLATES])),
+    ):
+        raw = data.encode()
+        h.update(f"{label}:{len(raw)}:".encode() + raw)
+    for package, names in INPUT_SOURCES:
+        root = resources.files(package)
+        listed = names or tuple(sorted(p.name for p in root.iterdir() if p.name.endswith(".py")))
+        for name in listed:
+            raw = (root / name).read_bytes()
+            h.update(f"{package}/{name}:{len(raw)}:".encode() + raw)
     return h.hexdigest()
 
 
@@ -466,9 +502,10 @@ def manifest_text(chash: str, src: Sources, files: dict[str, str]) -> str:
 def read_manifest(out_dir: Path) -> tuple[str | None, dict[str, str]]:
     """(content hash, {file: sha256}) of a folder's MANIFEST; (None, {}) when absent."""
     path = Path(out_dir) / MANIFEST
+    chash: str | None = None
+    files: dict[str, str] = {}
     if not path.is_file():
-        return None, {}
-    chash, files = None, {}
+        return chash, files
     for line in path.read_text(encoding="utf-8").splitlines():
         parts = line.split(" ")
         if parts[0] == "content_hash" and len(parts) == 2:
@@ -478,15 +515,36 @@ def read_manifest(out_dir: Path) -> tuple[str | None, dict[str, str]]:
     return chash, files
 
 
-def _up_to_date(out_dir: Path, chash: str) -> list[str] | None:
-    recorded, files = read_manifest(out_dir)
-    if recorded != chash or not files:
+def cache_dir() -> Path:
+    """Where input hashes are remembered: $XDG_CACHE_HOME/cabledamp/generate (~/.cache/...)."""
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "cabledamp" / "generate"
+
+
+def _remember(ihash: str, manifest: str) -> None:
+    try:
+        write_atomic(cache_dir() / f"{ihash}.MANIFEST", manifest)
+    except OSError:
+        pass  # no cache: the next no-op regeneration derives again
+
+
+def _up_to_date(out_dir: Path, ihash: str) -> tuple[str, list[str]] | None:
+    """(content hash, files) when out_dir holds exactly what these inputs were last seen to give."""
+    try:
+        remembered = (cache_dir() / f"{ihash}.MANIFEST").read_bytes()
+    except OSError:
+        return None
+    path = out_dir / MANIFEST
+    if not path.is_file() or path.read_bytes() != remembered:
+        return None
+    chash, files = read_manifest(out_dir)
+    if chash is None or not files:
         return None
     for name, sha in files.items():
-        path = out_dir / name
-        if not path.is_file() or hashlib.sha256(path.read_bytes()).hexdigest() != sha:
+        file = out_dir / name
+        if not file.is_file() or hashlib.sha256(file.read_bytes()).hexdigest() != sha:
             return None
-    return sorted([*files, MANIFEST])
+    return chash, sorted([*files, MANIFEST])
 
 
 def generate_files(src: Sources) -> tuple[str, dict[str, str]]:
@@ -506,21 +564,26 @@ def _check_out_dir(out_dir: Path) -> None:
 def generate(
     params: Params, out_dir: Path, options: Options | None = None, force: bool = False
 ) -> Result:
-    """Generate the folder; skip the work when its MANIFEST shows it is already up to date."""
+    """Generate the folder; skip all work when its MANIFEST shows it is already up to date.
+
+    Up to date: the folder's MANIFEST is the one these inputs (`input_hash`) gave last time
+    (remembered in `cache_dir`) and every file it lists still has its recorded sha256; nothing
+    is derived or written then.  Without a remembered entry the folder is regenerated.
+    """
     out_dir = Path(out_dir)
     _check_out_dir(out_dir)
-    src = build_sources(params, options)
-    chash = content_hash(src)
+    options = options or Options()
     if not force:
-        current = _up_to_date(out_dir, chash)
+        current = _up_to_date(out_dir, input_hash(params, options))
         if current is not None:
-            return Result(out_dir, chash, current, written=False)
-    chash, files = generate_files(src)
+            return Result(out_dir, current[0], current[1], written=False)
+    chash, files = generate_files(build_sources(params, options))
     out_dir.mkdir(parents=True, exist_ok=True)
     for name, text in files.items():
         if name != MANIFEST:
             write_atomic(out_dir / name, text)
     write_atomic(out_dir / MANIFEST, files[MANIFEST])  # last: marks the folder complete
+    _remember(input_hash(params, options), files[MANIFEST])
     return Result(out_dir, chash, list(files), written=True)
 
 

@@ -80,6 +80,14 @@ def run_harness(build: Path, folder: Path, out: Path, prefix: list[str] | None =
     )
 
 
+@pytest.fixture(scope="module", autouse=True)
+def private_cache(tmp_path_factory):
+    """Remembered input hashes go to a temporary cache, not the user's ~/.cache."""
+    with pytest.MonkeyPatch.context() as m:
+        m.setenv("XDG_CACHE_HOME", str(tmp_path_factory.mktemp("cache")))
+        yield
+
+
 @pytest.fixture(scope="module")
 def fresh(tmp_path_factory) -> Path:
     """The bundled defaults generated into a temporary folder."""
@@ -121,10 +129,20 @@ def test_deterministic_across_hash_seeds(tmp_path, fresh):
         assert (outs[1] / p.name).read_bytes() == p.read_bytes(), p.name
 
 
-def test_noop_regeneration_is_skipped_and_a_damaged_file_is_restored(fresh):
+def test_noop_regeneration_is_skipped_and_a_damaged_file_is_restored(fresh, monkeypatch):
+    import cabledamp.codegen.generate as gen
+
     params = load_params()
-    again = generate(params, fresh)
+
+    def no_derivation(*args, **kwargs):
+        raise AssertionError("an up-to-date folder must not be derived again")
+
+    with monkeypatch.context() as m:
+        m.setattr(gen, "build_sources", no_derivation)
+        again = generate(params, fresh)
     assert not again.written and again.as_dict()["up_to_date"]
+    other = dict(params, b_L=params["b_L"] * 1.01)
+    assert gen.input_hash(other) != gen.input_hash(params)
     original = (fresh / "plant.c").read_bytes()
     (fresh / "plant.c").write_bytes(original + b"/* edited */\n")
     assert check(params, fresh).differing == ["plant.c"]
