@@ -382,7 +382,10 @@ def identify(
         )
     for n in IDENTIFIED:
         if values[n] <= 0 and n not in not_identified:
-            notes.append(f"{n} = {values[n]:.4g} is not physical: the record does not determine it")
+            notes.append(
+                f"{n} = {values[n]:.4g} is not physical: the records do not follow the model "
+                "(a missing effect?); the verification uses the file's value instead"
+            )
     return Identification(
         parameters={n: values[n] for n in IDENTIFIED},
         std_errors={n: errors[n] for n in IDENTIFIED},
