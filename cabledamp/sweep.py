@@ -130,13 +130,19 @@ def simulated_sweep(
     An `EmbeddedController` runs at its own T_s (fs is then 1/T_s), with the tracker noise
     also in the signal the controller sees; a `control_design.Design` runs as the ideal
     continuous feedback, recorded at fs.  The compared band defaults to the sweep's range with
-    one segment bandwidth cut at each end, where the excitation is faded.
+    two bin widths cut at each end, where the excitation is faded, and only bins holding at
+    least 1e-3 of the peak force spectrum.  The record runs on past the sweep with zero force
+    (the response's tail) up to a whole number of Welch hops.
     """
     rng = np.random.default_rng(seed)
     if isinstance(loop, EmbeddedController):
         fs = 1.0 / loop.Ts
-    n = int(round(duration * fs)) + 1
     nperseg = int(2 ** np.round(np.log2(fs))) if nperseg is None else nperseg
+    # record = sweep + a quiet tail of at least 0.1 s, rounded up so that Welch's segments
+    # (hop nperseg/2) cover it to the last sample: the sweep's end is never dropped
+    hop = nperseg // 2
+    n_min = int(round(duration * fs)) + 1 + int(np.ceil(0.1 * fs))
+    n = nperseg + hop * int(np.ceil(max(n_min - nperseg, 0) / hop))
     noise = rng.normal(scale=sigma_xn, size=n)
 
     def w(tt: np.ndarray) -> np.ndarray:
@@ -157,7 +163,9 @@ def simulated_sweep(
         H_lin = fr.design_frf(loop, est.f)
     df = fs / nperseg
     lo, hi = band if band is not None else (f0 + 2 * df, f1 - 2 * df)
-    sel = (est.f >= lo) & (est.f <= hi)
+    _, Gww = sig.welch(run.w, fs=fs, nperseg=nperseg)
+    excited = Gww >= 1e-3 * Gww.max()
+    sel = (est.f >= lo) & (est.f <= hi) & excited
     return SweepResult(name, est, H_lin, sel, run, bias_allowance)
 
 
