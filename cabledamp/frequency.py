@@ -11,6 +11,7 @@ The paper's claim (Sec. 4, Sec. 5): with feedback the sensitivity is reduced by 
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -92,19 +93,23 @@ def design_frf(des: cd.Design, f_hz: np.ndarray, controlled: bool = True) -> np.
     return frf(A, Ew, m["C"], f_hz)
 
 
-def reduction(params: Params, H_of_f: object, band: tuple[float, float] = BAND_HZ) -> dict:
+def reduction(
+    params: Params,
+    H_of_f: Callable[[np.ndarray], np.ndarray],
+    band: tuple[float, float] = BAND_HZ,
+) -> dict[str, object]:
     """Worst-case reduction over band and at the beam's resonance against the beam alone.
 
     ``H_of_f`` is a callable f -> complex response.  The band is sampled on 4000 log-spaced
     points with both ends, and the resonance exactly.
     """
-    fn = H_of_f  # type: ignore[assignment]
+    fn = H_of_f
     f = np.unique(np.concatenate([np.geomspace(*band, 4000), [beam_resonance_hz(params)]]))
     f = f[(f >= band[0]) & (f <= band[1])]
-    r = 20 * np.log10(np.abs(fn(f)) / np.abs(beam_frf(params, f)))  # type: ignore[operator]
+    r = 20 * np.log10(np.abs(fn(f)) / np.abs(beam_frf(params, f)))
     i = int(np.argmax(r))
     fb = beam_resonance_hz(params)
-    at_res = float(20 * np.log10(abs(fn(np.array([fb]))[0]) / abs(beam_frf(params, [fb])[0])))  # type: ignore[operator]
+    at_res = float(20 * np.log10(abs(fn(np.array([fb]))[0]) / abs(beam_frf(params, [fb])[0])))
     return {
         "worst_db": float(r[i]),
         "f_worst_hz": float(f[i]),

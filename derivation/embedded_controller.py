@@ -30,6 +30,10 @@ controller a drive computer can run, and returns it as a model value of sympy ex
    i_max.  The observer is fed the current actually commanded (after the limits), so saturation
    does not corrupt the estimate.
 
+The design uses the nominal model, Eqs. (1)-(6); named effects in the parameter set (friction,
+slack, actuator lag, delay, a second beam mode) are plant reality the loop has to tolerate
+(`cabledamp.closed_loop.simulate_embedded` runs it on the model with them).
+
 Internal state s = [zhat (6 predicted state deviations from the operating point), what (tip
 force estimate), x_prev].  One step:
 
