@@ -51,19 +51,28 @@ static double now(void) {
     return ts.tv_sec + 1e-9 * ts.tv_nsec;
 }
 
-#define TIME(label, N, BODY)                                                   \
+/* Best-of-REPEAT ns per call of A and of B, measured in alternation so load affects both. */
+#define PAIR(label_a, label_b, N, BODY_A, BODY_B)                              \
     do {                                                                       \
-        double best = 1e30;                                                    \
+        double best_a = 1e30, best_b = 1e30, t0, dt;                           \
         int rep_, k_;                                                          \
         for (rep_ = 0; rep_ < REPEAT; ++rep_) {                                \
-            double t0 = now();                                                 \
+            t0 = now();                                                        \
             for (k_ = 0; k_ < (N); ++k_) {                                     \
                 x[0] = x0[0] * (1.0 + 1e-9 * (k_ & 7));                        \
-                BODY;                                                          \
+                BODY_A;                                                        \
             }                                                                  \
-            if ((now() - t0) / (N) < best) best = (now() - t0) / (N);          \
+            dt = (now() - t0) / (N);                                           \
+            if (dt < best_a) best_a = dt;                                      \
+            t0 = now();                                                        \
+            for (k_ = 0; k_ < (N); ++k_) {                                     \
+                x[0] = x0[0] * (1.0 + 1e-9 * (k_ & 7));                        \
+                BODY_B;                                                        \
+            }                                                                  \
+            dt = (now() - t0) / (N);                                           \
+            if (dt < best_b) best_b = dt;                                      \
         }                                                                      \
-        printf("%s %.1f\n", label, 1e9 * best);                                \
+        printf("%s %.1f\n%s %.1f\n", label_a, 1e9 * best_a, label_b, 1e9 * best_b); \
     } while (0)
 
 int main(void) {
@@ -82,12 +91,9 @@ int main(void) {
     reference_plant_ode(x0, u, d, cabledamp_default_p, xr);
     for (i = 0; i < CABLEDAMP_PLANT_NX; ++i) dev = fabs(xdot[i] - xr[i]) > dev ? fabs(xdot[i] - xr[i]) : dev;
     printf("reference_deviation_ode %.3g\n", dev);
-    TIME("generated_ode", 200000, { pl.x[0] = x[0]; cabledamp_plant_rhs(&pl, u, d, xdot); sink += xdot[3]; });
-    TIME("reference_ode", 200000, { reference_plant_ode(x, u, d, cabledamp_default_p, xr); sink += xr[3]; });
-    TIME("generated_step", 50000, { pl.x[0] = x[0]; pl.arg[0] = pl.x; cabledamp_plant_step(pl.arg, pl.res, pl.iw, pl.w, 0); sink += pl.x_next[3]; });
-    TIME("reference_step", 50000, { reference_plant_step(x, u, d, cabledamp_default_p, CABLEDAMP_PLANT_TS, CABLEDAMP_PLANT_SUBSTEPS, xr); sink += xr[3]; });
-    TIME("generated_linearization", 50000, { pl.x[0] = x[0]; cabledamp_plant_linearize(&pl, u, d, A, B, E); sink += A[3]; });
-    TIME("generated_controller", 200000, { y[0] = x[0]; y[1] = x[1]; y[2] = x[2]; y[3] = 0.0; cabledamp_controller_init(&c, 0); cabledamp_controller_update(&c, y, uc); sink += uc[0]; });
+    PAIR("generated_ode", "reference_ode", 100000, { pl.x[0] = x[0]; cabledamp_plant_rhs(&pl, u, d, xdot); sink += xdot[3]; }, { reference_plant_ode(x, u, d, cabledamp_default_p, xr); sink += xr[3]; });
+    PAIR("generated_step", "reference_step", 20000, { pl.x[0] = x[0]; pl.arg[0] = pl.x; cabledamp_plant_step(pl.arg, pl.res, pl.iw, pl.w, 0); sink += pl.x_next[3]; }, { reference_plant_step(x, u, d, cabledamp_default_p, CABLEDAMP_PLANT_TS, CABLEDAMP_PLANT_SUBSTEPS, xr); sink += xr[3]; });
+    PAIR("generated_linearization", "generated_controller", 50000, { pl.x[0] = x[0]; cabledamp_plant_linearize(&pl, u, d, A, B, E); sink += A[3]; }, { y[0] = x[0]; y[1] = x[1]; y[2] = x[2]; y[3] = 0.0; cabledamp_controller_init(&c, 0); cabledamp_controller_update(&c, y, uc); sink += uc[0]; });
     /* the step's wrapper arrays were set by cabledamp_plant_advance's helper */
     pl.x[0] = x0[0];
     cabledamp_plant_advance(&pl, u, d);
