@@ -11,7 +11,11 @@ from dataclasses import dataclass
 
 from cabledamp.params import Params
 
-PROVIDERS: tuple[str, ...] = ("cabledamp.claims.beam", "cabledamp.claims.control")
+PROVIDERS: tuple[str, ...] = (
+    "cabledamp.claims.beam",
+    "cabledamp.claims.modes",
+    "cabledamp.claims.control",
+)
 
 
 @dataclass(frozen=True)
