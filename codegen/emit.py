@@ -67,8 +67,67 @@ def check_casadi_version() -> None:
         )
 
 
+_STATIC_DEF = re.compile(
+    r"^static\s+(?:const\s+)?(?:casadi_real|casadi_int|int|void|double)\s*\*?\s*(casadi_\w+)\s*\(",
+    re.MULTILINE,
+)
+
+
+def _definition_span(source: str, start: int) -> tuple[int, int] | None:
+    """[start, end) of the function definition beginning at ``start`` (None: a declaration)."""
+    i = start
+    depth_paren = 0
+    while i < len(source):
+        ch = source[i]
+        if ch == "(":
+            depth_paren += 1
+        elif ch == ")":
+            depth_paren -= 1
+        elif ch == ";" and depth_paren == 0:
+            return None
+        elif ch == "{" and depth_paren == 0:
+            break
+        i += 1
+    depth = 0
+    while i < len(source):
+        if source[i] == "{":
+            depth += 1
+        elif source[i] == "}":
+            depth -= 1
+            if depth == 0:
+                end = i + 1
+                while end < len(source) and source[end] == "\n":
+                    end += 1
+                return start, end
+        i += 1
+    raise RuntimeError("unbalanced braces in CasADi's output")
+
+
+def _drop_unused_statics(source: str) -> str:
+    """Remove static helper definitions nothing else in the file refers to (no unused warnings)."""
+    changed = True
+    while changed:
+        changed = False
+        for m in _STATIC_DEF.finditer(source):
+            name = m.group(1)
+            span = _definition_span(source, m.start())
+            if span is None:
+                continue
+            rest = source[: span[0]] + source[span[1] :]
+            uses = [
+                u
+                for u in re.finditer(rf"\b{name}\b", rest)
+                if not rest[max(0, u.start() - 8) : u.start()].endswith("#define ")
+            ]
+            if not uses:
+                source = rest
+                changed = True
+                break
+    return source
+
+
 def _make_helpers_static(source: str) -> str:
-    return _HELPER_DEF.sub(r"static \1\2", source)
+    return _drop_unused_statics(_HELPER_DEF.sub(r"static \1\2", source))
 
 
 def _guard_header(header: str, basename: str, defines: dict[str, str]) -> str:

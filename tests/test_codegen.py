@@ -367,6 +367,16 @@ def test_emit_prefixes_every_public_symbol_and_makes_helpers_static(tmp_path):
     assert (again / "demo.c").read_bytes() == paths[0].read_bytes()
     with pytest.raises(ValueError, match="cabledamp_"):
         emit.emit_c([ca.Function("demo", [x], [x])], "demo", tmp_path)
+    # an MX function whose runtime helpers CasADi emits but does not all use: unused static
+    # helpers are dropped, so the strict flags (-Wunused-function) still pass
+    z = ca.MX.sym("z", 3)
+    A = ca.DM([[1, 2, 0], [0, 1, 3], [4, 0, 1]])
+    g = ca.Function("cabledamp_mx", [z], [ca.solve(A, z), ca.norm_2(z) * z])
+    mx = emit.emit_c([g], "mx", tmp_path)
+    subprocess.run(
+        [CC, *STRICT, "-Wno-unused-parameter", "-c", str(mx[0]), "-o", str(tmp_path / "mx.o")],
+        check=True,
+    )
 
 
 def test_emit_refuses_another_casadi_version(tmp_path, monkeypatch):
