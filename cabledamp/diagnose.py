@@ -107,6 +107,7 @@ class Diagnosis:
     start: Params
     channel_gaps: dict[str, dict[str, float]] = field(default_factory=dict)
     location: dict[str, object] = field(default_factory=dict)
+    source: str = ""
 
     @property
     def chosen(self) -> CandidateResult:
@@ -300,7 +301,7 @@ def refit_candidate(
     base: CandidateResult,
     weights: np.ndarray,
     band: tuple[float, float],
-    max_iter: int = 4,
+    max_iter: int = 8,
 ) -> CandidateResult:
     """Step 3 for one effect: refit it together with the nominal parameters; score it."""
     groups = _nominal_groups() + _effect_groups(name, data)
@@ -422,4 +423,5 @@ def diagnose(
         start=start,
         channel_gaps=gaps,
         location=location,
+        source=source,
     )

@@ -141,11 +141,16 @@ def locate(
     eq_rms = {}
     for e, r in ee_residuals.items():
         eq_rms[e] = float(np.sqrt(np.mean(r[keep] ** 2)))
-    # the equation residuals relative to the largest force in each equation
+    # the equation residuals relative to the varying force in each equation (beam: its
+    # known side; drives: the cable force)
     beam_scale = np.std(params_force(data, base.params))
+    ee = fit.equation_error_system(data, base.params)
+    ct = ee.cable_terms
     drive_scale = {
-        "drive1": np.std(base.params["k_t1"] * data.u[:, 0] / base.params["r_1"]),
-        "drive2": np.std(base.params["k_t2"] * data.u[:, 1] / base.params["r_2"]),
+        f"drive{i}": np.std(
+            base.params["k_L"] * ct[f"xi{i}/L{i}"] + base.params["b_L"] * ct[f"xid{i}/L{i}"]
+        )
+        for i in (1, 2)
     }
     ee_scale = {"beam": float(beam_scale), **{k: float(v) for k, v in drive_scale.items()}}
     return {
