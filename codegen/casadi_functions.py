@@ -30,6 +30,21 @@ _FUNCS = {
 }
 
 
+def _power(base: ca.SX, expo: sp.Expr) -> ca.SX:
+    """base**expo with small integer and half-integer exponents as products (no pow call)."""
+    if expo.is_Integer and expo != 0 and abs(int(expo)) <= 4:
+        n = abs(int(expo))
+        prod = reduce(lambda acc, _: acc * base, range(n - 1), base)
+        return prod if expo > 0 else 1.0 / prod
+    if expo.is_Rational and expo.q == 2 and abs(int(expo.p)) <= 7:
+        n = (abs(int(expo.p)) - 1) // 2  # |expo| = n + 1/2
+        prod = ca.sqrt(base)
+        for _ in range(n):
+            prod = prod * base
+        return prod if expo > 0 else 1.0 / prod
+    return base ** float(expo)
+
+
 def to_casadi(
     exprs: Sequence[sp.Expr], symbols: Sequence[sp.Symbol], values: Sequence[ca.SX]
 ) -> list[ca.SX]:
@@ -47,18 +62,10 @@ def to_casadi(
             out = reduce(lambda acc, a: acc + walk(a), e.args[1:], walk(e.args[0]))
         elif e.is_Mul:
             out = reduce(lambda acc, a: acc * walk(a), e.args[1:], walk(e.args[0]))
+        elif e.is_Pow and e.args[1].is_Number:
+            out = _power(walk(e.args[0]), e.args[1])
         elif e.is_Pow:
-            base, expo = e.args
-            if expo == sp.Rational(1, 2):
-                out = ca.sqrt(walk(base))
-            elif expo == -1:
-                out = 1.0 / walk(base)
-            elif expo.is_Integer and 0 < int(expo) <= 4:
-                out = reduce(lambda acc, _: acc * walk(base), range(int(expo) - 1), walk(base))
-            elif expo == sp.Rational(-1, 2):
-                out = 1.0 / ca.sqrt(walk(base))
-            else:
-                out = walk(base) ** walk(expo)
+            out = walk(e.args[0]) ** walk(e.args[1])
         elif isinstance(e, sp.Max):
             out = reduce(ca.fmax, [walk(a) for a in e.args])
         elif isinstance(e, sp.Min):
