@@ -102,7 +102,7 @@ def geometry_from_invariants(
                 source,
                 f"r_{i}",
                 f"with r_{i} = {ri:g} m the fitted stiffnesses need cos(alpha_{i})^2 = {c2:.3g}"
-                f" (must lie in (0, 1)); choose a larger r_{i}",
+                f" (must lie in (0, 1)); choose a {'smaller' if c2 >= 1 else 'larger'} r_{i}",
             )
         c, sn = np.sqrt(c2), np.sqrt(1.0 - c2)
         d = ri - params["r"]

@@ -85,6 +85,11 @@ def markdown(result: CheckResult, show_all: bool = False) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _short(expr: object, width: int = 60) -> str:
+    text = str(expr)
+    return text if len(text) <= width else text[: width - 16] + " ... (--report)"
+
+
 def print_table(result: CheckResult, show_all: bool = False) -> None:
     """A readable terminal table of the verdicts."""
     console = Console(width=160)
@@ -98,8 +103,8 @@ def print_table(result: CheckResult, show_all: bool = False) -> None:
             v.item,
             v.where,
             "[green]match[/]" if v.match else "[red]mismatch[/]",
-            str(v.printed),
-            str(v.derived),
+            _short(v.printed),
+            _short(v.derived),
             "" if v.match else str(v.difference),
             "" if v.match else _fmt(v.relative_error),
         )
