@@ -450,3 +450,46 @@ def test_effects_add_states_and_parameters(alt_params, tmp_path):
     for name in ("x_n", "q_2"):
         col = ref[:, names.index(name)]
         assert rel_err(cs[name], col, np.max(np.abs(col))) < CS_TOL
+
+
+def run_slave(fmu, step, n_steps, inputs):
+    """Drive the Co-Simulation FMU by hand, the time accumulated as t += step (float drift)."""
+    from fmpy.fmi2 import FMU2Slave
+
+    md = read_model_description(str(fmu.path))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    slave = FMU2Slave(
+        guid=md.guid,
+        unzipDirectory=extract(str(fmu.path)),
+        modelIdentifier=md.coSimulation.modelIdentifier,
+        instanceName="drift",
+    )
+    slave.instantiate()
+    slave.setupExperiment(startTime=0.0)
+    slave.enterInitializationMode()
+    slave.setReal([vr[k] for k in inputs], list(inputs.values()))
+    slave.exitInitializationMode()
+    t, times, xn = 0.0, [0.0], [slave.getReal([vr["x_n"]])[0]]
+    for _ in range(n_steps):
+        slave.doStep(currentCommunicationPoint=t, communicationStepSize=step)
+        t += step
+        times.append(t)
+        xn.append(slave.getReal([vr["x_n"]])[0])
+    slave.terminate()
+    slave.freeInstance()
+    return np.array(times), np.array(xn)
+
+
+def test_closed_loop_samples_at_ts_whatever_the_communication_step(alt_params, loop_fmu):
+    """Constant inputs: steps of Ts, 2.5 Ts and 0.3 Ts give the same sampled loop."""
+    Ts = loop_fmu.ts
+    inputs = {"w": 1.5}
+    t1, x1 = run_slave(loop_fmu, Ts, 200, inputs)
+    t2, x2 = run_slave(loop_fmu, 2.5 * Ts, 80, inputs)
+    t3, x3 = run_slave(loop_fmu, 0.3 * Ts, 600, inputs)
+    scale = np.max(np.abs(x1 - x1[0]))
+    assert scale > 1e-6
+    # RK4 over differently split intervals: truncation error ~1e-9; a sample taken one step
+    # early or late would differ by ~1e-2 of the response
+    assert rel_err(np.interp(t2, t1, x1)[::2], x2[::2], scale) < 1e-7
+    assert rel_err(x1[::3][:201], np.interp(t1[::3], t3, x3), scale) < 1e-7
