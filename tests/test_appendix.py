@@ -85,12 +85,25 @@ def test_known_slips_are_found_with_the_derived_form(result):
 
 def test_every_matrix_entry_verdict_is_recomputed(result, printed):
     d = result.as_dict()["matrices"]
+    beam, pos, tor = statespace.beam_alone(), statespace.position_mode(), statespace.torque_mode()
     mats = {
-        "A": ("eq28", statespace.beam_alone().A),
-        "A1": ("eq31", statespace.position_mode().A),
-        "B_phi": ("eq31", statespace.position_mode().B[:, 0:2]),
-        "A2": ("eq35", statespace.torque_mode().A),
-        "B_i": ("eq35", statespace.torque_mode().B[:, 0:2]),
+        "A": ("eq28", beam.A),
+        "B_x": ("eq28", beam.B[:, 0]),
+        "B_w": ("eq28", beam.B[:, 1]),
+        "C": ("eq28", beam.C),
+        "D": ("eq28", beam.D),
+        "A1": ("eq31", pos.A),
+        "B_phi": ("eq31", pos.B[:, 0:2]),
+        "B_x1": ("eq31", pos.B[:, 2]),
+        "B_w1": ("eq31", pos.B[:, 3]),
+        "C1": ("eq31", pos.C),
+        "D1": ("eq31", pos.D),
+        "A2": ("eq35", tor.A),
+        "B_i": ("eq35", tor.B[:, 0:2]),
+        "B_x2": ("eq35", tor.B[:, 2]),
+        "B_w2": ("eq35", tor.B[:, 3]),
+        "C2": ("eq35", tor.C),
+        "D2": ("eq35", tor.D),
     }
     n = 0
     for name, (key, derived) in mats.items():
@@ -99,10 +112,35 @@ def test_every_matrix_entry_verdict_is_recomputed(result, printed):
                 same = ac.identical(ac.parse(text, name), derived[i, j])
                 assert (d[f"{name}[{i + 1},{j + 1}]"]["status"] == "match") == same
                 n += 1
-    assert n == 4 + 4 + 36 + 12 + 4
-    assert len(d) == sum(
-        len(r) * len(r[0]) for k in ("eq28", "eq31", "eq35") for r in printed[k].values()
-    )
+    assert n == len(d) == 12 + 18 + 70
+
+
+def test_every_equation_verdict_is_recomputed(result, printed):
+    eq = result.as_dict()["equations"]
+    sl, lin = linearize.slopes(), linearize.linearize()
+    xn = ac.LOCALS["x_n"]
+    phis = (ac.LOCALS["phi1"], ac.LOCALS["phi2"])
+    w = ac.LOCALS["w"]
+    derived = {
+        "Eq. (24) L_1 - L_10": (printed["eq24"]["L_1 - L_10"], sl.dL[0] * xn),
+        "Eq. (24) L_2 - L_20": (printed["eq24"]["L_2 - L_20"], sl.dL[1] * xn),
+        "Eq. (25) xi_1": (printed["eq25"]["xi_1"], sl.dxi[0] * xn + sl.dxi_dphi[0] * phis[0]),
+        "Eq. (25) xi_2": (printed["eq25"]["xi_2"], sl.dxi[1] * xn + sl.dxi_dphi[1] * phis[1]),
+        "Eq. (26) beam": (printed["eq26"]["beam"], lin.forces[0].xreplace({w: 0})),
+        "Eq. (26) rotor_1": (printed["eq26"]["rotor_1"], lin.forces[1]),
+        "Eq. (26) rotor_2": (printed["eq26"]["rotor_2"], lin.forces[2]),
+        "Eq. (30) x_n/W": (
+            printed["eq30"]["x_n/W"],
+            statespace.transfer_function_expr(statespace.beam_alone(), "w"),
+        ),
+        "Eq. (33) X_n/W": (
+            printed["eq33"]["X_n/W"],
+            statespace.transfer_function_expr(statespace.position_mode(), "w"),
+        ),
+    }
+    assert set(derived) == set(eq)
+    for key, (text, d) in derived.items():
+        assert (eq[key]["status"] == "match") == ac.identical(ac.parse(text, key), d)
 
 
 def test_equations_24_to_33(result):
