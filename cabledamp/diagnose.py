@@ -249,49 +249,59 @@ def _effect_groups(name: str, data: fit.Data) -> tuple[tuple[str, ...], ...]:
 
 
 def _start_values(
-    name: str, data: fit.Data, base: CandidateResult, band: tuple[float, float]
-) -> list[dict[str, float]]:
-    """Starting values of a candidate's effect parameters (one or a few members)."""
+    name: str, data: fit.Data, base: CandidateResult, band: tuple[float, float], start: Params
+) -> list[Params]:
+    """Starting points of a candidate: the baseline's nominal parameters with the effect's
+    starting values, and where the effect's parameters enter linearly, the equation-error
+    fit of Eqs. (14)-(23) with the effect's columns (from the parameter file's values)."""
     p = base.params
+    out: list[Params] = []
+
+    def with_(nominal: Params, eff: dict[str, float]) -> Params:
+        q = dict(nominal)
+        q.update(eff)
+        return q
+
     if name == "coulomb_friction":
-        ee = fit.equation_error_system(data, p)
+        ee = fit.equation_error_system(data, start)
         extra = {
             "drive1": [("tau_c1", ee.cable_terms["sign1"] / p["r_1"])],
             "drive2": [("tau_c2", -ee.cable_terms["sign2"] / p["r_2"])],
         }
-        _, _, c = fit.equation_error_fit(data, p, extra)
-        return [{k: max(c[k], 1e-4) for k in ("tau_c1", "tau_c2")}]
+        nominal, _, c = fit.equation_error_fit(data, start, extra)
+        eff = {k: max(c[k], 1e-4) for k in ("tau_c1", "tau_c2")}
+        return [with_(p, eff), with_(nominal, eff)]
     if name == "cable_slack":
-        return [{"cable_slack": 1.0}]
+        nominal, _, _ = fit.equation_error_fit(data, start, slack=True)
+        return [with_(p, {"cable_slack": 1.0}), with_(nominal, {"cable_slack": 1.0})]
     if name == "actuator_lag":
-        ee = fit.equation_error_system(data, p)
+        ee = fit.equation_error_system(data, start)
         extra = {
             "drive1": [("c1", ee.cable_terms["di1"] / p["r_1"])],
             "drive2": [("c2", -ee.cable_terms["di2"] / p["r_2"])],
         }
-        _, _, c = fit.equation_error_fit(data, p, extra)
-        t1 = c["c1"] / p["k_t1"] if data.excited[0] else np.nan
-        t2 = c["c2"] / p["k_t2"] if data.excited[1] else np.nan
+        nominal, _, c = fit.equation_error_fit(data, start, extra)
+        t1 = c["c1"] / nominal["k_t1"] if data.excited[0] else np.nan
+        t2 = c["c2"] / nominal["k_t2"] if data.excited[1] else np.nan
         guess = float(np.nanmean([t1, t2]))
         lo = 1.0 / data.fs
 
         def clip(v: float) -> float:
             return min(max(v, lo), 0.02) if np.isfinite(v) else 2 * lo
 
-        out = {"T_a1": clip(guess), "T_a2": clip(guess)}
+        eff = {"T_a1": clip(guess), "T_a2": clip(guess)}
         if data.excited[0] and data.excited[1]:
-            out = {"T_a1": clip(t1), "T_a2": clip(t2)}
-        return [out]
+            eff = {"T_a1": clip(t1), "T_a2": clip(t2)}
+        return [with_(p, eff), with_(nominal, eff)]
     if name == "measurement_delay":
         assert base.fit is not None
         tau = phase_slope_delay(data.y[:, 0], base.fit.sim.y[:, 0], data.fs, band)
-        return [{"tau_d": min(max(tau, 2e-4), 0.03)}]
+        return [with_(p, {"tau_d": min(max(tau, 2e-4), 0.03)})]
     if name == "second_beam_mode":
         m = p["m"]
-        starts = []
         for ratio, frac in ((1.6, 0.1), (2.5, 0.1), (4.0, 0.1), (2.5, 0.01)):
-            starts.append({"m_2": frac * m, "f_2": ratio * band[1], "zeta_2": 0.05})
-        return starts
+            out.append(with_(p, {"m_2": frac * m, "f_2": ratio * band[1], "zeta_2": 0.05}))
+        return out
     raise ValueError(name)
 
 
@@ -301,26 +311,23 @@ def refit_candidate(
     base: CandidateResult,
     weights: np.ndarray,
     band: tuple[float, float],
+    start: Params,
     max_iter: int = 8,
 ) -> CandidateResult:
     """Step 3 for one effect: refit it together with the nominal parameters; score it."""
     groups = _nominal_groups() + _effect_groups(name, data)
-    starts = _start_values(name, data, base, band)
+    starts = _start_values(name, data, base, band, start)
     best: fit.Fit | None = None
     effects = (name,)
     if len(starts) > 1:
-        # a family with several members: keep the start the training cost prefers
+        # several starting points: keep the one the training cost prefers
         scored = []
-        for s0 in starts:
-            p0 = dict(base.params)
-            p0.update(s0)
+        for p0 in starts:
             sim = fit.simulate_outputs(effects, p0, data)
             r = fit.weighted_residual(sim.y, data, weights, data.train)
-            scored.append((float(r @ r) if np.all(np.isfinite(r)) else np.inf, s0))
+            scored.append((float(r @ r) if np.all(np.isfinite(r)) else np.inf, p0))
         starts = [min(scored, key=lambda z: z[0])[1]]
-    for s0 in starts:
-        p0 = dict(base.params)
-        p0.update(s0)
+    for p0 in starts:
         f = fit.output_error_fit(
             effects,
             p0,
@@ -357,6 +364,7 @@ def rank_candidates(
     data: fit.Data,
     base: CandidateResult,
     weights: np.ndarray,
+    start: Params,
     progress: Progress = _quiet,
     names: tuple[str, ...] = EFFECT_NAMES,
 ) -> list[CandidateResult]:
@@ -365,7 +373,7 @@ def rank_candidates(
     out = []
     for name in names:
         progress(f"candidate {name}: refit with the nominal parameters")
-        out.append(refit_candidate(name, data, base, weights, band))
+        out.append(refit_candidate(name, data, base, weights, band, start))
     return sorted(out, key=lambda c: c.score)
 
 
@@ -400,7 +408,7 @@ def diagnose(
     progress("preparing the record: filtered derivatives, drift removal, blocks")
     data = fit.prepare(columns, n_blocks=n_blocks)
     base, weights, ee_res = baseline(data, start, progress)
-    ranking = rank_candidates(data, base, weights, progress)
+    ranking = rank_candidates(data, base, weights, start, progress)
     name = decide(base, ranking)
     chosen = next((c for c in ranking if c.name == name), base)
     params = extended_parameters(start, chosen)

@@ -317,7 +317,8 @@ def _shift(a: np.ndarray, delay: float, fs: float) -> np.ndarray:
     n = len(a)
     idx0 = np.clip(np.arange(n) - i, 0, n - 1)
     idx1 = np.clip(np.arange(n) - i - 1, 0, n - 1)
-    return (1 - frac) * a[idx0] + frac * a[idx1]
+    with np.errstate(invalid="ignore", over="ignore"):
+        return (1 - frac) * a[idx0] + frac * a[idx1]
 
 
 def simulate_outputs(
@@ -435,8 +436,8 @@ def output_error_fit(
 
     The Jacobian comes from one sensitivity simulation per accepted step; trial steps are
     checked with a plain simulation.  With a ``reference`` cost (the baseline's), the fit
-    ends early when the first step does not reach it, or later steps do not beat it by the
-    fraction ``early_stop``: such a candidate cannot help.
+    ends early when it stays above it while its steps gain little, or does not beat it by the
+    fraction ``early_stop`` once its steps have become small: such a candidate cannot help.
     """
     params = dict(start)
     mask = data.train
@@ -484,10 +485,11 @@ def output_error_fit(
                 accepted = True
                 break
             lam *= 8
-        # a candidate that does not reach the reference after one step, or does not beat
-        # it clearly after two, cannot help
+        # a candidate that is not closing in on the reference fast, or does not beat it
+        # clearly after two steps while its steps have become small, cannot help
         hopeless = reference is not None and (
-            (it == 1 and cost > reference) or (it >= 2 and cost > (1 - early_stop) * reference)
+            (it == 1 and cost > reference and rel < 0.3)
+            or (it >= 2 and cost > (1 - early_stop) * reference and rel < 0.1)
         )
         if not accepted or rel < tol or it == max_iter or hopeless:
             converged = not accepted or rel < tol
@@ -608,13 +610,16 @@ def equation_error_fit(
     data: Data,
     params: Params,
     extra: dict[str, list[tuple[str, np.ndarray]]] | None = None,
+    slack: bool = False,
 ) -> tuple[Params, dict[str, np.ndarray], dict[str, float]]:
     """k_L, b_L and the drive parameters by weighted linear LS on the training samples.
 
     Drive rows are divided by the pulley radius (units of force, like the beam row); rows
     are reweighted once by each equation's residual RMS.  Returns the parameter set and the
     per-equation residuals over the whole record, and the coefficients of the ``extra``
-    columns (equation -> [(name, column)]) fitted together with the nominal ones.
+    columns (equation -> [(name, column)]) fitted together with the nominal ones.  With
+    ``slack`` a cable's force columns are zero where its computed tension is negative (the
+    cable_slack effect; the active set is iterated from ``params``).
     """
     ee = equation_error_system(data, params)
     extra = extra or {}
@@ -627,7 +632,17 @@ def equation_error_fit(
     mask = data.train
     wts = {"beam": 1.0, "drive1": 1.0, "drive2": 1.0}
     theta = None
-    for _ in range(2):
+    ct = ee.cable_terms
+    k_l, b_l = params["k_L"], params["b_L"]
+    for _ in range(5 if slack else 2):
+        if slack:
+            taut = [k_l * ct[f"xi{i}/L{i}"] + b_l * ct[f"xid{i}/L{i}"] > 0 for i in (1, 2)]
+            a1, a2 = taut[0].astype(float), taut[1].astype(float)
+            c1, c2 = ct["cos1"], ct["cos2"]
+            for j, (q1, q2) in enumerate((("xi1/L1", "xi2/L2"), ("xid1/L1", "xid2/L2"))):
+                ee.rows["beam"][:, j] = c2 * a2 * ct[q2] - c1 * a1 * ct[q1]
+                ee.rows["drive1"][:, j] = a1 * ct[q1]
+                ee.rows["drive2"][:, j] = a2 * ct[q2]
         a = np.vstack([ee.rows[e][mask] * wts[e] for e in wts])
         y = np.concatenate([ee.target[e][mask] * wts[e] for e in wts])
         theta, *_ = np.linalg.lstsq(a, y, rcond=None)
@@ -635,6 +650,7 @@ def equation_error_fit(
             res = ee.target[e][mask] - ee.rows[e][mask] @ theta
             rms = float(np.sqrt(np.mean(res**2)))
             wts[e] = 1.0 / max(rms, 1e-12)
+        k_l, b_l = float(theta[0]), float(theta[1])
     assert theta is not None
     out = dict(params)
     for name, v in zip(ee.names, theta[: len(ee.names)], strict=True):
