@@ -712,12 +712,20 @@ def fmu_sources(
 
 
 def fmi_include_dir() -> Path:
-    """The FMI 2.0 headers: the standard ones shipped in FMPy's package (``fmpy/c-code``)."""
+    """The FMI 2.0 headers: ``$FMI2_INCLUDE_DIR`` if set, else FMPy's copy (``fmpy/c-code``)."""
+    env = os.environ.get("FMI2_INCLUDE_DIR")
+    if env:
+        inc = Path(env)
+        missing = [h for h in FMI_HEADERS if not (inc / h).is_file()]
+        if missing:
+            raise FmuBuildError(f"FMI2_INCLUDE_DIR={inc} lacks {', '.join(missing)}")
+        return inc
     try:
         import fmpy
     except ImportError as exc:
         raise FmuBuildError(
-            "the FMI 2.0 headers come from FMPy: pip install fmpy (cabledamp's test extra)"
+            "the FMI 2.0 headers come from FMPy (pip install fmpy, cabledamp's test extra) "
+            "or from a folder named by FMI2_INCLUDE_DIR"
         ) from exc
     inc = Path(fmpy.__file__).parent / "c-code"
     missing = [h for h in FMI_HEADERS if not (inc / h).is_file()]

@@ -1,7 +1,7 @@
 """FMI 2.0 export: validation, agreement with the Python simulation, parameters, rebuild, GUID.
 
 Everything runs on a parameter set other than the bundled defaults (heavier beam, softer and
-less damped cables, moved drive-1 pulley, bigger drive-2 pulley).
+less damped cables, moved drive-1 pulley, bigger drive-2 pulley, controller at 500 Hz).
 
 Tolerances:
 * Co-Simulation against `cabledamp.simulate.simulate` with the same inputs held over each step:
@@ -28,6 +28,7 @@ import numpy as np
 import pytest
 from cabledamp.codegen.controller_functions import controller_function
 from cabledamp.codegen.fmu import (
+    DEFAULT_CS_MAX_STEP,
     STRICT_FLAGS,
     build_binary,
     content_guid,
@@ -56,6 +57,7 @@ PLANT_INPUTS = ("i1", "i2", "x", "xd", "w")
 def alt_params():
     p = dict(load_params())
     p.update(m=1.25, k=5200.0, k_L=14000.0, b_L=90.0, dx_1=0.9, y_1=0.08, I_2=9.5e-4, r_2=0.025)
+    p["Ts"] = 2e-3  # controller sample time (closed loop)
     return validate(p, "alt")
 
 
@@ -305,6 +307,7 @@ def loop_reference(params, t, w, x, xd):
     des = design_embedded_controller(params)
     ctrl = controller_function(des)
     model = build_model(params)
+    substeps = int(np.ceil(ctrl.Ts / DEFAULT_CS_MAX_STEP - 1e-9))  # the FMU's RK4 substeps
     xs = [equilibrium(model, params, np.asarray(des.info["u_pre"], float))]
     s = np.asarray(ctrl.s0, float)
     us = []
@@ -314,7 +317,7 @@ def loop_reference(params, t, w, x, xd):
         us.append(uk)
         dk = np.vstack([[x[k], xd[k], w[k]]] * 2)
         tr = simulate(
-            params, t[k : k + 2], np.vstack([uk, uk]), dk, x0=xs[-1], model=model, substeps=10
+            params, t[k : k + 2], np.vstack([uk, uk]), dk, x0=xs[-1], model=model, substeps=substeps
         )
         xs.append(tr.states[-1])
     return np.array(xs), np.array(us), ctrl.Ts
