@@ -291,6 +291,11 @@ def fmu_spec(
             "tau_d is an output map of the measurement and is not applied"
         )
 
+    if "coulomb_friction" in model.effects:
+        notes.append(
+            "coulomb_friction: sign(phid) has no event indicator; at standstill a variable-step "
+            "Model Exchange integrator may stall (CVode: mxstep), Co-Simulation's fixed RK4 runs"
+        )
     ode = plant_ode(model, f"{prefix}_ode")
     step = rk4_step(ode, 1, f"{prefix}_rk4")
     forces = quantities(model, [s.F1, s.F2], f"{prefix}_cable_forces")
