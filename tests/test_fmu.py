@@ -408,7 +408,7 @@ def test_strict_warning_flags_on_the_wrapper(plant_fmu, tmp_path):
     assert proc.stderr == ""
 
 
-def test_cli_export_and_bad_input(alt_params, tmp_path, capsys):
+def test_cli_export_and_bad_input(alt_params, plant_fmu, tmp_path, capsys):
     pfile = tmp_path / "p.toml"
     pfile.write_text(to_toml(alt_params))
     out = tmp_path / "cli.fmu"
@@ -418,6 +418,8 @@ def test_cli_export_and_bad_input(alt_params, tmp_path, capsys):
     assert result["guid"] == read_model_description(str(out)).guid
     assert result["fmi_types"] == ["ModelExchange", "CoSimulation"]
     assert "binaries/linux64/cabledamp_plant.so" in result["files"]
+    # the parameter file round-trips: the same FMU, byte for byte (binary included)
+    assert out.read_bytes() == plant_fmu.path.read_bytes()
     bad = tmp_path / "bad.fmu"
     assert main(["export-fmu", "--out", str(tmp_path / "x.zip")]) == 2
     pfile.write_text(to_toml({**alt_params, "m": -1.0}))
