@@ -457,7 +457,7 @@ def test_effects_add_states_and_parameters(alt_params, tmp_path):
         assert rel_err(cs[name], col, np.max(np.abs(col))) < CS_TOL
 
 
-def run_slave(fmu, step, n_steps, inputs):
+def run_slave(fmu, step, n_steps, inputs, unzipped):
     """Drive the Co-Simulation FMU by hand, the time accumulated as t += step (float drift)."""
     from fmpy.fmi2 import FMU2Slave
 
@@ -465,7 +465,7 @@ def run_slave(fmu, step, n_steps, inputs):
     vr = {v.name: v.valueReference for v in md.modelVariables}
     slave = FMU2Slave(
         guid=md.guid,
-        unzipDirectory=extract(str(fmu.path)),
+        unzipDirectory=extract(str(fmu.path), str(unzipped)),
         modelIdentifier=md.coSimulation.modelIdentifier,
         instanceName="drift",
     )
@@ -485,16 +485,17 @@ def run_slave(fmu, step, n_steps, inputs):
     return np.array(times), np.array(xn)
 
 
-def test_closed_loop_samples_at_ts_whatever_the_communication_step(alt_params, loop_fmu):
+def test_closed_loop_samples_at_ts_whatever_the_communication_step(loop_fmu, tmp_path):
     """Constant inputs: steps of Ts, 2.5 Ts and 0.3 Ts give the same sampled loop."""
     Ts = loop_fmu.ts
     inputs = {"w": 1.5}
-    t1, x1 = run_slave(loop_fmu, Ts, 200, inputs)
-    t2, x2 = run_slave(loop_fmu, 2.5 * Ts, 80, inputs)
-    t3, x3 = run_slave(loop_fmu, 0.3 * Ts, 600, inputs)
+    t1, x1 = run_slave(loop_fmu, Ts, 200, inputs, tmp_path / "a")
+    t2, x2 = run_slave(loop_fmu, 2.5 * Ts, 80, inputs, tmp_path / "b")
+    t3, x3 = run_slave(loop_fmu, 0.3 * Ts, 600, inputs, tmp_path / "c")
     scale = np.max(np.abs(x1 - x1[0]))
     assert scale > 1e-6
     # RK4 over differently split intervals: truncation error ~1e-9; a sample taken one step
     # early or late would differ by ~1e-2 of the response
     assert rel_err(np.interp(t2, t1, x1)[::2], x2[::2], scale) < 1e-7
-    assert rel_err(x1[::3][:201], np.interp(t1[::3], t3, x3), scale) < 1e-7
+    common = t1[::3][t1[::3] <= t3[-1] + 1e-12]  # multiples of 3 Ts, on both grids
+    assert rel_err(np.interp(common, t1, x1), np.interp(common, t3, x3), scale) < 1e-7
