@@ -255,7 +255,6 @@ def _start_values(
     starting values, and where the effect's parameters enter linearly, the equation-error
     fit of Eqs. (14)-(23) with the effect's columns (from the parameter file's values)."""
     p = base.params
-    out: list[Params] = []
 
     def with_(nominal: Params, eff: dict[str, float]) -> Params:
         q = dict(nominal)
@@ -298,11 +297,41 @@ def _start_values(
         tau = phase_slope_delay(data.y[:, 0], base.fit.sim.y[:, 0], data.fs, band)
         return [with_(p, {"tau_d": min(max(tau, 2e-4), 0.03)})]
     if name == "second_beam_mode":
-        m = p["m"]
-        for ratio, frac in ((1.6, 0.1), (2.5, 0.1), (4.0, 0.1), (2.5, 0.01)):
-            out.append(with_(p, {"m_2": frac * m, "f_2": ratio * band[1], "zeta_2": 0.05}))
-        return out
+        return [_mode_start(data, p, band)]
     raise ValueError(name)
+
+
+MODE_SCAN = (1.3, 1.8, 2.5, 3.5, 5.0)  # second-mode frequencies tried, x the band's top
+
+
+def _mode_start(data: fit.Data, p: Params, band: tuple[float, float]) -> Params:
+    """The second mode's start: a scan over its frequency, the modal mass by one
+    Gauss-Newton step at each member (the mass enters nearly linearly), the best member kept."""
+    from cabledamp.diagnose_fit import weighted_residual
+
+    weights = 1.0 / np.maximum(np.std(data.y[data.train], axis=0), 1e-30)
+    m0 = 0.01 * p["m"]
+    best: tuple[float, Params] | None = None
+    for ratio in MODE_SCAN:
+        f2 = min(ratio * band[1], 0.4 * data.fs)
+        q = dict(p)
+        q.update({"m_2": m0, "f_2": f2, "zeta_2": 0.05})
+        sim = fit.simulate_outputs(("second_beam_mode",), q, data, (("m_2",),))
+        r = weighted_residual(sim.y, data, weights, data.train)
+        j = -(sim.dy[data.train, :, 0] * weights[None, :]).ravel(order="F")
+        if not (np.all(np.isfinite(r)) and np.all(np.isfinite(j))) or j @ j <= 0:
+            continue
+        q["m_2"] = float(np.clip(m0 - (j @ r) / (j @ j), 0.005 * p["m"], 0.5 * p["m"]))
+        sim = fit.simulate_outputs(("second_beam_mode",), q, data)
+        r = weighted_residual(sim.y, data, weights, data.train)
+        cost = float(r @ r) if np.all(np.isfinite(r)) else np.inf
+        if best is None or cost < best[0]:
+            best = (cost, q)
+    if best is None:
+        q = dict(p)
+        q.update({"m_2": m0, "f_2": 2.5 * band[1], "zeta_2": 0.05})
+        return q
+    return best[1]
 
 
 def refit_candidate(

@@ -428,7 +428,7 @@ def output_error_fit(
     groups: tuple[tuple[str, ...], ...],
     weights: np.ndarray,
     max_iter: int = 6,
-    tol: float = 1e-3,
+    tol: float = 3e-3,
     early_stop: float = 0.0,
     reference: float | None = None,
 ) -> Fit:

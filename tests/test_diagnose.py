@@ -1,0 +1,255 @@
+"""The discrepancy workflow (`cabledamp diagnose`): hidden effects, the command, bad input."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from cabledamp.derivation.effects import EFFECT_NAMES, active_effects
+
+from cabledamp import diagnose_fit as fit
+from cabledamp.cli import main
+from cabledamp.diagnose import diagnose
+from cabledamp.diagnose_cases import confusion_matrix, format_confusion, make_case
+from cabledamp.experiments import preload_currents, sweep_experiment
+from cabledamp.params import load_params, to_toml
+from cabledamp.records import write_record
+
+# a master seed of its own (not a default of any generator); every case draws its parameters,
+# geometry, noise scale, swept drive and noise seed from it
+MASTER_SEED = 4242
+PER_EFFECT = 2
+CLEAN = 3
+DURATION = 16.0
+
+
+def test_hidden_effects_are_named(capsys: pytest.CaptureFixture[str]) -> None:
+    """Every named effect hidden at a realistic magnitude is named; clean records give none."""
+    rng = np.random.default_rng(MASTER_SEED)
+    labels = ["none"] * CLEAN + [e for e in EFFECT_NAMES for _ in range(PER_EFFECT)]
+    pairs = []
+    t0 = time.perf_counter()
+    for effect in labels:
+        case = make_case(effect, rng, duration=DURATION)
+        diag = diagnose(case.columns, case.start, source=f"hidden {effect}")
+        pairs.append((effect, diag.missing_effect))
+        if diag.missing_effect == effect and effect != "none":
+            assert diag.gap_after < diag.gap_before
+        if diag.missing_effect == "none":
+            assert diag.gap_after == diag.gap_before
+    with capsys.disabled():
+        print(
+            f"\nhidden-effect confusion matrix ({len(labels)} records, "
+            f"{time.perf_counter() - t0:.0f} s)"
+        )
+        print(format_confusion(*confusion_matrix(pairs)))
+    with_effect = [(t, n) for t, n in pairs if t != "none"]
+    right = sum(t == n for t, n in with_effect)
+    assert right >= 0.9 * len(with_effect), pairs
+    assert all(n == "none" for t, n in pairs if t == "none"), pairs
+
+
+def test_filtered_derivatives_keep_the_acceleration() -> None:
+    """Derivatives under one filter: a 100 Hz sine's acceleration is H(f) (jw)^2, not H^2."""
+    fs, cutoff = 1000.0, 60.0
+    t = np.arange(4000) / fs
+    for f in (5.0, 40.0, 100.0):
+        y = np.sin(2 * np.pi * f * t)
+        _, yd, ydd = fit.filtered_derivatives(y, fs, cutoff)
+        h = 1.0 / (1.0 + (f / cutoff) ** 8)
+        w = 2 * np.pi * f
+        mid = slice(500, 3500)
+        assert np.allclose(ydd[mid], -h * w**2 * y[mid], atol=2e-3 * w**2)
+        assert np.allclose(yd[mid], h * w * np.cos(w * t[mid]), atol=2e-3 * w)
+
+
+def test_sensitivities_match_finite_differences() -> None:
+    """The CasADi sensitivities of the simulated outputs agree with finite differences."""
+    params = load_params()
+    params.update({"k_L": 0.9 * params["k_L"], "tau_c1": 0.01, "tau_c2": 0.02})
+    i_pre = preload_currents(params)
+    cols = sweep_experiment(params, 2, duration=3.0, amplitude=0.5 * abs(i_pre[1]), seed=11)
+    data = fit.prepare(cols, n_blocks=4)
+    groups = (("k_L",), ("I_2",), ("T_a1", "T_a2"))
+    start = dict(params)
+    start.update({"T_a1": 2e-3, "T_a2": 2e-3})
+    effects = ("actuator_lag", "coulomb_friction")
+    sim = fit.simulate_outputs(effects, start, data, groups)
+    for j, keys in enumerate(groups):
+        h = 1e-5 * start[keys[0]]
+        up, dn = dict(start), dict(start)
+        for k in keys:
+            up[k] += h
+            dn[k] -= h
+        fd = (
+            fit.simulate_outputs(effects, up, data).y - fit.simulate_outputs(effects, dn, data).y
+        ) / (2 * h)
+        scale = np.abs(fd).max(axis=0)
+        assert np.all(np.abs(sim.dy[:, :, j] - fd).max(axis=0) <= 2e-3 * scale + 1e-15), keys
+
+
+def test_delay_sensitivity_and_modal_parameters() -> None:
+    """tau_d and the modal form (m_2, f_2, zeta_2) of the second mode differentiate right."""
+    params = load_params()
+    params.update({"tau_d": 3e-3, "m_2": 0.15, "f_2": 60.0, "zeta_2": 0.03})
+    i_pre = preload_currents(params)
+    cols = sweep_experiment(load_params(), 1, duration=3.0, amplitude=abs(i_pre[0]), seed=5)
+    data = fit.prepare(cols, n_blocks=4)
+    groups = (("tau_d",), ("m_2",), ("f_2",), ("zeta_2",), ("b_L",))
+    effects = ("measurement_delay", "second_beam_mode")
+    sim = fit.simulate_outputs(effects, params, data, groups)
+    for j, (key,) in enumerate(groups):
+        h = 1e-4 * params[key]
+        up, dn = dict(params), dict(params)
+        up[key] += h
+        dn[key] -= h
+        fd = (
+            fit.simulate_outputs(effects, up, data).y - fit.simulate_outputs(effects, dn, data).y
+        ) / (2 * h)
+        scale = np.abs(fd).max()
+        assert np.abs(sim.dy[:, :, j] - fd).max() <= 1e-2 * scale, key
+
+
+def test_cli_names_the_effect_writes_the_model_and_generates(tmp_path) -> None:
+    """simulate-experiment with a hidden lag, diagnose names it, the gap shrinks, generate runs."""
+    truth = load_params()
+    for key, factor in (("k_L", 1.15), ("b_M1", 0.8), ("I_2", 1.1), ("k_t2", 0.9)):
+        truth[key] *= factor
+    truth.update({"T_a1": 2.0e-3, "T_a2": 2.0e-3})
+    pfile = tmp_path / "truth.toml"
+    pfile.write_text(to_toml(truth))
+    i_pre = preload_currents(truth)
+    rec = tmp_path / "lag.csv"
+    assert (
+        main(
+            [
+                "simulate-experiment",
+                "--params",
+                str(pfile),
+                "--experiment",
+                "drive1",
+                "--duration",
+                "12",
+                "--seed",
+                "31",
+                "--amplitude",
+                str(1.1 * abs(i_pre[0])),
+                "--out",
+                str(rec),
+            ]
+        )
+        == 0
+    )
+    start = load_params()  # the bundled guess for k_L, b_L and the drives
+    sfile = tmp_path / "start.toml"
+    sfile.write_text(to_toml(start))
+    out_json = tmp_path / "d.json"
+    ext = tmp_path / "extended.toml"
+    gen = tmp_path / "gen"
+    report = tmp_path / "report"
+    code = main(
+        [
+            "diagnose",
+            "--data",
+            str(rec),
+            "--params",
+            str(sfile),
+            "--json",
+            str(out_json),
+            "--out-params",
+            str(ext),
+            "--report",
+            str(report),
+            "--generate",
+            str(gen),
+        ]
+    )
+    assert code == 0
+    result = json.loads(out_json.read_text())
+    assert result["missing_effect"] == "actuator_lag"
+    assert result["gap_after"] < 0.5 * result["gap_before"]
+    assert {"missing_effect", "gap_before", "gap_after", "parameters"} <= set(result)
+    extended = load_params(ext)
+    assert "actuator_lag" in active_effects(extended)
+    assert extended["T_a1"] == pytest.approx(2.0e-3, rel=0.25)
+    assert (report / "report.md").exists() and (report / "diagnose_time.png").exists()
+    plant = gen / "plant.c"
+    assert plant.exists()
+    cc = shutil.which("cc") or shutil.which("gcc")
+    if cc:
+        proc = subprocess.run(
+            [cc, "-std=c99", "-c", str(plant), "-o", str(tmp_path / "plant.o")],
+            capture_output=True,
+            text=True,
+        )
+        assert proc.returncode == 0, proc.stderr
+
+
+def _record(tmp_path, **changes: object):
+    t = np.arange(0, 8.0, 1e-3)
+    cols = {
+        "t": t,
+        "i1": 2.0 + np.sin(2 * np.pi * 3 * t),
+        "i2": np.full_like(t, -1.5),
+        "phi1": 0.01 * np.sin(2 * np.pi * 3 * t),
+        "phi2": np.zeros_like(t),
+        "x": np.zeros_like(t),
+        "x_n": 1e-3 * np.sin(2 * np.pi * 3 * t),
+    }
+    for k, v in changes.items():
+        if v is None:
+            del cols[k]
+        else:
+            cols[k] = v  # type: ignore[assignment]
+    path = tmp_path / "bad.csv"
+    write_record(path, cols)
+    return path
+
+
+@pytest.mark.parametrize(
+    ("change", "field"),
+    [
+        ({"x_n": None}, "x_n"),
+        ({"t": np.arange(0, 3.0, 1e-3)}, "t"),
+        ({"i1": np.full(8000, 2.0)}, "i1"),
+    ],
+)
+def test_bad_records_exit_2(tmp_path, capsys, change, field) -> None:
+    """A missing column, a record too short for held-out blocks, no excitation: exit 2."""
+    if "t" in change:
+        n = len(change["t"])
+        t = change["t"]
+        path = tmp_path / "short.csv"
+        cols = {k: np.zeros(n) for k in ("i1", "i2", "phi1", "phi2", "x", "x_n")}
+        cols["i1"] = np.sin(t)
+        cols["x_n"] = 1e-3 * np.sin(t)
+        write_record(path, {"t": t, **cols})
+    else:
+        path = _record(tmp_path, **change)
+    out = tmp_path / "never.json"
+    code = main(["diagnose", "--data", str(path), "--json", str(out)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2
+    assert len(err) == 1 and f"'{field}'" in err[0]
+    assert not out.exists()
+
+
+def test_bad_input_in_a_child_process_is_one_line(tmp_path) -> None:
+    """The console command: a NaN sample gets one line naming the file and the column."""
+    t = np.arange(0, 8.0, 1e-3)
+    xn = 1e-3 * np.sin(t)
+    xn[100] = np.nan
+    path = _record(tmp_path, x_n=xn)
+    proc = subprocess.run(
+        [sys.executable, "-m", "cabledamp.cli", "diagnose", "--data", str(path)],
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and str(path) in lines[0] and "x_n" in lines[0]
