@@ -249,7 +249,12 @@ def _effect_groups(name: str, data: fit.Data) -> tuple[tuple[str, ...], ...]:
 
 
 def _start_values(
-    name: str, data: fit.Data, base: CandidateResult, band: tuple[float, float], start: Params
+    name: str,
+    data: fit.Data,
+    base: CandidateResult,
+    band: tuple[float, float],
+    start: Params,
+    weights: np.ndarray,
 ) -> list[Params]:
     """Starting points of a candidate: the baseline's nominal parameters with the effect's
     starting values, and where the effect's parameters enter linearly, the equation-error
@@ -297,39 +302,31 @@ def _start_values(
         tau = phase_slope_delay(data.y[:, 0], base.fit.sim.y[:, 0], data.fs, band)
         return [with_(p, {"tau_d": min(max(tau, 2e-4), 0.03)})]
     if name == "second_beam_mode":
-        return [_mode_start(data, p, band)]
+        return [_mode_start(data, p, band, weights)]
     raise ValueError(name)
 
 
-MODE_SCAN = (1.3, 1.8, 2.5, 3.5, 5.0)  # second-mode frequencies tried, x the band's top
+MODE_SCAN = (1.5, 2.5, 4.0)  # second-mode frequencies tried, x the band's top
 
 
-def _mode_start(data: fit.Data, p: Params, band: tuple[float, float]) -> Params:
-    """The second mode's start: a scan over its frequency, the modal mass by one
-    Gauss-Newton step at each member (the mass enters nearly linearly), the best member kept."""
-    from cabledamp.diagnose_fit import weighted_residual
-
-    weights = 1.0 / np.maximum(np.std(data.y[data.train], axis=0), 1e-30)
-    m0 = 0.01 * p["m"]
+def _mode_start(
+    data: fit.Data, p: Params, band: tuple[float, float], weights: np.ndarray
+) -> Params:
+    """The second mode's start: a scan over its frequency; at each member one
+    Levenberg-Marquardt step of the modal mass together with the nominal parameters (the mass
+    enters nearly linearly); the member with the lowest training cost is kept."""
+    groups = _nominal_groups() + (("m_2",),)
     best: tuple[float, Params] | None = None
     for ratio in MODE_SCAN:
-        f2 = min(ratio * band[1], 0.4 * data.fs)
         q = dict(p)
-        q.update({"m_2": m0, "f_2": f2, "zeta_2": 0.05})
-        sim = fit.simulate_outputs(("second_beam_mode",), q, data, (("m_2",),))
-        r = weighted_residual(sim.y, data, weights, data.train)
-        j = -(sim.dy[data.train, :, 0] * weights[None, :]).ravel(order="F")
-        if not (np.all(np.isfinite(r)) and np.all(np.isfinite(j))) or j @ j <= 0:
-            continue
-        q["m_2"] = float(np.clip(m0 - (j @ r) / (j @ j), 0.005 * p["m"], 0.5 * p["m"]))
-        sim = fit.simulate_outputs(("second_beam_mode",), q, data)
-        r = weighted_residual(sim.y, data, weights, data.train)
-        cost = float(r @ r) if np.all(np.isfinite(r)) else np.inf
-        if best is None or cost < best[0]:
-            best = (cost, q)
+        q.update({"m_2": 0.01 * p["m"], "f_2": min(ratio * band[1], 0.4 * data.fs)})
+        q["zeta_2"] = 0.05
+        f = fit.output_error_fit(("second_beam_mode",), q, data, groups, weights, max_iter=1)
+        if np.isfinite(f.cost) and (best is None or f.cost < best[0]):
+            best = (f.cost, f.params)
     if best is None:
         q = dict(p)
-        q.update({"m_2": m0, "f_2": 2.5 * band[1], "zeta_2": 0.05})
+        q.update({"m_2": 0.01 * p["m"], "f_2": 2.5 * band[1], "zeta_2": 0.05})
         return q
     return best[1]
 
@@ -345,7 +342,7 @@ def refit_candidate(
 ) -> CandidateResult:
     """Step 3 for one effect: refit it together with the nominal parameters; score it."""
     groups = _nominal_groups() + _effect_groups(name, data)
-    starts = _start_values(name, data, base, band, start)
+    starts = _start_values(name, data, base, band, start, weights)
     best: fit.Fit | None = None
     effects = (name,)
     if len(starts) > 1:
