@@ -38,12 +38,10 @@ import tempfile
 import uuid
 import zipfile
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import casadi as ca
-import jinja2
 import numpy as np
 from cabledamp.codegen.casadi_functions import linearization, plant_ode, quantities, rk4_step
 from cabledamp.codegen.emit import CASADI_VERSION, emit_c
@@ -575,25 +573,6 @@ def _model_structure(
 # ------------------------------------------------------------------------------ rendering
 
 
-def _xml_env() -> jinja2.Environment:
-    root = resources.files("cabledamp.templates")
-
-    def load(name: str) -> str:
-        path = root / name
-        if not path.is_file():
-            raise jinja2.TemplateNotFound(name)
-        return path.read_text(encoding="utf-8")
-
-    return jinja2.Environment(
-        loader=jinja2.FunctionLoader(load),
-        undefined=jinja2.StrictUndefined,
-        keep_trailing_newline=True,
-        trim_blocks=True,
-        lstrip_blocks=True,
-        autoescape=False,
-    )
-
-
 def _casadi_basename(spec: FmuSpec) -> str:
     return spec.model_identifier.removeprefix("cabledamp_") + "_fmu"
 
@@ -656,9 +635,8 @@ def _render_files(spec: FmuSpec, guid: str, casadi_files: dict[str, bytes]) -> d
                 "derivative": v.derivative,
             }
         )
-    env = _xml_env()
-    md = env.get_template("fmu_modelDescription.xml.j2").render(**{**ctx, "variables": xml_vars})
-    bd = env.get_template("fmu_buildDescription.xml.j2").render(**ctx)
+    md = render("fmu_modelDescription.xml.j2", {**ctx, "variables": xml_vars})
+    bd = render("fmu_buildDescription.xml.j2", ctx)
     c_text = render("fmu_wrapper.c.j2", ctx)
     files = {
         "modelDescription.xml": md.encode("utf-8"),
