@@ -69,21 +69,27 @@ def timing(repeat: int) -> None:
 
 
 def calibrate(n: int, seed: int) -> None:
-    from cabledamp.diagnose import diagnose
+    from cabledamp.diagnose import THRESHOLD, diagnose
     from cabledamp.diagnose_cases import make_case
 
     rng = np.random.default_rng(seed)
-    best: dict[str, list[float]] = {}
+    best: dict[str, list[tuple[float, float]]] = {}
     for _ in range(n):
         case = make_case("none", rng)
         diag = diagnose(case.columns, case.start)
         for c in diag.ranking:
-            best.setdefault(c.name, []).append(c.improvement)
+            raw = 1.0 - c.gap / diag.gap_before
+            best.setdefault(c.name, []).append((raw, c.improvement))
         print(f"clean record: named {diag.missing_effect}, gap {diag.gap_before:.4f}", flush=True)
-    print(f"\n| candidate | largest improvement on {n} clean records | median |")
-    print("| --- | ---: | ---: |")
+    print(
+        f"\n| candidate | largest 1 - gap/gap_before on {n} clean records | largest penalized "
+        "improvement | threshold |"
+    )
+    print("| --- | ---: | ---: | ---: |")
     for name, vals in best.items():
-        print(f"| `{name}` | {max(vals):+.3f} | {np.median(vals):+.3f} |")
+        raw = max(v[0] for v in vals)
+        pen = max(v[1] for v in vals)
+        print(f"| `{name}` | {raw:+.4f} | {pen:+.4f} | {THRESHOLD[name]:.2f} |")
 
 
 def confusion(n: int, seed: int) -> None:
