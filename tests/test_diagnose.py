@@ -178,16 +178,12 @@ def test_cli_names_the_effect_writes_the_model_and_generates(tmp_path) -> None:
     assert "actuator_lag" in active_effects(extended)
     assert extended["T_a1"] == pytest.approx(2.0e-3, rel=0.25)
     assert (report / "report.md").exists() and (report / "diagnose_time.png").exists()
-    plant = gen / "plant.c"
-    assert plant.exists()
-    cc = shutil.which("cc") or shutil.which("gcc")
-    if cc:
-        proc = subprocess.run(
-            [cc, "-std=c99", "-c", str(plant), "-o", str(tmp_path / "plant.o")],
-            capture_output=True,
-            text=True,
-        )
-        assert proc.returncode == 0, proc.stderr
+    assert "T_a1" in (gen / "parameters.toml").read_text()
+    # the generated folder builds on its own and its C tests pass on the extended plant
+    make = shutil.which("make")
+    assert make is not None
+    proc = subprocess.run([make, "-C", str(gen), "check"], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
 
 
 def _record(tmp_path, **changes: object):
