@@ -118,7 +118,12 @@ class Diagnosis:
         return self.baseline
 
     def as_json(self) -> dict[str, object]:
-        """The contract's keys and the rest of the evidence."""
+        """The contract's keys and the rest of the evidence (non-finite numbers as null)."""
+        out = _finite(self._json())
+        assert isinstance(out, dict)
+        return out
+
+    def _json(self) -> dict[str, object]:
         chosen = self.chosen
         return {
             "missing_effect": self.missing_effect,
@@ -147,6 +152,16 @@ class Diagnosis:
                 "drift_cutoff_hz": fit.DRIFT_CUTOFF_HZ,
             },
         }
+
+
+def _finite(obj: object) -> object:
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_finite(v) for v in obj]
+    if isinstance(obj, float | np.floating):
+        return float(obj) if np.isfinite(obj) else None
+    return obj
 
 
 # --------------------------------------------------------------------------------------
@@ -434,6 +449,13 @@ def diagnose(
     progress("preparing the record: filtered derivatives, drift removal, blocks")
     data = fit.prepare(columns, n_blocks=n_blocks)
     base, weights, ee_res = baseline(data, start, progress)
+    if not np.isfinite(base.gap):
+        raise InputError(
+            source,
+            "x_n",
+            "the paper model identified on this record does not simulate it; check the "
+            "units (SI: m, rad, A) and the geometry in the parameter file",
+        )
     ranking = rank_candidates(data, base, weights, start, progress)
     name = decide(base, ranking)
     chosen = next((c for c in ranking if c.name == name), base)
