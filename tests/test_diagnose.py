@@ -26,6 +26,14 @@ MASTER_SEED = 4242
 PER_EFFECT = 2
 CLEAN = 3
 DURATION = 16.0
+# how close a named effect's fitted parameters must come to the hidden ones (the lag of the
+# swept drive; the unswept drive's lag is not identifiable from one record)
+TOLERANCE: dict[str, dict[str, float]] = {
+    "coulomb_friction": {"tau_c1": 0.3, "tau_c2": 0.3},
+    "actuator_lag": {"T_a": 0.25},
+    "measurement_delay": {"tau_d": 0.15},
+    "second_beam_mode": {"m_2": 0.3},
+}
 
 
 def test_hidden_effects_are_named(capsys: pytest.CaptureFixture[str]) -> None:
@@ -40,6 +48,13 @@ def test_hidden_effects_are_named(capsys: pytest.CaptureFixture[str]) -> None:
         pairs.append((effect, diag.missing_effect))
         if diag.missing_effect == effect and effect != "none":
             assert diag.gap_after < diag.gap_before
+            fitted = diag.parameters
+            for key, rel in TOLERANCE.get(effect, {}).items():
+                if key == "T_a" and not diag.data.excited[case.drive - 1]:
+                    continue
+                true = case.truth[f"T_a{case.drive}"] if key == "T_a" else case.truth[key]
+                got = fitted[f"T_a{case.drive}"] if key == "T_a" else fitted[key]
+                assert got == pytest.approx(true, rel=rel), (effect, key)
         if diag.missing_effect == "none":
             assert diag.gap_after == diag.gap_before
     with capsys.disabled():
