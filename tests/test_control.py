@@ -14,16 +14,6 @@ from cabledamp import frequency as fr
 from cabledamp.claims import PROVIDERS, all_claims
 
 
-@pytest.fixture(scope="module")
-def other_params():
-    from cabledamp.params import load_params
-
-    p = dict(load_params())
-    p.update(m=1.4, k=7000.0, b=1.1, k_L=12000.0, b_L=90.0, r_2=0.025, dx_1=0.8, dx_2=1.2)
-    p.update(y_2=0.1, k_t2=0.25, I_1=6e-4, F_pre=15.0)
-    return p
-
-
 @pytest.mark.parametrize("which", ["default", "other"])
 def test_all_designs_place_their_poles(which, params, other_params):
     p = params if which == "default" else other_params

@@ -17,30 +17,6 @@ from cabledamp.errors import InputError
 
 
 @pytest.fixture(scope="module")
-def other_params():
-    """A stand unlike the paper's: heavier, stiffer beam, asymmetric drives, 2 kHz, 15 N."""
-    from cabledamp.params import load_params
-
-    p = dict(load_params())
-    p.update(
-        m=1.4,
-        k=7000.0,
-        b=1.1,
-        k_L=12000.0,
-        b_L=90.0,
-        r_2=0.025,
-        dx_1=0.8,
-        dx_2=1.2,
-        y_2=0.1,
-        k_t2=0.25,
-        Ts=5e-4,
-        F_pre=15.0,
-        i_max=8.0,
-    )
-    return p
-
-
-@pytest.fixture(scope="module")
 def ctrl_default():
     from cabledamp.params import load_params
 

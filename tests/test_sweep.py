@@ -12,16 +12,6 @@ from cabledamp import frequency as fr
 from cabledamp import sweep as sw
 
 
-@pytest.fixture(scope="module")
-def other_params():
-    from cabledamp.params import load_params
-
-    p = dict(load_params())
-    p.update(m=1.4, k=7000.0, b=1.1, k_L=12000.0, b_L=90.0, r_2=0.025, dx_1=0.8, dx_2=1.2)
-    p.update(y_2=0.1, k_t2=0.25, Ts=5e-4, F_pre=15.0)
-    return p
-
-
 def test_sweep_cosine_covers_the_band():
     t = np.arange(0, 10.0, 1e-3)
     w = sw.sweep_cosine(t, 0.5, 20.0, 10.0, amplitude=2.0)
