@@ -33,16 +33,17 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every subcommand's options."""
-    parser = argparse.ArgumentParser(prog="cabledamp", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="cabledamp",
+        description="Model, check and code-generate active cable damping of slender "
+        "machine-tool structures (Neusser et al. 2022).",
+        epilog="Bad input exits with status 2 and one line; every computing command takes "
+        "--json FILE.",
+    )
     parser.add_argument("--version", action="version", version=f"cabledamp {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, module, help_text in COMMANDS:
-        try:
-            mod = importlib.import_module(f"cabledamp.commands.{module}")
-        except ModuleNotFoundError as exc:
-            if exc.name != f"cabledamp.commands.{module}":
-                raise
-            continue
+        mod = importlib.import_module(f"cabledamp.commands.{module}")
         p = sub.add_parser(name, help=help_text, description=help_text)
         mod.add_arguments(p)
         p.set_defaults(_run=mod.run)
