@@ -115,8 +115,10 @@ def validate(table: dict[str, Any], source: str = "<parameters>") -> Params:
             raise InputError(
                 source, name, "missing key; a parameter file must hold every contract key"
             )
+    from cabledamp.derivation.effects import active_effects  # an effect needs all its keys
     from cabledamp.derivation.geometry import check_reachable  # geometry of Eq. (4)
 
+    active_effects(out, source)
     check_reachable(out, source)
     return out
 

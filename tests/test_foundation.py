@@ -147,3 +147,14 @@ def test_cli_bad_input_exits_2_with_one_line(tmp_path):
     assert proc.returncode == 2
     assert len(proc.stderr.strip().splitlines()) == 1
     assert str(path) in proc.stderr
+
+
+def test_an_effect_with_a_missing_key_names_the_file_and_the_key(tmp_path):
+    good = load_params()
+    path = tmp_path / "lag.toml"
+    lines = [f"{k} = {v!r}" for k, v in good.items()] + ["T_a1 = 0.002"]
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(InputError) as err:
+        load_params(path)
+    assert err.value.field == "T_a2"
+    assert str(path) in str(err.value)
