@@ -352,6 +352,20 @@ def fmu_spec(
             kind=K_DER,
             derivative=j + 1,
         )
+
+    def add_input(name: str) -> None:
+        unit, text = _INPUT_INFO[name]
+        add(
+            name=name,
+            causality="input",
+            variability="continuous",
+            initial=None,
+            start=0.0,
+            unit=unit,
+            description=text,
+            kind=K_INPUT,
+        )
+
     off["u"] = len(variables)
     for name in ("i1", "i2"):
         unit, text = _INPUT_INFO[name]
@@ -367,29 +381,10 @@ def fmu_spec(
                 kind=K_CALC,
             )
         else:
-            add(
-                name=name,
-                causality="input",
-                variability="continuous",
-                initial=None,
-                start=0.0,
-                unit=unit,
-                description=text,
-                kind=K_INPUT,
-            )
+            add_input(name)
     off["d"] = len(variables)
     for name in ("x", "xd", "w"):
-        unit, text = _INPUT_INFO[name]
-        add(
-            name=name,
-            causality="input",
-            variability="continuous",
-            initial=None,
-            start=0.0,
-            unit=unit,
-            description=text,
-            kind=K_INPUT,
-        )
+        add_input(name)
     off["p"] = len(variables)
     for sym in model.params:
         key = _KEYS[str(sym)]
