@@ -26,7 +26,8 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from cabledamp.codegen.casadi_functions import plant_ode, rk4_step, to_casadi
+from cabledamp.codegen.casadi_functions import plant_ode, rk4_step
+from cabledamp.codegen.controller_functions import controller_function
 from cabledamp.derivation import control_design as cd
 from cabledamp.derivation.effects import build_model, param_values
 from cabledamp.derivation.embedded_controller import EmbeddedController
@@ -56,17 +57,6 @@ class LoopResult:
     def x_n(self) -> np.ndarray:
         """Beam-tip position."""
         return self.traj["x_n"]
-
-
-def controller_function(ctrl: EmbeddedController) -> ca.Function:
-    """The controller's sympy expressions as a CasADi function (y, s) -> (u, s_next)."""
-    y = ca.SX.sym("y", len(ctrl.y))
-    s = ca.SX.sym("s", len(ctrl.s))
-    vals = ca.vertsplit(y) + ca.vertsplit(s)
-    out = to_casadi(list(ctrl.u) + list(ctrl.s_next), list(ctrl.y) + list(ctrl.s), vals)
-    u = ca.vertcat(*out[: len(ctrl.u)])
-    s_next = ca.vertcat(*out[len(ctrl.u) :])
-    return ca.Function("controller_step", [y, s], [u, s_next], ["y", "s"], ["u", "s_next"])
 
 
 def _d_grid(t0: np.ndarray, h: float, n_sub: int, w: Signal, x_cart: Signal | None) -> np.ndarray:
@@ -115,7 +105,7 @@ def simulate_embedded(
 
     ode = plant_ode(model)
     step1 = rk4_step(ode, 1)
-    ctl = controller_function(ctrl)
+    ctl = controller_function(ctrl).step
     X = ca.SX.sym("X", nx + ns + nb)
     dk = ca.SX.sym("dk", 3 * substeps)
     xk = ca.SX.sym("xk")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import sympy as sp
+from cabledamp.codegen.controller_functions import controller_function
 from cabledamp.derivation import control_design as cd
 from cabledamp.derivation.embedded_controller import (
     EmbeddedController,
@@ -73,7 +74,7 @@ def test_limits_floor_and_saturation(ctrl_default, params):
 
 def test_casadi_translation_matches_sympy(ctrl_default):
     c = ctrl_default
-    f = cl.controller_function(c)
+    f = controller_function(c).step
     rng = np.random.default_rng(3)
     y = np.array(c.info["y_op"]) + rng.normal(scale=[1e-4, 1e-3, 1e-3, 1e-4])
     s = rng.normal(scale=1e-4, size=len(c.s))
