@@ -22,17 +22,17 @@ from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
-from scipy.signal import butter, sosfiltfilt
 
 from cabledamp.codegen.casadi_functions import plant_ode, quantities, rk4_step
 from cabledamp.derivation import symbols as s
 from cabledamp.derivation.effects import param_values, with_effects
 from cabledamp.derivation.model import Model, paper_model
 from cabledamp.params import Params
+from cabledamp.signals import DRIFT_CUTOFF, highpass
 
 # parameters identified from the record (the contract: geometry and beam are known)
 NOMINAL_FREE: tuple[str, ...] = ("k_L", "b_L", "I_1", "I_2", "b_M1", "b_M2", "k_t1", "k_t2")
-DRIFT_CUTOFF_HZ = 0.3  # the paper subtracts drift below 0.3 Hz (Sec. 2.1.2)
+DRIFT_CUTOFF_HZ = DRIFT_CUTOFF  # the paper subtracts drift below 0.3 Hz (Sec. 2.1.2)
 BURN_IN_S = 0.5  # samples after the start of the simulation that are never scored
 
 # lower bounds and typical scales of the fitted parameters
@@ -99,14 +99,9 @@ def filtered_derivatives(
     return [np.fft.irfft(spec * h * jw**k, 2 * n)[:n] for k in range(nder + 1)]
 
 
-def drift_filter(fs: float) -> np.ndarray:
-    """Second-order sections of the zero-phase high-pass that removes drift below 0.3 Hz."""
-    return butter(2, DRIFT_CUTOFF_HZ, btype="highpass", fs=fs, output="sos")
-
-
 def remove_drift(y: np.ndarray, fs: float) -> np.ndarray:
-    """The record's drift (below 0.3 Hz) removed, zero phase, along axis 0."""
-    return sosfiltfilt(drift_filter(fs), y, axis=0)
+    """The record's drift (below 0.3 Hz) removed, zero phase, along axis 0 (2nd order)."""
+    return highpass(y, fs, DRIFT_CUTOFF_HZ, order=2)
 
 
 @dataclass
@@ -375,10 +370,9 @@ def simulate_outputs(
         col["zeta_2"] = 2 * m2 * w * cb
     cols = [col[g[0]] for g in groups]
     dy = np.stack(cols, axis=2) if cols else np.zeros((n, 3, 0))
-    sos = drift_filter(data.fs)
-    y = sosfiltfilt(sos, y, axis=0)
+    y = remove_drift(y, data.fs)
     if dy.shape[2]:
-        dy = sosfiltfilt(sos, dy, axis=0)
+        dy = remove_drift(dy, data.fs)
     return SimOut(y, dy, states, tuple(str(q) for q in model.states[:6]))
 
 
