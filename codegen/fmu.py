@@ -22,6 +22,13 @@ cs_max_step           largest RK4 substep of fmi2DoStep (fixed parameter)
 controller (closed)   controller.<state> (discrete, local), controller.Ts (constant)
 ====================  ==========================================================================
 
+Model Exchange event indicators (`model_switches`, `switch_functions`): one per ``sign`` and
+``Max`` node of ``model.rhs()`` (coulomb_friction: phid1, phid2; cable_slack: the unclipped
+F_1, F_2), each with a mode held between events: a Max is taut or slack, a sign slips (+-1) or
+sticks (0, Filippov's equivalent value -a/b with gdot = a + b sign).  The modes' ODE and the
+switching function (g, a, b) are CasADi functions of the same model value; a model without
+sign/Max gets neither, and its files are the same as without this feature.
+
 The GUID is a UUID derived (uuid5) from the sha256 of every file of the FMU except the binary,
 rendered with an empty GUID: the same model, parameters and templates give the same GUID and
 byte-identical sources.
@@ -43,7 +50,15 @@ from typing import Any
 
 import casadi as ca
 import numpy as np
-from cabledamp.codegen.casadi_functions import linearization, plant_ode, quantities, rk4_step
+import sympy as sp
+from cabledamp.codegen.casadi_functions import (
+    linearization,
+    model_symbols,
+    plant_ode,
+    quantities,
+    rk4_step,
+    to_casadi,
+)
 from cabledamp.codegen.emit import CASADI_VERSION, emit_c
 from cabledamp.codegen.render import render
 from cabledamp.derivation import symbols as s
@@ -212,6 +227,7 @@ class FmuSpec:
     initial_unknowns: list[Unknown]
     ts: float | None = None
     y_vr: list[int] = field(default_factory=list)
+    switches: list[Switch] = field(default_factory=list)
     params: Params = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
 
@@ -273,6 +289,126 @@ def _equilibrium(model: Model, params: Params, u0: np.ndarray) -> np.ndarray:
     return np.asarray(equilibrium(model, params, u0, np.zeros(3)), float)
 
 
+# ------------------------------------------------------------------------------ event indicators
+
+SW_SIGN, SW_MAX = 0, 1  # kinds of switches (cd_switch_kind in fmu_wrapper.c.j2)
+
+
+@dataclass(frozen=True)
+class Switch:
+    """One non-smooth node of the model's right-hand side: ``sign(g)`` or ``Max(lo, g)``.
+
+    ``g`` is the event indicator of the slip / taut mode: a sign switches where g crosses zero,
+    a Max where the unclipped argument crosses the other one (``g = hi - lo``).
+    """
+
+    kind: int
+    name: str
+    node: sp.Expr
+    hi: sp.Expr
+    lo: sp.Expr
+    state: int  # index of the state that is the argument of a sign (reset to 0 on sticking), or -1
+
+
+def _nonsmooth_nodes(expr: sp.Expr) -> list[sp.Expr]:
+    return [n for n in sp.preorder_traversal(expr) if isinstance(n, sp.sign | sp.Max)]
+
+
+def model_switches(model: Model) -> list[Switch]:
+    """The sign and Max nodes of ``model.rhs()``, in the order of the model's terms and rates.
+
+    Names: the state that is the argument of a sign (``phid1``), the definition whose expanded
+    value is the Max (``F_1``).  Any other non-smooth function in the right-hand side, a Max of
+    more than two arguments, or a node the walk over the terms misses is refused.
+    """
+    exprs = [model.expand(t.expr) for t in model.terms] + [
+        model.expand(r) for r in model.rates().values()
+    ]
+    seen: list[sp.Expr] = []
+    for e in exprs:
+        for n in _nonsmooth_nodes(e):
+            if n not in seen:
+                seen.append(n)
+    in_rhs = set().union(*(e.atoms(sp.sign, sp.Max) for e in model.rhs()))
+    if set(seen) != in_rhs:
+        raise ValueError("event indicators: the terms and rates do not show every sign/Max")
+    other = set().union(*(e.atoms(sp.Min, sp.Abs, sp.Piecewise, sp.Heaviside) for e in model.rhs()))
+    if other:
+        raise ValueError(f"event indicators: no rule for {sorted(map(str, other))[0][:60]}")
+    by_value = {model.quantity(q): str(q) for q in model.definitions}
+    states = list(model.states)
+    out: list[Switch] = []
+    for n in seen:
+        if isinstance(n, sp.sign):
+            g = n.args[0]
+            state = states.index(g) if g in states else -1
+            out.append(Switch(SW_SIGN, str(g), n, g, sp.Integer(0), state))
+            continue
+        if len(n.args) != 2:
+            raise ValueError(f"event indicators: Max of {len(n.args)} arguments")
+        lo, hi = n.args if n.args[0].is_Number else n.args[::-1]
+        out.append(Switch(SW_MAX, by_value.get(n, f"max{len(out)}"), n, hi, lo, -1))
+    return out
+
+
+def switch_functions(
+    model: Model, switches: list[Switch], prefix: str
+) -> tuple[ca.Function, ca.Function]:
+    """Model Exchange with modes: ``ode_modes(x, u, d, p, m)`` and ``switching(x, u, d, p, m)``.
+
+    m_k is the mode of switch k.  A Max is replaced by ``m hi + (1 - m) lo`` (m = 1: the
+    argument is active).  A sign is replaced by sigma_k = m_k for m_k = +-1 (slip) and, for
+    m_k = 0 (stick), by Filippov's equivalent value sigma_k = -a_k/b_k (clipped to [-1, 1]) that
+    keeps g_k at zero, where gdot_k = a_k + b_k sigma_k along the ODE (affine in sigma_k).
+    ``switching`` returns (g, a, b): the indicator arguments and, for signs, a and b.
+    """
+    x, u, d, p = model_symbols(model)
+    nz = len(switches)
+    m = ca.SX.sym("m", nz)
+    isign = [k for k, sw in enumerate(switches) if sw.kind == SW_SIGN]
+    ss = ca.SX.sym("sigma", len(isign))
+    dummies = [sp.Dummy(f"mode{k}") for k in range(nz)]
+    repl: dict[sp.Expr, sp.Expr] = {}
+    values: list[ca.SX] = []
+    for k, sw in enumerate(switches):
+        if sw.kind == SW_SIGN:
+            repl[sw.node] = dummies[k]
+            values.append(ss[isign.index(k)])
+        else:
+            repl[sw.node] = dummies[k] * sw.hi + (1 - dummies[k]) * sw.lo
+            values.append(m[k])
+    syms = list(model.states) + list(model.inputs) + list(model.disturbances) + list(model.params)
+    vals = ca.vertsplit(x) + ca.vertsplit(u) + ca.vertsplit(d) + ca.vertsplit(p)
+    rhs = [e.xreplace(repl) for e in model.rhs()]
+    if any(e.atoms(sp.sign, sp.Max) for e in rhs):
+        raise ValueError("event indicators: a sign/Max is left after the mode substitution")
+    f = ca.vertcat(*to_casadi(rhs, syms + dummies, vals + values))
+    g = ca.vertcat(*to_casadi([sw.hi - sw.lo for sw in switches], syms, vals))
+    a_v = [ca.SX(0.0)] * nz
+    b_v = [ca.SX(0.0)] * nz
+    xdot = f
+    if isign:
+        gdot = ca.mtimes(ca.jacobian(g[isign], x), f)
+        jac = ca.jacobian(gdot, ss)
+        rows, cols = jac.sparsity().get_triplet()
+        if ca.depends_on(jac, ss) or any(r != c for r, c in zip(rows, cols, strict=True)):
+            raise ValueError("event indicators: gdot is not affine and decoupled in the signs")
+        a = ca.substitute(gdot, ss, ca.DM.zeros(len(isign)))
+        b = ca.diag(ca.densify(jac))
+        eff = []
+        for j, k in enumerate(isign):
+            a_v[k], b_v[k] = a[j], b[j]
+            s_eq = -a[j] / ca.if_else(b[j] == 0, -1.0, b[j])
+            s_eq = ca.if_else(s_eq > 1.0, 1.0, ca.if_else(s_eq < -1.0, -1.0, s_eq))
+            eff.append(ca.if_else(m[k] == 0, s_eq, m[k]))
+        xdot = ca.substitute(f, ss, ca.vertcat(*eff))
+    args, names = [x, u, d, p, m], ["x", "u", "d", "p", "m"]
+    ode_m = ca.Function(f"{prefix}_ode_modes", args, [xdot], names, ["xdot"])
+    outs = [g, ca.vertcat(*a_v), ca.vertcat(*b_v)]
+    sw_fn = ca.Function(f"{prefix}_switching", args, outs, names, ["g", "a", "b"])
+    return ode_m, sw_fn
+
+
 def fmu_spec(
     params: Params, closed_loop: bool = False, cs_max_step: float = DEFAULT_CS_MAX_STEP
 ) -> FmuSpec:
@@ -289,16 +425,22 @@ def fmu_spec(
             "tau_d is an output map of the measurement and is not applied"
         )
 
-    if "coulomb_friction" in model.effects:
-        notes.append(
-            "coulomb_friction: sign(phid) has no event indicator; at standstill a variable-step "
-            "Model Exchange integrator may stall (CVode: mxstep), Co-Simulation's fixed RK4 runs"
-        )
     ode = plant_ode(model, f"{prefix}_ode")
     step = rk4_step(ode, 1, f"{prefix}_rk4")
     forces = quantities(model, [s.F1, s.F2], f"{prefix}_cable_forces")
     functions = [ode, step, forces]
     fn_names = {"ode": ode.name(), "step": step.name(), "forces": forces.name()}
+    switches = model_switches(model)
+    if switches:
+        ode_m, sw_fn = switch_functions(model, switches, prefix)
+        functions += [ode_m, sw_fn]
+        fn_names.update(ode_modes=ode_m.name(), switching=sw_fn.name())
+        notes.append(
+            "Model Exchange: event indicators "
+            + ", ".join(sw.name for sw in switches)
+            + " (sign: slip/stick modes, Filippov's equivalent friction while stuck; Max: "
+            "taut/slack); Co-Simulation's RK4 evaluates sign and max as they are"
+        )
 
     ctrl = None
     ctrl_design = None
@@ -487,6 +629,7 @@ def fmu_spec(
         initial_unknowns=initial,
         ts=ts,
         y_vr=y_vr,
+        switches=switches,
         params=dict(params),
         notes=notes,
     )
@@ -604,6 +747,11 @@ def _render_files(spec: FmuSpec, guid: str, casadi_files: dict[str, bytes]) -> d
         "variables": spec.variables,
         "nominals": [repr(float(v)) for v in spec.nominals],
         "y_vr": spec.y_vr,
+        "nz": len(spec.switches),
+        "switches": [
+            {"name": sw.name, "kind": sw.kind, "state": sw.state, "sign": sw.kind == SW_SIGN}
+            for sw in spec.switches
+        ],
         "ts": repr(float(spec.ts)) if spec.ts is not None else "0.0",
         "source_files": source_files,
         "units": _units(spec),
