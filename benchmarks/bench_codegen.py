@@ -27,10 +27,10 @@ from pathlib import Path
 
 import numpy as np
 import sympy as sp
+
 from cabledamp.codegen.generate import build_sources, generate, initial_state
 from cabledamp.derivation.effects import param_values
-
-from cabledamp.params import load_params
+from cabledamp.derivation.parameters import load_params
 
 HERE = Path(__file__).resolve().parent
 

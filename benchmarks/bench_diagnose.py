@@ -7,7 +7,7 @@ Run:
 
 Timing: `cabledamp diagnose` in a fresh process (Python start, imports, CSV read, the whole
 workflow; --report adds the plots) on records written by `cabledamp simulate-experiment`.
-Calibration: effect-free records of the hidden-effect family (`cabledamp.diagnose_cases`, seeds
+Calibration: effect-free records of the hidden-effect family (`cabledamp.diagnosis.cases`, seeds
 other than the test's); for each candidate the largest held-out improvement it reached on noise
 alone.  Prints Markdown.
 """
@@ -36,7 +36,8 @@ def wall(cmd: list[str]) -> tuple[float, float]:
 
 
 def timing(repeat: int) -> None:
-    from cabledamp.params import load_params, to_toml
+    from cabledamp.core.params import to_toml
+    from cabledamp.derivation.parameters import load_params
 
     tmp = tempfile.mkdtemp()
     py = [sys.executable, "-m", "cabledamp.cli"]
@@ -69,8 +70,8 @@ def timing(repeat: int) -> None:
 
 
 def calibrate(n: int, seed: int) -> None:
-    from cabledamp.diagnose import THRESHOLD, diagnose
-    from cabledamp.diagnose_cases import make_case
+    from cabledamp.diagnosis.cases import make_case
+    from cabledamp.diagnosis.workflow import THRESHOLD, diagnose
 
     rng = np.random.default_rng(seed)
     best: dict[str, list[tuple[float, float]]] = {}
@@ -94,9 +95,8 @@ def calibrate(n: int, seed: int) -> None:
 
 def confusion(n: int, seed: int) -> None:
     from cabledamp.derivation.effects import EFFECT_NAMES
-
-    from cabledamp.diagnose import diagnose
-    from cabledamp.diagnose_cases import confusion_matrix, format_confusion, make_case
+    from cabledamp.diagnosis.cases import confusion_matrix, format_confusion, make_case
+    from cabledamp.diagnosis.workflow import diagnose
 
     rng = np.random.default_rng(seed)
     pairs = []

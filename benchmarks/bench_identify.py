@@ -20,11 +20,11 @@ import tempfile
 import time
 from collections.abc import Callable
 
-from cabledamp.experiments import sweep_experiment
-from cabledamp.identification import IDENTIFIED, identify, verify
-from cabledamp.identification_plots import write_plots
-from cabledamp.params import load_params
-from cabledamp.records import Record
+from cabledamp.core.records import Record
+from cabledamp.derivation.parameters import load_params
+from cabledamp.identification.cable_drive import IDENTIFIED, identify, verify
+from cabledamp.numerics.experiments import sweep_experiment
+from cabledamp.reports.identification import write_plots
 
 
 def best_of(repeat: int, fn: Callable[[], object]) -> tuple[float, object]:

@@ -12,7 +12,7 @@ import sys
 from collections.abc import Sequence
 
 from cabledamp import __version__
-from cabledamp.errors import InputError
+from cabledamp.core.errors import InputError
 
 # (command, module in cabledamp.commands, one-line help)
 COMMANDS: tuple[tuple[str, str, str], ...] = (

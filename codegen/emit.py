@@ -1,8 +1,9 @@
 """C emission with CasADi's CodeGenerator, post-processed so the files can sit in any project.
 
 `emit_c` writes ``<basename>.c`` and ``<basename>.h`` for a list of CasADi functions with the
-options the contract fixes: headers on, ``casadi_real`` = ``double``, ``casadi_int`` as CasADi
-declares it, no export macros, no memory-object entry points, no ``main``.
+options the generated C's documented interface fixes: headers on, ``casadi_real`` =
+``double``, ``casadi_int`` as CasADi declares it, no export macros, no memory-object entry
+points, no ``main``.
 
 What CasADi 3.8.2 emits is not yet linkable beside other generated code: its internal helpers
 (``casadi_sq``, ``casadi_fmax``, ``casadi_sign``, ...) are defined with external linkage under
@@ -29,7 +30,7 @@ from pathlib import Path
 
 import casadi as ca
 
-from cabledamp.params import write_atomic
+from cabledamp.core.fileio import write_atomic
 
 CASADI_VERSION = "3.8.2"  # pinned in pyproject.toml; part of every generated file
 PUBLIC_PREFIX = "cabledamp_"

@@ -16,7 +16,7 @@ states x              x_n, phi1, phi2 (outputs), xd_n, phid1, phid2, states of e
 derivatives           der(x_n), ... (local, calculated)
 currents u            i1, i2: inputs (plant) or the controller's held outputs (closed loop)
 disturbances d        x, xd, w (inputs)
-parameters p          the contract's 19 keys, then effect keys (tunable parameters)
+parameters p          the parameter file's 19 base keys, then effect keys (tunable parameters)
 cable forces          F_1, F_2 (outputs, Eq. (2))
 cs_max_step           largest RK4 substep of fmi2DoStep (fixed parameter)
 controller (closed)   controller.<state> (discrete, local), controller.Ts (constant)
@@ -51,7 +51,15 @@ from typing import Any
 import casadi as ca
 import numpy as np
 import sympy as sp
-from cabledamp.codegen.casadi_functions import (
+
+from cabledamp import __version__
+from cabledamp.codegen.emit import CASADI_VERSION, emit_c
+from cabledamp.codegen.render import render
+from cabledamp.core.params import OPTIONAL_KEYS, PARAMETER_KEYS, Params, to_toml
+from cabledamp.derivation import symbols as s
+from cabledamp.derivation.effects import build_model, param_values
+from cabledamp.derivation.model import Model
+from cabledamp.numerics.casadi_functions import (
     linearization,
     model_symbols,
     plant_ode,
@@ -59,14 +67,6 @@ from cabledamp.codegen.casadi_functions import (
     rk4_step,
     to_casadi,
 )
-from cabledamp.codegen.emit import CASADI_VERSION, emit_c
-from cabledamp.codegen.render import render
-from cabledamp.derivation import symbols as s
-from cabledamp.derivation.effects import build_model, param_values
-from cabledamp.derivation.model import Model
-
-from cabledamp import __version__
-from cabledamp.params import OPTIONAL_KEYS, PARAMETER_KEYS, Params, to_toml
 
 FMI_HEADERS: tuple[str, ...] = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
 PLANT_ID = "cabledamp_plant"
@@ -74,7 +74,7 @@ CLOSED_LOOP_ID = "cabledamp_closed_loop"
 DEFAULT_CS_MAX_STEP = 1e-4  # s: RK4 on the stand's fastest mode (|lambda| ~ 150 1/s) to ~1e-9
 BINARY_DIR = "binaries/linux64"
 STRICT_FLAGS: tuple[str, ...] = ("-std=c99", "-Wall", "-Wextra", "-pedantic", "-Werror")
-# CasADi's emitted file may add this one flag (contract, "Generated C"); the wrapper never does
+# CasADi's emitted file may add this one flag (see the README, generated C); the wrapper never does
 CASADI_EXTRA_FLAGS: tuple[str, ...] = ("-Wno-unused-parameter",)
 
 # kinds of variables in the wrapper (enum in fmu_wrapper.c.j2, same order)
@@ -102,7 +102,7 @@ _INPUT_INFO: dict[str, tuple[str, str]] = {
 }
 _KEYS = {k.name: k for k in PARAMETER_KEYS + OPTIONAL_KEYS}
 
-# base-unit exponents of the unit symbols used by the contract and the states
+# base-unit exponents of the unit symbols used by the parameter file and the states
 _BASE: dict[str, dict[str, int]] = {
     "kg": {"kg": 1},
     "m": {"m": 1},
@@ -284,7 +284,7 @@ def _rows_deps(expr: ca.SX, knowns: ca.SX, known_index: list[int]) -> list[tuple
 
 
 def _equilibrium(model: Model, params: Params, u0: np.ndarray) -> np.ndarray:
-    from cabledamp.simulate import equilibrium
+    from cabledamp.numerics.simulate import equilibrium
 
     return np.asarray(equilibrium(model, params, u0, np.zeros(3)), float)
 
@@ -445,8 +445,8 @@ def fmu_spec(
     ctrl = None
     ctrl_design = None
     if closed_loop:
-        from cabledamp.codegen.controller_functions import controller_function
-        from cabledamp.derivation.embedded_controller import design_embedded_controller
+        from cabledamp.control.embedded import design_embedded_controller
+        from cabledamp.numerics.controller_functions import controller_function
 
         ctrl_design = design_embedded_controller(params)
         ctrl = controller_function(ctrl_design, name=f"{prefix}_controller_step")
@@ -882,7 +882,7 @@ def build_binary(
     include_dir: Path | None = None,
     cc: str | None = None,
 ) -> Path:
-    """Compile an FMU's sources/ into a shared library (gcc, the contract's warning flags)."""
+    """Compile an FMU's sources/ into a shared library (gcc, the strict warning flags)."""
     cc = cc or os.environ.get("CC") or "gcc"
     if shutil.which(cc) is None:
         raise FmuBuildError(f"no C compiler '{cc}' on the PATH (set CC or install gcc)")

@@ -36,16 +36,18 @@ from typing import Any
 import casadi as ca
 import numpy as np
 import sympy as sp
-from cabledamp.codegen.controller_functions import ControllerFunction, controller_function
+
+import cabledamp
 from cabledamp.codegen.emit import CASADI_VERSION, check_casadi_version, emit_c
 from cabledamp.codegen.plant_functions import PlantFunctions, plant_functions
 from cabledamp.codegen.render import render, template_digest
+from cabledamp.core.errors import InputError
+from cabledamp.core.fileio import write_atomic
+from cabledamp.core.params import Params, controller_setting, to_toml
 from cabledamp.derivation.effects import build_model, param_values
 from cabledamp.derivation.model import Model
-
-import cabledamp
-from cabledamp.errors import InputError
-from cabledamp.params import Params, controller_setting, to_toml, validate, write_atomic
+from cabledamp.derivation.parameters import validate
+from cabledamp.numerics.controller_functions import ControllerFunction, controller_function
 
 RTOL = 1e-12  # C vs Python, function values (relative to the output's largest magnitude)
 LOOP_RTOL = 1e-9  # C harness vs Python closed loop (relative to each column's largest magnitude)
@@ -61,18 +63,21 @@ TEMPLATES: tuple[tuple[str, str], ...] = (
     ("README.md.j2", "README.md"),
 )
 # generator sources whose text is part of the content hash
-GENERATOR_MODULES: tuple[str, ...] = (
-    "casadi_functions.py",
-    "controller_functions.py",
-    "emit.py",
-    "generate.py",
-    "plant_functions.py",
-    "render.py",
+GENERATOR_MODULES: tuple[tuple[str, str], ...] = (
+    ("cabledamp.numerics", "casadi_functions.py"),
+    ("cabledamp.numerics", "controller_functions.py"),
+    ("cabledamp.codegen", "emit.py"),
+    ("cabledamp.codegen", "generate.py"),
+    ("cabledamp.codegen", "plant_functions.py"),
+    ("cabledamp.codegen", "render.py"),
 )
 # everything else the output depends on, for the fast no-op check (`input_hash`)
 INPUT_SOURCES: tuple[tuple[str, tuple[str, ...] | None], ...] = (
-    ("cabledamp", ("__init__.py", "errors.py", "params.py", "simulate.py")),
-    ("cabledamp.codegen", GENERATOR_MODULES),
+    ("cabledamp", ("__init__.py",)),
+    ("cabledamp.core", ("errors.py", "params.py")),
+    ("cabledamp.numerics", ("casadi_functions.py", "controller_functions.py", "simulate.py")),
+    ("cabledamp.codegen", tuple(n for pkg, n in GENERATOR_MODULES if pkg == "cabledamp.codegen")),
+    ("cabledamp.control", ("design.py", "embedded.py")),
     ("cabledamp.derivation", None),  # every module of the derivation package
 )
 MANIFEST = "MANIFEST"
@@ -152,7 +157,7 @@ def _cvec(values: Any) -> list[str]:
 
 def build_sources(params: Params, options: Options | None = None) -> Sources:
     """Derive model and controller for a parameter set and translate them to CasADi."""
-    from cabledamp.derivation.embedded_controller import design_embedded_controller
+    from cabledamp.control.embedded import design_embedded_controller
 
     options = options or Options()
     model = build_model(params)
@@ -161,8 +166,8 @@ def build_sources(params: Params, options: Options | None = None) -> Sources:
     return Sources(params, model, plant, controller, options)
 
 
-def _module_text(name: str) -> bytes:
-    return (resources.files("cabledamp.codegen") / name).read_bytes()
+def _module_text(package: str, name: str) -> bytes:
+    return (resources.files(package) / name).read_bytes()
 
 
 def content_hash(src: Sources) -> str:
@@ -184,8 +189,8 @@ def content_hash(src: Sources) -> str:
     put("rhs", sp.srepr(src.model.rhs()))
     put("controller", src.controller.fingerprint)
     put("templates", template_digest([t for t, _ in TEMPLATES]))
-    for name in GENERATOR_MODULES:
-        put(name, _module_text(name))
+    for package, name in GENERATOR_MODULES:
+        put(name, _module_text(package, name))
     return h.hexdigest()
 
 
@@ -303,7 +308,7 @@ def preload_currents(src: Sources) -> np.ndarray:
 
 def initial_state(src: Sources) -> np.ndarray:
     """The closed loop's start: the rest state of the plant under the preload currents."""
-    from cabledamp.simulate import equilibrium
+    from cabledamp.numerics.simulate import equilibrium
 
     return equilibrium(src.model, src.params, preload_currents(src))
 

@@ -10,8 +10,9 @@
   is stored (column-major, CasADi's convention).
 
 Sizes: x has ``len(model.states)`` entries (6 for the paper's model, then the states effects add),
-u = [i_1, i_2], d = [x, xd, w], p = ``model.params`` (the contract's 19 keys in the order of the
-parameter file table, then the effect keys in `cabledamp.derivation.effects.EFFECT_KEYS` order).
+u = [i_1, i_2], d = [x, xd, w], p = ``model.params`` (the parameter file's 19 base
+keys in the order of its table, then the effect keys in
+`cabledamp.derivation.effects.EFFECT_KEYS` order).
 """
 
 from __future__ import annotations
@@ -19,8 +20,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import casadi as ca
-from cabledamp.codegen.casadi_functions import linearization, plant_ode, rk4_step
+
 from cabledamp.derivation.model import Model
+from cabledamp.numerics.casadi_functions import linearization, plant_ode, rk4_step
 
 ODE_NAME = "cabledamp_plant_ode"
 STEP_NAME = "cabledamp_plant_step"

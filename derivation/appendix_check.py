@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 import sympy as sp
+
 from cabledamp.derivation import geometry, linearize, statespace
 from cabledamp.derivation import symbols as sy
 from cabledamp.derivation.model import paper_model
@@ -458,7 +459,7 @@ class CheckResult:
     effects: dict[str, Any]
 
     def as_dict(self) -> dict[str, Any]:
-        """The contract's JSON of check-appendix."""
+        """The JSON of check-appendix."""
         allv = self.coefficients + self.matrices + self.equations
         return {
             "coefficients": {v.item: v.as_dict() for v in self.coefficients},

@@ -1,4 +1,4 @@
-"""The contract's named effects, each an addition to the model value of Eqs. (1)-(6).
+"""The named effects, each an addition to the model value of Eqs. (1)-(6).
 
 An effect is on when its keys are in the parameter set (`EFFECT_KEYS`).  Applying one returns a
 new `Model`: added generalized-force terms, coordinates, first-order states, parameters or a
@@ -11,10 +11,10 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import sympy as sp
+
+from cabledamp.core.errors import InputError
 from cabledamp.derivation import symbols as s
 from cabledamp.derivation.model import Model, Term, paper_model
-
-from cabledamp.errors import InputError
 
 EFFECT_NAMES: tuple[str, ...] = (
     "coulomb_friction",
@@ -125,7 +125,7 @@ def active_effects(params: dict[str, float], source: str = "<parameters>") -> tu
 
 
 def with_effects(model: Model, names: tuple[str, ...] | list[str]) -> Model:
-    """Apply named effects in the contract's order."""
+    """Apply named effects in the documented order."""
     for name in EFFECT_NAMES:
         if name in names:
             model = APPLY[name](model)
@@ -142,5 +142,5 @@ def build_model(params: dict[str, float] | None = None) -> Model:
 
 
 def param_values(model: Model, params: dict[str, float]) -> list[float]:
-    """Numeric values of `model.params` (contract keys, then effect keys) from a parameter set."""
+    """Numeric values of `model.params` (base keys, then effect keys) from a parameter set."""
     return [float(params[str(sym)]) for sym in model.params]

@@ -19,7 +19,7 @@ from typing import Literal
 import sympy as sp
 from cabledamp.derivation import symbols as s
 
-from cabledamp.errors import InputError
+from cabledamp.core.errors import InputError
 
 Convention = Literal["projection", "printed"]
 WRAP_CONVENTION: Convention = "projection"

@@ -34,6 +34,7 @@ from functools import lru_cache
 
 import numpy as np
 import sympy as sp
+
 from cabledamp.derivation import geometry
 from cabledamp.derivation import symbols as s
 from cabledamp.derivation.model import Model, paper_model
@@ -287,7 +288,7 @@ def operating_point_values(params: dict[str, float]) -> dict[str, float]:
 
 
 def numeric_values(params: dict[str, float]) -> dict[sp.Symbol, float]:
-    """Symbol -> value for the contract parameters and the operating-point symbols."""
+    """Symbol -> value for the base parameters and the operating-point symbols."""
     vals: dict[sp.Symbol, float] = {s.P[k]: float(v) for k, v in params.items() if k in s.P}
     op = operating_point_values(params)
     vals.update({L_1: op["L_1"], L_2: op["L_2"], alpha_1: op["alpha_1"], alpha_2: op["alpha_2"]})

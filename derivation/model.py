@@ -17,6 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 
 import sympy as sp
+
 from cabledamp.derivation import geometry
 from cabledamp.derivation import symbols as s
 
@@ -59,7 +60,7 @@ class Model:
 
     @property
     def effect_params(self) -> tuple[sp.Symbol, ...]:
-        """Parameters an effect added after the contract's 19."""
+        """Parameters an effect added after the parameter file's 19 base keys."""
         return self.params[len(s.P) :]
 
     # --- equations --------------------------------------------------------------------

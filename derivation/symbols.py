@@ -1,14 +1,15 @@
-"""Symbols of the model: coordinates, inputs, disturbances and the contract's parameters.
+"""Symbols of the model: coordinates, inputs, disturbances and the parameter file's base keys.
 
-Names follow the paper (Fig. 2-3) and the contract: state x = [x_n, phi1, phi2, xd_n, phid1,
-phid2], input u = [i1, i2], disturbance d = [x, xd, w], parameters p in the contract's order.
+Names follow the paper (Fig. 2-3) and the documented interfaces: state x = [x_n, phi1, phi2,
+xd_n, phid1, phid2], input u = [i1, i2], disturbance d = [x, xd, w], parameters p in the
+documented order.
 """
 
 from __future__ import annotations
 
 import sympy as sp
 
-from cabledamp.params import PARAMETER_NAMES
+from cabledamp.core.params import PARAMETER_NAMES
 
 # generalized coordinates and their rates
 x_n, phi1, phi2 = sp.symbols("x_n phi1 phi2", real=True)
@@ -17,7 +18,7 @@ xd_n, phid1, phid2 = sp.symbols("xd_n phid1 phid2", real=True)
 i1, i2 = sp.symbols("i1 i2", real=True)
 x, xd, w = sp.symbols("x xd w", real=True)
 
-# contract parameters, one symbol per key, in the contract's order
+# base parameters, one symbol per key, in the documented order
 P: dict[str, sp.Symbol] = {name: sp.Symbol(name, real=True) for name in PARAMETER_NAMES}
 m, k, b = P["m"], P["k"], P["b"]
 k_L, b_L = P["k_L"], P["b_L"]

@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Set up a virtual environment, install cabledamp with its test extras, lint, and run the tests.
+# Set up a virtual environment, install cabledamp with its test extras, lint (ruff, the import
+# layers of .importlinter), and run the tests.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 python3 -m venv .venv
@@ -7,4 +8,5 @@ python3 -m venv .venv
 .venv/bin/pip install --quiet -e '.[test]'
 .venv/bin/ruff check .
 .venv/bin/ruff format --check .
+.venv/bin/lint-imports
 .venv/bin/python -m pytest "$@"

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from cabledamp.params import Params, load_params
+from cabledamp.core.params import Params
+from cabledamp.derivation.parameters import load_params
 
 
 @pytest.fixture()

@@ -10,13 +10,14 @@ import sys
 import numpy as np
 import pytest
 import sympy as sp
-from cabledamp.codegen.casadi_functions import linearization
+from test_linearize import other_params
+
+from cabledamp.core.params import vector
 from cabledamp.derivation import appendix_check as ac
 from cabledamp.derivation import linearize, statespace
 from cabledamp.derivation.model import paper_model
-from test_linearize import other_params
-
-from cabledamp.params import load_params, vector
+from cabledamp.derivation.parameters import load_params
+from cabledamp.numerics.casadi_functions import linearization
 
 COEFFS = [f"a{i}" for i in range(6)] + [f"c{i}" for i in range(5)]
 

@@ -7,17 +7,17 @@ import sys
 
 import numpy as np
 import pytest
-from cabledamp.derivation.calibration import (
+
+from cabledamp.core.errors import InputError
+from cabledamp.derivation.modes import modal_table
+from cabledamp.derivation.parameters import load_params, validate
+from cabledamp.identification.calibration import (
     PAPER_TARGETS,
     ZETA_TOL,
     calibrate,
     geometry_from_invariants,
     invariants,
 )
-from cabledamp.derivation.modes import modal_table
-
-from cabledamp.errors import InputError
-from cabledamp.params import load_params, validate
 
 
 def test_bundled_geometry_reproduces_the_stated_modes():

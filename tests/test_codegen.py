@@ -13,13 +13,14 @@ import casadi as ca
 import jinja2
 import numpy as np
 import pytest
-from cabledamp.codegen import emit, render
-from cabledamp.codegen.casadi_functions import plant_ode, rk4_step
-from cabledamp.codegen.generate import Options, build_sources, check, generate, read_manifest
-from cabledamp.derivation.effects import build_model, param_values
 
 from cabledamp.cli import main
-from cabledamp.params import load_params, to_toml
+from cabledamp.codegen import emit, render
+from cabledamp.codegen.generate import Options, build_sources, check, generate, read_manifest
+from cabledamp.core.params import to_toml
+from cabledamp.derivation.effects import build_model, param_values
+from cabledamp.derivation.parameters import load_params
+from cabledamp.numerics.casadi_functions import plant_ode, rk4_step
 
 ROOT = Path(__file__).resolve().parents[1]
 CHECKED_IN = ROOT / "generated"
@@ -412,7 +413,7 @@ def test_plant_step_is_rk4_over_ts_on_other_parameters():
 
 
 def test_report_section_on_other_parameters(tmp_path):
-    from cabledamp.report_codegen import codegen_section
+    from cabledamp.reports.codegen import codegen_section
 
     params = load_params()
     params.update({"Ts": 5e-4, "m": 1.2, "b_L": 90.0, "F_pre": 25.0})

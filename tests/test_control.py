@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.signal as sig
-from cabledamp.derivation import control_design as cd
 from cabledamp.derivation import geometry
 from cabledamp.derivation import symbols as s
 
-from cabledamp import closed_loop as cl
-from cabledamp import frequency as fr
-from cabledamp.claims import PROVIDERS, all_claims
+from cabledamp.control import closed_loop as cl
+from cabledamp.control import design as cd
+from cabledamp.control import frequency as fr
+from cabledamp.reports.claims import PROVIDERS, all_claims
 
 
 @pytest.mark.parametrize("which", ["default", "other"])
@@ -159,7 +159,7 @@ def test_position_mode_loop_on_the_nonlinear_model(params):
 
 
 def test_claims_registered_and_statuses(params):
-    assert "cabledamp.claims.control" in PROVIDERS
+    assert "cabledamp.reports.claims.control" in PROVIDERS
     claims = all_claims(params)
     rows = [c for c in claims if "placed pole" in c.quantity]
     assert len(rows) == 2 * (1 + 3 + 3)
@@ -169,7 +169,7 @@ def test_claims_registered_and_statuses(params):
 
 
 def test_control_section_on_other_params(other_params, tmp_path, monkeypatch):
-    from cabledamp import report_control
+    from cabledamp.reports import control as report_control
 
     monkeypatch.setattr(report_control, "SWEEP_SECONDS", 5.0)
     md = report_control.control_section(other_params, tmp_path)

@@ -10,15 +10,16 @@ import time
 
 import numpy as np
 import pytest
-from cabledamp.derivation.effects import EFFECT_NAMES, active_effects
 
-from cabledamp import diagnose_fit as fit
 from cabledamp.cli import main
-from cabledamp.diagnose import diagnose
-from cabledamp.diagnose_cases import confusion_matrix, format_confusion, make_case
-from cabledamp.experiments import preload_currents, sweep_experiment
-from cabledamp.params import load_params, to_toml
-from cabledamp.records import write_record
+from cabledamp.core.params import to_toml
+from cabledamp.core.records import write_record
+from cabledamp.derivation.effects import EFFECT_NAMES, active_effects
+from cabledamp.derivation.parameters import load_params
+from cabledamp.diagnosis import fit
+from cabledamp.diagnosis.cases import confusion_matrix, format_confusion, make_case
+from cabledamp.diagnosis.workflow import diagnose
+from cabledamp.numerics.experiments import preload_currents, sweep_experiment
 
 # a master seed of its own (not a default of any generator); every case draws its parameters,
 # geometry, noise scale, swept drive and noise seed from it

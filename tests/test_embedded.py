@@ -5,21 +5,21 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import sympy as sp
-from cabledamp.codegen.controller_functions import controller_function
-from cabledamp.derivation import control_design as cd
-from cabledamp.derivation.embedded_controller import (
+
+from cabledamp.control import closed_loop as cl
+from cabledamp.control import design as cd
+from cabledamp.control.embedded import (
     EmbeddedController,
     design_embedded_controller,
     linear_loop,
 )
-
-from cabledamp import closed_loop as cl
-from cabledamp.errors import InputError
+from cabledamp.core.errors import InputError
+from cabledamp.numerics.controller_functions import controller_function
 
 
 @pytest.fixture(scope="module")
 def ctrl_default():
-    from cabledamp.params import load_params
+    from cabledamp.derivation.parameters import load_params
 
     return design_embedded_controller(load_params())
 

@@ -10,7 +10,9 @@ import numpy as np
 import pytest
 
 from cabledamp.cli import main
-from cabledamp.experiments import (
+from cabledamp.core.params import Params
+from cabledamp.core.records import RECORD_COLUMNS, read_record
+from cabledamp.numerics.experiments import (
     ENCODER_BITS,
     decay_experiment,
     preload_currents,
@@ -18,9 +20,7 @@ from cabledamp.experiments import (
     sweep_experiment,
     taut_amplitude,
 )
-from cabledamp.params import Params
-from cabledamp.records import RECORD_COLUMNS, read_record
-from cabledamp.simulate import cable_forces, simulate
+from cabledamp.numerics.simulate import cable_forces, simulate
 
 
 def _other_stand(params: Params) -> Params:

@@ -4,7 +4,8 @@ Everything runs on a parameter set other than the bundled defaults (heavier beam
 less damped cables, moved drive-1 pulley, bigger drive-2 pulley, controller at 500 Hz).
 
 Tolerances:
-* Co-Simulation against `cabledamp.simulate.simulate` with the same inputs held over each step:
+* Co-Simulation against `cabledamp.numerics.simulate.simulate` with the same inputs held over each
+  step:
   both integrate the same CasADi expression graph with the classical RK4 in the same substeps
   (cs_max_step = 1e-4 s, 10 per 1 ms step), so they differ by floating-point rounding only;
   the bound is 1e-9 of the signal's peak.
@@ -26,8 +27,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from cabledamp.codegen.casadi_functions import plant_ode, quantities
-from cabledamp.codegen.controller_functions import controller_function
+from fmpy import extract, read_model_description, simulate_fmu
+from fmpy.validation import validate_fmu
+
+from cabledamp.cli import main
 from cabledamp.codegen.fmu import (
     DEFAULT_CS_MAX_STEP,
     STRICT_FLAGS,
@@ -39,15 +42,14 @@ from cabledamp.codegen.fmu import (
     model_switches,
     switch_functions,
 )
+from cabledamp.control.embedded import design_embedded_controller
+from cabledamp.core.params import PARAMETER_KEYS, to_toml
 from cabledamp.derivation import symbols as sym
 from cabledamp.derivation.effects import build_model
-from cabledamp.derivation.embedded_controller import design_embedded_controller
-from fmpy import extract, read_model_description, simulate_fmu
-from fmpy.validation import validate_fmu
-
-from cabledamp.cli import main
-from cabledamp.params import PARAMETER_KEYS, load_params, to_toml, validate
-from cabledamp.simulate import Trajectory, cable_forces, equilibrium, simulate
+from cabledamp.derivation.parameters import load_params, validate
+from cabledamp.numerics.casadi_functions import plant_ode, quantities
+from cabledamp.numerics.controller_functions import controller_function
+from cabledamp.numerics.simulate import Trajectory, cable_forces, equilibrium, simulate
 
 H = 1e-3  # communication / output step [s]
 T_PLANT = 0.5

@@ -7,14 +7,15 @@ import sys
 
 import numpy as np
 import pytest
-from cabledamp.codegen.casadi_functions import linearization, plant_ode
+
+from cabledamp.core.errors import InputError
+from cabledamp.core.params import vector
+from cabledamp.core.records import read_record, write_record
 from cabledamp.derivation.effects import EFFECT_NAMES, build_model, param_values, with_effects
 from cabledamp.derivation.model import paper_model
-
-from cabledamp.errors import InputError
-from cabledamp.params import load_params, vector
-from cabledamp.records import read_record, write_record
-from cabledamp.simulate import cable_forces, equilibrium, simulate
+from cabledamp.derivation.parameters import load_params
+from cabledamp.numerics.casadi_functions import linearization, plant_ode
+from cabledamp.numerics.simulate import cable_forces, equilibrium, simulate
 
 
 def test_jacobian_matches_finite_differences(params):

@@ -12,12 +12,12 @@ import numpy as np
 import pytest
 from cabledamp.derivation.beam import cantilever_stiffness
 
-from cabledamp.beam_identification import identify_beam
 from cabledamp.cli import main
-from cabledamp.experiments import decay_experiment, sweep_experiment
-from cabledamp.identification import IDENTIFIED, identify, verify
-from cabledamp.params import Params, to_toml
-from cabledamp.records import Record, write_record
+from cabledamp.core.params import Params, to_toml
+from cabledamp.core.records import Record, write_record
+from cabledamp.identification.beam import identify_beam
+from cabledamp.identification.cable_drive import IDENTIFIED, identify, verify
+from cabledamp.numerics.experiments import decay_experiment, sweep_experiment
 
 DURATION = 20.0
 

@@ -5,13 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import sympy as sp
-from cabledamp.codegen.casadi_functions import plant_ode
+
+from cabledamp.core.params import vector
 from cabledamp.derivation import geometry, linearize
 from cabledamp.derivation import symbols as sy
 from cabledamp.derivation.appendix_check import identical
 from cabledamp.derivation.model import paper_model
-
-from cabledamp.params import load_params, validate, vector
+from cabledamp.derivation.parameters import load_params, validate
+from cabledamp.numerics.casadi_functions import plant_ode
 
 
 def other_params() -> dict[str, float]:

@@ -8,12 +8,12 @@ import sys
 
 import numpy as np
 import pytest
+from test_linearize import other_params
+
 from cabledamp.derivation import statespace
 from cabledamp.derivation.linearize import operating_point_values
 from cabledamp.derivation.modes import modal_table, modes_of_eigenvalues
-from test_linearize import other_params
-
-from cabledamp.params import load_params
+from cabledamp.derivation.parameters import load_params
 
 
 @pytest.mark.parametrize("params", [dict(load_params()), other_params()])

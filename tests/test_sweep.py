@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.signal as sig
-from cabledamp.derivation import control_design as cd
-from cabledamp.derivation.embedded_controller import design_embedded_controller
 
-from cabledamp import frequency as fr
-from cabledamp import sweep as sw
+from cabledamp.control import design as cd
+from cabledamp.control import frequency as fr
+from cabledamp.control import sweep as sw
+from cabledamp.control.embedded import design_embedded_controller
 
 
 def test_sweep_cosine_covers_the_band():

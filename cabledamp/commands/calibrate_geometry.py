@@ -18,9 +18,11 @@ import tomllib
 from pathlib import Path
 
 from cabledamp.commands.common import add_json_option, add_params_option, params_from, write_json
-from cabledamp.derivation.calibration import F_TOL, PAPER_TARGETS, ZETA_TOL, calibrate
-from cabledamp.errors import InputError
-from cabledamp.params import to_toml, validate, write_atomic
+from cabledamp.core.errors import InputError
+from cabledamp.core.fileio import write_atomic
+from cabledamp.core.params import to_toml
+from cabledamp.derivation.parameters import validate
+from cabledamp.identification.calibration import F_TOL, PAPER_TARGETS, ZETA_TOL, calibrate
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import argparse
-import json
-from pathlib import Path
-from typing import Any
 
-import numpy as np
+from cabledamp.core.fileio import write_json
+from cabledamp.core.params import Params
+from cabledamp.derivation.parameters import load_params
 
-from cabledamp.params import Params, load_params, write_atomic
+__all__ = ["add_json_option", "add_params_option", "params_from", "write_json"]
 
 
 def add_params_option(parser: argparse.ArgumentParser) -> None:
@@ -25,23 +24,3 @@ def add_json_option(parser: argparse.ArgumentParser) -> None:
 def params_from(args: argparse.Namespace) -> Params:
     """The parameter set named by --params (or the bundled defaults)."""
     return load_params(getattr(args, "params", None))
-
-
-def _plain(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        return {str(k): _plain(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_plain(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _plain(obj.tolist())
-    if isinstance(obj, np.floating | np.integer):
-        return obj.item()
-    if isinstance(obj, np.bool_):
-        return bool(obj)
-    return obj
-
-
-def write_json(path: str | Path | None, result: dict[str, Any]) -> None:
-    """Write a result dict as JSON (atomically) when a path is given."""
-    if path:
-        write_atomic(path, json.dumps(_plain(result), indent=2, sort_keys=False) + "\n")

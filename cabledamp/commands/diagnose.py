@@ -1,8 +1,9 @@
 """``cabledamp diagnose --data D.csv``: which effect the model lacks, the model with it.
 
-Steps (see `cabledamp.diagnose`): baseline on training blocks and its held-out gap; where the
-residual sits (time, frequency, operating condition, equation, channel); every named effect
-refit with the nominal parameters and ranked; the best named when it beats what noise explains.
+Steps (see `cabledamp.diagnosis.workflow`): baseline on training blocks and its held-out gap;
+where the residual sits (time, frequency, operating condition, equation, channel); every named
+effect refit with the nominal parameters and ranked; the best named when it beats what noise
+explains.
 ``--report DIR`` writes report.md with PNGs, ``--out-params FILE`` the extended parameter file,
 ``--generate DIR`` runs ``cabledamp generate`` on the extended model.
 """
@@ -19,9 +20,10 @@ from collections.abc import Callable
 from pathlib import Path
 
 from cabledamp.commands.common import add_json_option, add_params_option, params_from, write_json
-from cabledamp.errors import InputError
-from cabledamp.params import to_toml, write_atomic
-from cabledamp.records import read_record
+from cabledamp.core.errors import InputError
+from cabledamp.core.fileio import write_atomic
+from cabledamp.core.params import to_toml
+from cabledamp.core.records import read_record
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -73,7 +75,7 @@ def run_generate(params_file: Path, out: str) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Diagnose the record; print the ranking and the result."""
-    from cabledamp.diagnose import diagnose
+    from cabledamp.diagnosis.workflow import diagnose
 
     if args.blocks < 4 or args.blocks % 2:
         raise InputError("--blocks", "blocks", "must be an even number >= 4")
@@ -109,7 +111,7 @@ def run(args: argparse.Namespace) -> int:
         write_atomic(args.out_params, to_toml(diag.parameters, header=header))
         result["parameter_file"] = args.out_params
     if args.report:
-        from cabledamp.diagnose_plots import write_report
+        from cabledamp.reports.diagnosis import write_report
 
         result["report"] = str(write_report(diag, args.report))
         print(f"report: {result['report']}")

@@ -19,7 +19,7 @@ from cabledamp.codegen.fmu import (
     export_fmu,
 )
 from cabledamp.commands.common import add_json_option, add_params_option, params_from, write_json
-from cabledamp.errors import InputError
+from cabledamp.core.errors import InputError
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

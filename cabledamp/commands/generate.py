@@ -38,7 +38,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Generate (or check) the folder; --json writes the file list and the content hash."""
     from cabledamp.codegen.generate import Options, check, generate
-    from cabledamp.errors import InputError
+    from cabledamp.core.errors import InputError
 
     if args.substeps < 1:
         raise InputError("--substeps", "substeps", "must be a positive integer")

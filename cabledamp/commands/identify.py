@@ -1,10 +1,10 @@
 """``cabledamp identify``: cable and drive parameters from measured records (Secs. 2.1.2-2.1.3).
 
-k_L, b_L by the least squares of Eqs. (14)-(18), then I_i, b_Mi, k_ti by Eqs. (19)-(23), from
-one or more contract records (a sweep on one drive with preload on the other, and the swapped
-experiment).  The parameter file supplies the geometry and the beam (m, k, b) as known.  Each
-identified model is simulated against every record (Figs. 6-11): NRMSE in the JSON, PNG plots
-with ``--report DIR``.
+k_L, b_L by the least squares of Eqs. (14)-(18), then I_i, b_Mi, k_ti by Eqs. (19)-(23), from one or
+more records in the record format (a sweep on one drive with preload on the other, and the swapped
+experiment). The parameter file supplies the geometry and the beam (m, k, b) as known. Each
+identified model is simulated against every record (Figs. 6-11): NRMSE in the JSON, PNG plots with
+``--report DIR``.
 """
 
 from __future__ import annotations
@@ -13,11 +13,14 @@ import argparse
 import math
 
 from cabledamp.commands.common import add_json_option, add_params_option, params_from, write_json
-from cabledamp.errors import InputError
-from cabledamp.params import to_toml, write_atomic
-from cabledamp.records import read_record
+from cabledamp.core.errors import InputError
+from cabledamp.core.fileio import write_atomic
+from cabledamp.core.params import to_toml
+from cabledamp.core.records import read_record
 
-DEFAULT_CUTOFF = 50.0  # Hz, as cabledamp.identification.DEFAULT_CUTOFF (imported lazily)
+DEFAULT_CUTOFF = (
+    50.0  # Hz, as cabledamp.identification.cable_drive.DEFAULT_CUTOFF (imported lazily)
+)
 IDENTIFIED = ("k_L", "b_L", "I_1", "I_2", "b_M1", "b_M2", "k_t1", "k_t2")
 
 UNITS = {
@@ -71,7 +74,7 @@ def _fmt(v: float | None) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Identify, verify, print a table; --json, --report, --save-params write the results."""
-    from cabledamp.identification import identified_params, identify, verify
+    from cabledamp.identification.cable_drive import identified_params, identify, verify
 
     params = params_from(args)
     if not (math.isfinite(args.cutoff) and args.cutoff > 0):
@@ -100,7 +103,7 @@ def run(args: argparse.Namespace) -> int:
 
     paths = []
     if args.report and verification:
-        from cabledamp.identification_plots import write_plots
+        from cabledamp.reports.identification import write_plots
 
         paths = [str(p) for p in write_plots(args.report, verification)]
         print(f"plots: {', '.join(paths)}")

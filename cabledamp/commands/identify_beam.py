@@ -5,8 +5,10 @@ from __future__ import annotations
 import argparse
 
 from cabledamp.commands.common import add_json_option, write_json
-from cabledamp.params import load_params, to_toml, write_atomic
-from cabledamp.records import DECAY_COLUMNS, read_record
+from cabledamp.core.fileio import write_atomic
+from cabledamp.core.params import to_toml
+from cabledamp.core.records import DECAY_COLUMNS, read_record
+from cabledamp.derivation.parameters import load_params
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -26,7 +28,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Fit the decay, print Eqs. (7)-(13), write --json / --save-params."""
-    from cabledamp.beam_identification import identify_beam
+    from cabledamp.identification.beam import identify_beam
 
     record = read_record(args.data, required=DECAY_COLUMNS)
     result = identify_beam(record, args.E, args.J, args.L)

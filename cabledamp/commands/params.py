@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from cabledamp.commands.common import add_json_option, add_params_option, params_from, write_json
-from cabledamp.params import to_toml
+from cabledamp.core.params import to_toml
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

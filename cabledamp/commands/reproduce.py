@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from cabledamp.claims import all_claims
 from cabledamp.commands.common import add_json_option, add_params_option, params_from, write_json
+from cabledamp.reports.claims import all_claims
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -11,7 +11,13 @@ import sys
 from pathlib import Path
 
 from cabledamp.commands.common import add_json_option, add_params_option, params_from, write_json
-from cabledamp.report import SECTIONS, assemble, claims_markdown, run_section, write_report
+from cabledamp.reports.assemble import (
+    SECTIONS,
+    assemble,
+    claims_markdown,
+    run_section,
+    write_report,
+)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -1,6 +1,6 @@
 """``cabledamp simulate-experiment``: records of the paper's experiments from the nonlinear model.
 
-``--experiment drive1|drive2`` writes a sweep-cosine record (contract columns t, i1, i2, phi1,
+``--experiment drive1|drive2`` writes a sweep-cosine record (record-format columns t, i1, i2, phi1,
 phi2, x, x_n, w); ``--experiment decay`` a free-decay accelerometer record (t, a).  Effects are
 switched on by their keys in the parameter file.
 """
@@ -10,8 +10,8 @@ from __future__ import annotations
 import argparse
 
 from cabledamp.commands.common import add_json_option, add_params_option, params_from, write_json
+from cabledamp.core.records import write_record
 from cabledamp.derivation.effects import active_effects
-from cabledamp.records import write_record
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -40,7 +40,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Simulate, write the record atomically, print a one-line summary."""
-    from cabledamp.experiments import (
+    from cabledamp.numerics.experiments import (
         decay_experiment,
         preload_currents,
         sample_grid,

@@ -1,0 +1,39 @@
+"""Output files: written atomically, JSON of plain Python values."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+def write_atomic(path: str | Path, text: str) -> None:
+    """Write a text file atomically (never leaves a half-written output)."""
+    target = Path(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = target.with_name(f".{target.name}.tmp")
+    tmp.write_text(text, encoding="utf-8")
+    tmp.replace(target)
+
+
+def to_plain(obj: Any) -> Any:
+    """Numpy values, arrays and tuples as plain JSON-ready Python values."""
+    if isinstance(obj, dict):
+        return {str(k): to_plain(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [to_plain(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return to_plain(obj.tolist())
+    if isinstance(obj, np.floating | np.integer):
+        return obj.item()
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    return obj
+
+
+def write_json(path: str | Path | None, result: dict[str, Any]) -> None:
+    """Write a result dict as JSON (atomically) when a path is given."""
+    if path:
+        write_atomic(path, json.dumps(to_plain(result), indent=2, sort_keys=False) + "\n")

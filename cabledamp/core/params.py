@@ -1,0 +1,158 @@
+"""The parameter file (one flat TOML table, the paper's symbols, SI units).
+
+`PARAMETER_KEYS` is the table of base keys in its order; that order is also the order of the
+parameter vector ``p`` of the generated C (``cabledamp_plant_ode``).  Optional keys switch on
+named effects or set controller options; they are listed in `OPTIONAL_KEYS`.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from cabledamp.core.errors import InputError
+
+
+@dataclass(frozen=True)
+class Key:
+    """One parameter-file key: its unit, meaning and physical constraint."""
+
+    name: str
+    unit: str
+    meaning: str
+    constraint: str  # "positive", "nonnegative" or "finite"
+
+
+PARAMETER_KEYS: tuple[Key, ...] = (
+    Key("m", "kg", "beam equivalent mass (Eq. 13)", "positive"),
+    Key("k", "N/m", "beam stiffness (Eq. 11)", "positive"),
+    Key("b", "N s/m", "beam damping (Eq. 13)", "nonnegative"),
+    Key("k_L", "N", "cable stiffness per unit length, F = k_L/L xi (Eq. 2)", "positive"),
+    Key("b_L", "N s", "cable damping per unit length (Eq. 2)", "nonnegative"),
+    Key("I_1", "kg m^2", "rotor inertia of drive 1 (Eq. 1)", "positive"),
+    Key("I_2", "kg m^2", "rotor inertia of drive 2 (Eq. 1)", "positive"),
+    Key("b_M1", "N m s", "bearing damping of drive 1 (Eq. 1)", "nonnegative"),
+    Key("b_M2", "N m s", "bearing damping of drive 2 (Eq. 1)", "nonnegative"),
+    Key("k_t1", "N m/A", "current constant of drive 1 (Eq. 6)", "positive"),
+    Key("k_t2", "N m/A", "current constant of drive 2 (Eq. 6)", "positive"),
+    Key("r", "m", "radius of the beam-tip cable pulley (Eq. 3)", "positive"),
+    Key("r_1", "m", "radius of the drive-1 cable pulley (Eq. 3)", "positive"),
+    Key("r_2", "m", "radius of the drive-2 cable pulley (Eq. 3)", "positive"),
+    Key("y_n", "m", "height of the beam tip (Eq. 4)", "finite"),
+    Key("y_1", "m", "height of the drive-1 pulley centre (Eq. 4)", "finite"),
+    Key("y_2", "m", "height of the drive-2 pulley centre (Eq. 4)", "finite"),
+    Key("dx_1", "m", "drive-1 pulley centre at x = -dx_1 (Eq. 4)", "positive"),
+    Key("dx_2", "m", "drive-2 pulley centre at x = +dx_2 (Eq. 4)", "positive"),
+)
+
+PARAMETER_NAMES: tuple[str, ...] = tuple(k.name for k in PARAMETER_KEYS)
+
+# Optional keys: named-effect parameters (an effect is on when its keys are present) and
+# controller / embedded-code settings (defaults apply when absent).
+OPTIONAL_KEYS: tuple[Key, ...] = (
+    Key("tau_c1", "N m", "coulomb_friction: dry-friction torque of drive 1", "nonnegative"),
+    Key("tau_c2", "N m", "coulomb_friction: dry-friction torque of drive 2", "nonnegative"),
+    Key("cable_slack", "-", "cable_slack: 1 = cables cannot push (F_i = max(0, ...))", "bool"),
+    Key("T_a1", "s", "actuator_lag: current-loop time constant of drive 1", "positive"),
+    Key("T_a2", "s", "actuator_lag: current-loop time constant of drive 2", "positive"),
+    Key("tau_d", "s", "measurement_delay: delay of the recorded x_n", "nonnegative"),
+    Key("m_2", "kg", "second_beam_mode: modal mass of the second bending mode", "positive"),
+    Key("k_2", "N/m", "second_beam_mode: modal stiffness of the second mode", "positive"),
+    Key("b_2", "N s/m", "second_beam_mode: modal damping of the second mode", "nonnegative"),
+    Key("Ts", "s", "controller sample time (default 1e-3)", "positive"),
+    Key("i_max", "A", "drive current limit (default 10)", "positive"),
+    Key("F_pre", "N", "cable preload tension at the operating point (default 20)", "positive"),
+    Key("F_min", "N", "floor on the commanded cable tension (default 2)", "nonnegative"),
+)
+
+OPTIONAL_NAMES: tuple[str, ...] = tuple(k.name for k in OPTIONAL_KEYS)
+CONTROLLER_DEFAULTS: dict[str, float] = {"Ts": 1e-3, "i_max": 10.0, "F_pre": 20.0, "F_min": 2.0}
+
+_ALL_KEYS = {k.name: k for k in PARAMETER_KEYS + OPTIONAL_KEYS}
+
+Params = dict[str, float]
+
+
+def default_params_path() -> Path:
+    """Path of the bundled default parameter file (the paper's identified values)."""
+    return Path(str(resources.files("cabledamp") / "data" / "default_params.toml"))
+
+
+def _check_value(source: str, name: str, value: Any) -> float:
+    key = _ALL_KEYS[name]
+    if key.constraint == "bool":
+        if isinstance(value, bool):
+            return 1.0 if value else 0.0
+        if isinstance(value, int | float) and value in (0, 1):
+            return float(value)
+        raise InputError(source, name, "must be true or false")
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise InputError(source, name, f"must be a number in {key.unit}, got {value!r}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise InputError(source, name, "must be a finite number")
+    if key.constraint == "positive" and v <= 0.0:
+        raise InputError(source, name, f"must be positive ({key.meaning}), got {v:g}")
+    if key.constraint == "nonnegative" and v < 0.0:
+        raise InputError(source, name, f"must not be negative ({key.meaning}), got {v:g}")
+    return v
+
+
+def check_table(table: dict[str, Any], source: str = "<parameters>") -> Params:
+    """Check a parsed table against the key schema; return it as floats (raises InputError)."""
+    for name in table:
+        if name not in _ALL_KEYS:
+            raise InputError(
+                source, name, "unknown key; run 'cabledamp params' to see the valid keys"
+            )
+    out = {name: _check_value(source, name, table[name]) for name in table}
+    for name in PARAMETER_NAMES:
+        if name not in table:
+            raise InputError(source, name, "missing key; a parameter file must hold every base key")
+    return out
+
+
+def read_table(path: str | Path | None = None) -> tuple[dict[str, Any], str]:
+    """Read a parameter file's flat TOML table and its name; ``None``: the bundled defaults."""
+    p = default_params_path() if path is None else Path(path)
+    source = str(path) if path is not None else "default_params.toml"
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise InputError(source, None, f"cannot read the file ({exc.strerror}); check the path")
+    try:
+        table = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(source, None, f"not valid TOML ({exc}); fix the syntax")
+    nested = [k for k, v in table.items() if isinstance(v, dict)]
+    if nested:
+        raise InputError(source, nested[0], "nested tables are not allowed; use one flat table")
+    return table, source
+
+
+def controller_setting(params: Params, name: str) -> float:
+    """An embedded-controller setting from the parameter set, or its documented default."""
+    return float(params.get(name, CONTROLLER_DEFAULTS[name]))
+
+
+def to_toml(params: Params, header: str = "") -> str:
+    """Render a parameter set as a commented TOML table (base keys first, in order)."""
+    lines = [f"# {line}" for line in header.splitlines()] if header else []
+    for key in PARAMETER_KEYS + OPTIONAL_KEYS:
+        if key.name in params:
+            value = params[key.name]
+            if key.constraint == "bool":
+                text = "true" if value else "false"
+            else:
+                text = repr(float(value))
+            lines.append(f"{key.name} = {text}  # [{key.unit}] {key.meaning}")
+    return "\n".join(lines) + "\n"
+
+
+def vector(params: Params) -> list[float]:
+    """The parameter vector p, in the order of `PARAMETER_KEYS`."""
+    return [float(params[n]) for n in PARAMETER_NAMES]

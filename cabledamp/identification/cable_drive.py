@@ -1,0 +1,547 @@
+"""Cable and drive parameters from measured records, Secs. 2.1.2-2.1.3 (Eqs. (14)-(23)).
+
+Step 1, cables (Eqs. (14)-(18)): the beam balance
+
+    m x_n'' + b (x_n' - x') + k (x_n - x) - w = k_L V1 + b_L V2,
+    V1 = xi_2/L_2 cos(alpha_2) - xi_1/L_1 cos(alpha_1),  V2 = the same with xi_i',
+
+is stacked over all samples and solved for (k_L, b_L) by least squares.  Step 2, drives (Eqs.
+(19)-(23)), for each drive i:
+
+    +/- F_i r_i = k_ti i_i - I_i phi_i'' - b_Mi phi_i',   F_i = k_L/L_i xi_i + b_L/L_i xi_i'
+
+(+ for drive 1, - for drive 2) with the k_L, b_L of step 1.  The columns of Eq. (21) are
+[i_i, -phi_i'', -phi_i']; the matrix as printed has -phi_i' twice, which is rank-deficient:
+`identify` builds the printed matrix too, measures its rank and reports the finding.
+
+xi_i, xi_i', L_i, alpha_i are the exact Eqs. (3)-(5), taken from the model value
+(`cabledamp.derivation.model.paper_model`) through its CasADi translation, never retyped.
+Derivatives come from zero-phase low-pass filtering and Savitzky-Golay differentiation
+(`cabledamp.numerics.signals`).  Every column of a least-squares problem is then high-passed at
+0.3 Hz (the paper's drift removal): the filter is linear, so the equations stay exact while the
+tracker drift, sensor offsets, the unknown encoder zeros and the static preload drop out.
+
+Geometry (r, r_i, y_n, y_i, dx_i) and the beam (m, k, b) come from the parameter file as
+known; its k_L, b_L and drive values are not used (the problems are linear: no start value).
+Standard errors are heteroscedasticity- and autocorrelation-consistent (Newey-West, Bartlett
+weights): the filtered residuals are strongly correlated from sample to sample.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from cabledamp.core.errors import InputError
+from cabledamp.core.params import PARAMETER_NAMES, Params
+from cabledamp.core.records import Record
+from cabledamp.derivation import symbols as s
+from cabledamp.derivation.effects import param_values
+from cabledamp.derivation.model import Model, paper_model
+from cabledamp.numerics.casadi_functions import plant_ode, quantities
+from cabledamp.numerics.signals import derivatives, excitation_db, lowpass, nrmse, remove_drift
+from cabledamp.numerics.simulate import simulate
+
+IDENTIFIED = ("k_L", "b_L", "I_1", "I_2", "b_M1", "b_M2", "k_t1", "k_t2")
+DEFAULT_CUTOFF = 50.0  # Hz: the low-pass before differentiation (the sweep ends at 30 Hz)
+EXCITATION_DB = 20.0  # a signal is excited when its in-band density exceeds its floor by this
+MIN_SECONDS = 10.0  # s: three periods of the 0.3 Hz drift limit
+VERIFY_CUTOFF_FACTOR = 4.0  # verification inputs: low-pass at this multiple of the cut-off
+EDGE_SECONDS = 0.1  # samples dropped at both ends (filter and derivative start-up)
+GEOMETRY = (s.xi1, s.xi2, s.xid1, s.xid2, s.L1, s.L2, s.alpha1, s.alpha2)
+
+
+@dataclass
+class LeastSquares:
+    """One least-squares problem U = V theta: the estimate and its quality."""
+
+    name: str
+    names: tuple[str, ...]
+    values: np.ndarray
+    std_errors: np.ndarray
+    condition_number: float  # of V as posed (Eq. (18) or (23))
+    condition_number_scaled: float  # of V with unit-norm columns (collinearity alone)
+    rank: int
+    rows: int
+    residual_rms: float
+    r_squared: float
+
+    def as_dict(self) -> dict[str, object]:
+        """JSON form."""
+        return {
+            "parameters": dict(zip(self.names, self.values.tolist(), strict=True)),
+            "std_errors": dict(zip(self.names, self.std_errors.tolist(), strict=True)),
+            "condition_number": self.condition_number,
+            "condition_number_scaled": self.condition_number_scaled,
+            "rank": self.rank,
+            "rows": self.rows,
+            "residual_rms": self.residual_rms,
+            "r_squared": self.r_squared,
+        }
+
+
+@dataclass
+class Prepared:
+    """A record's filtered signals, derivatives and exact geometry on the kept samples."""
+
+    source: str
+    fs: float
+    t: np.ndarray
+    sig: dict[str, np.ndarray]
+    excitation: dict[str, float]
+    keep: slice
+
+
+@dataclass
+class Identification:
+    """The result of `identify`."""
+
+    parameters: dict[str, float]
+    std_errors: dict[str, float | None]
+    problems: dict[str, LeastSquares]
+    printed_eq21: dict[str, dict[str, object]]
+    notes: list[str]
+    not_identified: dict[str, str]
+    excitation: dict[str, dict[str, float]]
+    cutoff: float = DEFAULT_CUTOFF
+    prepared: list[Prepared] = field(repr=False, default_factory=list)
+
+    @property
+    def condition_numbers(self) -> dict[str, float]:
+        """Condition number of each least-squares problem as posed."""
+        return {k: p.condition_number for k, p in self.problems.items()}
+
+
+# --- geometry from the model value -----------------------------------------------------------
+_BASE: list[Model] = []
+_GEOMETRY_FN: list[ca.Function] = []
+
+
+def base_model() -> Model:
+    """The effect-free model value of Eqs. (1)-(6) (built once, on first use)."""
+    if not _BASE:
+        _BASE.append(paper_model())
+    return _BASE[0]
+
+
+def geometry_function() -> ca.Function:
+    """CasADi (x, u, d, p) -> [xi_1, xi_2, xi_1', xi_2', L_1, L_2, alpha_1, alpha_2].
+
+    Translated from the definitions of the model value (Eqs. (3)-(5)), built once.
+    """
+    if not _GEOMETRY_FN:
+        _GEOMETRY_FN.append(quantities(base_model(), list(GEOMETRY), "cabledamp_geometry"))
+    return _GEOMETRY_FN[0]
+
+
+def cable_geometry(params: Params, states: np.ndarray) -> dict[str, np.ndarray]:
+    """Exact Eqs. (3)-(5) along states (N x 6: x_n, phi1, phi2, xd_n, phid1, phid2)."""
+    fn = geometry_function()
+    n = states.shape[0]
+    p = np.array(param_values(base_model(), params))
+    out = np.array(
+        fn.map(n)(states.T, np.zeros((2, n)), np.zeros((3, n)), np.tile(p[:, None], (1, n)))
+    ).T
+    return {str(sym): out[:, j] for j, sym in enumerate(GEOMETRY)}
+
+
+# --- signals ---------------------------------------------------------------------------------
+def prepare(record: Record, params: Params, cutoff: float = DEFAULT_CUTOFF) -> Prepared:
+    """Filter a record, differentiate it, evaluate the geometry, measure the excitation."""
+    fs = record.fs
+    if not (0.0 < cutoff < 0.5 * fs):
+        raise InputError(record.source, "t", f"cutoff {cutoff:g} Hz must lie below fs/2")
+    n = len(record)
+    edge = max(int(EDGE_SECONDS * fs), 10)
+    if n < 2 * edge + 200 or record.t[-1] - record.t[0] < MIN_SECONDS:
+        raise InputError(
+            record.source,
+            "t",
+            f"record too short ({record.t[-1] - record.t[0]:.3g} s); identification needs at "
+            f"least {MIN_SECONDS:g} s (three periods of the 0.3 Hz drift limit)",
+        )
+    sig: dict[str, np.ndarray] = {}
+    for name in ("x_n", "phi1", "phi2", "x"):
+        sig[name], sig[name + "_d"], sig[name + "_dd"] = derivatives(record[name], fs, cutoff)
+    for name in ("i1", "i2", "w"):
+        sig[name] = lowpass(record[name], fs, cutoff)
+    states = np.column_stack(
+        [sig["x_n"], sig["phi1"], sig["phi2"], sig["x_n_d"], sig["phi1_d"], sig["phi2_d"]]
+    )
+    sig.update(cable_geometry(params, states))
+    band = (0.4, cutoff)
+    exc = {c: excitation_db(record[c], fs, band) for c in ("i1", "i2", "phi1", "phi2", "x_n")}
+    return Prepared(record.source, fs, record.t, sig, exc, slice(edge, n - edge))
+
+
+def excited(prep: Prepared, column: str) -> bool:
+    """Whether a column stands out of its noise floor by `EXCITATION_DB` in the band."""
+    return prep.excitation[column] >= EXCITATION_DB
+
+
+def check_excitation(prep: Prepared) -> None:
+    """Refuse a record that excites neither drive or does not move the beam tip."""
+    e = prep.excitation
+    if not (excited(prep, "i1") or excited(prep, "i2")):
+        raise InputError(
+            prep.source,
+            "i1",
+            f"neither drive current is excited (i1 {e['i1']:.1f} dB, i2 {e['i2']:.1f} dB above "
+            f"the noise floor, need {EXCITATION_DB:g} dB): the record does not excite the cable "
+            "and drive dynamics; record a sweep on one drive with preload on the other",
+        )
+    if not excited(prep, "x_n"):
+        raise InputError(
+            prep.source,
+            "x_n",
+            f"the beam tip does not move measurably ({e['x_n']:.1f} dB above the noise floor, "
+            f"need {EXCITATION_DB:g} dB): k_L, b_L cannot be identified; raise the sweep amplitude",
+        )
+
+
+# --- least squares ---------------------------------------------------------------------------
+def newey_west(X: np.ndarray, e: np.ndarray, lags: int) -> np.ndarray:
+    """HAC covariance of the least-squares estimate (Bartlett weights up to ``lags``)."""
+    g = X * e[:, None]
+    S = g.T @ g
+    for lag in range(1, lags + 1):
+        gam = g[lag:].T @ g[:-lag]
+        S += (1.0 - lag / (lags + 1.0)) * (gam + gam.T)
+    inv = np.linalg.inv(X.T @ X)
+    return inv @ S @ inv
+
+
+def least_squares(
+    name: str, U: np.ndarray, V: np.ndarray, names: tuple[str, ...], lags: int
+) -> LeastSquares:
+    """theta = (V^T V)^-1 V^T U (Eqs. (18), (23)), solved on unit-norm columns."""
+    norms = np.linalg.norm(V, axis=0)
+    norms[norms == 0] = 1.0
+    Vs = V / norms
+    sv = np.linalg.svd(V, compute_uv=False)
+    svs = np.linalg.svd(Vs, compute_uv=False)
+    rank = int(np.sum(svs > svs[0] * 1e-10))
+    if rank < V.shape[1]:
+        raise InputError(
+            name, names[int(np.argmin(norms))], "the regressor matrix is rank-deficient"
+        )
+    theta_s, *_ = np.linalg.lstsq(Vs, U, rcond=None)
+    theta = theta_s / norms
+    resid = U - V @ theta
+    cov = newey_west(Vs, resid, lags) / np.outer(norms, norms)
+    ss_tot = float(np.sum((U - U.mean()) ** 2))
+    return LeastSquares(
+        name=name,
+        names=names,
+        values=theta,
+        std_errors=np.sqrt(np.abs(np.diag(cov))),
+        condition_number=float(sv[0] / sv[-1]),
+        condition_number_scaled=float(svs[0] / svs[-1]),
+        rank=rank,
+        rows=len(U),
+        residual_rms=float(np.sqrt(np.mean(resid**2))),
+        r_squared=1.0 - float(np.sum(resid**2)) / ss_tot if ss_tot > 0 else 0.0,
+    )
+
+
+def _hp(prep: Prepared, column: np.ndarray) -> np.ndarray:
+    """The kept samples of one regression column, then drift removal.
+
+    In this order: the start-up of the low-pass and of the derivatives at the record's ends
+    is cut away before the long 0.3 Hz high-pass could spread it into the kept samples.
+    """
+    return remove_drift(column[prep.keep], prep.fs)
+
+
+def cable_columns(prep: Prepared, params: Params) -> tuple[np.ndarray, np.ndarray]:
+    """U of Eq. (15) and [V1 V2] of Eq. (16), before drift removal (all samples)."""
+    g = prep.sig
+    U = (
+        params["m"] * g["x_n_dd"]
+        + params["b"] * (g["x_n_d"] - g["x_d"])
+        + params["k"] * (g["x_n"] - g["x"])
+        - g["w"]
+    )
+    c1, c2 = np.cos(g["alpha_1"]), np.cos(g["alpha_2"])
+    V1 = g["xi_2"] / g["L_2"] * c2 - g["xi_1"] / g["L_1"] * c1
+    V2 = g["xid_2"] / g["L_2"] * c2 - g["xid_1"] / g["L_1"] * c1
+    return U, np.column_stack([V1, V2])
+
+
+def drive_columns(
+    prep: Prepared, params: Params, k_L: float, b_L: float, drive: int, printed: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
+    """U of Eq. (20) and V of Eq. (21) for one drive, before drift removal (all samples).
+
+    Columns [i, -phi'', -phi'] (for k_t, I, b_M); ``printed=True`` gives Eq. (21) as printed,
+    [i, -phi', -phi'].
+    """
+    g = prep.sig
+    j = str(drive)
+    force = k_L / g[f"L_{j}"] * g[f"xi_{j}"] + b_L / g[f"L_{j}"] * g[f"xid_{j}"]
+    sign = 1.0 if drive == 1 else -1.0
+    U = sign * force * params[f"r_{j}"]
+    second = -g[f"phi{j}_d"] if printed else -g[f"phi{j}_dd"]
+    V = np.column_stack([g[f"i{j}"], second, -g[f"phi{j}_d"]])
+    return U, V
+
+
+def _stack(
+    preps: list[Prepared], build: object
+) -> tuple[np.ndarray, np.ndarray]:  # build: Prepared -> (U, V)
+    Us, Vs = [], []
+    for prep in preps:
+        U, V = build(prep)  # type: ignore[operator]
+        Us.append(_hp(prep, U))
+        Vs.append(np.column_stack([_hp(prep, V[:, c]) for c in range(V.shape[1])]))
+    return np.concatenate(Us), np.vstack(Vs)
+
+
+def printed_eq21_rank(V: np.ndarray) -> dict[str, object]:
+    """Rank and condition number of Eq. (21) as printed (drift-removed, stacked rows)."""
+    norms = np.linalg.norm(V, axis=0)
+    norms[norms == 0] = 1.0
+    sv = np.linalg.svd(V / norms, compute_uv=False)
+    rank = int(np.sum(sv > sv[0] * 1e-10))
+    cond = float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")
+    identical = bool(np.allclose(V[:, 1], V[:, 2]))
+    return {
+        "rank": rank,
+        "columns": V.shape[1],
+        "condition_number_scaled": cond,
+        "columns_2_and_3_identical": identical,
+        "rank_deficient": rank < V.shape[1],
+    }
+
+
+def identify(
+    records: list[Record], params: Params, cutoff: float = DEFAULT_CUTOFF
+) -> Identification:
+    """k_L, b_L (Eqs. (14)-(18)), then I_i, b_Mi, k_ti (Eqs. (19)-(23)) from the records."""
+    if not records:
+        raise InputError("identify", "data", "give at least one record")
+    preps = [prepare(r, params, cutoff) for r in records]
+    for prep in preps:
+        check_excitation(prep)
+    lags = min(int(0.25 * preps[0].fs), 500)
+    notes: list[str] = []
+    problems: dict[str, LeastSquares] = {}
+    values: dict[str, float] = {}
+    errors: dict[str, float | None] = {}
+    not_identified: dict[str, str] = {}
+
+    U, V = _stack(preps, lambda p: cable_columns(p, params))
+    cable = least_squares("cable (Eqs. 14-18)", U, V, ("k_L", "b_L"), lags)
+    problems["cable"] = cable
+    for n, v, e in zip(cable.names, cable.values, cable.std_errors, strict=True):
+        values[n], errors[n] = float(v), float(e)
+    k_L, b_L = values["k_L"], values["b_L"]
+    if k_L <= 0:
+        raise InputError(
+            preps[0].source,
+            "x_n",
+            f"identified k_L = {k_L:.4g} N is not positive; the record "
+            "does not follow Eq. (14) (check the geometry and the beam values in --params)",
+        )
+
+    printed: dict[str, dict[str, object]] = {}
+    for drive in (1, 2):
+        j = str(drive)
+        names = (f"k_t{j}", f"I_{j}", f"b_M{j}")
+        U, V = _stack(preps, lambda p, d=drive: drive_columns(p, params, k_L, b_L, d))
+        _, Vp = _stack(preps, lambda p, d=drive: drive_columns(p, params, k_L, b_L, d, True))
+        printed[f"drive{j}"] = printed_eq21_rank(Vp)
+        current = any(excited(p, f"i{j}") for p in preps)
+        motion = any(excited(p, f"phi{j}") for p in preps)
+        if current and motion:
+            lsq = least_squares(f"drive {j} (Eqs. 19-23)", U, V, names, lags)
+        elif motion:
+            reason = f"i{j} is constant in every record: k_t{j} is not excited"
+            not_identified[f"k_t{j}"] = reason + "; the parameter file's value is used"
+            U_fix = U - V[:, 0] * params[f"k_t{j}"]
+            lsq = least_squares(f"drive {j} (Eqs. 19-23)", U_fix, V[:, 1:], names[1:], lags)
+            values[f"k_t{j}"], errors[f"k_t{j}"] = float(params[f"k_t{j}"]), None
+            notes.append(f"drive {j}: {reason}; I_{j}, b_M{j} from the rotor's cable-driven motion")
+        else:
+            for n in names:
+                not_identified[n] = f"phi{j} does not move in any record; the file's value is used"
+                values[n], errors[n] = float(params[n]), None
+            continue
+        problems[f"drive{j}"] = lsq
+        for n, v, e in zip(lsq.names, lsq.values, lsq.std_errors, strict=True):
+            values[n], errors[n] = float(v), float(e)
+
+    if any(p["rank_deficient"] for p in printed.values()):
+        notes.append(
+            "Eq. (21) as printed has -phid in columns 2 and 3 (rank "
+            + ", ".join(f"{k} {v['rank']} of {v['columns']}" for k, v in printed.items())
+            + "): V^T V is singular and Eq. (23) has no solution; the I_i column must be -phidd "
+            "(Eq. (19)), which is what was solved"
+        )
+    for n in IDENTIFIED:
+        if values[n] <= 0 and n not in not_identified:
+            notes.append(
+                f"{n} = {values[n]:.4g} is not physical: the records do not follow the model "
+                "(a missing effect?); the verification uses the file's value instead"
+            )
+    return Identification(
+        parameters={n: values[n] for n in IDENTIFIED},
+        std_errors={n: errors[n] for n in IDENTIFIED},
+        problems=problems,
+        printed_eq21=printed,
+        notes=notes,
+        not_identified=not_identified,
+        excitation={p.source: p.excitation for p in preps},
+        cutoff=cutoff,
+        prepared=preps,
+    )
+
+
+def identified_params(params: Params, result: Identification) -> Params:
+    """The parameter set with the identified values put in (geometry and beam kept)."""
+    out = dict(params)
+    for n, v in result.parameters.items():
+        if v > 0:
+            out[n] = v
+    return out
+
+
+# --- verification, as Figs. 6-11 ---------------------------------------------------------------
+_SUBMODEL: dict[tuple[tuple[int, int], int], ca.Function] = {}
+
+
+def _submodel_map(free: tuple[int, int], n: int) -> ca.Function:
+    """RK4 over the states ``free`` (a position and its rate) with the others measured."""
+    if (free, n) in _SUBMODEL:
+        return _SUBMODEL[(free, n)]
+    if len(_SUBMODEL) > 12:
+        _SUBMODEL.clear()
+    model = base_model()
+    ode = plant_ode(model)
+    z = ca.SX.sym("z", 2)
+    ma, mb = ca.SX.sym("ma", 6), ca.SX.sym("mb", 6)  # measured states at step start/end
+    ua, ub = ca.SX.sym("ua", 2), ca.SX.sym("ub", 2)
+    da, db = ca.SX.sym("da", 3), ca.SX.sym("db", 3)
+    p = ca.SX.sym("p", len(model.params))
+    h = ca.SX.sym("h")
+
+    def f(zz: ca.SX, m: ca.SX, u: ca.SX, d: ca.SX) -> ca.SX:
+        x = ca.vertcat(*[zz[free.index(i)] if i in free else m[i] for i in range(6)])
+        xdot = ode(x, u, d, p)
+        return ca.vertcat(xdot[free[0]], xdot[free[1]])
+
+    mm, um, dm = (ma + mb) / 2, (ua + ub) / 2, (da + db) / 2
+    k1 = f(z, ma, ua, da)
+    k2 = f(z + h / 2 * k1, mm, um, dm)
+    k3 = f(z + h / 2 * k2, mm, um, dm)
+    k4 = f(z + h * k3, mb, ub, db)
+    znext = z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    step = ca.Function("sub", [z, ma, mb, ua, ub, da, db, p, h], [znext])
+    _SUBMODEL[(free, n)] = step.mapaccum("subsim", n)
+    return _SUBMODEL[(free, n)]
+
+
+def simulate_submodel(
+    params: Params,
+    prep: Prepared,
+    which: str,
+    u: np.ndarray,
+    d: np.ndarray,
+) -> np.ndarray:
+    """Integrate one balance of Eq. (1) with the other states taken from the record.
+
+    ``which``: "x_n" (Eq. (14) with phi1, phi2, x as inputs, Figs. 6-7), "phi1" or "phi2"
+    (Eq. (19) with the current and x_n as inputs, Figs. 9-10).  Returns the simulated
+    coordinate on the kept samples, started at its filtered measured value.
+    """
+    free = {"x_n": (0, 3), "phi1": (1, 4), "phi2": (2, 5)}[which]
+    g = prep.sig
+    meas = np.column_stack([g["x_n"], g["phi1"], g["phi2"], g["x_n_d"], g["phi1_d"], g["phi2_d"]])[
+        prep.keep
+    ]
+    u, d = u[prep.keep], d[prep.keep]
+    n = meas.shape[0] - 1
+    sim = _submodel_map(free, n)
+    pv = np.array(param_values(base_model(), params))
+    out = sim(
+        meas[0, list(free)],
+        meas[:-1].T,
+        meas[1:].T,
+        u[:-1].T,
+        u[1:].T,
+        d[:-1].T,
+        d[1:].T,
+        np.tile(pv[:, None], (1, n)),
+        np.full((1, n), 1.0 / prep.fs),
+    )
+    return np.concatenate([[meas[0, free[0]]], np.array(out)[0]])
+
+
+def verify(
+    params: Params, result: Identification, records: list[Record]
+) -> dict[str, dict[str, dict[str, np.ndarray] | float]]:
+    """Simulate the identified model with each record's inputs; traces and NRMSE per record.
+
+    For each record: the cable check (x_n from Eq. (14) with measured phi1, phi2, x), the drive
+    checks (phi_i from Eq. (19) with measured i_i, x_n), and the whole model driven by the
+    measured currents alone.  The measured inputs are low-passed only at 4x the identification
+    cut-off (the record's currents are used as they are).  A constant force / torque offset
+    (the static part the drift removal drops: encoder zeros, sensor offsets) is estimated so
+    that each simulation starts in its equilibrium.  Traces are compared after drift removal
+    (as Figs. 6-11).
+    """
+    p = identified_params(params, result)
+    out: dict[str, dict[str, dict[str, np.ndarray] | float]] = {}
+    for k, rec in enumerate(records):
+        prep = prepare(rec, params, min(VERIFY_CUTOFF_FACTOR * result.cutoff, 0.4 * rec.fs))
+        prep.sig["i1"], prep.sig["i2"] = rec["i1"], rec["i2"]
+        g = prep.sig
+        keep = prep.keep
+        U, V = cable_columns(prep, params)
+        w_off = float(np.mean((U - V @ np.array([p["k_L"], p["b_L"]]))[keep]))
+        d = np.column_stack([g["x"], g["x_d"], g["w"] + w_off])
+        u = np.column_stack([g["i1"], g["i2"]])
+        traces: dict[str, np.ndarray] = {}
+        measured: dict[str, np.ndarray] = {}
+        traces["x_n"] = simulate_submodel(p, prep, "x_n", u, d)
+        u_drive = u.copy()
+        for drive in (1, 2):
+            j = str(drive)
+            Ud, Vd = drive_columns(prep, p, p["k_L"], p["b_L"], drive)
+            theta = np.array([p[f"k_t{j}"], p[f"I_{j}"], p[f"b_M{j}"]])
+            torque_off = float(np.mean((Vd @ theta - Ud)[keep]))
+            u_drive[:, drive - 1] = g[f"i{j}"] - torque_off / p[f"k_t{j}"]
+        d_meas = np.column_stack([g["x"], g["x_d"], g["w"]])
+        for name in ("phi1", "phi2"):
+            traces[name] = simulate_submodel(p, prep, name, u_drive, d_meas)
+        full = simulate(
+            {n: p[n] for n in PARAMETER_NAMES},
+            prep.t[keep],
+            u_drive[keep],
+            d=d[keep],
+            model=base_model(),
+        )
+        for name in ("x_n", "phi1", "phi2"):
+            traces["full_" + name] = full[name]
+            measured[name] = rec[name][keep]
+        for name in ("x_n", "phi1", "phi2"):
+            measured["full_" + name] = measured[name]
+        hp = {n: remove_drift(v, prep.fs) for n, v in traces.items()}
+        mp = {n: remove_drift(v, prep.fs) for n, v in measured.items()}
+        key = _record_key(rec.source, k, out)
+        out[key] = {
+            "t": {"t": prep.t[keep]},
+            "simulated": hp,
+            "measured": mp,
+            "nrmse": {n: nrmse(hp[n], mp[n]) for n in hp},  # type: ignore[dict-item]
+        }
+    return out
+
+
+def _record_key(source: str, index: int, taken: dict[str, object]) -> str:
+    from pathlib import Path
+
+    key = Path(source).stem or f"record{index + 1}"
+    return key if key not in taken else f"{key}_{index + 1}"

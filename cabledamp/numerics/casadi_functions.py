@@ -1,0 +1,152 @@
+"""CasADi functions translated from the sympy model value (never retyped).
+
+`to_casadi` walks a sympy expression tree onto CasADi SX operations, sharing every repeated
+subexpression; `plant_ode` builds ``cabledamp_plant_ode(x, u, d, p) -> xdot`` (Eqs. (1)-(6)
+with the exact geometry (3)-(5)); `linearization` gives the dense Jacobians A, B of Eq. (26)
+at an operating point.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from functools import reduce
+
+import casadi as ca
+import sympy as sp
+
+from cabledamp.derivation.model import Model
+
+_FUNCS = {
+    sp.sin: ca.sin,
+    sp.cos: ca.cos,
+    sp.tan: ca.tan,
+    sp.atan: ca.atan,
+    sp.asin: ca.asin,
+    sp.acos: ca.acos,
+    sp.exp: ca.exp,
+    sp.log: ca.log,
+    sp.tanh: ca.tanh,
+    sp.sign: ca.sign,
+    sp.Abs: ca.fabs,
+}
+
+
+def _power(base: ca.SX, expo: sp.Expr) -> ca.SX:
+    """base**expo with small integer and half-integer exponents as products (no pow call)."""
+    if expo.is_Integer and expo != 0 and abs(int(expo)) <= 4:
+        n = abs(int(expo))
+        prod = reduce(lambda acc, _: acc * base, range(n - 1), base)
+        return prod if expo > 0 else 1.0 / prod
+    if expo.is_Rational and expo.q == 2 and abs(int(expo.p)) <= 7:
+        n = (abs(int(expo.p)) - 1) // 2  # |expo| = n + 1/2
+        prod = ca.sqrt(base)
+        for _ in range(n):
+            prod = prod * base
+        return prod if expo > 0 else 1.0 / prod
+    return base ** float(expo)
+
+
+def to_casadi(
+    exprs: Sequence[sp.Expr], symbols: Sequence[sp.Symbol], values: Sequence[ca.SX]
+) -> list[ca.SX]:
+    """Translate sympy expressions to CasADi SX, with ``symbols[i] -> values[i]``."""
+    memo: dict[sp.Basic, ca.SX] = dict(zip(symbols, values, strict=True))
+
+    def walk(e: sp.Basic) -> ca.SX:
+        if e in memo:
+            return memo[e]
+        if e.is_Number:
+            out = ca.SX(float(e))
+        elif isinstance(e, sp.Symbol):
+            raise ValueError(f"free symbol {e} has no CasADi value")
+        elif e.is_Add:
+            out = reduce(lambda acc, a: acc + walk(a), e.args[1:], walk(e.args[0]))
+        elif e.is_Mul:
+            out = reduce(lambda acc, a: acc * walk(a), e.args[1:], walk(e.args[0]))
+        elif e.is_Pow and e.args[1].is_Number:
+            out = _power(walk(e.args[0]), e.args[1])
+        elif e.is_Pow:
+            out = walk(e.args[0]) ** walk(e.args[1])
+        elif isinstance(e, sp.Max):
+            out = reduce(ca.fmax, [walk(a) for a in e.args])
+        elif isinstance(e, sp.Min):
+            out = reduce(ca.fmin, [walk(a) for a in e.args])
+        elif isinstance(e, sp.Piecewise):
+            out = walk(e.args[-1][0])
+            for expr_i, cond in reversed(e.args[:-1]):
+                out = ca.if_else(walk_cond(cond), walk(expr_i), out)
+        elif e.func in _FUNCS:
+            out = _FUNCS[e.func](walk(e.args[0]))
+        else:
+            raise ValueError(f"no CasADi translation for {e.func}")
+        memo[e] = out
+        return out
+
+    def walk_cond(c: sp.Basic) -> ca.SX:
+        lhs, rhs = walk(c.args[0]), walk(c.args[1])
+        ops = {sp.StrictLessThan: ca.lt, sp.LessThan: ca.le}
+        ops.update({sp.StrictGreaterThan: ca.gt, sp.GreaterThan: ca.ge})
+        return ops[type(c)](lhs, rhs)
+
+    return [walk(sp.sympify(e)) for e in exprs]
+
+
+def model_symbols(model: Model) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX]:
+    """CasADi symbols x, u, d, p sized by the model value."""
+    return (
+        ca.SX.sym("x", len(model.states)),
+        ca.SX.sym("u", len(model.inputs)),
+        ca.SX.sym("d", len(model.disturbances)),
+        ca.SX.sym("p", len(model.params)),
+    )
+
+
+def translate(
+    model: Model, exprs: Sequence[sp.Expr], x: ca.SX, u: ca.SX, d: ca.SX, p: ca.SX
+) -> ca.SX:
+    """Translate expressions in the model's symbols onto the CasADi vectors x, u, d, p."""
+    syms = list(model.states) + list(model.inputs) + list(model.disturbances) + list(model.params)
+    vals = ca.vertsplit(x) + ca.vertsplit(u) + ca.vertsplit(d) + ca.vertsplit(p)
+    return ca.vertcat(*to_casadi(list(exprs), syms, vals))
+
+
+def plant_ode(model: Model, name: str = "cabledamp_plant_ode") -> ca.Function:
+    """xdot = f(x, u, d, p): Eqs. (1)-(6) of the model value, effects included."""
+    x, u, d, p = model_symbols(model)
+    xdot = translate(model, list(model.rhs()), x, u, d, p)
+    return ca.Function(name, [x, u, d, p], [xdot], ["x", "u", "d", "p"], ["xdot"])
+
+
+def quantities(model: Model, syms: Sequence[sp.Symbol], name: str) -> ca.Function:
+    """Defined quantities (e.g. cable forces F_1, F_2) as a CasADi function of (x, u, d, p)."""
+    x, u, d, p = model_symbols(model)
+    out = translate(model, [model.quantity(q) for q in syms], x, u, d, p)
+    return ca.Function(name, [x, u, d, p], [out], ["x", "u", "d", "p"], ["q"])
+
+
+def linearization(model: Model, name: str = "cabledamp_linearization") -> ca.Function:
+    """(A, B, E) = df/dx, df/du, df/dd at (x, u, d, p), densified (Eq. (26))."""
+    x, u, d, p = model_symbols(model)
+    f = plant_ode(model)(x, u, d, p)
+    jac = [ca.densify(ca.jacobian(f, v)) for v in (x, u, d)]
+    return ca.Function(name, [x, u, d, p], jac, ["x", "u", "d", "p"], ["A", "B", "E"])
+
+
+def rk4_step(
+    ode: ca.Function, substeps: int = 1, name: str = "cabledamp_plant_step"
+) -> ca.Function:
+    """One fixed step of the classical RK4 over h with inputs held (x, u, d, p, h) -> x_next."""
+    x = ca.SX.sym("x", ode.size1_in(0))
+    u = ca.SX.sym("u", ode.size1_in(1))
+    d = ca.SX.sym("d", ode.size1_in(2))
+    p = ca.SX.sym("p", ode.size1_in(3))
+    h = ca.SX.sym("h")
+    dt = h / substeps
+    z = x
+    for _ in range(substeps):
+        k1 = ode(z, u, d, p)
+        k2 = ode(z + dt / 2 * k1, u, d, p)
+        k3 = ode(z + dt / 2 * k2, u, d, p)
+        k4 = ode(z + dt * k3, u, d, p)
+        z = z + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return ca.Function(name, [x, u, d, p, h], [z], ["x", "u", "d", "p", "h"], ["x_next"])

@@ -1,0 +1,209 @@
+"""Plots and the Markdown report of ``cabledamp diagnose`` (matplotlib, Agg backend, PNG)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from cabledamp.core.fileio import write_atomic  # noqa: E402
+from cabledamp.core.params import to_toml  # noqa: E402
+from cabledamp.diagnosis.locate import spectra  # noqa: E402
+from cabledamp.diagnosis.workflow import Diagnosis  # noqa: E402
+
+
+def _shade_test(ax: plt.Axes, diag: Diagnosis) -> None:
+    t = diag.data.t
+    for a, b, kind in diag.data.blocks:
+        if kind == "test":
+            ax.axvspan(t[a], t[b - 1], color="0.92", zorder=0)
+
+
+def plot_time(diag: Diagnosis, path: Path) -> None:
+    """Measured and simulated x_n, and the residual before and after, over the record."""
+    d = diag.data
+    before = diag.baseline.fit.sim.y[:, 0]  # type: ignore[union-attr]
+    after = diag.chosen.fit.sim.y[:, 0]  # type: ignore[union-attr]
+    fig, axes = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
+    for ax in axes:
+        _shade_test(ax, diag)
+    axes[0].plot(d.t, 1e3 * d.y[:, 0], "k", lw=0.6, label="measured")
+    axes[0].plot(d.t, 1e3 * before, "C0", lw=0.6, label="paper model")
+    axes[0].set_ylabel("x_n [mm] (drift removed)")
+    axes[0].legend(loc="upper right")
+    axes[1].plot(d.t, 1e6 * (before - d.y[:, 0]), "C0", lw=0.5)
+    axes[1].set_ylabel("residual before [um]")
+    axes[1].set_title(f"paper model: held-out gap {diag.gap_before:.4f}")
+    axes[2].plot(d.t, 1e6 * (after - d.y[:, 0]), "C2", lw=0.5)
+    axes[2].set_ylim(axes[1].get_ylim())
+    axes[2].set_ylabel("residual after [um]")
+    label = diag.missing_effect if diag.missing_effect != "none" else "no effect named"
+    axes[2].set_title(f"with {label}: held-out gap {diag.gap_after:.4f}")
+    axes[2].set_xlabel("t [s] (grey: held-out blocks)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_frequency(diag: Diagnosis, path: Path) -> None:
+    """Residual spectrum against the input's, coherence, and the phase of measured/simulated."""
+    d = diag.data
+    sb = spectra(d, diag.baseline.fit.sim.y)  # type: ignore[union-attr]
+    sa = spectra(d, diag.chosen.fit.sim.y)  # type: ignore[union-attr]
+    band = diag.location.get("excited_band_hz", [0.5, 30.0])
+    f = sb["f"]
+    sel = f > 0.2
+    fig, axes = plt.subplots(3, 1, figsize=(10, 9), sharex=True)
+    ax = axes[0]
+    ax.loglog(f[sel], sb["residual_psd"][sel], "C0", lw=0.8, label="residual before")
+    ax.loglog(f[sel], sa["residual_psd"][sel], "C2", lw=0.8, label="residual after")
+    scale = np.max(sb["residual_psd"][sel]) / max(np.max(sb["input_psd"][sel]), 1e-300)
+    ax.loglog(f[sel], scale * sb["input_psd"][sel], "0.6", lw=0.8, label="input current (scaled)")
+    ax.axvspan(band[0], band[1], color="0.95", zorder=0)
+    ax.set_ylabel("PSD [m^2/Hz]")
+    ax.legend(loc="lower left")
+    ax.set_title("residual of x_n: spectrum (shaded: excited band)")
+    axes[1].semilogx(f[sel], sb["coherence"][sel], "C0", lw=0.8, label="before")
+    axes[1].semilogx(f[sel], sa["coherence"][sel], "C2", lw=0.8, label="after")
+    axes[1].set_ylabel("coherence residual / input")
+    axes[1].set_ylim(0, 1.05)
+    axes[1].legend(loc="upper left")
+    inb = sel & (f >= band[0]) & (f <= band[1])
+    axes[2].semilogx(f[inb], np.degrees(sb["phase"][inb]), "C0", label="before")
+    axes[2].semilogx(f[inb], np.degrees(sa["phase"][inb]), "C2", label="after")
+    tau = diag.location.get("frequency", {}).get("phase_slope_delay_s", 0.0)  # type: ignore[union-attr]
+    axes[2].semilogx(
+        f[inb],
+        -np.degrees(2 * np.pi * f[inb] * tau),
+        "k--",
+        lw=0.8,
+        label=f"delay {1e3 * tau:.2f} ms",
+    )
+    axes[2].set_ylabel("phase meas/sim x_n [deg]")
+    axes[2].set_xlabel("f [Hz]")
+    axes[2].legend(loc="lower left")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_ranking(diag: Diagnosis, path: Path) -> None:
+    """Candidates' held-out improvement against their thresholds; channel gaps before/after."""
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    names = [c.name for c in diag.ranking]
+    imp = [c.improvement for c in diag.ranking]
+    thr = [c.threshold for c in diag.ranking]
+    y = np.arange(len(names))
+    colors = ["C2" if n == diag.missing_effect else "C0" for n in names]
+    axes[0].barh(y, np.clip(imp, -0.5, 1.0), color=colors)
+    axes[0].scatter(thr, y, marker="|", s=300, color="k", label="threshold")
+    axes[0].set_yticks(y, names)
+    axes[0].invert_yaxis()
+    axes[0].set_xlabel("held-out improvement 1 - score/gap_before (clipped at -0.5)")
+    axes[0].legend(loc="lower right")
+    chans = ["x_n", "phi1", "phi2"]
+    gb = [diag.channel_gaps.get("none", {}).get(c, np.nan) for c in chans]
+    ga = [diag.channel_gaps.get(diag.missing_effect, {}).get(c, np.nan) for c in chans]
+    x = np.arange(3)
+    axes[1].bar(x - 0.2, gb, 0.4, label="before", color="C0")
+    axes[1].bar(x + 0.2, ga, 0.4, label="after", color="C2")
+    axes[1].set_xticks(x, chans)
+    axes[1].set_ylabel("held-out gap per channel")
+    axes[1].legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _fmt(v: object) -> str:
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return str(v)
+
+
+def report_markdown(diag: Diagnosis, figures: dict[str, str]) -> str:
+    """The report: the workflow's steps, the evidence and the result."""
+    loc = diag.location
+    lines = [
+        "# cabledamp diagnose",
+        "",
+        f"Record: `{diag.source}`, {len(diag.data)} samples at "
+        f"{diag.data.fs:g} Hz; excited band {loc['excited_band_hz'][0]:.2f}-"  # type: ignore[index]
+        f"{loc['excited_band_hz'][1]:.2f} Hz.",  # type: ignore[index]
+        "",
+        f"**Missing effect: `{diag.missing_effect}`** - held-out gap {diag.gap_before:.4f} "
+        f"before, {diag.gap_after:.4f} after.",
+        "",
+        "## 1. Baseline",
+        "",
+        "The paper's model, Eqs. (1)-(6), identified on the training blocks (equation error, "
+        "Eqs. (14)-(23), then output error), simulated from the measured currents, cart "
+        "position and tip force; the gap is RMS(sim - meas x_n) / RMS(meas x_n about its "
+        "mean) on the held-out blocks (grey), drift below 0.3 Hz removed from both.",
+        "",
+        "| parameter | identified | std error |",
+        "| --- | ---: | ---: |",
+    ]
+    for k, v in diag.baseline.params.items():
+        if k in diag.baseline.std:
+            lines.append(f"| `{k}` | {v:.5g} | {diag.baseline.std[k]:.2g} |")
+    lines += ["", f"![time]({figures['time']})", "", "## 2. Where they disagree", ""]
+    lines += ["| clue | value |", "| --- | ---: |"]
+    for group in ("time", "frequency", "conditions"):
+        for k, v in loc[group].items():  # type: ignore[union-attr]
+            if isinstance(v, dict):
+                v = ", ".join(f"{a}={_fmt(b)}" for a, b in v.items())
+            lines.append(f"| {group}: {k} | {_fmt(v)} |")
+    for k, v in loc["equation_residual_rms"].items():  # type: ignore[union-attr]
+        scale = loc["equation_residual_scale"][k]  # type: ignore[index]
+        lines.append(f"| equation {k}: residual RMS / force scale | {v / max(scale, 1e-30):.4g} |")
+    for c, g in diag.channel_gaps.get("none", {}).items():
+        lines.append(f"| channel {c}: held-out gap | {g:.4g} |")
+    lines += ["", f"![frequency]({figures['frequency']})", "", "## 3. Which effect is missing", ""]
+    lines += [
+        "Each candidate refit together with the nominal parameters; score = held-out gap x "
+        "(1 + penalty x added parameters); named when 1 - score/gap_before exceeds the "
+        "family's threshold (set from effect-free records).",
+        "",
+        "| candidate | held-out gap | improvement | threshold | fitted effect parameters |",
+        "| --- | ---: | ---: | ---: | --- |",
+    ]
+    for c in diag.ranking:
+        eff = ", ".join(
+            f"{k}={v:.4g}" + (f" +/- {c.std[k]:.2g}" if k in c.std else "")
+            for k, v in c.effect_params.items()
+        )
+        lines.append(
+            f"| `{c.name}` | {c.gap:.4f} | {c.improvement:+.3f} | {c.threshold:.2f} | {eff} |"
+        )
+    lines += ["", f"![ranking]({figures['ranking']})", "", "## 4. The extended model", ""]
+    if diag.missing_effect != "none":
+        ch = diag.chosen
+        lines += ["Shift of the nominal parameters when the effect is added:", ""]
+        lines += ["| parameter | relative shift |", "| --- | ---: |"]
+        lines += [f"| `{k}` | {v:+.3%} |" for k, v in ch.nominal_shift.items()]
+    else:
+        lines += ["No candidate beat what noise explains; the parameter file is the paper model."]
+    lines += ["", "```toml", to_toml(diag.parameters).rstrip(), "```", ""]
+    return "\n".join(lines)
+
+
+def write_report(diag: Diagnosis, outdir: str | Path) -> Path:
+    """Write the PNGs and report.md into outdir; returns the report's path."""
+    out = Path(outdir)
+    out.mkdir(parents=True, exist_ok=True)
+    figures = {
+        "time": "diagnose_time.png",
+        "frequency": "diagnose_frequency.png",
+        "ranking": "diagnose_ranking.png",
+    }
+    plot_time(diag, out / figures["time"])
+    plot_frequency(diag, out / figures["frequency"])
+    plot_ranking(diag, out / figures["ranking"])
+    path = out / "report.md"
+    write_atomic(path, report_markdown(diag, figures))
+    return path
