@@ -29,7 +29,7 @@ import sympy as sp
 
 from cabledamp.derivation import geometry, linearize, statespace
 from cabledamp.derivation import symbols as sy
-from cabledamp.derivation.model import paper_model
+from cabledamp.derivation.regressors import identification_columns
 
 k_r1, k_r2 = sp.symbols("k_r1 k_r2", real=True)
 SLIP_READING = {k_r1: sy.k_t1, k_r2: sy.k_t2}
@@ -284,40 +284,6 @@ def _coefficients(vals: dict[sp.Symbol, float], printed: dict[str, Any]) -> list
 
 
 # --- identification matrices (16), (21) --------------------------------------------------------
-
-
-def identification_columns() -> dict[str, dict[str, sp.Expr]]:
-    """U and the regressor columns of Eqs. (14)-(17) and (19)-(22), derived from the model value.
-
-    Each equation of (1) is written as residual R = mass * acceleration - generalized force,
-    linear in the unknowns theta; then U = R(theta = 0) and column_j = -dR/dtheta_j.  Only the
-    forces of Eq. (2) and torques of (6) are expanded (xi_i, L_i, alpha_i stay signals)."""
-    model = paper_model()
-    one_level = {q: model.definitions[q] for q in (sy.F1, sy.F2, sy.F_beam, sy.M1, sy.M2)}
-    acc = {sy.x_n: linearize.xdd_n, sy.phi1: linearize.phidd1, sy.phi2: linearize.phidd2}
-
-    def residual(q: sp.Symbol) -> sp.Expr:
-        mass = model.masses[model.coords.index(q)]
-        g = model.generalized_force(q).xreplace(one_level).xreplace({sy.w: 0})
-        return sp.expand(mass * acc[q] - g)
-
-    out: dict[str, dict[str, sp.Expr]] = {}
-    theta = (sy.k_L, sy.b_L)
-    R = residual(sy.x_n)
-    out["eq16"] = {
-        "U": R.xreplace({t: 0 for t in theta}),
-        "V1": -sp.diff(R, sy.k_L),
-        "V2": -sp.diff(R, sy.b_L),
-    }
-    theta2 = (sy.k_t1, sy.I_1, sy.b_M1, sy.k_t2, sy.I_2, sy.b_M2)
-    rows = []
-    us = []
-    for q in (sy.phi1, sy.phi2):
-        Rq = residual(q)
-        us.append(Rq.xreplace({t: 0 for t in theta2}))
-        rows.append([-sp.diff(Rq, t) for t in theta2])
-    out["eq21"] = {"U": sp.Matrix(us), "V": sp.Matrix(rows)}  # type: ignore[dict-item]
-    return out
 
 
 def _generic_rank(block_rows: list[list[sp.Expr]], samples: int = 4, seed: int = 7) -> int:

@@ -29,6 +29,7 @@ weights): the filtered residuals are strongly correlated from sample to sample.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -37,10 +38,12 @@ import numpy as np
 from cabledamp.core.errors import InputError
 from cabledamp.core.params import PARAMETER_NAMES, Params
 from cabledamp.core.records import Record
+from cabledamp.derivation import linearize as lin
 from cabledamp.derivation import symbols as s
 from cabledamp.derivation.effects import param_values
 from cabledamp.derivation.model import Model, paper_model
-from cabledamp.numerics.casadi_functions import plant_ode, quantities
+from cabledamp.derivation.regressors import identification_columns
+from cabledamp.numerics.casadi_functions import plant_ode, quantities, to_casadi
 from cabledamp.numerics.signals import derivatives, excitation_db, lowpass, nrmse, remove_drift
 from cabledamp.numerics.simulate import simulate
 
@@ -255,19 +258,60 @@ def _hp(prep: Prepared, column: np.ndarray) -> np.ndarray:
     return remove_drift(column[prep.keep], prep.fs)
 
 
+# record signal of each symbol the regressors of Eqs. (15)-(16), (20)-(21) use
+_SIGNALS: dict[str, str] = {
+    "x_n": "x_n",
+    "xd_n": "x_n_d",
+    "xdd_n": "x_n_dd",
+    "x": "x",
+    "xd": "x_d",
+    "w": "w",
+    **{f"{q}{j}": f"{q}{j}" for q in ("phi", "i") for j in (1, 2)},
+    **{f"phid{j}": f"phi{j}_d" for j in (1, 2)},
+    **{f"phidd{j}": f"phi{j}_dd" for j in (1, 2)},
+    **{f"{q}_{j}": f"{q}_{j}" for q in ("xi", "xid", "L", "alpha") for j in (1, 2)},
+}
+
+
+@functools.cache
+def _regressor_function(which: str, printed: bool) -> tuple[ca.Function, tuple[str, ...]]:
+    """CasADi translation of U and the columns of one identification equation.
+
+    ``which``: "cable" (Eq. (14): U, V1, V2 of (15)-(16), tip force kept) or "drive1"/"drive2"
+    (Eq. (19): U and the k_t, I, b_M columns of (20)-(21); ``printed`` puts -phi' in the I
+    column, as Eq. (21) is printed).  Returns the function and its input names.
+    """
+    cols = identification_columns(tip_force=True)
+    if which == "cable":
+        exprs = [cols["eq16"][name] for name in ("U", "V1", "V2")]
+    else:
+        j = int(which[-1]) - 1
+        exprs = [cols["eq21"]["U"][j]] + [cols["eq21"]["V"][j, 3 * j + c] for c in range(3)]
+        if printed:
+            phidd, phid = (lin.phidd1, s.phid1) if j == 0 else (lin.phidd2, s.phid2)
+            exprs[2] = exprs[2].xreplace({phidd: phid})
+    symbols = sorted(set().union(*(e.free_symbols for e in exprs)), key=str)
+    names = tuple(str(sym) for sym in symbols)
+    args = [ca.SX.sym(n) for n in names]
+    out = to_casadi(exprs, symbols, args)
+    return ca.Function(f"regressors_{which}", args, [ca.vertcat(*out)]), names
+
+
+def _columns(
+    prep: Prepared, values: Params, which: str, printed: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
+    fn, names = _regressor_function(which, printed)
+    n = len(prep.t)
+    args = [
+        prep.sig[_SIGNALS[name]] if name in _SIGNALS else np.full(n, values[name]) for name in names
+    ]
+    out = np.array(fn.map(n)(*[a[None, :] for a in args]))
+    return out[0], out[1:].T
+
+
 def cable_columns(prep: Prepared, params: Params) -> tuple[np.ndarray, np.ndarray]:
-    """U of Eq. (15) and [V1 V2] of Eq. (16), before drift removal (all samples)."""
-    g = prep.sig
-    U = (
-        params["m"] * g["x_n_dd"]
-        + params["b"] * (g["x_n_d"] - g["x_d"])
-        + params["k"] * (g["x_n"] - g["x"])
-        - g["w"]
-    )
-    c1, c2 = np.cos(g["alpha_1"]), np.cos(g["alpha_2"])
-    V1 = g["xi_2"] / g["L_2"] * c2 - g["xi_1"] / g["L_1"] * c1
-    V2 = g["xid_2"] / g["L_2"] * c2 - g["xid_1"] / g["L_1"] * c1
-    return U, np.column_stack([V1, V2])
+    """U of Eq. (15) (with the tip force) and [V1 V2] of Eq. (16), before drift removal."""
+    return _columns(prep, params, "cable")
 
 
 def drive_columns(
@@ -276,16 +320,9 @@ def drive_columns(
     """U of Eq. (20) and V of Eq. (21) for one drive, before drift removal (all samples).
 
     Columns [i, -phi'', -phi'] (for k_t, I, b_M); ``printed=True`` gives Eq. (21) as printed,
-    [i, -phi', -phi'].
+    [i, -phi', -phi'].  The cable force in U uses the identified k_L, b_L.
     """
-    g = prep.sig
-    j = str(drive)
-    force = k_L / g[f"L_{j}"] * g[f"xi_{j}"] + b_L / g[f"L_{j}"] * g[f"xid_{j}"]
-    sign = 1.0 if drive == 1 else -1.0
-    U = sign * force * params[f"r_{j}"]
-    second = -g[f"phi{j}_d"] if printed else -g[f"phi{j}_dd"]
-    V = np.column_stack([g[f"i{j}"], second, -g[f"phi{j}_d"]])
-    return U, V
+    return _columns(prep, {**params, "k_L": k_L, "b_L": b_L}, f"drive{drive}", printed)
 
 
 def _stack(
