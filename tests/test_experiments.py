@@ -11,7 +11,8 @@ import pytest
 
 from cabledamp.cli import main
 from cabledamp.core.params import Params
-from cabledamp.core.records import RECORD_COLUMNS, read_record
+from cabledamp.core.records import RECORD_COLUMNS, Record, read_record
+from cabledamp.identification import cable_drive
 from cabledamp.numerics.experiments import (
     ENCODER_BITS,
     decay_experiment,
@@ -20,7 +21,6 @@ from cabledamp.numerics.experiments import (
     sweep_experiment,
     taut_amplitude,
 )
-from cabledamp.numerics.simulate import cable_forces, simulate
 
 
 def _other_stand(params: Params) -> Params:
@@ -47,19 +47,30 @@ def test_preload_currents_follow_the_sign_convention(params):
 
 
 @pytest.mark.parametrize("drive", [1, 2])
-def test_clean_sweep_is_the_model_and_keeps_both_cables_taut(params, drive):
+def test_clean_sweep_obeys_eqs_14_and_19_and_keeps_both_cables_taut(params, drive):
+    """A noise-free record satisfies the balances (14), (19) with the stand's own parameters."""
     p = _other_stand(params)
-    rec = sweep_experiment(p, drive, duration=8.0, f0=0.5, f1=30.0, noise=0.0)
+    rec = sweep_experiment(p, drive, duration=12.0, f0=0.5, f1=30.0, noise=0.0)
     assert tuple(rec) == RECORD_COLUMNS
     other = rec[f"i{3 - drive}"]
     assert np.ptp(other) == 0.0  # constant preload on the other drive
     assert np.ptp(rec[f"i{drive}"]) > 0.2 * abs(other[0]) * p[f"k_t{3 - drive}"] / p[f"k_t{drive}"]
-    u = np.column_stack([rec["i1"], rec["i2"]])
-    traj = simulate(p, rec["t"], u)
-    assert np.allclose(traj["x_n"], rec["x_n"], atol=1e-12)
-    assert np.allclose(traj["phi2"], rec["phi2"], atol=1e-12)
-    forces = cable_forces(p, traj)
-    assert forces.min() > 0.2 * 20.0  # both cables taut all along
+    prep = cable_drive.prepare(Record("clean", rec), p)
+    keep = prep.keep
+
+    def rel_residual(U: np.ndarray, V: np.ndarray, theta: list[float]) -> float:
+        res = (U - V @ np.array(theta))[keep]
+        return float(np.sqrt(np.mean(res**2) / np.mean(U[keep] ** 2)))
+
+    U, V = cable_drive.cable_columns(prep, p)
+    assert rel_residual(U, V, [p["k_L"], p["b_L"]]) < 1e-3
+    assert rel_residual(U, V, [1.2 * p["k_L"], p["b_L"]]) > 0.1  # the check can fail
+    Ud, Vd = cable_drive.drive_columns(prep, p, p["k_L"], p["b_L"], drive)
+    assert rel_residual(Ud, Vd, [p[f"k_t{drive}"], p[f"I_{drive}"], p[f"b_M{drive}"]]) < 5e-3
+    g = prep.sig
+    for j in (1, 2):  # Eq. (2) along the record: both cables taut all along
+        tension = (p["k_L"] * g[f"xi_{j}"] + p["b_L"] * g[f"xid_{j}"]) / g[f"L_{j}"]
+        assert tension[keep].min() > 0.2 * 20.0
 
 
 def test_taut_amplitude_shrinks_for_a_weak_preload(params):
