@@ -8,6 +8,7 @@ identification) sees the effect through the same path as the paper's model.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 
 import sympy as sp
@@ -125,11 +126,15 @@ def active_effects(params: dict[str, float], source: str = "<parameters>") -> tu
 
 
 def with_effects(model: Model, names: tuple[str, ...] | list[str]) -> Model:
-    """Apply named effects in the documented order."""
-    for name in EFFECT_NAMES:
-        if name in names:
-            model = APPLY[name](model)
-            model = model.with_changes(effects=model.effects + (name,))
+    """Apply named effects in the documented order (one shared value per model and effects)."""
+    return _with_effects(model, tuple(name for name in EFFECT_NAMES if name in names))
+
+
+@functools.lru_cache(maxsize=64)
+def _with_effects(model: Model, names: tuple[str, ...]) -> Model:
+    for name in names:
+        model = APPLY[name](model)
+        model = model.with_changes(effects=model.effects + (name,))
     return model
 
 

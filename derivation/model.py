@@ -14,6 +14,7 @@ module.  The value holds no numbers: parameters stay symbols until a stage subst
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field, replace
 
 import sympy as sp
@@ -31,9 +32,13 @@ class Term:
     expr: sp.Expr
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Model:
-    """A symbolic model value: states, inputs, parameters and equations (no numbers)."""
+    """A symbolic model value: states, inputs, parameters and equations (no numbers).
+
+    Compared and hashed by identity, so that the numeric functions built from one model value
+    are cached on it (`functools.cache`); `paper_model` and `with_effects` return shared values.
+    """
 
     coords: tuple[sp.Symbol, ...]
     speeds: tuple[sp.Symbol, ...]
@@ -101,6 +106,7 @@ class Model:
         return replace(self, **changes)  # type: ignore[arg-type]
 
 
+@functools.cache
 def paper_model(convention: geometry.Convention = geometry.WRAP_CONVENTION) -> Model:
     """Eqs. (1)-(6): the model of the stand as printed, with the exact geometry (3)-(5)."""
     definitions: dict[sp.Symbol, sp.Expr] = {

@@ -43,9 +43,9 @@ from cabledamp.derivation import symbols as s
 from cabledamp.derivation.effects import param_values
 from cabledamp.derivation.model import Model, paper_model
 from cabledamp.derivation.regressors import identification_columns
-from cabledamp.numerics.casadi_functions import plant_ode, quantities, to_casadi
+from cabledamp.numerics.casadi_functions import quantities, to_casadi
 from cabledamp.numerics.signals import derivatives, excitation_db, lowpass, nrmse, remove_drift
-from cabledamp.numerics.simulate import simulate
+from cabledamp.numerics.simulate import simulate, simulate_prescribed
 
 IDENTIFIED = ("k_L", "b_L", "I_1", "I_2", "b_M1", "b_M2", "k_t1", "k_t2")
 DEFAULT_CUTOFF = 50.0  # Hz: the low-pass before differentiation (the sweep ends at 30 Hz)
@@ -118,25 +118,18 @@ class Identification:
 
 
 # --- geometry from the model value -----------------------------------------------------------
-_BASE: list[Model] = []
-_GEOMETRY_FN: list[ca.Function] = []
-
-
 def base_model() -> Model:
-    """The effect-free model value of Eqs. (1)-(6) (built once, on first use)."""
-    if not _BASE:
-        _BASE.append(paper_model())
-    return _BASE[0]
+    """The effect-free model value of Eqs. (1)-(6)."""
+    return paper_model()
 
 
+@functools.cache
 def geometry_function() -> ca.Function:
     """CasADi (x, u, d, p) -> [xi_1, xi_2, xi_1', xi_2', L_1, L_2, alpha_1, alpha_2].
 
-    Translated from the definitions of the model value (Eqs. (3)-(5)), built once.
+    Translated from the definitions of the model value (Eqs. (3)-(5)).
     """
-    if not _GEOMETRY_FN:
-        _GEOMETRY_FN.append(quantities(base_model(), list(GEOMETRY), "cabledamp_geometry"))
-    return _GEOMETRY_FN[0]
+    return quantities(base_model(), list(GEOMETRY), "cabledamp_geometry")
 
 
 def cable_geometry(params: Params, states: np.ndarray) -> dict[str, np.ndarray]:
@@ -446,40 +439,6 @@ def identified_params(params: Params, result: Identification) -> Params:
 
 
 # --- verification, as Figs. 6-11 ---------------------------------------------------------------
-_SUBMODEL: dict[tuple[tuple[int, int], int], ca.Function] = {}
-
-
-def _submodel_map(free: tuple[int, int], n: int) -> ca.Function:
-    """RK4 over the states ``free`` (a position and its rate) with the others measured."""
-    if (free, n) in _SUBMODEL:
-        return _SUBMODEL[(free, n)]
-    if len(_SUBMODEL) > 12:
-        _SUBMODEL.clear()
-    model = base_model()
-    ode = plant_ode(model)
-    z = ca.SX.sym("z", 2)
-    ma, mb = ca.SX.sym("ma", 6), ca.SX.sym("mb", 6)  # measured states at step start/end
-    ua, ub = ca.SX.sym("ua", 2), ca.SX.sym("ub", 2)
-    da, db = ca.SX.sym("da", 3), ca.SX.sym("db", 3)
-    p = ca.SX.sym("p", len(model.params))
-    h = ca.SX.sym("h")
-
-    def f(zz: ca.SX, m: ca.SX, u: ca.SX, d: ca.SX) -> ca.SX:
-        x = ca.vertcat(*[zz[free.index(i)] if i in free else m[i] for i in range(6)])
-        xdot = ode(x, u, d, p)
-        return ca.vertcat(xdot[free[0]], xdot[free[1]])
-
-    mm, um, dm = (ma + mb) / 2, (ua + ub) / 2, (da + db) / 2
-    k1 = f(z, ma, ua, da)
-    k2 = f(z + h / 2 * k1, mm, um, dm)
-    k3 = f(z + h / 2 * k2, mm, um, dm)
-    k4 = f(z + h * k3, mb, ub, db)
-    znext = z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    step = ca.Function("sub", [z, ma, mb, ua, ub, da, db, p, h], [znext])
-    _SUBMODEL[(free, n)] = step.mapaccum("subsim", n)
-    return _SUBMODEL[(free, n)]
-
-
 def simulate_submodel(
     params: Params,
     prep: Prepared,
@@ -495,25 +454,12 @@ def simulate_submodel(
     """
     free = {"x_n": (0, 3), "phi1": (1, 4), "phi2": (2, 5)}[which]
     g = prep.sig
-    meas = np.column_stack([g["x_n"], g["phi1"], g["phi2"], g["x_n_d"], g["phi1_d"], g["phi2_d"]])[
-        prep.keep
-    ]
-    u, d = u[prep.keep], d[prep.keep]
-    n = meas.shape[0] - 1
-    sim = _submodel_map(free, n)
-    pv = np.array(param_values(base_model(), params))
-    out = sim(
-        meas[0, list(free)],
-        meas[:-1].T,
-        meas[1:].T,
-        u[:-1].T,
-        u[1:].T,
-        d[:-1].T,
-        d[1:].T,
-        np.tile(pv[:, None], (1, n)),
-        np.full((1, n), 1.0 / prep.fs),
+    meas = np.column_stack([g["x_n"], g["phi1"], g["phi2"], g["x_n_d"], g["phi1_d"], g["phi2_d"]])
+    keep = prep.keep
+    out = simulate_prescribed(
+        params, prep.t[keep], free, meas[keep], u[keep], d[keep], model=paper_model()
     )
-    return np.concatenate([[meas[0, free[0]]], np.array(out)[0]])
+    return out[:, 0]
 
 
 def verify(

@@ -8,6 +8,7 @@ two neighbouring samples over each step, with ``substeps`` RK4 steps per sample.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import casadi as ca
@@ -33,16 +34,25 @@ class Trajectory:
         return self.states[:, self.names.index(name)]
 
 
-_STEP_CACHE: dict[tuple[int, int, int], tuple[Model, ca.Function]] = {}
-
-
+@functools.lru_cache(maxsize=32)
 def _step_map(model: Model, n: int, substeps: int) -> ca.Function:
-    key = (id(model), n, substeps)
-    if key not in _STEP_CACHE or _STEP_CACHE[key][0] is not model:
-        if len(_STEP_CACHE) > 16:
-            _STEP_CACHE.clear()
-        _STEP_CACHE[key] = (model, rk4_step(plant_ode(model), substeps).mapaccum("sim", n))
-    return _STEP_CACHE[key][1]
+    """n RK4 steps of the model's ODE (CasADi mapaccum), built once per model value."""
+    return rk4_step(plant_ode(model), substeps).mapaccum("sim", n)
+
+
+@functools.lru_cache(maxsize=16)
+def _prescribed_step_map(model: Model, free: tuple[int, ...], n: int) -> ca.Function:
+    """n RK4 steps of the states ``free`` with every other state an input (held like u, d)."""
+    ode = plant_ode(model)
+    nx = len(model.states)
+    z = ca.SX.sym("z", len(free))
+    md = ca.SX.sym("md", nx + len(model.disturbances))  # the other states, then d
+    u = ca.SX.sym("u", len(model.inputs))
+    p = ca.SX.sym("p", len(model.params))
+    x = ca.vertcat(*[z[free.index(i)] if i in free else md[i] for i in range(nx)])
+    zdot = ode(x, u, md[nx:], p)[list(free)]
+    sub = ca.Function("prescribed_ode", [z, u, md, p], [zdot])
+    return rk4_step(sub, 1, "prescribed_step").mapaccum("prescribed", n)
 
 
 def _solve_rest(
@@ -103,6 +113,38 @@ def simulate(
     out = sim(x0, u_mid.T, d_mid.T, np.tile(pv[:, None], (1, n - 1)), np.full((1, n - 1), h))
     states = np.vstack([np.asarray(x0, float)[None, :], np.array(out).T])
     return Trajectory(t, states, tuple(str(z) for z in model.states))
+
+
+def simulate_prescribed(
+    params: Params,
+    t: np.ndarray,
+    free: tuple[int, ...],
+    states: np.ndarray,
+    u: np.ndarray,
+    d: np.ndarray,
+    model: Model | None = None,
+) -> np.ndarray:
+    """Integrate the states ``free`` of Eqs. (1)-(6) with the others prescribed (e.g. measured).
+
+    A balance of Eq. (1) as a sub-model (Figs. 6-7, 9-10 of the paper): ``states`` (N x nx) gives
+    the prescribed states and, in the columns ``free``, the start; inputs are staged as in
+    `simulate`.  Returns the free states (N x len(free)).
+    """
+    model = build_model(params) if model is None else model
+    t = np.asarray(t, float)
+    n = len(t)
+    md = np.column_stack([np.asarray(states, float), np.asarray(d, float)])
+    u = np.asarray(u, float)
+    sim = _prescribed_step_map(model, tuple(free), n - 1)
+    pv = np.array(param_values(model, params))
+    out = sim(
+        md[0, list(free)],
+        (0.5 * (u[:-1] + u[1:])).T,
+        (0.5 * (md[:-1] + md[1:])).T,
+        np.tile(pv[:, None], (1, n - 1)),
+        np.full((1, n - 1), float(t[1] - t[0])),
+    )
+    return np.vstack([md[0, list(free)][None, :], np.array(out).T])
 
 
 def cable_forces(params: Params, traj: Trajectory, model: Model | None = None) -> np.ndarray:
