@@ -17,7 +17,15 @@ import argparse
 import tomllib
 from pathlib import Path
 
-from cabledamp.commands.common import add_json_option, add_params_option, params_from, write_json
+from cabledamp.commands.common import (
+    INPUT_FILE,
+    OUTPUT_FILE,
+    add_json_option,
+    add_params_option,
+    add_path_option,
+    params_from,
+    write_json,
+)
 from cabledamp.core.errors import InputError
 from cabledamp.core.fileio import write_atomic
 from cabledamp.core.params import to_toml
@@ -29,7 +37,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of the command."""
     add_params_option(parser)
     add_json_option(parser)
-    parser.add_argument("--targets", metavar="FILE.toml", help="target modes (see --help text)")
+    add_path_option(
+        parser,
+        "--targets",
+        INPUT_FILE,
+        metavar="FILE.toml",
+        help="target modes, a TOML file: [position_mode] modes = [{f_hz = 21.27, zeta = 0.4}] "
+        "and [torque_mode] modes = [...] (format above)",
+    )
     parser.add_argument(
         "--position",
         action="append",
@@ -46,7 +61,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--f-tol", type=float, default=F_TOL, help="frequency precision [Hz]")
     parser.add_argument("--zeta-tol", type=float, default=ZETA_TOL, help="damping precision")
-    parser.add_argument("--out", metavar="P.toml", help="write the complete calibrated parameters")
+    add_path_option(
+        parser,
+        "--out",
+        OUTPUT_FILE,
+        metavar="P.toml",
+        help="write the complete calibrated parameters",
+    )
 
 
 def _pair(text: str, option: str) -> tuple[float, float]:

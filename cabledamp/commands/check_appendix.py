@@ -7,7 +7,14 @@ import argparse
 from rich.console import Console
 from rich.table import Table
 
-from cabledamp.commands.common import add_json_option, add_params_option, params_from, write_json
+from cabledamp.commands.common import (
+    OUTPUT_FILE,
+    add_json_option,
+    add_params_option,
+    add_path_option,
+    params_from,
+    write_json,
+)
 from cabledamp.core.fileio import write_atomic
 from cabledamp.derivation.appendix_check import CheckResult, check
 from cabledamp.reports.checks import appendix_markdown as markdown
@@ -18,7 +25,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of the command."""
     add_params_option(parser)
     add_json_option(parser)
-    parser.add_argument("--report", metavar="FILE.md", help="write a Markdown report to FILE.md")
+    add_path_option(
+        parser,
+        "--report",
+        OUTPUT_FILE,
+        metavar="FILE.md",
+        help="write a Markdown report to FILE.md",
+    )
     parser.add_argument("--all", action="store_true", help="list matching items too")
 
 

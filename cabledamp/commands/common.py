@@ -1,26 +1,181 @@
-"""Options and output helpers shared by the commands."""
+"""Options and output helpers shared by the commands.
+
+Every file or folder a user names on the command line is declared here (`add_path_option`,
+`declare_paths`) and checked by `check_paths` before the command does any work: an input must
+be a readable file, an output must be creatable.  A bad path is refused with one line (exit 2)
+and nothing is written.
+"""
 
 from __future__ import annotations
 
 import argparse
+import os
+import re
+import tempfile
+import tomllib
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
 
+from cabledamp.core.errors import InputError
 from cabledamp.core.fileio import write_json
-from cabledamp.core.params import Params
-from cabledamp.derivation.parameters import load_params
+from cabledamp.core.params import Params, read_table
 
-__all__ = ["add_json_option", "add_params_option", "params_from", "write_json"]
+__all__ = [
+    "add_json_option",
+    "add_params_option",
+    "add_path_option",
+    "check_paths",
+    "declare_paths",
+    "params_from",
+    "parse_set",
+    "write_json",
+]
+
+# the kinds of path an option can hold
+INPUT_FILE, OUTPUT_FILE, OUTPUT_DIR = "input file", "output file", "output folder"
+_PATHS_DEFAULT = "_paths"
+
+
+def declare_paths(
+    parser: argparse.ArgumentParser,
+    inputs: Iterable[str] = (),
+    files: Iterable[str] = (),
+    dirs: Iterable[str] = (),
+) -> None:
+    """Record which destinations of ``parser`` hold input files, output files, output folders."""
+    paths: dict[str, str] = dict(parser.get_default(_PATHS_DEFAULT) or {})
+    paths.update({d: INPUT_FILE for d in inputs})
+    paths.update({d: OUTPUT_FILE for d in files})
+    paths.update({d: OUTPUT_DIR for d in dirs})
+    parser.set_defaults(**{_PATHS_DEFAULT: paths})
+
+
+def add_path_option(
+    parser: argparse.ArgumentParser, flag: str, kind: str, **kwargs: Any
+) -> argparse.Action:
+    """``parser.add_argument(flag, **kwargs)`` with the path checked before the command runs."""
+    action = parser.add_argument(flag, **kwargs)
+    declare_paths(
+        parser,
+        inputs=[action.dest] if kind == INPUT_FILE else [],
+        files=[action.dest] if kind == OUTPUT_FILE else [],
+        dirs=[action.dest] if kind == OUTPUT_DIR else [],
+    )
+    return action
 
 
 def add_params_option(parser: argparse.ArgumentParser) -> None:
-    """--params P: a parameter file (default: the bundled paper values)."""
-    parser.add_argument("--params", metavar="P", help="parameter file (TOML); default: bundled")
+    """--params P (a parameter file, default: the bundled paper values) and --set KEY=VALUE."""
+    add_path_option(
+        parser,
+        "--params",
+        INPUT_FILE,
+        metavar="P",
+        help="parameter file (TOML; start from the output of 'cabledamp params'); "
+        "default: the bundled paper values",
+    )
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        dest="set",
+        help="override one key of the parameter set, e.g. --set k_L=3e4 (repeatable)",
+    )
 
 
 def add_json_option(parser: argparse.ArgumentParser) -> None:
     """--json FILE: write the command's result there."""
-    parser.add_argument("--json", metavar="FILE", help="write the result as JSON to FILE")
+    add_path_option(
+        parser, "--json", OUTPUT_FILE, metavar="FILE", help="write the result as JSON to FILE"
+    )
+
+
+def parse_set(items: Iterable[str]) -> dict[str, Any]:
+    """``["k_L=3e4", "cable_slack=true"]`` as a table of TOML values (raises InputError)."""
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        key, text = key.strip(), text.strip()
+        if not sep or not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", key) or not text:
+            raise InputError("--set", None, f"'{item}' is not KEY=VALUE (e.g. --set k_L=3e4)")
+        try:
+            out[key] = tomllib.loads(f"v = {text}")["v"]
+        except tomllib.TOMLDecodeError:
+            raise InputError("--set", key, f"'{text}' is not a number or true/false")
+    return out
 
 
 def params_from(args: argparse.Namespace) -> Params:
-    """The parameter set named by --params (or the bundled defaults)."""
-    return load_params(getattr(args, "params", None))
+    """The parameter set named by --params (or the bundled defaults), with --set applied."""
+    from cabledamp.derivation.parameters import validate  # sympy: only when a command runs
+
+    table, source = read_table(getattr(args, "params", None))
+    overrides = parse_set(getattr(args, "set", None) or [])
+    if overrides:
+        table = {**table, **overrides}
+        source = f"{source} with --set {', '.join(overrides)}"
+    return validate(table, source)
+
+
+def _values(value: object) -> list[str]:
+    if value is None:
+        return []
+    if isinstance(value, list | tuple):
+        return [str(v) for v in value]
+    return [str(value)]
+
+
+def _nearest_existing(path: Path) -> Path:
+    p = path.absolute()
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    return p
+
+
+def _writable_folder(folder: Path, option: str, shown: str) -> None:
+    """Raise unless a file can be created in the existing folder ``folder``."""
+    if not folder.is_dir():
+        raise InputError(
+            f"{option} {shown}", None, f"'{folder}' is a file, not a folder; choose another place"
+        )
+    try:
+        fd, probe = tempfile.mkstemp(dir=folder, prefix=".cabledamp-probe-")
+    except OSError as exc:
+        reason = exc.strerror or type(exc).__name__
+        raise InputError(f"{option} {shown}", None, f"cannot write into '{folder}' ({reason})")
+    os.close(fd)
+    os.unlink(probe)
+
+
+def check_path(text: str, kind: str, option: str) -> None:
+    """Refuse a path that cannot serve as ``kind`` (raises InputError; writes nothing)."""
+    where = f"{option} {text}"
+    if not text or "\0" in text:
+        raise InputError(where, None, "empty or invalid path; name a file")
+    path = Path(text)
+    if kind == INPUT_FILE:
+        if not path.exists():
+            raise InputError(where, None, "no such file; check the path")
+        if path.is_dir():
+            raise InputError(where, None, "is a folder; name a file")
+        if not os.access(path, os.R_OK):
+            raise InputError(where, None, "cannot read the file (permission denied)")
+        return
+    if kind == OUTPUT_DIR:
+        if path.exists() and not path.is_dir():
+            raise InputError(where, None, "is a file; name a folder (new or existing)")
+        _writable_folder(_nearest_existing(path), option, text)
+        return
+    if path.is_dir():
+        raise InputError(where, None, "is a folder; name a file")
+    _writable_folder(_nearest_existing(path.parent), option, text)
+
+
+def check_paths(args: argparse.Namespace) -> None:
+    """Check every path option a command declared (before any work; raises InputError)."""
+    for dest, kind in (getattr(args, _PATHS_DEFAULT, None) or {}).items():
+        option = "--" + dest.replace("_", "-")
+        for text in _values(getattr(args, dest, None)):
+            check_path(text, kind, option)

@@ -19,7 +19,13 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from cabledamp.commands.common import add_json_option, add_params_option, params_from, write_json
+from cabledamp.commands.common import (
+    add_json_option,
+    add_params_option,
+    declare_paths,
+    params_from,
+    write_json,
+)
 from cabledamp.core.errors import InputError
 from cabledamp.core.fileio import write_atomic
 from cabledamp.core.params import to_toml
@@ -41,6 +47,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--blocks", type=int, default=8, metavar="N", help="contiguous blocks, alternately held out"
     )
+    declare_paths(parser, inputs=["data"], files=["out_params"], dirs=["report", "generate"])
 
 
 def _progress() -> tuple[Callable[[str], None], Callable[[], None]]:

@@ -18,7 +18,14 @@ from cabledamp.codegen.fmu import (
     FmuBuildError,
     export_fmu,
 )
-from cabledamp.commands.common import add_json_option, add_params_option, params_from, write_json
+from cabledamp.commands.common import (
+    OUTPUT_FILE,
+    add_json_option,
+    add_params_option,
+    add_path_option,
+    params_from,
+    write_json,
+)
 from cabledamp.core.errors import InputError
 
 
@@ -30,8 +37,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="plant and the embedded discrete controller together (inputs x, xd, w)",
     )
-    parser.add_argument(
+    add_path_option(
+        parser,
         "--out",
+        OUTPUT_FILE,
         metavar="FILE.fmu",
         help=f"output file (default: {PLANT_ID}.fmu or {CLOSED_LOOP_ID}.fmu here)",
     )

@@ -12,14 +12,21 @@ import argparse
 import sys
 from pathlib import Path
 
-from cabledamp.commands.common import add_json_option, add_params_option, params_from, write_json
+from cabledamp.commands.common import (
+    OUTPUT_DIR,
+    add_json_option,
+    add_params_option,
+    add_path_option,
+    params_from,
+    write_json,
+)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of the command."""
     add_params_option(parser)
-    parser.add_argument(
-        "--out", metavar="DIR", default="generated", help="output folder (default: generated/)"
+    add_path_option(
+        parser, "--out", OUTPUT_DIR, metavar="DIR", default="generated", help="output folder"
     )
     parser.add_argument(
         "--check",
@@ -30,7 +37,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--force", action="store_true", help="rewrite every file even when DIR is up to date"
     )
     parser.add_argument(
-        "--substeps", type=int, default=2, metavar="N", help="RK4 sub-steps per plant step (2)"
+        "--substeps", type=int, default=2, metavar="N", help="RK4 sub-steps per plant step"
     )
     add_json_option(parser)
 

@@ -12,7 +12,16 @@ from __future__ import annotations
 import argparse
 import math
 
-from cabledamp.commands.common import add_json_option, add_params_option, params_from, write_json
+from cabledamp.commands.common import (
+    INPUT_FILE,
+    OUTPUT_DIR,
+    OUTPUT_FILE,
+    add_json_option,
+    add_params_option,
+    add_path_option,
+    params_from,
+    write_json,
+)
 from cabledamp.core.errors import InputError
 from cabledamp.core.fileio import write_atomic
 from cabledamp.core.params import to_toml
@@ -37,8 +46,14 @@ UNITS = {
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of the command."""
-    parser.add_argument(
-        "--data", action="append", required=True, metavar="D.csv", help="record (repeatable)"
+    add_path_option(
+        parser,
+        "--data",
+        INPUT_FILE,
+        action="append",
+        required=True,
+        metavar="D.csv",
+        help="a record in the record format (repeatable)",
     )
     add_params_option(parser)
     parser.add_argument(
@@ -47,9 +62,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=DEFAULT_CUTOFF,
         help=f"zero-phase low-pass before differentiation, Hz ({DEFAULT_CUTOFF:g})",
     )
-    parser.add_argument("--report", metavar="DIR", help="write the verification plots (PNG) here")
-    parser.add_argument(
-        "--save-params", metavar="P.toml", help="write the parameter set with the identified values"
+    add_path_option(
+        parser,
+        "--report",
+        OUTPUT_DIR,
+        metavar="DIR",
+        help="write the verification plots (PNG) here",
+    )
+    add_path_option(
+        parser,
+        "--save-params",
+        OUTPUT_FILE,
+        metavar="P.toml",
+        help="write the parameter set with the identified values",
     )
     parser.add_argument(
         "--no-verify", action="store_true", help="skip the verification simulations"

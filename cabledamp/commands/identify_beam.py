@@ -4,25 +4,41 @@ from __future__ import annotations
 
 import argparse
 
-from cabledamp.commands.common import add_json_option, write_json
+from cabledamp.commands.common import (
+    INPUT_FILE,
+    OUTPUT_FILE,
+    add_json_option,
+    add_params_option,
+    add_path_option,
+    params_from,
+    write_json,
+)
 from cabledamp.core.fileio import write_atomic
 from cabledamp.core.params import to_toml
 from cabledamp.core.records import DECAY_COLUMNS, read_record
-from cabledamp.derivation.parameters import load_params
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of the command."""
-    parser.add_argument("--data", required=True, metavar="decay.csv", help="record with t, a")
+    add_path_option(
+        parser,
+        "--data",
+        INPUT_FILE,
+        required=True,
+        metavar="decay.csv",
+        help="free-decay record with columns t [s] and a (accelerometer, any unit)",
+    )
     parser.add_argument("--E", type=float, required=True, help="Young's modulus, Pa")
     parser.add_argument("--J", type=float, required=True, help="second moment of area, m^4")
     parser.add_argument("--L", type=float, required=True, help="beam length, m")
-    parser.add_argument(
+    add_path_option(
+        parser,
         "--save-params",
+        OUTPUT_FILE,
         metavar="OUT.toml",
         help="write --params (or the bundled set) with the identified m, k, b",
     )
-    parser.add_argument("--params", metavar="P", help="parameter file for --save-params")
+    add_params_option(parser)
     add_json_option(parser)
 
 
@@ -50,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
         f"amplitude {fit.amplitude:.4g}, residual NRMSE {fit.nrmse:.3g}"
     )
     if args.save_params:
-        params = load_params(args.params)
+        params = params_from(args)
         params.update(m=result.m, k=result.k, b=result.b)
         write_atomic(args.save_params, to_toml(params, header=f"beam identified from {args.data}"))
     write_json(args.json, out)

@@ -10,7 +10,14 @@ import argparse
 import sys
 from pathlib import Path
 
-from cabledamp.commands.common import add_json_option, add_params_option, params_from, write_json
+from cabledamp.commands.common import (
+    OUTPUT_DIR,
+    add_json_option,
+    add_params_option,
+    add_path_option,
+    params_from,
+    write_json,
+)
 from cabledamp.reports.assemble import (
     SECTIONS,
     assemble,
@@ -24,8 +31,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of the command."""
     add_params_option(parser)
     add_json_option(parser)
-    parser.add_argument(
-        "--out", default="cabledamp-report", help="report folder (default: cabledamp-report)"
+    add_path_option(
+        parser, "--out", OUTPUT_DIR, default="cabledamp-report", metavar="DIR", help="report folder"
     )
 
 

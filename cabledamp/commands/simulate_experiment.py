@@ -9,7 +9,14 @@ from __future__ import annotations
 
 import argparse
 
-from cabledamp.commands.common import add_json_option, add_params_option, params_from, write_json
+from cabledamp.commands.common import (
+    OUTPUT_FILE,
+    add_json_option,
+    add_params_option,
+    add_path_option,
+    params_from,
+    write_json,
+)
 from cabledamp.core.records import write_record
 from cabledamp.derivation.effects import active_effects
 
@@ -20,20 +27,30 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--experiment", required=True, choices=("drive1", "drive2", "decay"), help="which test"
     )
-    parser.add_argument("--out", required=True, metavar="D.csv", help="record to write (CSV)")
+    add_path_option(
+        parser, "--out", OUTPUT_FILE, required=True, metavar="D.csv", help="record to write (CSV)"
+    )
     parser.add_argument("--duration", type=float, help="seconds (default 60 sweep, 10 decay)")
-    parser.add_argument("--fs", type=float, default=1000.0, help="sampling rate, Hz (1000)")
-    parser.add_argument("--seed", type=int, default=0, help="noise seed (0)")
-    parser.add_argument("--noise", type=float, default=1.0, help="noise scale, 0 = clean (1)")
-    parser.add_argument("--f0", type=float, default=0.5, help="sweep start frequency, Hz (0.5)")
-    parser.add_argument("--f1", type=float, default=30.0, help="sweep end frequency, Hz (30)")
+    parser.add_argument("--fs", type=float, default=1000.0, help="sampling rate, Hz")
+    parser.add_argument("--seed", type=int, default=0, help="noise seed")
+    parser.add_argument("--noise", type=float, default=1.0, help="noise scale, 0 = clean")
+    parser.add_argument("--f0", type=float, default=0.5, help="sweep start frequency, Hz")
+    parser.add_argument("--f1", type=float, default=30.0, help="sweep end frequency, Hz")
     parser.add_argument(
         "--sweep", choices=("logarithmic", "linear"), default="logarithmic", help="sweep law"
     )
-    parser.add_argument("--amplitude", type=float, help="sweep current amplitude, A (auto)")
-    parser.add_argument("--preload", type=float, help="cable preload tension, N (F_pre or 20)")
     parser.add_argument(
-        "--offset", type=float, default=4.42e-3, help="accelerometer offset, V (decay; 4.42e-3)"
+        "--amplitude",
+        type=float,
+        help="sweep current amplitude, A (default: the largest that keeps both cables taut)",
+    )
+    parser.add_argument(
+        "--preload",
+        type=float,
+        help="cable preload tension, N (default: the parameter F_pre, else 20)",
+    )
+    parser.add_argument(
+        "--offset", type=float, default=4.42e-3, help="accelerometer offset, V (decay)"
     )
     add_json_option(parser)
 

@@ -110,9 +110,15 @@ def check_table(table: dict[str, Any], source: str = "<parameters>") -> Params:
                 source, name, "unknown key; run 'cabledamp params' to see the valid keys"
             )
     out = {name: _check_value(source, name, table[name]) for name in table}
-    for name in PARAMETER_NAMES:
-        if name not in table:
-            raise InputError(source, name, "missing key; a parameter file must hold every base key")
+    missing = [name for name in PARAMETER_NAMES if name not in table]
+    if missing:
+        keys = ", ".join(missing)
+        raise InputError(
+            source,
+            None,
+            f"missing key{'s' if len(missing) > 1 else ''} {keys}; a parameter file holds every "
+            "base key: start from the output of 'cabledamp params' (or set them with --set)",
+        )
     return out
 
 
@@ -121,9 +127,13 @@ def read_table(path: str | Path | None = None) -> tuple[dict[str, Any], str]:
     p = default_params_path() if path is None else Path(path)
     source = str(path) if path is not None else "default_params.toml"
     try:
-        text = p.read_text(encoding="utf-8")
+        text = p.read_bytes().decode("utf-8-sig")
     except OSError as exc:
         raise InputError(source, None, f"cannot read the file ({exc.strerror}); check the path")
+    except UnicodeDecodeError as exc:
+        raise InputError(
+            source, None, f"not UTF-8 text (byte {exc.start}); save the parameter file as UTF-8"
+        )
     try:
         table = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -150,6 +160,21 @@ def to_toml(params: Params, header: str = "") -> str:
             else:
                 text = repr(float(value))
             lines.append(f"{key.name} = {text}  # [{key.unit}] {key.meaning}")
+    return "\n".join(lines) + "\n"
+
+
+def documented_toml(params: Params, header: str = "") -> str:
+    """Every key the tools read, with unit and meaning: the set's values, the controller
+    settings (their defaults when absent) and, commented out, the effect keys that are off."""
+    full = dict(params)
+    for name, value in CONTROLLER_DEFAULTS.items():
+        full.setdefault(name, value)
+    lines = [to_toml(full, header).rstrip("\n")]
+    off = [k for k in OPTIONAL_KEYS if k.name not in full]
+    if off:
+        lines.append("# named effects, off while their keys are absent (set all keys of one):")
+        for key in off:
+            lines.append(f"# {key.name} = ...  # [{key.unit}] {key.meaning}")
     return "\n".join(lines) + "\n"
 
 
