@@ -27,6 +27,7 @@ from __future__ import annotations
 import hashlib
 import math
 import os
+import re
 import tempfile
 from dataclasses import dataclass, field
 from importlib import resources
@@ -592,10 +593,31 @@ def generate(
     return Result(out_dir, chash, list(files), written=True)
 
 
+def folder_inputs(out_dir: Path) -> tuple[Path | None, int | None]:
+    """The parameter file and RK4 sub-steps a generated folder was made from (None: unknown)."""
+    out_dir = Path(out_dir)
+    own = out_dir / "parameters.toml"
+    substeps = None
+    try:
+        m = re.search(r"\(RK4, (\d+) sub-steps", (out_dir / "README.md").read_text("utf-8"))
+        substeps = int(m.group(1)) if m else None
+    except (OSError, UnicodeDecodeError):
+        pass
+    return (own if own.is_file() else None), substeps
+
+
 def check(params: Params, out_dir: Path, options: Options | None = None) -> Result:
-    """Regenerate in memory and list every file of ``out_dir`` that differs or is missing."""
+    """List every file of ``out_dir`` that differs from what these inputs give, or is missing.
+
+    Fast when the folder's MANIFEST is the one these inputs were last seen to give and every
+    file still has its recorded sha256 (nothing is derived); otherwise regenerated in memory.
+    """
     out_dir = Path(out_dir)
     _check_out_dir(out_dir)
+    options = options or Options()
+    current = _up_to_date(out_dir, input_hash(params, options))
+    if current is not None:
+        return Result(out_dir, current[0], current[1], written=False)
     src = build_sources(params, options)
     chash, files = generate_files(src)
     differing = []
@@ -605,4 +627,6 @@ def check(params: Params, out_dir: Path, options: Options | None = None) -> Resu
             differing.append(name)
     _, recorded = read_manifest(out_dir)
     differing += sorted(n for n in recorded if n not in files and (out_dir / n).exists())
+    if not differing:
+        _remember(input_hash(params, options), files[MANIFEST])
     return Result(out_dir, chash, list(files), written=False, differing=differing)

@@ -3,7 +3,7 @@
 #
 #   make            library libcabledamp.a, harness and unit tests (objects in $(O), default: here)
 #   make check      run the unit tests and the closed-loop harness against the Python reference
-#   make O=/tmp/b   build out of tree
+#   make O=/tmp/b   build out of tree (the folder is created)
 CC ?= cc
 O ?= .
 CFLAGS ?= -O2
@@ -18,14 +18,17 @@ LIB_OBJS = $(O)/plant.o $(O)/controller.o $(O)/cabledamp.o
 
 all: $(O)/libcabledamp.a $(O)/cabledamp_harness $(O)/cabledamp_tests
 
-$(O)/plant.o: $(SRC_DIR)plant.c $(SRC_DIR)plant.h
+$(O)/plant.o: $(SRC_DIR)plant.c $(SRC_DIR)plant.h | $(O)
 	$(CC) $(STRICT) $(CASADI_FLAGS) $(CFLAGS) -c $(SRC_DIR)plant.c -o $@
 
-$(O)/controller.o: $(SRC_DIR)controller.c $(SRC_DIR)controller.h
+$(O)/controller.o: $(SRC_DIR)controller.c $(SRC_DIR)controller.h | $(O)
 	$(CC) $(STRICT) $(CASADI_FLAGS) $(CFLAGS) -c $(SRC_DIR)controller.c -o $@
 
-$(O)/cabledamp.o: $(SRC_DIR)cabledamp.c $(HEADERS)
+$(O)/cabledamp.o: $(SRC_DIR)cabledamp.c $(HEADERS) | $(O)
 	$(CC) $(STRICT) $(CFLAGS) -c $(SRC_DIR)cabledamp.c -o $@
+
+$(O):
+	mkdir -p $@
 
 $(O)/libcabledamp.a: $(LIB_OBJS)
 	$(AR) rcs $@ $(LIB_OBJS)

@@ -266,3 +266,46 @@ def test_params_prints_every_key_with_unit(capsys):
 
     table = tomllib.loads(path_text)
     assert set(load_params()) <= set(table)
+
+
+# ---------------------------------------------------------------------------------------
+# generate --check and the Makefile
+# ---------------------------------------------------------------------------------------
+def test_check_compares_with_the_folders_own_parameters(tmp_path, capsys):
+    out = tmp_path / "gen_stiff"
+    assert main(["generate", "--set", "k_L=3e4", "--out", str(out)]) == 0
+    capsys.readouterr()
+    assert main(["generate", "--check", "--out", str(out)]) == 0  # no --params: its own set
+    assert "up to date" in capsys.readouterr().out
+    with open(out / "plant.c", "a") as fh:
+        fh.write("/* edited */\n")
+    assert main(["generate", "--check", "--out", str(out)]) == 1
+    captured = capsys.readouterr()
+    assert captured.out.splitlines()[1:] == ["  plant.c"]
+    own = out / "parameters.toml"
+    command = captured.err.strip().splitlines()[-1].split(": ", 1)[1]
+    assert command == f"cabledamp generate --params {own} --out {out}"
+    assert main(command.split()[1:]) == 0  # the advice reproduces the folder
+    assert main(["generate", "--check", "--out", str(out)]) == 0
+    assert "k_L = 30000.0" in own.read_text()
+    # an explicit other parameter set: told that the folder holds another one
+    capsys.readouterr()
+    assert main(["generate", "--check", "--out", str(out), "--set", "k_L=16432"]) == 1
+    err = capsys.readouterr().err
+    assert "generated from another parameter set" in err
+
+
+def test_make_creates_the_build_folder(tmp_path):
+    import shutil
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    if shutil.which("make") is None or shutil.which("cc") is None:
+        raise AssertionError("make and cc are needed for the generated C")
+    build = tmp_path / "new" / "build"
+    proc = subprocess.run(
+        ["make", "-s", "-C", os.path.join(root, "generated"), f"O={build}", f"{build}/cabledamp.o"],
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert (build / "cabledamp.o").is_file()
