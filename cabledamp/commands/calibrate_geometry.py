@@ -9,6 +9,9 @@ Targets: the paper's Sec. 3 values by default, or ``--targets FILE.toml`` with
 
 or ``--position F:ZETA`` / ``--torque F:ZETA`` (repeatable).  r, r_1, r_2, y_n and every
 non-geometry value are kept from ``--params``; ``--out`` writes the complete parameter file.
+A residual beyond the stated precision (--f-tol, --zeta-tol) writes nothing and exits 1
+unless ``--allow-residual``; an implausible fitted geometry (a pulley below the cart) is warned
+about.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ from cabledamp.commands.common import (
     add_params_option,
     add_path_option,
     params_from,
+    warn,
     write_json,
 )
 from cabledamp.core.errors import InputError
@@ -61,6 +65,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--f-tol", type=float, default=F_TOL, help="frequency precision [Hz]")
     parser.add_argument("--zeta-tol", type=float, default=ZETA_TOL, help="damping precision")
+    parser.add_argument(
+        "--allow-residual",
+        action="store_true",
+        help="write --out and exit 0 even when a residual exceeds the stated precision",
+    )
     add_path_option(
         parser,
         "--out",
@@ -68,6 +77,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="P.toml",
         help="write the complete calibrated parameters",
     )
+
+
+def geometry_doubts(geometry: dict[str, float], params: dict[str, float]) -> list[str]:
+    """Fitted pulley positions a real stand is unlikely to have (Eq. (4)'s geometry)."""
+    out = []
+    for i in (1, 2):
+        y, dx = geometry.get(f"y_{i}", params[f"y_{i}"]), geometry.get(f"dx_{i}", params[f"dx_{i}"])
+        if y < 0.0:
+            out.append(
+                f"the fitted drive-{i} pulley sits below the cart (y_{i} = {y:.3g} m < 0); "
+                "check the targets and the non-geometry parameters (k_L, r_i)"
+            )
+        if dx > 10.0 * params["y_n"]:
+            out.append(
+                f"the fitted drive-{i} pulley is {dx:.3g} m from the beam (dx_{i} > 10 y_n); "
+                "check the targets and the non-geometry parameters"
+            )
+    return out
 
 
 def _pair(text: str, option: str) -> tuple[float, float]:
@@ -129,6 +156,20 @@ def run(args: argparse.Namespace) -> int:
     )
     new = dict(params)
     new.update(cal.geometry)
+    for text in geometry_doubts(cal.geometry, params):
+        warn(args, text)
+    beyond = cal.max_weighted_residual > 1.0
+    result = {**cal.as_dict(), "parameters": new, "within_precision": not beyond}
+    if beyond and not args.allow_residual:
+        write_json(args.json, result)
+        warn(
+            args,
+            f"a residual is {cal.max_weighted_residual:.3g} x the stated precision: the targets "
+            "are not reached with this geometry; "
+            + ("nothing written to --out; " if args.out else "")
+            + "check the targets, or accept with --allow-residual",
+        )
+        return 1
     if args.out:
         validate(new, args.out)
         header = (
@@ -136,5 +177,5 @@ def run(args: argparse.Namespace) -> int:
             f"cabledamp calibrate-geometry (r, r_1, r_2, y_n kept from the input)"
         )
         write_atomic(args.out, to_toml(new, header))
-    write_json(args.json, {**cal.as_dict(), "parameters": new})
+    write_json(args.json, result)
     return 0

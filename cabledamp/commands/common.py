@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import os
 import re
+import sys
 import tempfile
 import tomllib
 from collections.abc import Iterable
@@ -29,7 +30,11 @@ __all__ = [
     "declare_paths",
     "params_from",
     "parse_set",
+    "warn",
     "write_json",
+    "INPUT_FILE",
+    "OUTPUT_DIR",
+    "OUTPUT_FILE",
 ]
 
 # the kinds of path an option can hold
@@ -179,3 +184,11 @@ def check_paths(args: argparse.Namespace) -> None:
         option = "--" + dest.replace("_", "-")
         for text in _values(getattr(args, dest, None)):
             check_path(text, kind, option)
+
+
+def warn(args: argparse.Namespace, text: str) -> None:
+    """A doubtful request or result: one line on stderr; the command goes on (exit 0)."""
+    print(
+        f"cabledamp {getattr(args, 'command', None) or 'cabledamp'}: warning: {text}",
+        file=sys.stderr,
+    )

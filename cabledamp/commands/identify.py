@@ -10,7 +10,10 @@ identified model is simulated against every record (Figs. 6-11): NRMSE in the JS
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
+import sys
+from collections.abc import Callable, Iterator
 
 from cabledamp.commands.common import (
     INPUT_FILE,
@@ -93,6 +96,18 @@ def finite(obj: object) -> object:
     return obj
 
 
+@contextlib.contextmanager
+def _progress() -> Iterator[Callable[[str], None]]:
+    """The current step on stderr while it runs, when stderr is a terminal."""
+    if not sys.stderr.isatty():
+        yield lambda _msg: None
+        return
+    from rich.console import Console
+
+    with Console(stderr=True).status("identify") as status:
+        yield lambda msg: status.update(f"identify: {msg}")
+
+
 def _fmt(v: float | None) -> str:
     return "-" if v is None else f"{v:.5g}"
 
@@ -101,12 +116,20 @@ def run(args: argparse.Namespace) -> int:
     """Identify, verify, print a table; --json, --report, --save-params write the results."""
     from cabledamp.identification.cable_drive import identified_params, identify, verify
 
+    if args.no_verify and args.report:
+        raise InputError(
+            "--report", None, "the report holds the verification plots; drop --no-verify"
+        )
     params = params_from(args)
     if not (math.isfinite(args.cutoff) and args.cutoff > 0):
         raise InputError("identify", "cutoff", "must be a positive frequency in Hz")
     records = [read_record(path) for path in args.data]
-    result = identify(records, params, cutoff=args.cutoff)
-    verification = {} if args.no_verify else verify(params, result, records)
+    with _progress() as step:
+        step(f"Eqs. (14)-(23) on {len(records)} record(s)")
+        result = identify(records, params, cutoff=args.cutoff)
+        if not args.no_verify:
+            step(f"simulating the identified model against {len(records)} record(s)")
+        verification = {} if args.no_verify else verify(params, result, records)
 
     print(f"{'parameter':<10} {'identified':>12} {'std error':>11} {'rel':>8}  unit     file value")
     for n in IDENTIFIED:

@@ -16,6 +16,7 @@ from cabledamp.commands.common import (
     add_params_option,
     add_path_option,
     params_from,
+    warn,
     write_json,
 )
 from cabledamp.reports.assemble import (
@@ -34,6 +35,30 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_path_option(
         parser, "--out", OUTPUT_DIR, default="cabledamp-report", metavar="DIR", help="report folder"
     )
+
+
+def _calibration_doubts(outdir: Path, params: dict[str, float]) -> list[str]:
+    """The geometry calibration of the report (calibration.json): residuals, plausibility."""
+    import json
+
+    from cabledamp.commands.calibrate_geometry import geometry_doubts
+
+    try:
+        cal = json.loads((outdir / "calibration.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return []
+    out = geometry_doubts(cal.get("geometry", {}), params)
+    f_tol, z_tol = cal["tolerances"]["f_hz"], cal["tolerances"]["zeta"]
+    worst = max(
+        (max(abs(r["df_hz"]) / f_tol, abs(r["dzeta"]) / z_tol) for r in cal["residuals"]),
+        default=0.0,
+    )
+    if worst > 1.0:
+        out.append(
+            f"the report's geometry calibration misses the paper's eigenfrequencies by "
+            f"{worst:.3g} x the stated precision for this parameter set"
+        )
+    return out
 
 
 def run(args: argparse.Namespace) -> int:
@@ -57,6 +82,8 @@ def run(args: argparse.Namespace) -> int:
     n_match = sum(r["status"] == "match" for r in rows)
     print(f"{n_match} of {len(rows)} stated numbers reproduced")
     print(f"report: {report}")
+    for text in _calibration_doubts(outdir, params):
+        warn(args, text)
     write_json(
         args.json,
         {

@@ -15,10 +15,58 @@ from cabledamp.commands.common import (
     add_params_option,
     add_path_option,
     params_from,
+    warn,
     write_json,
 )
+from cabledamp.core.params import PARAMETER_NAMES, controller_setting
 from cabledamp.core.records import write_record
 from cabledamp.derivation.effects import active_effects
+
+
+def doubts(
+    params: dict[str, float],
+    drive: int,
+    t: object,
+    u: object,
+    effects: list[str],
+    amplitude: float,
+    check_cables: bool,
+) -> list[str]:
+    """What a user should know about a sweep request: currents beyond i_max, pushing cables,
+    a cable_slack effect this record cannot reveal (the effect-free model, Eqs. (1)-(6))."""
+    import numpy as np
+
+    from cabledamp.numerics.simulate import cable_forces, simulate
+
+    out = []
+    i_max = controller_setting(params, "i_max")
+    peak = float(np.max(np.abs(u)))
+    if peak > i_max:
+        out.append(
+            f"the currents reach {peak:.3g} A, beyond the drives' limit i_max = {i_max:g} A; "
+            f"a real stand saturates there (lower --amplitude)"
+        )
+    if not (check_cables or "cable_slack" in effects):
+        return out
+    base = {k: v for k, v in params.items() if k in PARAMETER_NAMES or k == "F_pre"}
+    forces = cable_forces(base, simulate(base, t, u))  # type: ignore[arg-type]
+    low = forces.min(axis=0)
+    f_pre = float(np.mean(forces[0]))
+    worst = int(np.argmin(low))
+    reach = amplitude * f_pre / max(f_pre - float(low[worst]), 1e-12)
+    if low[worst] < 0.0 and "cable_slack" not in effects:
+        out.append(
+            f"cable {worst + 1} would push (lowest tension {low[worst]:.3g} N) in the model, "
+            f"which a real cable cannot; keep --amplitude below about {reach:.3g} A, or set "
+            "cable_slack = true"
+        )
+    if "cable_slack" in effects and low.min() > 0.0:
+        out.append(
+            f"cable_slack is on, but the cables never slacken in this record (lowest tension "
+            f"{low.min():.3g} N): diagnose cannot reveal the effect from it; an --amplitude "
+            f"above about {reach:.3g} A slackens cable {worst + 1}"
+        )
+    return out
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -61,6 +109,7 @@ def run(args: argparse.Namespace) -> int:
         decay_experiment,
         preload_currents,
         sample_grid,
+        sweep_currents,
         sweep_experiment,
         taut_amplitude,
     )
@@ -81,11 +130,17 @@ def run(args: argparse.Namespace) -> int:
         drive = 1 if args.experiment == "drive1" else 2
         duration = args.duration or 60.0
         amplitude = args.amplitude
+        grid = sample_grid(duration, args.fs)
         if amplitude is None:
-            grid = sample_grid(duration, args.fs)
             amplitude = taut_amplitude(
                 params, drive, grid, args.f0, args.f1, args.preload, args.sweep
             )
+        u = sweep_currents(
+            params, drive, grid, args.f0, args.f1, amplitude, args.preload, args.sweep
+        )
+        warnings = doubts(
+            params, drive, grid, u, effects, amplitude, check_cables=args.amplitude is not None
+        )
         rec = sweep_experiment(
             params,
             drive,
@@ -108,8 +163,11 @@ def run(args: argparse.Namespace) -> int:
                 "f0": args.f0,
                 "f1": args.f1,
                 "sweep": args.sweep,
+                "warnings": warnings,
             }
         )
+        for text in warnings:
+            warn(args, text)
     write_record(args.out, rec)
     info.update(
         {
