@@ -28,6 +28,8 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("diagnose", "diagnose", "find the effect the model lacks, add it, show the gap shrink"),
     ("generate", "generate", "CasADi C code, harnesses and C tests for plant and controller"),
     ("export-fmu", "export_fmu", "an FMI 2.0 FMU of the plant or of the closed loop"),
+    ("export-linear", "export_linear", "the linear models (A, B, C, D) as JSON, .mat or .npz"),
+    ("design", "design", "the embedded state feedback for chosen poles and damping ratio"),
     ("simulate-experiment", "simulate_experiment", "records of the paper's experiments"),
     ("calibrate-geometry", "calibrate_geometry", "infer a cable geometry from eigenfrequencies"),
 )

@@ -127,7 +127,7 @@ def test_help_is_quick_and_shows_defaults():
         capture_output=True,
         text=True,
     )
-    assert proc.returncode == 0 and "generate" in proc.stdout
+    assert proc.returncode == 0 and "export-linear" in proc.stdout and "design" in proc.stdout
     heavy = [
         m for m in ("sympy", "casadi", "numpy", "scipy", "matplotlib") if f" {m}\n" in proc.stderr
     ]

@@ -18,6 +18,15 @@ def write_atomic(path: str | Path, text: str) -> None:
     tmp.replace(target)
 
 
+def write_atomic_bytes(path: str | Path, data: bytes) -> None:
+    """Write a binary file atomically (never leaves a half-written output)."""
+    target = Path(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = target.with_name(f".{target.name}.tmp")
+    tmp.write_bytes(data)
+    tmp.replace(target)
+
+
 def to_plain(obj: Any) -> Any:
     """Numpy values, arrays and tuples as plain JSON-ready Python values."""
     if isinstance(obj, dict):

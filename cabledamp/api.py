@@ -1,0 +1,167 @@
+"""The Python interface of cabledamp: what the console commands do, as functions.
+
+    >>> from cabledamp import api
+    >>> params = api.load_params(k_L=2.0e4)            # bundled paper values, one key changed
+    >>> models = api.linear_models(params)             # python-control StateSpace objects
+    >>> models["torque"].input_labels
+    ['i1', 'i2', 'x', 'xd', 'w']
+
+Parameter sets are plain ``dict[str, float]`` keyed by the paper's symbols (SI units; see
+``cabledamp params``).  Equation numbers refer to Neusser et al. (2022).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from cabledamp.core.params import Params
+
+__all__ = [
+    "build_model",
+    "design",
+    "generate",
+    "identified_params",
+    "identify",
+    "linear_models",
+    "load_params",
+    "modes",
+    "simulate",
+    "to_statespace",
+]
+
+MODELS: tuple[str, ...] = ("position", "torque", "controller", "closed-loop")
+
+
+def load_params(path: str | Path | None = None, **overrides: float) -> Params:
+    """A checked parameter set: the file ``path`` (default: the bundled paper values) with
+    ``overrides`` applied, as ``--params P --set KEY=VALUE`` do (raises ``InputError``)."""
+    from cabledamp.core.params import read_table
+    from cabledamp.derivation.parameters import validate
+
+    table, source = read_table(path)
+    if overrides:
+        table = {**table, **overrides}
+        source = f"{source} with {', '.join(overrides)}"
+    return validate(table, source)
+
+
+def build_model(params: Params | None = None) -> Any:
+    """The model value of Eqs. (1)-(6) with the named effects whose keys ``params`` holds
+    (`cabledamp.derivation.model.Model`: ``.rhs()`` is xdot = f(x, u, d, p) in sympy)."""
+    from cabledamp.derivation.effects import build_model as _build
+
+    return _build(params)
+
+
+def modes(params: Params | None = None) -> dict[str, Any]:
+    """Eigenfrequencies and damping ratios: beam alone (28), position mode (31), torque mode
+    (35), as ``cabledamp modes --json`` writes them."""
+    from cabledamp.derivation.modes import modal_table
+
+    return modal_table(load_params() if params is None else params)
+
+
+def to_statespace(lin: Any) -> Any:
+    """A `cabledamp.commands.export_linear.Linear` as a python-control ``StateSpace``."""
+    import control
+
+    return control.ss(
+        lin.A,
+        lin.B,
+        lin.C,
+        lin.D,
+        lin.dt if lin.dt else 0,
+        states=list(lin.states),
+        inputs=list(lin.inputs),
+        outputs=list(lin.outputs),
+        name=lin.name.replace("-", "_"),
+    )
+
+
+def linear_models(params: Params | None = None, which: Sequence[str] = MODELS) -> dict[str, Any]:
+    """The linear models as python-control ``StateSpace`` objects with named signals.
+
+    ``position`` (Eq. (31); inputs phi1, phi2, x, w; output x_n), ``torque`` (Eq. (35); inputs
+    i1, i2, x, xd, w; outputs x_n, phi1, phi2), ``controller`` (the embedded discrete
+    controller, dt = Ts; inputs x_n, phi1, phi2, x; outputs i1, i2) and ``closed-loop`` (input
+    w; outputs x_n, i1, i2; dt = Ts).  Deviations from the preloaded operating point, SI units;
+    the same matrices ``cabledamp export-linear`` writes.
+    """
+    from cabledamp.commands.export_linear import linear_systems
+
+    params = load_params() if params is None else params
+    return {k: to_statespace(v) for k, v in linear_systems(params, tuple(which)).items()}
+
+
+def design(
+    params: Params | None = None,
+    f_hz: Sequence[float] | None = None,
+    zeta: float | None = None,
+    base: str = "experiment",
+) -> Any:
+    """The torque-mode state feedback placed at ``f_hz`` (three frequencies, Hz) with damping
+    ratio ``zeta`` (defaults: the design ``base``, Sec. 4's experiment or Sec. 3.2's
+    K_place2), and its discrete counterpart at the sample time Ts, as ``cabledamp design``.
+
+    Returns an ``EmbeddedDesign``: ``.continuous.K``, ``.K_d``, ``.poles_z``,
+    ``.current_demand`` and ``.as_dict()``.
+    """
+    from cabledamp.commands.design import embedded_design
+
+    params = load_params() if params is None else params
+    return embedded_design(params, None if f_hz is None else tuple(f_hz), zeta, base)
+
+
+def simulate(
+    params: Params,
+    t: Any,
+    u: Any,
+    d: Any | None = None,
+    x0: Any | None = None,
+) -> Any:
+    """The nonlinear model (Eqs. (1)-(6), effects included) on the time grid ``t`` with
+    currents ``u`` (N x 2) and disturbances ``d`` = [x, xd, w] (N x 3, default zero).
+
+    Returns a ``Trajectory``: ``.t``, ``.states`` and ``traj["x_n"]`` and the like.
+    """
+    from cabledamp.numerics.simulate import simulate as _simulate
+
+    return _simulate(params, t, u, d=d, x0=x0)
+
+
+def identify(records: Sequence[str | Path], params: Params | None = None) -> Any:
+    """Cable and drive parameters (Secs. 2.1.2-2.1.3) from records in the record format, the
+    geometry and the beam taken from ``params``; as ``cabledamp identify``.
+
+    Returns the identification result: ``.parameters`` (k_L, b_L, I_i, b_Mi, k_ti) and
+    ``.std_errors``.
+    """
+    from cabledamp.core.records import read_record
+    from cabledamp.identification.cable_drive import identify as _identify
+
+    params = load_params() if params is None else params
+    return _identify([read_record(r) for r in records], params)
+
+
+def identified_params(params: Params, result: Any) -> Params:
+    """``params`` with the identified cable and drive values of ``result`` put in."""
+    from cabledamp.identification.cable_drive import identified_params as _ip
+
+    return _ip(params, result)
+
+
+def generate(
+    params: Params | None = None,
+    out: str | Path = "generated",
+    substeps: int = 2,
+    force: bool = False,
+) -> Any:
+    """The generated C folder for ``params`` (``cabledamp generate --out out``); a no-op when
+    it is up to date.  Returns the result: ``.out_dir``, ``.files``, ``.content_hash``."""
+    from cabledamp.codegen.generate import Options
+    from cabledamp.codegen.generate import generate as _generate
+
+    params = load_params() if params is None else params
+    return _generate(params, Path(out), Options(substeps=substeps), force=force)
