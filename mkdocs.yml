@@ -1,0 +1,19 @@
+site_name: cabledamp
+site_description: Model, check and code-generate active cable damping (Neusser et al. 2022)
+docs_dir: docs
+nav:
+  - Home: index.md
+  - Inputs and the command line: inputs.md
+  - Paper checks: paper-checks.md
+  - Controllers: control.md
+  - Generated C: generated-c.md
+  - Identification: identification.md
+  - Diagnose: diagnose.md
+  - Robustness: robustness.md
+  - FMU export: fmu.md
+  - Python API and examples: python-api.md
+  - Layout: layout.md
+markdown_extensions:
+  - tables
+  - toc:
+      permalink: true

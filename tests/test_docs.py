@@ -1,0 +1,152 @@
+"""The README and the guide in docs/: short front page, working links, and numbers the tool prints.
+
+Each number below is recomputed with the functions behind the command the page names beside it
+and formatted as the page writes it; a change that moves a number fails here until the page is
+updated with the command's new output.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cabledamp.control import design as cd
+from cabledamp.control import frequency as fr
+from cabledamp.control.embedded import design_embedded_controller
+from cabledamp.derivation.appendix_check import check
+from cabledamp.derivation.modes import modal_table
+from cabledamp.derivation.parameters import load_params
+from cabledamp.reports.claims import all_claims
+
+ROOT = Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
+DOCS = ROOT / "docs"
+# pages of the guide that other parts of the project write (linked from the README and nav)
+OTHER_PAGES = {"diagnose.md", "robustness.md"}
+
+
+def _norm(text: str) -> str:
+    """Whitespace and line breaks collapsed: a page may wrap a stated number anywhere."""
+    return " ".join(text.split())
+
+
+def _text(name: str) -> str:
+    return _norm((ROOT / name).read_text(encoding="utf-8"))
+
+
+@pytest.fixture(scope="module")
+def params():
+    return load_params()
+
+
+@pytest.fixture(scope="module")
+def designs(params):
+    return cd.all_designs(params)
+
+
+def test_readme_is_a_front_page():
+    text = README.read_text(encoding="utf-8")
+    assert len(text.splitlines()) <= 200
+    lines = text.splitlines()
+    assert any(ln.startswith("bash scripts/run.sh ") for ln in lines)
+    assert any(ln.startswith("bash scripts/test.sh ") for ln in lines)
+    for command in ("run", "check-appendix", "identify", "diagnose", "generate", "export-linear"):
+        assert f"| `cabledamp {command}" in text, command
+    assert "contract" not in text.lower().replace("contraction", "")
+
+
+def _links(path: Path) -> list[str]:
+    text = path.read_text(encoding="utf-8")
+    return [m for m in re.findall(r"\]\(([^)#]+)(?:#[^)]*)?\)", text) if "://" not in m]
+
+
+def test_links_and_nav_resolve():
+    pages = [README, ROOT / "CONTRIBUTING.md", *sorted(DOCS.glob("*.md"))]
+    for page in pages:
+        for link in _links(page):
+            target = (page.parent / link).resolve()
+            assert target.exists() or target.name in OTHER_PAGES, (page.name, link)
+    nav = re.findall(r":\s*([\w.-]+\.md)\s*$", (ROOT / "mkdocs.yml").read_text(), flags=re.M)
+    assert "index.md" in nav
+    for name in nav:
+        assert (DOCS / name).is_file() or name in OTHER_PAGES, name
+    listed = {p.name for p in DOCS.glob("*.md")}
+    assert listed <= set(nav), listed - set(nav)
+
+
+def test_modes_as_stated(params):
+    table = modal_table(params)
+    beam, pos, tor = table["beam"][0], table["position_mode"][0], table["torque_mode"]
+    readme = _text("README.md")
+    assert f"{beam['f_hz']:.4f} Hz, ζ {beam['zeta']:.4g}" in readme
+    assert f"{pos['f_hz']:.4f} Hz, ζ {pos['zeta']:.4g}" in readme
+    f = " / ".join(f"{m['f_hz']:.4f}" for m in tor)
+    z = " / ".join(f"{m['zeta']:.4g}" for m in tor)
+    assert f"{f} Hz, ζ {z}" in readme
+    checks = _text("docs/paper-checks.md")
+    stated = (
+        f"beam {beam['f_hz']:.3f} Hz / {beam['zeta']:.3g}; position mode {pos['f_hz']:.3f} / "
+        f"{pos['zeta']:.3g}; torque mode "
+        + ", ".join(f"{m['f_hz']:.3f} / {m['zeta']:.3g}" for m in tor)
+    )
+    assert stated in checks
+
+
+def test_appendix_verdicts_as_stated(params):
+    result = check(params).as_dict()
+    s = result["summary"]
+    line = f"{s['items']} items: {s['match']} match, {s['mismatch']} mismatch"
+    assert line in _text("README.md")
+    checks = _text("docs/paper-checks.md")
+    assert f"{s['items']} of them" in checks
+    assert f"Result: {s['match']} match, {s['mismatch']} mismatch" in checks
+    wrong = sorted(k for k, c in result["coefficients"].items() if c["status"] == "mismatch")
+    assert f"mismatch ({', '.join(wrong)}," in _text("README.md")
+    derived = result["effects_at_parameters"]["torque_mode_derived"]
+    assert (
+        "the derived " + ", ".join(f"{m['f_hz']:.2f} / {m['zeta']:.3g}" for m in derived)
+    ) in checks
+
+
+def test_reproduced_claims_as_stated(params):
+    rows = [c.as_dict() for c in all_claims(params)]
+    n = sum(r["status"] == "match" for r in rows)
+    assert f"| {n} of {len(rows)} |" in _text("README.md")
+
+
+def test_current_demand_as_stated(params, designs):
+    readme = _text("README.md")
+    control = _text("docs/control.md")
+    peaks, forces = [], []
+    for name in ("K_place1", "K_place2", "experiment"):
+        c = fr.cost(params, designs[name])
+        a, b = c["peak_A_per_N"]
+        peaks.append(f"{a:.3g} / {b:.3g}")
+        forces.append(f"{c['force_at_i_max_N']:.3g}")
+        row = (
+            f"{a:.3g}, {b:.3g} | {c['force_at_i_max_N']:.3g} N | "
+            f"{c['force_at_tension_floor_N']:.3g} N |"
+        )
+        assert row in control, (name, row)
+    assert ", ".join(peaks) + " A/N" in readme
+    assert ", ".join(forces) + " N" in readme
+    exp = fr.cost(params, designs["experiment"])["peak_A_per_N"]
+    assert f"peak demand of {exp[0]:.3g} / {exp[1]:.3g} A/N" in control
+
+
+def test_placement_traps_and_observer_as_stated(params, designs):
+    control = _text("docs/control.md")
+    B = designs["K_place1"].model["B"]
+    sv = np.linalg.svd(B, compute_uv=False)
+    assert f"singular values {sv[0]:.3g}, " in control
+    exps = np.log2(designs["K_place2"].placement.scaling).round().astype(int)
+    assert "exponents " + ", ".join(f"{k}".replace("-", "−") for k in exps) in control
+    info = design_embedded_controller(params).info
+    poles = ", ".join(f"{m['f_hz']:.1f}" for m in info["observer_modes"])
+    assert f"observer poles {poles} Hz" in control
+    kd = np.asarray(info["K_d"])
+    assert f"K_d = [[{kd[0, 0]:.4g}, {kd[0, 1]:.4g}," in control
+    assert f"‖K‖ = {np.linalg.norm(designs['K_place2'].K, 2):.1e}".replace("e+0", "e") in control
