@@ -150,3 +150,16 @@ def test_placement_traps_and_observer_as_stated(params, designs):
     kd = np.asarray(info["K_d"])
     assert f"K_d = [[{kd[0, 0]:.4g}, {kd[0, 1]:.4g}," in control
     assert f"‖K‖ = {np.linalg.norm(designs['K_place2'].K, 2):.1e}".replace("e+0", "e") in control
+
+
+def test_the_python_api_page_runs():
+    text = (DOCS / "python-api.md").read_text(encoding="utf-8")
+    blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)
+    assert blocks
+    scope: dict[str, object] = {}
+    exec(compile(blocks[0], "python-api.md", "exec"), scope)  # noqa: S102
+    loop, joined = scope["loop"], scope["joined"]
+    key = lambda p: (round(p.real, 8), round(p.imag, 8))  # noqa: E731
+    np.testing.assert_allclose(
+        sorted(loop.poles(), key=key), sorted(joined.poles(), key=key), atol=1e-8
+    )
