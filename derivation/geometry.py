@@ -17,9 +17,9 @@ from __future__ import annotations
 from typing import Literal
 
 import sympy as sp
-from cabledamp.derivation import symbols as s
 
 from cabledamp.core.errors import InputError
+from cabledamp.derivation import symbols as s
 
 Convention = Literal["projection", "printed"]
 WRAP_CONVENTION: Convention = "projection"

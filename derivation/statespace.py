@@ -22,6 +22,7 @@ from functools import lru_cache
 
 import numpy as np
 import sympy as sp
+
 from cabledamp.derivation import geometry
 from cabledamp.derivation import symbols as sy
 from cabledamp.derivation.linearize import linearize, numeric_values

@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.signal as sig
-from cabledamp.derivation import geometry
-from cabledamp.derivation import symbols as s
 
 from cabledamp.control import closed_loop as cl
 from cabledamp.control import design as cd
 from cabledamp.control import frequency as fr
+from cabledamp.derivation import geometry
+from cabledamp.derivation import symbols as s
 from cabledamp.reports.claims import PROVIDERS, all_claims
 
 

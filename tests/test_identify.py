@@ -10,11 +10,11 @@ import sys
 
 import numpy as np
 import pytest
-from cabledamp.derivation.beam import cantilever_stiffness
 
 from cabledamp.cli import main
 from cabledamp.core.params import Params, to_toml
 from cabledamp.core.records import Record, write_record
+from cabledamp.derivation.beam import cantilever_stiffness
 from cabledamp.identification.beam import identify_beam
 from cabledamp.identification.cable_drive import IDENTIFIED, identify, verify
 from cabledamp.numerics.experiments import decay_experiment, sweep_experiment
