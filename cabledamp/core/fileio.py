@@ -6,8 +6,6 @@ import json
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 
 def write_atomic(path: str | Path, text: str) -> None:
     """Write a text file atomically (never leaves a half-written output)."""
@@ -29,6 +27,8 @@ def write_atomic_bytes(path: str | Path, data: bytes) -> None:
 
 def to_plain(obj: Any) -> Any:
     """Numpy values, arrays and tuples as plain JSON-ready Python values."""
+    import numpy as np  # here, so that the command line starts without numpy
+
     if isinstance(obj, dict):
         return {str(k): to_plain(v) for k, v in obj.items()}
     if isinstance(obj, list | tuple):
