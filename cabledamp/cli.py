@@ -1,7 +1,9 @@
 """Console command ``cabledamp``: one subcommand per module in `cabledamp.commands`.
 
 Bad input (`InputError`, an unusable path, a file that is not text) ends with exit status 2 and
-one line on stderr; nothing else is printed and no output file is left half-written.  Only the
+one line on stderr; nothing else is printed and no output file is left half-written.  Any other
+failure is a fault of the tool: one line and exit status 1 (``CABLEDAMP_TRACEBACK=1`` shows the
+traceback).  Only the
 module of the command being run is imported, so ``cabledamp --help`` answers at once.
 """
 
@@ -9,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import re
 import sys
 from collections.abc import Sequence
@@ -123,6 +126,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt:
         return 130
+    except Exception as err:  # a fault of the tool, not of the input: one line, exit 1
+        if os.environ.get("CABLEDAMP_TRACEBACK"):
+            raise
+        print(
+            f"cabledamp {args.command}: internal error ({type(err).__name__}: {err}); "
+            "rerun with CABLEDAMP_TRACEBACK=1 for the traceback and report it",
+            file=sys.stderr,
+        )
+        return 1
     return code
 
 

@@ -309,3 +309,19 @@ def test_make_creates_the_build_folder(tmp_path):
     )
     assert proc.returncode == 0, proc.stderr
     assert (build / "cabledamp.o").is_file()
+
+
+def test_a_fault_of_the_tool_is_one_line_unless_asked(monkeypatch, capsys):
+    import cabledamp.commands.modes as modes
+
+    def broken(args):
+        raise RuntimeError("a stage failed")
+
+    monkeypatch.setattr(modes, "run", broken)
+    monkeypatch.delenv("CABLEDAMP_TRACEBACK", raising=False)
+    assert main(["modes"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "internal error (RuntimeError: a stage failed)" in err[0]
+    monkeypatch.setenv("CABLEDAMP_TRACEBACK", "1")
+    with pytest.raises(RuntimeError):
+        main(["modes"])

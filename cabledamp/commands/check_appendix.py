@@ -55,7 +55,7 @@ def print_table(result: CheckResult, show_all: bool = False) -> None:
             "[green]match[/]" if v.match else "[red]mismatch[/]",
             _short(v.printed),
             _short(v.derived),
-            "" if v.match else str(v.difference),
+            "" if v.match else _short(v.difference),
             "" if v.match else _fmt(v.relative_error),
         )
     console.print(table)
