@@ -325,3 +325,28 @@ def test_a_fault_of_the_tool_is_one_line_unless_asked(monkeypatch, capsys):
     monkeypatch.setenv("CABLEDAMP_TRACEBACK", "1")
     with pytest.raises(RuntimeError):
         main(["modes"])
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["simulate-experiment", "--experiment", "drive1", "--amplitude", "inf"],
+        ["simulate-experiment", "--experiment", "drive1", "--amplitude", "-1"],
+        ["simulate-experiment", "--experiment", "drive1", "--seed", "-5"],
+        ["simulate-experiment", "--experiment", "drive1", "--fs", "nan"],
+        ["design", "--zeta", "2"],
+        ["design", "--poles", "a,b,c"],
+        ["generate", "--substeps", "0"],
+        ["params", "--set", "cable_slack=2"],
+        ["modes", "--set", "Ts=0"],
+        ["export-linear", "--format", "mat", "--out", "{tmp}/q.npz"],
+    ],
+)
+def test_odd_values_are_one_line(tmp_path, capsys, args):
+    args = [a.format(tmp=tmp_path) for a in args]
+    if args[0] == "simulate-experiment":
+        args += ["--out", str(tmp_path / "x.csv"), "--duration", "2"]
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"cabledamp {args[0]}: "), err
+    assert list(tmp_path.iterdir()) == []

@@ -8,6 +8,7 @@ switched on by their keys in the parameter file.
 from __future__ import annotations
 
 import argparse
+import math
 
 from cabledamp.commands.common import (
     OUTPUT_FILE,
@@ -18,6 +19,7 @@ from cabledamp.commands.common import (
     warn,
     write_json,
 )
+from cabledamp.core.errors import InputError
 from cabledamp.core.params import PARAMETER_NAMES, controller_setting
 from cabledamp.core.records import write_record
 from cabledamp.derivation.effects import active_effects
@@ -114,6 +116,8 @@ def run(args: argparse.Namespace) -> int:
         taut_amplitude,
     )
 
+    if args.seed < 0:
+        raise InputError("--seed", None, "must be a non-negative integer")
     params = params_from(args)
     effects = list(active_effects(params))
     info: dict[str, object] = {"experiment": args.experiment, "out": args.out}
@@ -130,6 +134,8 @@ def run(args: argparse.Namespace) -> int:
         drive = 1 if args.experiment == "drive1" else 2
         duration = args.duration or 60.0
         amplitude = args.amplitude
+        if amplitude is not None and not (math.isfinite(amplitude) and amplitude > 0):
+            raise InputError("--amplitude", None, "must be a positive current in A")
         grid = sample_grid(duration, args.fs)
         if amplitude is None:
             amplitude = taut_amplitude(
