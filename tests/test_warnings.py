@@ -59,3 +59,19 @@ def test_identify_report_without_verification_is_refused(tmp_path, capsys):
     assert main(["identify", "--data", str(rec), "--no-verify", "--report", str(report)]) == 2
     assert "--no-verify" in capsys.readouterr().err
     assert not report.exists()
+
+
+def test_run_warns_about_its_reports_calibration(tmp_path, capsys):
+    from cabledamp.commands.run import _calibration_doubts
+    from cabledamp.derivation.parameters import load_params
+    from cabledamp.identification.calibration import calibrate
+
+    stiff = {**load_params(), "k_L": 3e4}
+    cal = calibrate(stiff, starts=8).as_dict()
+    (tmp_path / "calibration.json").write_text(json.dumps(cal))
+    doubts = _calibration_doubts(tmp_path, stiff)
+    assert any("y_1 = -0.0463 m < 0" in d for d in doubts), doubts
+    assert any("x the stated precision" in d for d in doubts), doubts
+    paper = calibrate(load_params(), starts=8).as_dict()
+    (tmp_path / "calibration.json").write_text(json.dumps(paper))
+    assert _calibration_doubts(tmp_path, load_params()) == []
