@@ -7,6 +7,7 @@ records as measurement software writes them are read; parameter files get comple
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 
@@ -146,7 +147,9 @@ def test_help_is_quick_and_shows_defaults():
 def _csv(cols: dict[str, np.ndarray], names: list[str], sep: str, decimal: str = ".") -> str:
     rows = []
     for k in range(len(cols["t"])):
-        cells = [repr(float(cols[n.split(" ")[0]][k])).replace(".", decimal) for n in names]
+        cells = [
+            repr(float(cols[re.split(r"[ [(]", n)[0]][k])).replace(".", decimal) for n in names
+        ]
         rows.append(sep.join(cells))
     return "\n".join([sep.join(names), *rows]) + "\n"
 
@@ -181,7 +184,7 @@ def test_records_from_measurement_software(tmp_path, bom, comment, sep, decimal,
 
 def test_units_are_converted_and_unknown_units_refused(tmp_path):
     cols = _record()
-    names = ["t [ms]", "i1 [mA]", "i2 [A]", "phi1 [deg]", "phi2 [rad]", "x [mm]", "x_n [m]"]
+    names = ["t (ms)", "i1 [mA]", "i2 [A]", "phi1 [deg]", "phi2 (rad)", "x [mm]", "x_n[m]"]
     scaled = dict(cols, t=cols["t"] * 1e3, i1=cols["i1"] * 1e3, phi1=np.degrees(cols["phi1"]))
     scaled["x"] = cols["x"] * 1e3
     path = tmp_path / "u.csv"

@@ -44,7 +44,9 @@ UNIT_FACTORS: dict[str, dict[str, float]] = {
     "N": {"N": 1.0, "kN": 1e3},
 }
 SEPARATORS: tuple[str, ...] = (",", ";", "\t")
-_HEADER_CELL = re.compile(r"^\s*(?P<name>[^\[\]]*?)\s*(\[(?P<unit>[^\]]*)\])?\s*$")
+_HEADER_CELL = re.compile(
+    r"^\s*(?P<name>[^\[\]()]*?)\s*(\[(?P<unit>[^\]]*)\]|\((?P<unit2>[^)]*)\))?\s*$"
+)
 
 
 @dataclass(frozen=True)
@@ -104,7 +106,7 @@ def parse_header(cells: list[str], source: str) -> tuple[list[str], list[str | N
             units.append(None)
             continue
         names.append(m["name"])
-        unit = m["unit"]
+        unit = m["unit"] if m["unit"] is not None else m["unit2"]
         units.append(unit.strip() if unit is not None else None)
     return names, units
 
@@ -138,7 +140,8 @@ def read_record(
 
     Read as measurement software writes them: a UTF-8 byte-order mark, ``#`` comment lines,
     ``,`` ``;`` or tab as separator (with ``;``, a decimal comma), a unit in brackets after a
-    column name (``t [s]``; ms, mA, deg, mm, kN are converted to SI), columns in any order.
+    column name (``t [s]`` or ``t (s)``; ms, mA, deg, mm, kN are converted to SI), columns in
+    any order.
     """
     source = str(path)
     lines = [ln for ln in _text(path, source).splitlines() if not ln.lstrip().startswith("#")]
