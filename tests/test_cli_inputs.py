@@ -162,6 +162,7 @@ def _csv(cols: dict[str, np.ndarray], names: list[str], sep: str, decimal: str =
         (False, False, ";", ".", False),
         (False, False, ";", ",", True),
         (False, True, "\t", ".", True),
+        (False, False, "\t", ",", True),
         (True, True, ",", ".", True),
     ],
 )

@@ -139,7 +139,7 @@ def read_record(
     """Read and validate a CSV record (raises InputError naming the file and the column).
 
     Read as measurement software writes them: a UTF-8 byte-order mark, ``#`` comment lines,
-    ``,`` ``;`` or tab as separator (with ``;``, a decimal comma), a unit in brackets after a
+    ``,`` ``;`` or tab as separator (with ``;`` or tab, a decimal comma), a unit in brackets after a
     column name (``t [s]`` or ``t (s)``; ms, mA, deg, mm, kN are converted to SI), columns in
     any order.
     """
@@ -168,7 +168,7 @@ def read_record(
         raise InputError(
             source, "t", f"record too short ({len(rows)} samples); record at least {min_samples}"
         )
-    decimal_comma = sep == ";"
+    decimal_comma = sep != ","  # ";" or tab: a decimal comma is read as well
     cols: dict[str, np.ndarray] = {}
     for name in required:
         if name not in header:
