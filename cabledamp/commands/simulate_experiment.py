@@ -8,10 +8,67 @@ switched on by their keys in the parameter file.
 from __future__ import annotations
 
 import argparse
+import math
 
-from cabledamp.commands.common import add_json_option, add_params_option, params_from, write_json
+from cabledamp.commands.common import (
+    OUTPUT_FILE,
+    add_json_option,
+    add_params_option,
+    add_path_option,
+    params_from,
+    warn,
+    write_json,
+)
+from cabledamp.core.errors import InputError
+from cabledamp.core.params import PARAMETER_NAMES, controller_setting
 from cabledamp.core.records import write_record
 from cabledamp.derivation.effects import active_effects
+
+
+def doubts(
+    params: dict[str, float],
+    drive: int,
+    t: object,
+    u: object,
+    effects: list[str],
+    amplitude: float,
+    check_cables: bool,
+) -> list[str]:
+    """What a user should know about a sweep request: currents beyond i_max, pushing cables,
+    a cable_slack effect this record cannot reveal (the effect-free model, Eqs. (1)-(6))."""
+    import numpy as np
+
+    from cabledamp.numerics.simulate import cable_forces, simulate
+
+    out = []
+    i_max = controller_setting(params, "i_max")
+    peak = float(np.max(np.abs(u)))
+    if peak > i_max:
+        out.append(
+            f"the currents reach {peak:.3g} A, beyond the drives' limit i_max = {i_max:g} A; "
+            f"a real stand saturates there (lower --amplitude)"
+        )
+    if not (check_cables or "cable_slack" in effects):
+        return out
+    base = {k: v for k, v in params.items() if k in PARAMETER_NAMES or k == "F_pre"}
+    forces = cable_forces(base, simulate(base, t, u))  # type: ignore[arg-type]
+    low = forces.min(axis=0)
+    f_pre = float(np.mean(forces[0]))
+    worst = int(np.argmin(low))
+    reach = amplitude * f_pre / max(f_pre - float(low[worst]), 1e-12)
+    if low[worst] < 0.0 and "cable_slack" not in effects:
+        out.append(
+            f"cable {worst + 1} would push (lowest tension {low[worst]:.3g} N) in the model, "
+            f"which a real cable cannot; keep --amplitude below about {reach:.3g} A, or set "
+            "cable_slack = true"
+        )
+    if "cable_slack" in effects and low.min() > 0.0:
+        out.append(
+            f"cable_slack is on, but the cables never slacken in this record (lowest tension "
+            f"{low.min():.3g} N): diagnose cannot reveal the effect from it; an --amplitude "
+            f"above about {reach:.3g} A slackens cable {worst + 1}"
+        )
+    return out
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -20,20 +77,30 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--experiment", required=True, choices=("drive1", "drive2", "decay"), help="which test"
     )
-    parser.add_argument("--out", required=True, metavar="D.csv", help="record to write (CSV)")
+    add_path_option(
+        parser, "--out", OUTPUT_FILE, required=True, metavar="D.csv", help="record to write (CSV)"
+    )
     parser.add_argument("--duration", type=float, help="seconds (default 60 sweep, 10 decay)")
-    parser.add_argument("--fs", type=float, default=1000.0, help="sampling rate, Hz (1000)")
-    parser.add_argument("--seed", type=int, default=0, help="noise seed (0)")
-    parser.add_argument("--noise", type=float, default=1.0, help="noise scale, 0 = clean (1)")
-    parser.add_argument("--f0", type=float, default=0.5, help="sweep start frequency, Hz (0.5)")
-    parser.add_argument("--f1", type=float, default=30.0, help="sweep end frequency, Hz (30)")
+    parser.add_argument("--fs", type=float, default=1000.0, help="sampling rate, Hz")
+    parser.add_argument("--seed", type=int, default=0, help="noise seed")
+    parser.add_argument("--noise", type=float, default=1.0, help="noise scale, 0 = clean")
+    parser.add_argument("--f0", type=float, default=0.5, help="sweep start frequency, Hz")
+    parser.add_argument("--f1", type=float, default=30.0, help="sweep end frequency, Hz")
     parser.add_argument(
         "--sweep", choices=("logarithmic", "linear"), default="logarithmic", help="sweep law"
     )
-    parser.add_argument("--amplitude", type=float, help="sweep current amplitude, A (auto)")
-    parser.add_argument("--preload", type=float, help="cable preload tension, N (F_pre or 20)")
     parser.add_argument(
-        "--offset", type=float, default=4.42e-3, help="accelerometer offset, V (decay; 4.42e-3)"
+        "--amplitude",
+        type=float,
+        help="sweep current amplitude, A (default: the largest that keeps both cables taut)",
+    )
+    parser.add_argument(
+        "--preload",
+        type=float,
+        help="cable preload tension, N (default: the parameter F_pre, else 20)",
+    )
+    parser.add_argument(
+        "--offset", type=float, default=4.42e-3, help="accelerometer offset, V (decay)"
     )
     add_json_option(parser)
 
@@ -44,10 +111,13 @@ def run(args: argparse.Namespace) -> int:
         decay_experiment,
         preload_currents,
         sample_grid,
+        sweep_currents,
         sweep_experiment,
         taut_amplitude,
     )
 
+    if args.seed < 0:
+        raise InputError("--seed", None, "must be a non-negative integer")
     params = params_from(args)
     effects = list(active_effects(params))
     info: dict[str, object] = {"experiment": args.experiment, "out": args.out}
@@ -64,11 +134,19 @@ def run(args: argparse.Namespace) -> int:
         drive = 1 if args.experiment == "drive1" else 2
         duration = args.duration or 60.0
         amplitude = args.amplitude
+        if amplitude is not None and not (math.isfinite(amplitude) and amplitude > 0):
+            raise InputError("--amplitude", None, "must be a positive current in A")
+        grid = sample_grid(duration, args.fs)
         if amplitude is None:
-            grid = sample_grid(duration, args.fs)
             amplitude = taut_amplitude(
                 params, drive, grid, args.f0, args.f1, args.preload, args.sweep
             )
+        u = sweep_currents(
+            params, drive, grid, args.f0, args.f1, amplitude, args.preload, args.sweep
+        )
+        warnings = doubts(
+            params, drive, grid, u, effects, amplitude, check_cables=args.amplitude is not None
+        )
         rec = sweep_experiment(
             params,
             drive,
@@ -91,8 +169,11 @@ def run(args: argparse.Namespace) -> int:
                 "f0": args.f0,
                 "f1": args.f1,
                 "sweep": args.sweep,
+                "warnings": warnings,
             }
         )
+        for text in warnings:
+            warn(args, text)
     write_record(args.out, rec)
     info.update(
         {
