@@ -11,26 +11,46 @@ equations written by hand) and a timing driver, and reports ns per call of
 CasADi's Python API (``Function.__call__`` on numpy arrays); a numpy right-hand side
 (``sympy.lambdify`` of the model value, common subexpressions shared) with a numpy RK4; and the
 hand-written C.  Stack bytes per function come from ``gcc -fstack-usage`` (the public wrapper
-plus the static function it calls), work-array bytes from the generated ``*_SZ_*`` macros.
+plus the deepest chain of CasADi bodies it calls), work-array bytes from the generated ``*_SZ_*`` macros.
 Prints a Markdown table (the README's).
+
+A second table compares the form of the generated step with the form it had before: ``plant.c``
+re-emitted with the RK4 stages inlined (`rk4_step` without a split; byte for byte the earlier
+file), the generated one (`parametric_split`: the parameter-only part once per call, one call of
+the right-hand side per stage), and a variant with ``cabledamp_plant_ode`` as calls too.  It gives lines and bytes of ``plant.c``, the ``.text`` bytes of
+``plant.o`` at -O2, and the instructions per call of ``cabledamp_plant_ode`` and
+``cabledamp_plant_step`` (and of the hand-written C), counted by valgrind's callgrind over 1000
+calls with libm included, so they do not depend on the load of the machine, and the ``atan``,
+``cos`` and ``sqrt`` calls one step evaluates (read from the C: each body and the bodies it calls).  Skipped when
+valgrind is not installed.
 """
 
 from __future__ import annotations
 
 import argparse
 import re
+import shutil
 import subprocess
 import sys
 import tempfile
 import timeit
 from pathlib import Path
 
+import casadi as ca
 import numpy as np
 import sympy as sp
 
+from cabledamp.codegen.emit import emit_c
 from cabledamp.codegen.generate import build_sources, generate, initial_state
+from cabledamp.codegen.plant_functions import LIN_NAME, ODE_NAME, STEP_NAME
 from cabledamp.derivation.effects import param_values
 from cabledamp.derivation.parameters import load_params
+from cabledamp.numerics.casadi_functions import (
+    linearization,
+    parametric_split,
+    plant_ode,
+    rk4_step,
+)
 
 HERE = Path(__file__).resolve().parent
 
@@ -107,15 +127,211 @@ int main(void) {
 """
 
 
+COUNT_DRIVER = r"""
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include "cabledamp.h"
+
+void reference_plant_ode(const double *x, const double *u, const double *d, const double *p, double *xdot);
+void reference_plant_step(const double *x, const double *u, const double *d, const double *p, double h,
+                          int substeps, double *x_next);
+
+int main(int argc, char **argv) {
+    cabledamp_plant_t pl;
+    double x0[CABLEDAMP_PLANT_NX], xr[CABLEDAMP_PLANT_NX], u[2] = {U0, U1}, d[3] = {0.0, 0.0, 0.5}, sink = 0.0;
+    int i, k, n = argc > 2 ? atoi(argv[2]) : 1000;
+    for (i = 0; i < CABLEDAMP_PLANT_NX; ++i) x0[i] = cabledamp_x0[i] + 1e-3 * (i + 1) * (i < 3 ? 0.01 : 1.0);
+    cabledamp_plant_init(&pl, 0, x0);
+    pl.arg[0] = pl.x; pl.arg[1] = u; pl.arg[2] = d; pl.arg[3] = pl.p;
+    for (k = 0; k < n; ++k) {
+        pl.x[0] = x0[0] * (1.0 + 1e-9 * (k & 7));
+        if (!strcmp(argv[1], "ode")) { pl.res[0] = xr; cabledamp_plant_ode(pl.arg, pl.res, pl.iw, pl.w, 0); }
+        else if (!strcmp(argv[1], "step")) { pl.res[0] = xr; cabledamp_plant_step(pl.arg, pl.res, pl.iw, pl.w, 0); }
+        else if (!strcmp(argv[1], "reference_ode")) reference_plant_ode(pl.x, u, d, pl.p, xr);
+        else reference_plant_step(pl.x, u, d, pl.p, CABLEDAMP_PLANT_TS, CABLEDAMP_PLANT_SUBSTEPS, xr);
+        sink += xr[3];
+    }
+    printf("%g\n", sink);
+    return 0;
+}
+"""
+COUNTED = {
+    "ode": "cabledamp_plant_ode",
+    "step": "cabledamp_plant_step",
+    "reference_ode": "reference_plant_ode",
+    "reference_step": "reference_plant_step",
+}
+
+
+def emit_plant(src, folder: Path, form: str) -> None:
+    """Re-emit ``plant.c``/``plant.h`` with the step (and right-hand side) in another form.
+
+    ``inline``: the RK4 stages inlined, the right-hand side as translated (the earlier form, byte
+    for byte); ``all calls``: also ``cabledamp_plant_ode`` as calls of the split right-hand side.
+    """
+    ode = plant_ode(src.model, ODE_NAME)
+    Ts, n = src.plant.Ts, src.plant.substeps
+    if form == "inline":
+        functions = [ode, rk4_step(ode, n, STEP_NAME, h=Ts)]
+    else:
+        rest, stage = parametric_split(ode)
+        x, u, d, p = ode.sx_in()
+        q = rest.call([p], False, True)[0]
+        xdot = stage.call([x, u, d, p, q], False, True)[0]
+        ode_calls = ca.Function(ODE_NAME, [x, u, d, p], [xdot], ode.name_in(), ode.name_out())
+        functions = [ode_calls, rk4_step(ode, n, STEP_NAME, split=(rest, stage), h=Ts)]
+    header = (folder / "plant.h").read_text()
+    defines = dict(re.findall(r"#define (CABLEDAMP_PLANT_\w+) (\S+)", header))
+    functions.append(linearization(src.model, LIN_NAME))
+    emit_c(functions, "plant", folder, defines=defines)
+
+
+def text_bytes(obj: Path) -> int:
+    """Bytes of the ``.text`` sections of an object file (``size -A``)."""
+    out = subprocess.run(["size", "-A", str(obj)], check=True, capture_output=True, text=True)
+    return sum(int(m.group(1)) for m in re.finditer(r"^\.text\S*\s+(\d+)", out.stdout, re.M))
+
+
+def count_instructions(folder: Path, tmp: Path, cc: str, u_pre: np.ndarray) -> dict[str, int]:
+    """Instructions per call (callgrind, 1000 calls, libm included) and code size of a folder."""
+    tmp.mkdir()
+    objs = []
+    for name, extra in (
+        ("plant.c", ["-Wno-unused-parameter"]),
+        ("controller.c", ["-Wno-unused-parameter"]),
+        ("cabledamp.c", []),
+    ):
+        obj = tmp / (name[:-2] + ".o")
+        subprocess.run(
+            [cc, "-std=c99", "-O2", *extra, "-c", str(folder / name), "-o", str(obj)], check=True
+        )
+        objs.append(str(obj))
+    (tmp / "count.c").write_text(COUNT_DRIVER)
+    exe = tmp / "count"
+    subprocess.run(
+        [
+            cc,
+            "-std=c99",
+            "-O2",
+            f"-DU0={float(u_pre[0])!r}",
+            f"-DU1={float(u_pre[1])!r}",
+            "-I",
+            str(folder),
+            str(tmp / "count.c"),
+            *objs,
+            str(HERE / "reference_plant.c"),
+            "-lm",
+            "-o",
+            str(exe),
+        ],
+        check=True,
+    )
+    plant_c = (folder / "plant.c").read_bytes()
+    out = {
+        "lines": plant_c.count(b"\n"),
+        "bytes": len(plant_c),
+        "text": text_bytes(tmp / "plant.o"),
+        "libm": libm_calls(plant_c.decode(), "cabledamp_plant_step"),
+    }
+    n = 1000
+    for what, fn in COUNTED.items():
+        cg = tmp / f"{what}.callgrind"
+        subprocess.run(
+            [
+                "valgrind",
+                "--tool=callgrind",
+                f"--callgrind-out-file={cg}",
+                f"--toggle-collect={fn}",
+                str(exe),
+                what,
+                str(n),
+            ],
+            check=True,
+            capture_output=True,
+        )
+        m = re.search(r"^(?:summary|totals):\s+(\d+)", cg.read_text(), re.M)
+        out[what] = round(int(m.group(1)) / n) if m else 0
+    return out
+
+
+def step_form_table(src, folder: Path, tmp: Path, cc: str, u_pre: np.ndarray) -> list[str]:
+    """Markdown rows: the step's earlier inlined form, the generated one, and all calls."""
+    counts = {}
+    for form in ("inline", "all calls"):
+        other = tmp / form.replace(" ", "-")
+        shutil.copytree(folder, other)
+        emit_plant(src, other, form)
+        counts[form] = count_instructions(other, tmp / f"count-{other.name}", cc, u_pre)
+    counts["generated"] = count_instructions(folder, tmp / "count-generated", cc, u_pre)
+    rows = [
+        "| `plant.c` | lines | bytes | `.text` of `plant.o` -O2 [B] | `cabledamp_plant_ode` "
+        "[instructions] | `cabledamp_plant_step` [instructions] | atan / cos / sqrt per step |",
+        "| --- | ---: | ---: | ---: | ---: | ---: | ---: |",
+    ]
+    labels = {
+        "inline": "before: RK4 stages inlined",
+        "generated": "now: step as calls, `cabledamp_plant_ode` one body",
+        "all calls": "variant: `cabledamp_plant_ode` as calls too",
+    }
+    for form, label in labels.items():
+        c = counts[form]
+        rows.append(
+            f"| {label} | {c['lines']:,} | {c['bytes']:,} | {c['text']:,} | {c['ode']:,} | "
+            f"{c['step']:,} | {c['libm']} |"
+        )
+    ref = counts["generated"]
+    rows.append(
+        f"| hand-written C | — | — | — | {ref['reference_ode']:,} | {ref['reference_step']:,} | — |"
+    )
+    return rows
+
+
 def stack_usage(su_files: list[Path]) -> dict[str, int]:
-    """{function: bytes} from gcc's -fstack-usage output."""
+    """{function: bytes} from gcc's -fstack-usage output (clones such as ``.constprop`` merged)."""
     out: dict[str, int] = {}
     for su in su_files:
         for line in su.read_text().splitlines():
-            m = re.match(r".*:\d+:\d+:(\w+)\s+(\d+)\s+\w+", line)
+            m = re.match(r".*:\d+:\d+:([\w.]+)\s+(\d+)\s+\w+", line)
             if m:
-                out[m.group(1)] = int(m.group(2))
+                name = m.group(1).split(".")[0]
+                out[name] = max(out.get(name, 0), int(m.group(2)))
     return out
+
+
+def casadi_bodies(source: str) -> dict[str, tuple[str, str]]:
+    """{function name: (``casadi_fN``, C body)} of a CasADi file (a body follows its comment)."""
+    out = {}
+    pattern = r"^/\* (\w+):\(.*?\n^static int (casadi_f\d+)\("
+    for m in re.finditer(pattern, source, re.M | re.S):
+        out[m.group(1)] = (m.group(2), source[m.end() : source.index("\n}\n", m.end())])
+    return out
+
+
+def call_stack(source: str, prefix: str, stack: dict[str, int]) -> dict[str, int]:
+    """{public function: bytes of its deepest call chain} in one CasADi file."""
+    bodies = dict(casadi_bodies(source).values())
+
+    def depth(f: str) -> int:
+        callees = set(re.findall(r"\b(casadi_f\d+)\(", bodies[f])) - {f}
+        own = stack.get(f"{prefix}_{f[len('casadi_') :]}", 0)
+        return own + max((depth(c) for c in callees), default=0)
+
+    return {name: stack.get(name, 0) + depth(f) for name, (f, _) in casadi_bodies(source).items()}
+
+
+def libm_calls(source: str, name: str, funcs: tuple[str, ...] = ("atan", "cos", "sqrt")) -> str:
+    """``atan / cos / sqrt`` calls one call of ``name`` evaluates (its body and what it calls)."""
+    bodies = dict(casadi_bodies(source).values())
+    fn = casadi_bodies(source)[name][0]
+
+    def count(f: str) -> np.ndarray:
+        body = bodies[f]
+        own = np.array([len(re.findall(rf"\b{m}\(", body)) for m in funcs])
+        calls = re.findall(r"\b(casadi_f\d+)\(", body)
+        return own + sum((count(c) for c in calls if c != f), np.zeros(len(funcs), int))
+
+    return " / ".join(str(int(v)) for v in count(fn))
 
 
 def best_ns(fn, number: int, repeat: int) -> float:
@@ -203,10 +419,17 @@ def main() -> int:
         lines = subprocess.run([str(exe)], check=True, capture_output=True, text=True).stdout
         c = {k: float(v) for k, v in (line.split() for line in lines.splitlines())}
         stack = stack_usage(sorted(tmp.glob("*.su")))
+        chains = {
+            **call_stack((folder / "plant.c").read_text(), "cabledamp_plant", stack),
+            **call_stack((folder / "controller.c").read_text(), "cabledamp_controller", stack),
+        }
         header = (folder / "plant.h").read_text() + (folder / "controller.h").read_text()
         macros = {
             m.group(1): int(m.group(2)) for m in re.finditer(r"#define (\w+_SZ_\w+) (\d+)", header)
         }
+        form_rows = (
+            step_form_table(src, folder, tmp, args.cc, u_pre) if shutil.which("valgrind") else []
+        )
 
     # CasADi's Python API
     ode, step, lin, ctrl = (
@@ -252,8 +475,8 @@ def main() -> int:
         m = {k: macros[f"{fn}_SZ_{k}"] for k in ("ARG", "RES", "IW", "W")}
         return 8 * (m["ARG"] + m["RES"]) + 8 * m["IW"] + 8 * m["W"]
 
-    def stack_bytes(fn: str, inner: str) -> str:
-        return str(stack.get(fn, 0) + stack.get(inner, 0))
+    def stack_bytes(fn: str) -> str:
+        return str(chains[fn])
 
     rows = [
         (
@@ -262,7 +485,7 @@ def main() -> int:
             c["reference_ode"],
             py["ode"],
             npy["ode"],
-            stack_bytes("cabledamp_plant_ode", "cabledamp_plant_f0"),
+            stack_bytes("cabledamp_plant_ode"),
             work_bytes("cabledamp_plant_ode"),
         ),
         (
@@ -271,7 +494,7 @@ def main() -> int:
             c["reference_step"],
             py["step"],
             npy["step"],
-            stack_bytes("cabledamp_plant_step", "cabledamp_plant_f1"),
+            stack_bytes("cabledamp_plant_step"),
             work_bytes("cabledamp_plant_step"),
         ),
         (
@@ -280,7 +503,7 @@ def main() -> int:
             None,
             py["lin"],
             None,
-            stack_bytes("cabledamp_plant_linearization", "cabledamp_plant_f2"),
+            stack_bytes("cabledamp_plant_linearization"),
             work_bytes("cabledamp_plant_linearization"),
         ),
         (
@@ -289,7 +512,7 @@ def main() -> int:
             None,
             py["ctrl"],
             None,
-            stack_bytes("cabledamp_controller_step", "cabledamp_controller_f0"),
+            stack_bytes("cabledamp_controller_step"),
             work_bytes("cabledamp_controller_step"),
         ),
     ]
@@ -313,6 +536,9 @@ def main() -> int:
         f"max |x_next difference| = {c['reference_deviation_step']:.2g}; "
         f"numpy vs CasADi rhs: {dev_np:.2g}"
     )
+    if form_rows:
+        print()
+        print("\n".join(form_rows))
     return 0
 
 

@@ -1,10 +1,14 @@
 """The plant functions of the generated C, translated from the model value `build_model(params)`.
 
 * ``cabledamp_plant_ode(x, u, d, p) -> xdot``: Eqs. (1)-(6), exact geometry (3)-(5), with every
-  effect the parameter set switches on (`codegen.casadi_functions.plant_ode`, reused).
+  effect the parameter set switches on (`numerics.casadi_functions.plant_ode`, reused), as one
+  body: the fastest form for a single evaluation.
 * ``cabledamp_plant_step(x, u, d, p) -> x_next``: one fixed step of T_s seconds, classical RK4 with
-  ``substeps`` sub-steps, inputs held over the step (`codegen.casadi_functions.rk4_step` with the
-  step length substituted as a constant, so the generated C has T_s built in).
+  ``substeps`` sub-steps, inputs held over the step (`numerics.casadi_functions.rk4_step` with
+  T_s built in), built on `parametric_split`: the parameter-only part of the right-hand side
+  once per call, then one call of the rest per stage (its common subexpressions merged), so the
+  step holds the right-hand side once instead of inlining it 4 x ``substeps`` times.  Its
+  values are bit for bit those of the RK4 with the stages inlined.
 * ``cabledamp_plant_linearization(x, u, d, p) -> (A, B, E)``: the Jacobians of the right-hand
   side with respect to x, u and d at an operating point (Eq. (26)), densified so that every entry
   is stored (column-major, CasADi's convention).
@@ -22,7 +26,12 @@ from dataclasses import dataclass
 import casadi as ca
 
 from cabledamp.derivation.model import Model
-from cabledamp.numerics.casadi_functions import linearization, plant_ode, rk4_step
+from cabledamp.numerics.casadi_functions import (
+    linearization,
+    parametric_split,
+    plant_ode,
+    rk4_step,
+)
 
 ODE_NAME = "cabledamp_plant_ode"
 STEP_NAME = "cabledamp_plant_step"
@@ -44,24 +53,29 @@ class PlantFunctions:
         return [self.ode, self.step, self.linearization]
 
 
-def plant_step(ode: ca.Function, Ts: float, substeps: int, name: str = STEP_NAME) -> ca.Function:
+def plant_step(
+    ode: ca.Function,
+    Ts: float,
+    substeps: int,
+    name: str = STEP_NAME,
+    split: tuple[ca.Function, ca.Function] | None = None,
+) -> ca.Function:
     """x_next = RK4 over T_s (``substeps`` sub-steps) of ``ode``, inputs held, T_s built in."""
     if not Ts > 0.0:
         raise ValueError(f"the plant step needs T_s > 0, got {Ts!r}")
     if int(substeps) != substeps or substeps < 1:
         raise ValueError(f"substeps must be a positive integer, got {substeps!r}")
-    rk4 = rk4_step(ode, int(substeps))
-    syms = [ca.SX.sym(n, ode.size1_in(i)) for i, n in enumerate(("x", "u", "d", "p"))]
-    x_next = rk4(*syms, float(Ts))
-    return ca.Function(name, syms, [x_next], ["x", "u", "d", "p"], ["x_next"])
+    split = split or parametric_split(ode)
+    return rk4_step(ode, int(substeps), name, split=split, h=float(Ts))
 
 
 def plant_functions(model: Model, Ts: float, substeps: int = 2) -> PlantFunctions:
     """``cabledamp_plant_ode``, ``cabledamp_plant_step`` and ``cabledamp_plant_linearization``."""
     ode = plant_ode(model, ODE_NAME)
+    split = parametric_split(ode)
     return PlantFunctions(
         ode=ode,
-        step=plant_step(ode, Ts, substeps),
+        step=plant_step(ode, Ts, substeps, split=split),
         linearization=linearization(model, LIN_NAME),
         Ts=float(Ts),
         substeps=int(substeps),

@@ -397,6 +397,8 @@ def test_render_is_strict_and_stamps_the_preamble():
 
 
 def test_plant_step_is_rk4_over_ts_on_other_parameters():
+    from scipy.integrate import solve_ivp
+
     params = load_params()
     params.update({"m": 1.4, "k_L": 9000.0, "y_n": 0.8, "dx_2": 1.2, "Ts": 5e-4})
     model = build_model(params)
@@ -405,11 +407,88 @@ def test_plant_step_is_rk4_over_ts_on_other_parameters():
     rng = np.random.default_rng(3)
     x = rng.normal(scale=[1e-3, 0.05, 0.05, 0.05, 1.0, 1.0])
     u, d = [2.0, -1.5], [1e-4, 0.0, 3.0]
+    # the emitted form (calls of the split right-hand side) gives the bits of the inlined RK4
     ref = rk4_step(plant_ode(model), 3)(x, u, d, pv, 5e-4)
     assert np.array_equal(np.array(src.plant.step(x, u, d, pv)), np.array(ref))
+    # and it is a fourth-order method: the error of one step against an accurate solution
+    # falls by about 2**5 when the step is halved
+    ode = plant_ode(model)
+
+    def f(_t, z):
+        return np.array(ode(z, u, d, pv)).ravel()
+
+    errors = []
+    for h in (4e-3, 2e-3):
+        exact = solve_ivp(f, (0.0, h), x, method="DOP853", rtol=1e-13, atol=1e-15).y[:, -1]
+        one = np.array(rk4_step(ode, 1)(x, u, d, pv, h)).ravel()
+        errors.append(np.abs(one - exact).max())
+    assert 24.0 < errors[0] / errors[1] < 40.0, errors
     A, B, E = src.plant.linearization(x, u, d, pv)
     assert A.is_dense() and B.is_dense() and E.is_dense()
     assert src.controller.Ts == 5e-4
+
+
+def _casadi_bodies(source: str) -> dict[str, str]:
+    """{function name: C body} of a CasADi file (each body follows its ``/* name:(...) */``)."""
+    out = {}
+    for m in re.finditer(r"^/\* (\w+):\(.*?\n^static int (casadi_f\d+)\(", source, re.M | re.S):
+        end = source.index("\n}\n", m.end())
+        out[m.group(1)] = (m.group(2), source[m.end() : end])
+    return out
+
+
+def test_the_step_calls_one_right_hand_side():
+    bodies = _casadi_bodies((CHECKED_IN / "plant.c").read_text())
+    header = (CHECKED_IN / "plant.h").read_text()
+    substeps = int(re.search(r"#define CABLEDAMP_PLANT_SUBSTEPS (\d+)", header).group(1))
+    stage, rest = bodies["cabledamp_plant_ode_stage"], bodies["cabledamp_plant_ode_rest"]
+    step, ode = bodies["cabledamp_plant_step"][1], bodies["cabledamp_plant_ode"][1]
+    # the step holds one body of the right-hand side and calls it once per RK4 stage, the
+    # parameter-only part once, and computes no geometry of its own
+    assert len(re.findall(rf"\b{stage[0]}\(", step)) == 4 * substeps
+    assert len(re.findall(rf"\b{rest[0]}\(", step)) == 1
+    assert not re.search(r"\b(sqrt|atan|cos|sin)\(", step)
+    # cabledamp_plant_ode on its own is one body (the fastest form for a single evaluation)
+    assert re.search(r"\batan\(", ode) and not re.search(r"\bcasadi_f\d+\(", ode)
+    # the rest geometry of Eq. (4) is parameter-only: its atan calls are in `rest`, not per stage
+    assert re.search(r"\batan\(", rest[1])
+
+
+@pytest.mark.parametrize(
+    "effects",
+    [
+        (),
+        ("coulomb_friction", "cable_slack"),
+        ("actuator_lag", "measurement_delay", "second_beam_mode"),
+    ],
+)
+def test_split_right_hand_side_gives_the_bits_of_the_inlined_one(effects):
+    from cabledamp.derivation.effects import with_effects
+    from cabledamp.derivation.model import paper_model
+    from cabledamp.numerics.casadi_functions import parametric_split
+
+    params = load_params()
+    params.update(
+        {"tau_c1": 0.02, "tau_c2": 0.03, "cable_slack": 1.0, "T_a1": 1e-3, "T_a2": 2e-3}
+        | {"tau_d": 1e-3, "m_2": 0.1, "k_2": 1e4, "b_2": 1.0}
+    )
+    model = with_effects(paper_model(), list(effects))
+    ode = plant_ode(model)
+    split = parametric_split(ode)
+    calls, inlined = rk4_step(ode, 2, split=split), rk4_step(ode, 2)
+    rest, stage = split
+    pv = np.array(param_values(model, params))
+    rng = np.random.default_rng(11)
+    for k in range(20):
+        x = rng.normal(size=len(model.states)) * 1e-2
+        if k % 4 == 0:
+            x[3:6] = 0.0  # at standstill, where sign() switches
+        u, d = rng.normal(size=2) * 3.0, rng.normal(size=3) * [1e-3, 0.05, 20.0]
+        assert np.array_equal(
+            np.array(calls(x, u, d, pv, 1e-3)), np.array(inlined(x, u, d, pv, 1e-3))
+        )
+        xdot = stage(x, u, d, pv, rest(pv))
+        assert np.array_equal(np.array(xdot), np.array(ode(x, u, d, pv)))
 
 
 def test_report_section_on_other_parameters(tmp_path):

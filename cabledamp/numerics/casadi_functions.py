@@ -4,12 +4,21 @@
 subexpression; `plant_ode` builds ``cabledamp_plant_ode(x, u, d, p) -> xdot`` (Eqs. (1)-(6)
 with the exact geometry (3)-(5)); `linearization` gives the dense Jacobians A, B of Eq. (26)
 at an operating point.
+
+`rk4_step` is the classical RK4 over one step with inputs held.  By default its stages are
+inlined into one SX expression (what simulations and sensitivities evaluate).  With a
+`parametric_split` of the right-hand side it is built as calls instead: the parameter-only
+subexpressions (the rest geometry L_i0, alpha_i0 of Eq. (4)) once per step, then one call of
+the right-hand side per stage, whose common subexpressions CasADi merges (``cse``), so that
+the generated C holds the right-hand side once.  Both forms evaluate the same operations on
+the same values and give the same bits.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from functools import reduce
+from typing import Any
 
 import casadi as ca
 import sympy as sp
@@ -132,21 +141,66 @@ def linearization(model: Model, name: str = "cabledamp_linearization") -> ca.Fun
     return ca.Function(name, [x, u, d, p], jac, ["x", "u", "d", "p"], ["A", "B", "E"])
 
 
-def rk4_step(
-    ode: ca.Function, substeps: int = 1, name: str = "cabledamp_plant_step"
-) -> ca.Function:
-    """One fixed step of the classical RK4 over h with inputs held (x, u, d, p, h) -> x_next."""
-    x = ca.SX.sym("x", ode.size1_in(0))
-    u = ca.SX.sym("u", ode.size1_in(1))
-    d = ca.SX.sym("d", ode.size1_in(2))
-    p = ca.SX.sym("p", ode.size1_in(3))
-    h = ca.SX.sym("h")
+def parametric_split(ode: ca.Function) -> tuple[ca.Function, ca.Function]:
+    """``(rest, stage)`` with ``ode(x, u, d, p) == stage(x, u, d, p, rest(p))``, bit for bit.
+
+    ``rest(p) -> q`` holds the subexpressions of the right-hand side that depend on the
+    parameters only (for the paper's model the rest lengths and angles of Eq. (4));
+    ``stage`` is the rest of it.  Both have their common subexpressions merged (CasADi ``cse``),
+    which changes the order of no operation.
+    """
+    x, u, d, p = (ca.SX.sym(n, ode.size1_in(i)) for i, n in enumerate(("x", "u", "d", "p")))
+    xdot = ca.cse(ode(x, u, d, p))
+    body, syms, parts = ca.extract_parametric(xdot, p, {"prefix": "q_"})
+    q = ca.vertcat(*syms) if syms else ca.SX(0, 1)
+    q_value = ca.vertcat(*parts) if parts else ca.SX(0, 1)
+    opts = {"cse": True}
+    rest = ca.Function(f"{ode.name()}_rest", [p], [q_value], ["p"], ["q"], opts)
+    stage = ca.Function(
+        f"{ode.name()}_stage", [x, u, d, p, q], [body], ["x", "u", "d", "p", "q"], ["xdot"], opts
+    )
+    return rest, stage
+
+
+def _call(f: ca.Function, args: list[ca.SX]) -> ca.SX:
+    """A call of ``f`` kept as a call in the expression graph (emitted once, called in C)."""
+    return f.call(args, False, True)[0]
+
+
+def rk4(f: Callable[[Any], Any], z: Any, h: Any, substeps: int) -> Any:
+    """The classical RK4 over h in ``substeps`` equal sub-steps of ``zdot = f(z)``."""
     dt = h / substeps
-    z = x
     for _ in range(substeps):
-        k1 = ode(z, u, d, p)
-        k2 = ode(z + dt / 2 * k1, u, d, p)
-        k3 = ode(z + dt / 2 * k2, u, d, p)
-        k4 = ode(z + dt * k3, u, d, p)
+        k1 = f(z)
+        k2 = f(z + dt / 2 * k1)
+        k3 = f(z + dt / 2 * k2)
+        k4 = f(z + dt * k3)
         z = z + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    return ca.Function(name, [x, u, d, p, h], [z], ["x", "u", "d", "p", "h"], ["x_next"])
+    return z
+
+
+def rk4_step(
+    ode: ca.Function,
+    substeps: int = 1,
+    name: str = "cabledamp_plant_step",
+    split: tuple[ca.Function, ca.Function] | None = None,
+    h: float | None = None,
+) -> ca.Function:
+    """One fixed step of the classical RK4 over h with inputs held (x, u, d, p, h) -> x_next.
+
+    Without ``split`` the stages are inlined into one expression; with ``split`` (from
+    `parametric_split` of ``ode``) the step computes ``rest(p)`` once and calls ``stage`` once
+    per stage.  A number ``h`` is built in: (x, u, d, p) -> x_next.  Same values either way.
+    """
+    x, u, d, p = (ca.SX.sym(n, ode.size1_in(i)) for i, n in enumerate(("x", "u", "d", "p")))
+    args, names = [x, u, d, p], ["x", "u", "d", "p"]
+    if h is None:
+        h = ca.SX.sym("h")
+        args, names = [*args, h], [*names, "h"]
+    if split is None:
+        z = rk4(lambda z: ode(z, u, d, p), x, h, substeps)
+    else:
+        rest, stage = split
+        q = _call(rest, [p])
+        z = rk4(lambda z: _call(stage, [z, u, d, p, q]), x, h, substeps)
+    return ca.Function(name, args, [z], names, ["x_next"])
