@@ -1,16 +1,18 @@
-"""check-appendix: every verdict recomputed from the derivation; the derivation checked against
-an independent route (the CasADi Jacobian of the nonlinear model)."""
+"""check-appendix: the 120 verdicts against the recorded ones, a verdict that follows an edit of
+the printed text, and the derivation against an independent route (the CasADi Jacobian of the
+nonlinear model)."""
 
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 
 import numpy as np
 import pytest
 import sympy as sp
-from test_linearize import other_params
+from fixtures import load_golden, other_stand, verdicts
 
 from cabledamp.core.params import vector
 from cabledamp.derivation import appendix_check as ac
@@ -19,17 +21,10 @@ from cabledamp.derivation.model import paper_model
 from cabledamp.derivation.parameters import load_params
 from cabledamp.numerics.casadi_functions import linearization
 
-COEFFS = [f"a{i}" for i in range(6)] + [f"c{i}" for i in range(5)]
-
 
 @pytest.fixture(scope="module")
 def result():
     return ac.check(dict(load_params()))
-
-
-@pytest.fixture(scope="module")
-def printed():
-    return ac.load_printed()
 
 
 def _physical_A(params):
@@ -37,23 +32,45 @@ def _physical_A(params):
     return np.array(A), np.array(B), np.array(E)
 
 
-def test_every_coefficient_verdict_is_recomputed(result, printed):
-    d = result.as_dict()["coefficients"]
-    assert sorted(d) == sorted(COEFFS)
-    derived = statespace.torque_coefficients()
-    for name in COEFFS:
-        p = ac.parse(printed["appendix"][name], name)
-        same = sp.expand(sp.fraction(sp.together(p - derived[name]))[0]) == 0
-        assert (d[name]["status"] == "match") == same
-        if not same:
-            assert d[name]["derived"] == str(derived[name])
-            assert d[name]["difference"] != "0"
-            assert d[name]["relative_error"] > 0
+def test_the_120_verdicts_are_the_recorded_ones(result):
+    golden = load_golden()
+    assert sum(len(v) for v in golden.values()) == 120
+    assert verdicts(result.as_dict()) == golden
+
+
+def test_an_edited_printed_item_changes_exactly_its_verdict(result, tmp_path):
+    """Three edits of the printed text flip three verdicts and no other."""
+    text = ac.printed_path().read_text(encoding="utf-8")
+    derived_a1 = result.as_dict()["coefficients"]["a1"]["derived"]
+    # a1 printed as the derivation has it (a slip corrected) -> match
+    text, n1 = re.subn(r'^a1 = """.*?"""$', f'a1 = "{derived_a1}"', text, flags=re.M | re.S)
+    # Eq. (25): a sign slip in xi_1 -> mismatch
+    old_xi = 'xi_1 = "x_n*cos(alpha_1) + phi1*r_1"'
+    new_xi = 'xi_1 = "x_n*cos(alpha_1) - phi1*r_1"'
+    # Eq. (28): the damping entry of the beam halved -> mismatch of A[2,2]
+    head, tail = text.split("[eq28]", 1)
+    tail = tail.replace('["1", "-b/m"]', '["1", "-b/(2*m)"]', 1)
+    text = head + "[eq28]" + tail
+    assert n1 == 1 and old_xi in text
+    edited = tmp_path / "printed.toml"
+    edited.write_text(text.replace(old_xi, new_xi), encoding="utf-8")
+    expected = load_golden()
+    flips = {
+        ("coefficients", "a1"): "match",
+        ("equations", "Eq. (25) xi_1"): "mismatch",
+        ("matrices", "A[2,2]"): "mismatch",
+    }
+    for (section, key), status in flips.items():
+        assert expected[section][key] != status
+        expected[section][key] = status
+    after = ac.check(dict(load_params()), str(edited)).as_dict()
+    assert verdicts(after) == expected
+    assert after["matrices"]["A[2,2]"]["derived"] == "-b/m"
 
 
 def test_derived_coefficients_equal_the_casadi_characteristic_polynomial():
     """a_i from the symbolic (35) equal np.poly of the CasADi Jacobian; c_i the numerator."""
-    params = other_params()
+    params = other_stand()
     vals = linearize.numeric_values(params)
     A, _, E = _physical_A(params)
     den = np.poly(A)
@@ -76,72 +93,12 @@ def test_known_slips_are_found_with_the_derived_form(result):
     assert mism == {"a1", "a3", "c2"}
     for k in mism:
         diff = ac.parse(c[k]["printed"], k) - ac.parse(c[k]["derived"], k)
-        vals = linearize.numeric_values(other_params())
+        vals = linearize.numeric_values(other_stand())
         assert abs(float(diff.xreplace(vals))) > 0
     m = d["matrices"]
     assert m["A2[4,4]"]["status"] == "mismatch" and m["A2[4,5]"]["status"] == "mismatch"
     assert m["A2[4,5]"]["derived"] == "0"
     assert m["B_i[3,1]"]["status"] == "mismatch" and "k_r1" in m["B_i[3,1]"]["printed"]
-
-
-def test_every_matrix_entry_verdict_is_recomputed(result, printed):
-    d = result.as_dict()["matrices"]
-    beam, pos, tor = statespace.beam_alone(), statespace.position_mode(), statespace.torque_mode()
-    mats = {
-        "A": ("eq28", beam.A),
-        "B_x": ("eq28", beam.B[:, 0]),
-        "B_w": ("eq28", beam.B[:, 1]),
-        "C": ("eq28", beam.C),
-        "D": ("eq28", beam.D),
-        "A1": ("eq31", pos.A),
-        "B_phi": ("eq31", pos.B[:, 0:2]),
-        "B_x1": ("eq31", pos.B[:, 2]),
-        "B_w1": ("eq31", pos.B[:, 3]),
-        "C1": ("eq31", pos.C),
-        "D1": ("eq31", pos.D),
-        "A2": ("eq35", tor.A),
-        "B_i": ("eq35", tor.B[:, 0:2]),
-        "B_x2": ("eq35", tor.B[:, 2]),
-        "B_w2": ("eq35", tor.B[:, 3]),
-        "C2": ("eq35", tor.C),
-        "D2": ("eq35", tor.D),
-    }
-    n = 0
-    for name, (key, derived) in mats.items():
-        for i, row in enumerate(printed[key][name]):
-            for j, text in enumerate(row):
-                same = ac.identical(ac.parse(text, name), derived[i, j])
-                assert (d[f"{name}[{i + 1},{j + 1}]"]["status"] == "match") == same
-                n += 1
-    assert n == len(d) == 12 + 18 + 70
-
-
-def test_every_equation_verdict_is_recomputed(result, printed):
-    eq = result.as_dict()["equations"]
-    sl, lin = linearize.slopes(), linearize.linearize()
-    xn = ac.LOCALS["x_n"]
-    phis = (ac.LOCALS["phi1"], ac.LOCALS["phi2"])
-    w = ac.LOCALS["w"]
-    derived = {
-        "Eq. (24) L_1 - L_10": (printed["eq24"]["L_1 - L_10"], sl.dL[0] * xn),
-        "Eq. (24) L_2 - L_20": (printed["eq24"]["L_2 - L_20"], sl.dL[1] * xn),
-        "Eq. (25) xi_1": (printed["eq25"]["xi_1"], sl.dxi[0] * xn + sl.dxi_dphi[0] * phis[0]),
-        "Eq. (25) xi_2": (printed["eq25"]["xi_2"], sl.dxi[1] * xn + sl.dxi_dphi[1] * phis[1]),
-        "Eq. (26) beam": (printed["eq26"]["beam"], lin.forces[0].xreplace({w: 0})),
-        "Eq. (26) rotor_1": (printed["eq26"]["rotor_1"], lin.forces[1]),
-        "Eq. (26) rotor_2": (printed["eq26"]["rotor_2"], lin.forces[2]),
-        "Eq. (30) x_n/W": (
-            printed["eq30"]["x_n/W"],
-            statespace.transfer_function_expr(statespace.beam_alone(), "w"),
-        ),
-        "Eq. (33) X_n/W": (
-            printed["eq33"]["X_n/W"],
-            statespace.transfer_function_expr(statespace.position_mode(), "w"),
-        ),
-    }
-    assert set(derived) == set(eq)
-    for key, (text, d) in derived.items():
-        assert (eq[key]["status"] == "match") == ac.identical(ac.parse(text, key), d)
 
 
 def test_equations_24_to_33(result):
@@ -175,7 +132,7 @@ def test_identification_ranks(result):
 
 
 def test_paper_realizations_have_the_physical_transfer_functions():
-    params = other_params()
+    params = other_stand()
     phys = statespace.torque_mode_physical()
     paper = statespace.torque_mode()
     for name in ("w", "i1", "i2"):
@@ -190,7 +147,7 @@ def test_paper_realizations_have_the_physical_transfer_functions():
     assert np.allclose(n1, nx + np.append(nxd[1:], 0.0), atol=1e-9 * np.abs(n1).max())
 
 
-def test_cli_writes_contract_json_and_report(tmp_path):
+def test_cli_writes_the_verdicts_as_json_and_a_report(tmp_path):
     js, md = tmp_path / "c.json", tmp_path / "c.md"
     proc = subprocess.run(
         [
@@ -208,6 +165,8 @@ def test_cli_writes_contract_json_and_report(tmp_path):
     )
     assert proc.returncode == 0, proc.stderr
     d = json.loads(js.read_text())
-    assert set(COEFFS) <= set(d["coefficients"])
-    assert {"matrices", "linearization", "identification"} <= set(d)
-    assert "mismatch" in md.read_text()
+    assert verdicts(d) == load_golden()
+    assert {"linearization", "identification"} <= set(d)
+    report = md.read_text()
+    for key in ("a1", "a3", "c2", "A2[4,5]", "B_i[3,1]"):
+        assert key in report

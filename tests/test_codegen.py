@@ -13,6 +13,7 @@ import casadi as ca
 import jinja2
 import numpy as np
 import pytest
+from fixtures import other_stand
 
 from cabledamp.cli import main
 from cabledamp.codegen import emit, render
@@ -399,8 +400,7 @@ def test_render_is_strict_and_stamps_the_preamble():
 def test_plant_step_is_rk4_over_ts_on_other_parameters():
     from scipy.integrate import solve_ivp
 
-    params = load_params()
-    params.update({"m": 1.4, "k_L": 9000.0, "y_n": 0.8, "dx_2": 1.2, "Ts": 5e-4})
+    params = other_stand(Ts=5e-4)
     model = build_model(params)
     src = build_sources(params, Options(substeps=3))
     pv = param_values(model, params)
@@ -494,9 +494,7 @@ def test_split_right_hand_side_gives_the_bits_of_the_inlined_one(effects):
 def test_report_section_on_other_parameters(tmp_path):
     from cabledamp.reports.codegen import codegen_section
 
-    params = load_params()
-    params.update({"Ts": 5e-4, "m": 1.2, "b_L": 90.0, "F_pre": 25.0})
-    md = codegen_section(params, tmp_path)
+    md = codegen_section(other_stand(Ts=5e-4, F_pre=25.0), tmp_path)
     assert "| overall | pass |" in md and " 0 failed" in md
     assert "| sample time CABLEDAMP_TS | 0.0005 s |" in md
     assert "closed loop matches the reference" in md

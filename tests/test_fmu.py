@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from fixtures import other_stand
 from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.validation import validate_fmu
 
@@ -46,7 +47,7 @@ from cabledamp.control.embedded import design_embedded_controller
 from cabledamp.core.params import PARAMETER_KEYS, to_toml
 from cabledamp.derivation import symbols as sym
 from cabledamp.derivation.effects import build_model
-from cabledamp.derivation.parameters import load_params, validate
+from cabledamp.derivation.parameters import validate
 from cabledamp.numerics.casadi_functions import plant_ode, quantities
 from cabledamp.numerics.controller_functions import controller_function
 from cabledamp.numerics.simulate import Trajectory, cable_forces, equilibrium, simulate
@@ -61,10 +62,7 @@ PLANT_INPUTS = ("i1", "i2", "x", "xd", "w")
 
 @pytest.fixture(scope="module")
 def alt_params():
-    p = dict(load_params())
-    p.update(m=1.25, k=5200.0, k_L=14000.0, b_L=90.0, dx_1=0.9, y_1=0.08, I_2=9.5e-4, r_2=0.025)
-    p["Ts"] = 2e-3  # controller sample time (closed loop)
-    return validate(p, "alt")
+    return other_stand(Ts=2e-3)  # controller sample time of the closed loop
 
 
 @pytest.fixture(scope="module")
@@ -155,7 +153,7 @@ def test_build_description_is_valid_and_lists_the_sources(plant_fmu, tmp_path):
 def test_model_description_variables(alt_params, plant_fmu, loop_fmu):
     md = read_model_description(str(plant_fmu.path))
     v = {x.name: x for x in md.modelVariables}
-    # every contract parameter: tunable, with unit (where it has one), description, start value
+    # every parameter-file key: tunable, with unit (where it has one), description, start value
     for key in PARAMETER_KEYS:
         var = v[key.name]
         assert (var.causality, var.variability, var.initial) == ("parameter", "tunable", "exact")
@@ -297,12 +295,11 @@ def test_rebuilt_from_its_own_sources_gives_the_same_results(plant_fmu, tmp_path
     assert np.max(np.abs(original["x_n"])) > 0
     np.testing.assert_allclose(rebuilt["x_n"], original["x_n"], rtol=1e-12, atol=0)
     np.testing.assert_allclose(rebuilt["F_2"], original["F_2"], rtol=1e-12, atol=1e-15)
-    # the contract's strict flags on the same sources
+    # the strict warning flags on the same sources
     strict = build_binary(unzipped / "sources", plant_fmu.model_identifier, tmp_path / "s.so")
     shutil.copyfile(strict, binary)
     again = simulate_fmu(str(unzipped), fmi_type="CoSimulation", **kwargs)
     np.testing.assert_array_equal(again["x_n"], original["x_n"])
-    assert "-Werror" in STRICT_FLAGS and "-pedantic" in STRICT_FLAGS
 
 
 # ---------------------------------------------------------------------------- the closed loop
@@ -412,6 +409,15 @@ def test_strict_warning_flags_on_the_wrapper(plant_fmu, tmp_path):
     )
     assert proc.returncode == 0, proc.stderr
     assert proc.stderr == ""
+    # the same flags turn a warning into an error
+    bad = tmp_path / "bad.c"
+    bad.write_text("int f(void);\nint f(void) { int unused; return 0; }\n")
+    proc = subprocess.run(
+        ["gcc", *STRICT_FLAGS, "-c", str(bad), "-o", str(tmp_path / "bad.o")],
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode != 0 and "unused" in proc.stderr
 
 
 def test_cli_export_and_bad_input(alt_params, plant_fmu, tmp_path, capsys):
@@ -601,8 +607,8 @@ def test_model_exchange_with_coulomb_friction_matches_rk4(friction_params, frict
     # one row per output point, one per input event, and a bounded number of state events
     n_state_events = len(me) - 2 * len(t) + 2
     assert 8 <= n_state_events <= 200
-    ref = held_reference(friction_params, t, u, d, np.zeros(6))
-    fine = held_reference(friction_params, t, u, d, np.zeros(6), substeps=20)
+    ref = held_reference(friction_params, t, u, d, np.zeros(6))  # the CS step's RK4
+    fine = held_reference(friction_params, t, u, d, np.zeros(6), substeps=80)
     frictionless = held_reference(
         {k: v for k, v in friction_params.items() if k not in FRICTION}, t, u, d, np.zeros(6)
     )
@@ -610,10 +616,12 @@ def test_model_exchange_with_coulomb_friction_matches_rk4(friction_params, frict
     for name, j in cols.items():
         got = at_grid(me, t, name)
         scale = np.max(np.abs(ref[:, j]))
-        err = rel_err(got, ref[:, j], scale)
+        err = rel_err(got, fine[:, j], scale)
         assert err < FRICTION_TOL, (name, err)
+        # the RK4 reference chatters while a drive sticks; refined (10 -> 80 sub-steps) it comes
+        # closer to the located events: the remaining error is the reference's
+        assert err < 0.7 * rel_err(got, ref[:, j], scale), name
         if j < 3:
-            assert rel_err(got, fine[:, j], scale) < 0.7 * err  # the error is the reference's
             assert rel_err(frictionless[:, j], ref[:, j], scale) > 0.1  # the friction matters
     # the drives stand still over part of the sweep (stick mode: phid set to 0 on sticking,
     # held there to rounding, < 1e-12 rad/s; the reference chatters at ~1e-3 rad/s)

@@ -11,11 +11,12 @@ import pytest
 from cabledamp.core.errors import InputError
 from cabledamp.core.params import vector
 from cabledamp.core.records import read_record, write_record
+from cabledamp.derivation import symbols as s
 from cabledamp.derivation.effects import EFFECT_NAMES, build_model, param_values, with_effects
 from cabledamp.derivation.model import paper_model
 from cabledamp.derivation.parameters import load_params
-from cabledamp.numerics.casadi_functions import linearization, plant_ode
-from cabledamp.numerics.simulate import cable_forces, equilibrium, simulate
+from cabledamp.numerics.casadi_functions import linearization, plant_ode, quantities
+from cabledamp.numerics.simulate import equilibrium, simulate
 
 
 def test_jacobian_matches_finite_differences(params):
@@ -44,21 +45,28 @@ def test_uncontrolled_model_is_passive_and_stable(params):
     model = build_model(params)
     A = np.array(linearization(model)(np.zeros(6), [0, 0], [0, 0, 0], vector(params))[0])
     assert np.all(np.linalg.eigvals(A).real < 0)
-    # free motion from an initial deflection: the stored energy never grows
+    # free motion from a tip deflection, no current: the stored energy (kinetic, beam spring and
+    # the cables' strain energy k_L xi_i^2 / (2 L_i) of Eq. (2)) falls at every step
     t = np.arange(0, 1.0, 1e-3)
     x0 = np.array([2e-3, 0, 0, 0, 0, 0])
-    traj = simulate(params, t, np.zeros((len(t), 2)), x0=x0)
-    F = cable_forces(params, traj)
-    xi1 = F[:, 0]  # energy: beam + cables (cable energy L xi^2 k_L / (2 L)) + kinetic
-    kin = 0.5 * (
+    traj = simulate(params, t, np.zeros((len(t), 2)), x0=x0, model=model)
+    n = len(t)
+    q = quantities(model, [s.xi1, s.xi2, s.L1, s.L2], "cables").map(n)
+    pv = np.tile(np.array(param_values(model, params))[:, None], n)
+    xi1, xi2, L1, L2 = np.array(q(traj.states.T, np.zeros((2, n)), np.zeros((3, n)), pv))
+    kinetic = 0.5 * (
         params["m"] * traj["xd_n"] ** 2
         + params["I_1"] * traj["phid1"] ** 2
         + params["I_2"] * traj["phid2"] ** 2
     )
-    assert np.isfinite(xi1).all()
-    pot_beam = 0.5 * params["k"] * traj["x_n"] ** 2
-    total_mech = kin + pot_beam
-    assert total_mech[-1] < 1e-3 * total_mech[0]
+    beam = 0.5 * params["k"] * traj["x_n"] ** 2
+    cables = 0.5 * params["k_L"] * (xi1**2 / L1 + xi2**2 / L2)
+    energy = kinetic + beam + cables
+    assert np.diff(energy).max() <= 1e-9 * energy[0]
+    assert energy[-1] < 1e-3 * energy[0]
+    # the cables store a large share, and without them the balance would not hold
+    assert cables.max() > 0.5 * energy.max()
+    assert np.diff(kinetic + beam).max() > 1e-2 * energy[0]
 
 
 def test_dc_gain_is_one_over_k_in_torque_mode(params):

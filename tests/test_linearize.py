@@ -5,36 +5,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import sympy as sp
+from fixtures import other_stand
 
 from cabledamp.core.params import vector
 from cabledamp.derivation import geometry, linearize
 from cabledamp.derivation import symbols as sy
 from cabledamp.derivation.appendix_check import identical
 from cabledamp.derivation.model import paper_model
-from cabledamp.derivation.parameters import load_params, validate
 from cabledamp.numerics.casadi_functions import plant_ode
 
-
-def other_params() -> dict[str, float]:
-    """Non-default values with r_i != r (so that the wrap term matters)."""
-    p = dict(load_params())
-    p.update(
-        r=0.012,
-        r_1=0.031,
-        r_2=0.018,
-        y_n=1.1,
-        y_1=0.2,
-        y_2=0.45,
-        dx_1=0.7,
-        dx_2=0.55,
-        k_L=12000.0,
-        b_L=90.0,
-        I_1=6e-4,
-        b_M2=0.02,
-        k_t2=0.17,
-        m=1.3,
-    )
-    return validate(p, "test")
+# the shared other stand (r_i != r, so that the wrap term matters); also imported from here
+other_params = other_stand
 
 
 def _fd_jacobians(params, convention):
