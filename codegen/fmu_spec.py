@@ -1,0 +1,428 @@
+"""What the FMU holds, from the model value and the parameter set: variables, functions, structure.
+
+`fmu_spec` builds the variable list from one table (`_blocks`): a block per kind of variable,
+in the order of the value references, each row naming the variable, its FMI attributes and the
+wrapper's kind.  Layout of the Real variables (value reference = position, ScalarVariable
+index = vr + 1):
+
+====================  ==========================================================================
+block                 variables
+====================  ==========================================================================
+states x              x_n, phi1, phi2 (outputs), xd_n, phid1, phid2, states of effects (local)
+derivatives           der(x_n), ... (local, calculated)
+currents u            i1, i2: inputs (plant) or the controller's held outputs (closed loop)
+disturbances d        x, xd, w (inputs)
+parameters p          the parameter file's 19 base keys, then effect keys (tunable parameters)
+cable forces          F_1, F_2 (outputs, Eq. (2))
+cs_max_step           largest RK4 substep of fmi2DoStep (fixed parameter)
+controller (closed)   controller.<state> (discrete, local), controller.Ts (constant)
+====================  ==========================================================================
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from cabledamp.codegen.fmu_structure import Unknown, model_structure
+from cabledamp.codegen.fmu_units import parse_unit, per_second
+from cabledamp.control.embedded import design_embedded_controller
+from cabledamp.core.params import OPTIONAL_KEYS, PARAMETER_KEYS, Params
+from cabledamp.derivation import symbols as s
+from cabledamp.derivation.effects import build_model, param_values
+from cabledamp.derivation.model import Model
+from cabledamp.derivation.switches import Switch, model_switches
+from cabledamp.numerics.casadi_functions import linearization, plant_ode, quantities, rk4_step
+from cabledamp.numerics.controller_functions import controller_function
+from cabledamp.numerics.simulate import equilibrium
+from cabledamp.numerics.switching import switch_functions
+
+PLANT_ID = "cabledamp_plant"
+CLOSED_LOOP_ID = "cabledamp_closed_loop"
+DEFAULT_CS_MAX_STEP = 1e-4  # s: RK4 on the stand's fastest mode (|lambda| ~ 150 1/s) to ~1e-9
+
+# kinds of variables in the wrapper (enum cd_kind of the FMI 2.0 C file, same order)
+K_STATE, K_DER, K_INPUT, K_TUNABLE, K_FIXED, K_CALC, K_DSTATE, K_CONST = range(8)
+
+_STATE_INFO: dict[str, tuple[str, str]] = {
+    "x_n": ("m", "beam-tip position (Eq. 1)"),
+    "phi1": ("rad", "angle of drive 1 (Eq. 1)"),
+    "phi2": ("rad", "angle of drive 2 (Eq. 1)"),
+    "xd_n": ("m/s", "beam-tip velocity"),
+    "phid1": ("rad/s", "angular velocity of drive 1"),
+    "phid2": ("rad/s", "angular velocity of drive 2"),
+    "M_1lag": ("N m", "actuator_lag: torque of drive 1 behind the current-loop lag"),
+    "M_2lag": ("N m", "actuator_lag: torque of drive 2 behind the current-loop lag"),
+    "q_2": ("m", "second_beam_mode: coordinate of the second modal mass"),
+    "qd_2": ("m/s", "second_beam_mode: velocity of the second modal mass"),
+}
+_OUTPUT_STATES = ("x_n", "phi1", "phi2")
+_INPUT_INFO: dict[str, tuple[str, str]] = {
+    "i1": ("A", "drive current 1 (positive tensions cable 1)"),
+    "i2": ("A", "drive current 2 (negative tensions cable 2)"),
+    "x": ("m", "cart position"),
+    "xd": ("m/s", "cart velocity"),
+    "w": ("N", "external tip force"),
+}
+_KEYS = {k.name: k for k in PARAMETER_KEYS + OPTIONAL_KEYS}
+
+
+@dataclass
+class Variable:
+    """One FMI ScalarVariable of type Real."""
+
+    name: str
+    vr: int
+    causality: str
+    variability: str
+    initial: str | None
+    start: float | None
+    unit: str | None
+    description: str
+    kind: int
+    derivative: int | None = None  # ScalarVariable index of the state (for der(...))
+    nominal: float | None = None
+
+    @property
+    def index(self) -> int:
+        """ScalarVariable index (1-based)."""
+        return self.vr + 1
+
+    @property
+    def start_c(self) -> str:
+        """Start value as a C literal (0.0 for calculated variables)."""
+        return repr(float(self.start)) if self.start is not None else "0.0"
+
+
+@dataclass
+class FmuSpec:
+    """Everything the templates need, computed from the model value and the parameter set."""
+
+    model_identifier: str
+    model_name: str
+    description: str
+    closed_loop: bool
+    variables: list[Variable]
+    offsets: dict[str, int]
+    nx: int
+    np_: int
+    ns: int
+    functions: list[ca.Function]
+    fn_names: dict[str, str]
+    nominals: list[float]
+    outputs: list[Unknown]
+    derivatives: list[Unknown]
+    initial_unknowns: list[Unknown]
+    ts: float | None = None
+    y_vr: list[int] = field(default_factory=list)
+    switches: list[Switch] = field(default_factory=list)
+    params: Params = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+
+    def by_name(self, name: str) -> Variable:
+        """The variable with this name."""
+        for v in self.variables:
+            if v.name == name:
+                return v
+        raise KeyError(name)
+
+
+def _state_info(name: str) -> tuple[str | None, str]:
+    unit, text = _STATE_INFO.get(name, (None, f"state {name}"))
+    return unit, text
+
+
+def _nominals(model: Model, params: Params, x0: np.ndarray, u0: np.ndarray) -> list[float]:
+    """State scales for the host's error control (fmi2GetNominalsOfContinuousStates).
+
+    Positions (and first-order effect states): the largest static response of the linearized
+    model at (x0, u0) to 1 A in either drive or 1 N at the tip; speeds: their coordinate's
+    scale times the largest eigenvalue magnitude.  1.0 where that is not defined.
+    """
+    nx = len(model.states)
+    try:
+        A, B, E = (
+            np.array(M)
+            for M in linearization(model)(x0, u0, np.zeros(3), param_values(model, params))
+        )
+        G = -np.linalg.solve(A, np.hstack([B, E[:, 2:3]]))
+        dc = np.max(np.abs(G), axis=1)
+        omega = float(np.max(np.abs(np.linalg.eigvals(A))))
+    except np.linalg.LinAlgError:
+        return [1.0] * nx
+    out = [0.0] * nx
+    states = list(model.states)
+    for j, z in enumerate(states):
+        if z in model.speeds:
+            q = model.coords[list(model.speeds).index(z)]
+            out[j] = float(dc[states.index(q)]) * omega
+        else:
+            out[j] = float(dc[j])
+    return [float(f"{v:.3g}") if math.isfinite(v) and v > 0.0 else 1.0 for v in out]
+
+
+def _row(
+    name: str, causality: str, variability: str, initial: str | None, kind: int, **kw: Any
+) -> dict[str, Any]:
+    """One row of the variable table (start, unit, description, ... as keywords)."""
+    kw.setdefault("start", None)
+    kw.setdefault("unit", None)
+    return dict(
+        name=name, causality=causality, variability=variability, initial=initial, kind=kind, **kw
+    )
+
+
+def _input(name: str) -> dict[str, Any]:
+    unit, text = _INPUT_INFO[name]
+    return _row(name, "input", "continuous", None, K_INPUT, start=0.0, unit=unit, description=text)
+
+
+def _blocks(
+    model: Model,
+    params: Params,
+    x0: np.ndarray,
+    nominals: list[float],
+    cs_max_step: float,
+    ctrl: Any,
+    ctrl_design: Any,
+) -> list[tuple[str, list[dict[str, Any]]]]:
+    """The variable table: (offset name, rows) per block, in value-reference order."""
+    states = [str(z) for z in model.states]
+    closed = ctrl is not None
+    blocks: list[tuple[str, list[dict[str, Any]]]] = [
+        (
+            "x",
+            [
+                _row(
+                    n,
+                    "output" if n in _OUTPUT_STATES else "local",
+                    "continuous",
+                    "exact",
+                    K_STATE,
+                    start=float(x0[j]),
+                    unit=_state_info(n)[0],
+                    description=_state_info(n)[1],
+                    nominal=nominals[j],
+                )
+                for j, n in enumerate(states)
+            ],
+        ),
+        (
+            "dx",
+            [
+                _row(
+                    f"der({n})",
+                    "local",
+                    "continuous",
+                    "calculated",
+                    K_DER,
+                    unit=per_second(_state_info(n)[0]) if _state_info(n)[0] else None,
+                    description=f"time derivative of {n}",
+                    derivative=j + 1,
+                )
+                for j, n in enumerate(states)
+            ],
+        ),
+        (
+            "u",
+            [
+                _row(
+                    n,
+                    "output",
+                    "discrete",
+                    "calculated",
+                    K_CALC,
+                    unit=_INPUT_INFO[n][0],
+                    description=f"{_INPUT_INFO[n][1]}: commanded by the controller, held over "
+                    "each sample",
+                )
+                if closed
+                else _input(n)
+                for n in ("i1", "i2")
+            ],
+        ),
+        ("d", [_input(n) for n in ("x", "xd", "w")]),
+        (
+            "p",
+            [
+                _row(
+                    key.name,
+                    "parameter",
+                    "tunable",
+                    "exact",
+                    K_TUNABLE,
+                    start=float(params[key.name]),
+                    unit=key.unit if parse_unit(key.unit) else None,
+                    description=key.meaning,
+                )
+                for key in (_KEYS[str(sym)] for sym in model.params)
+            ],
+        ),
+        (
+            "q",
+            [
+                _row(
+                    f"F_{j}",
+                    "output",
+                    "continuous",
+                    "calculated",
+                    K_CALC,
+                    unit="N",
+                    description=f"tension of cable {j} (Eq. 2)",
+                )
+                for j in (1, 2)
+            ],
+        ),
+        (
+            "hmax",
+            [
+                _row(
+                    "cs_max_step",
+                    "parameter",
+                    "fixed",
+                    "exact",
+                    K_FIXED,
+                    start=float(cs_max_step),
+                    unit="s",
+                    description="Co-Simulation: largest RK4 substep inside fmi2DoStep",
+                )
+            ],
+        ),
+    ]
+    if closed:
+        blocks.append(
+            (
+                "s",
+                [
+                    _row(
+                        f"controller.{n}",
+                        "local",
+                        "discrete",
+                        "exact",
+                        K_DSTATE,
+                        start=float(ctrl.s0[j]),
+                        description=f"controller state {n} (updated at each sample)",
+                    )
+                    for j, n in enumerate(str(z) for z in ctrl_design.s)
+                ],
+            )
+        )
+        blocks.append(
+            (
+                "ts",
+                [
+                    _row(
+                        "controller.Ts",
+                        "local",
+                        "constant",
+                        "exact",
+                        K_CONST,
+                        start=float(ctrl.Ts),
+                        unit="s",
+                        description="sample time of the controller (its gains are designed for it)",
+                    )
+                ],
+            )
+        )
+    return blocks
+
+
+def fmu_spec(
+    params: Params, closed_loop: bool = False, cs_max_step: float = DEFAULT_CS_MAX_STEP
+) -> FmuSpec:
+    """The FMU's variables, functions and ModelStructure for a parameter set."""
+    model = build_model(params)
+    ident = CLOSED_LOOP_ID if closed_loop else PLANT_ID
+    prefix = ident if closed_loop else "cabledamp_plant"
+    nx, np_ = len(model.states), len(model.params)
+    notes: list[str] = []
+    if model.output_delays:
+        notes.append(
+            "measurement_delay: the FMU's x_n is the true tip position; the record's delay "
+            "tau_d is an output map of the measurement and is not applied"
+        )
+
+    ode = plant_ode(model, f"{prefix}_ode")
+    step = rk4_step(ode, 1, f"{prefix}_rk4")
+    forces = quantities(model, [s.F1, s.F2], f"{prefix}_cable_forces")
+    functions = [ode, step, forces]
+    fn_names = {"ode": ode.name(), "step": step.name(), "forces": forces.name()}
+    switches = model_switches(model)
+    if switches:
+        ode_m, sw_fn = switch_functions(model, switches, prefix)
+        functions += [ode_m, sw_fn]
+        fn_names.update(ode_modes=ode_m.name(), switching=sw_fn.name())
+        notes.append(
+            "Model Exchange: event indicators "
+            + ", ".join(sw.name for sw in switches)
+            + " (sign: slip/stick modes, Filippov's equivalent friction while stuck; Max: "
+            "taut/slack); Co-Simulation's RK4 evaluates sign and max as they are"
+        )
+
+    ctrl = None
+    ctrl_design = None
+    if closed_loop:
+        ctrl_design = design_embedded_controller(params)
+        ctrl = controller_function(ctrl_design, name=f"{prefix}_controller_step")
+        functions.append(ctrl.step)
+        fn_names["controller"] = ctrl.step.name()
+        u0 = np.asarray(ctrl_design.info["u_pre"], float)
+    else:
+        u0 = np.zeros(2)
+    x0 = np.asarray(equilibrium(model, params, u0, np.zeros(3)), float)
+    nominals = _nominals(model, params, x0, u0)
+
+    variables: list[Variable] = []
+    off: dict[str, int] = {}
+    for key, rows in _blocks(model, params, x0, nominals, cs_max_step, ctrl, ctrl_design):
+        off[key] = len(variables)
+        variables += [Variable(vr=len(variables) + i, **row) for i, row in enumerate(rows)]
+
+    ns = 0
+    ts = None
+    y_vr: list[int] = []
+    if ctrl is not None and ctrl_design is not None:
+        ns = len(ctrl.s0)
+        ts = float(ctrl.Ts)
+        y_names = list(ctrl_design.info.get("y_names", ("x_n", "phi1", "phi2", "x")))
+        y_vr = [next(v.vr for v in variables if v.name == n) for n in y_names]
+
+    outputs, derivatives, initial = model_structure(
+        model, variables, off, ode, forces, ctrl.step if ctrl else None, y_vr, nx, np_, ns
+    )
+    name = "cabledamp closed loop" if closed_loop else "cabledamp plant"
+    desc = (
+        "Cable-damping stand (Neusser et al. 2022): nonlinear Eqs. (1)-(6) with exact geometry"
+        + (f", effects: {', '.join(model.effects)}" if model.effects else "")
+        + (
+            f"; with the embedded discrete controller at Ts = {ts:g} s"
+            if closed_loop
+            else "; inputs: drive currents, cart motion, tip force"
+        )
+    )
+    return FmuSpec(
+        model_identifier=ident,
+        model_name=name,
+        description=desc,
+        closed_loop=closed_loop,
+        variables=variables,
+        offsets=off,
+        nx=nx,
+        np_=np_,
+        ns=ns,
+        functions=functions,
+        fn_names=fn_names,
+        nominals=nominals,
+        outputs=outputs,
+        derivatives=derivatives,
+        initial_unknowns=initial,
+        ts=ts,
+        y_vr=y_vr,
+        switches=switches,
+        params=dict(params),
+        notes=notes,
+    )

@@ -1,0 +1,110 @@
+"""The FMU's ``ModelStructure``: which knowns each output, derivative and initial unknown needs.
+
+The dependencies are the structural sparsity of the CasADi Jacobians of the same functions the
+FMU evaluates (the right-hand side, the cable forces and, in the closed loop, the controller
+step), so they cannot drift from the code.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import casadi as ca
+
+from cabledamp.derivation.model import Model
+
+if TYPE_CHECKING:
+    from cabledamp.codegen.fmu_spec import Variable
+
+
+@dataclass(frozen=True)
+class Unknown:
+    """A ModelStructure entry: variable index and the indices of the knowns it depends on."""
+
+    index: int
+    deps: tuple[int, ...]
+
+
+def _rows_deps(expr: ca.SX, knowns: ca.SX, known_index: list[int]) -> list[tuple[int, ...]]:
+    """Structural dependencies of each entry of expr on the entries of knowns (as indices)."""
+    sp_ = ca.jacobian(expr, knowns).sparsity()
+    rows, cols = sp_.get_triplet()
+    deps: list[set[int]] = [set() for _ in range(expr.numel())]
+    for r, c in zip(rows, cols, strict=True):
+        deps[r].add(known_index[c])
+    return [tuple(sorted(d)) for d in deps]
+
+
+def model_structure(
+    model: Model,
+    variables: list[Variable],
+    off: dict[str, int],
+    ode: ca.Function,
+    forces: ca.Function,
+    ctrl: ca.Function | None,
+    y_vr: list[int],
+    nx: int,
+    np_: int,
+    ns: int,
+) -> tuple[list[Unknown], list[Unknown], list[Unknown]]:
+    """(outputs, derivatives, initial unknowns) of the variable list (ScalarVariable indices)."""
+    x = ca.SX.sym("x", nx)
+    u = ca.SX.sym("u", 2)
+    d = ca.SX.sym("d", 3)
+    p = ca.SX.sym("p", np_)
+    idx = [v.index for v in variables]
+    ix = idx[off["x"] : off["x"] + nx]
+    iu = idx[off["u"] : off["u"] + 2]
+    id_ = idx[off["d"] : off["d"] + 3]
+    ip = idx[off["p"] : off["p"] + np_]
+    f = ode(x, u, d, p)
+    q = forces(x, u, d, p)
+    out_states = [
+        (variables[off["x"] + j]) for j in range(nx) if variables[j].causality == "output"
+    ]
+    outputs: list[Unknown] = [Unknown(v.index, (v.index,)) for v in out_states]
+    derivs: list[Unknown] = []
+    initial: list[Unknown] = []
+    dx_idx = idx[off["dx"] : off["dx"] + nx]
+    q_idx = idx[off["q"] : off["q"] + 2]
+    if ctrl is None:
+        knowns = ca.vertcat(x, u, d)
+        kidx = ix + iu + id_
+        for i, deps in zip(q_idx, _rows_deps(q, knowns, kidx), strict=True):
+            outputs.append(Unknown(i, deps))
+        derivs = [Unknown(i, dp) for i, dp in zip(dx_idx, _rows_deps(f, knowns, kidx), strict=True)]
+        kinit = ca.vertcat(x, u, d, p)
+        iinit = ix + iu + id_ + ip
+        initial += [
+            Unknown(i, dp) for i, dp in zip(dx_idx, _rows_deps(f, kinit, iinit), strict=True)
+        ]
+        initial += [
+            Unknown(i, dp) for i, dp in zip(q_idx, _rows_deps(q, kinit, iinit), strict=True)
+        ]
+    else:
+        sv = ca.SX.sym("s", ns)
+        full = ca.vertcat(x, u, d)
+        y = ca.vertcat(*[full[vr] if vr < off["dx"] else full[nx + vr - off["u"]] for vr in y_vr])
+        uc = ctrl(y, sv)[0]
+        fc = ode(x, uc, d, p)
+        iss = idx[off["s"] : off["s"] + ns]
+        knowns = ca.vertcat(x, d)
+        kidx = ix + id_
+        for i, dp in zip(iu, _rows_deps(uc, knowns, kidx), strict=True):
+            outputs.append(Unknown(i, dp))
+        for i, dp in zip(q_idx, _rows_deps(q, knowns, kidx), strict=True):
+            outputs.append(Unknown(i, dp))
+        derivs = [Unknown(i, dp) for i, dp in zip(dx_idx, _rows_deps(f, knowns, kidx), strict=True)]
+        kinit = ca.vertcat(x, d, p, sv)
+        iinit = ix + id_ + ip + iss
+        initial += [
+            Unknown(i, dp) for i, dp in zip(dx_idx, _rows_deps(fc, kinit, iinit), strict=True)
+        ]
+        initial += [Unknown(i, dp) for i, dp in zip(iu, _rows_deps(uc, kinit, iinit), strict=True)]
+        initial += [
+            Unknown(i, dp) for i, dp in zip(q_idx, _rows_deps(q, kinit, iinit), strict=True)
+        ]
+    outputs.sort(key=lambda un: un.index)
+    initial.sort(key=lambda un: un.index)
+    return outputs, derivs, initial
