@@ -1,7 +1,9 @@
 """FMI 2.0 export: the plant, or plant and embedded controller, as an FMU (ME and Co-Simulation).
 
 The FMU's C is the CasADi code of the model value (`codegen.emit.emit_c` on the functions of
-`numerics.casadi_functions` and `numerics.controller_functions`) plus the wrapper; its XML is
+`numerics.casadi_functions` and `numerics.controller_functions`) plus the wrapper: the FMI 2.0
+functions in one C file that is the same for every model (``templates/fmu_fmi2.c``) and a
+rendered configuration header for the model (``templates/fmu_config.h.j2``).  The XML is
 rendered from ``templates/fmu_*.xml.j2``.  Nothing of the model is retyped: variable lists, value
 references, start values, units, the ``ModelStructure`` dependencies (structural Jacobian
 sparsity of the CasADi expressions) and the state nominals all come from the model value.
@@ -37,6 +39,7 @@ from cabledamp.codegen.fmu_package import (
     export_fmu,
     fmi_include_dir,
     fmu_sources,
+    wrapper_source,
 )
 from cabledamp.codegen.fmu_spec import (
     CLOSED_LOOP_ID,
@@ -79,4 +82,5 @@ __all__ = [
     "model_switches",
     "per_second",
     "switch_functions",
+    "wrapper_source",
 ]

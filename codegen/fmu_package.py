@@ -1,10 +1,15 @@
 """The FMU package: rendered sources and XML, the content GUID, the binary, the zip.
 
-``modelDescription.xml``, ``sources/buildDescription.xml`` and the wrapper are rendered from
-``templates/fmu_*.j2`` with the `FmuSpec`; the CasADi functions are emitted with
-`codegen.emit.emit_c`.  The GUID is a UUID derived (uuid5) from the sha256 of every file of the
-FMU except the binary, rendered with an empty GUID: the same model, parameters and templates give
-the same GUID and byte-identical sources.
+``modelDescription.xml``, ``sources/buildDescription.xml`` and the wrapper's configuration
+header ``sources/cabledamp_fmu_config.h`` (sizes, value references, start values, kinds,
+nominals, the CasADi function names, event indicators) are rendered from ``templates/fmu_*.j2``
+with the `FmuSpec`.  The wrapper itself, ``sources/<model identifier>.c`` (the FMI 2.0
+functions), is the same file for every model: ``templates/fmu_fmi2.c``, copied as it is.  The
+CasADi functions are emitted with `codegen.emit.emit_c`.
+
+The GUID is a UUID derived (uuid5) from the sha256 of every file of the FMU except the binary,
+rendered with an empty GUID: the same model, parameters and templates give the same GUID and
+byte-identical sources.
 """
 
 from __future__ import annotations
@@ -17,6 +22,7 @@ import tempfile
 import uuid
 import zipfile
 from dataclasses import dataclass
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -24,7 +30,7 @@ from cabledamp import __version__
 from cabledamp.codegen.emit import CASADI_VERSION, emit_c
 from cabledamp.codegen.fmu_spec import DEFAULT_CS_MAX_STEP, FmuSpec, fmu_spec
 from cabledamp.codegen.fmu_units import base_units
-from cabledamp.codegen.render import render
+from cabledamp.codegen.render import TEMPLATE_PACKAGE, render
 from cabledamp.core.params import Params, to_toml
 from cabledamp.derivation.switches import SW_SIGN
 
@@ -33,6 +39,15 @@ BINARY_DIR = "binaries/linux64"
 STRICT_FLAGS: tuple[str, ...] = ("-std=c99", "-Wall", "-Wextra", "-pedantic", "-Werror")
 # CasADi's emitted file may add this one flag (see the README, generated C); the wrapper never does
 CASADI_EXTRA_FLAGS: tuple[str, ...] = ("-Wno-unused-parameter",)
+
+
+WRAPPER_SOURCE = "fmu_fmi2.c"  # the FMI 2.0 functions, the same for every model (package data)
+CONFIG_HEADER = "cabledamp_fmu_config.h"  # what the wrapper needs of the model (rendered)
+
+
+def wrapper_source() -> bytes:
+    """The FMI 2.0 wrapper's C, shipped as package data (``templates/fmu_fmi2.c``)."""
+    return (resources.files(TEMPLATE_PACKAGE) / WRAPPER_SOURCE).read_bytes()
 
 
 class FmuBuildError(RuntimeError):
@@ -108,10 +123,11 @@ def _render_files(spec: FmuSpec, guid: str, casadi_files: dict[str, bytes]) -> d
         )
     md = render("fmu_modelDescription.xml.j2", {**ctx, "variables": xml_vars})
     bd = render("fmu_buildDescription.xml.j2", ctx)
-    c_text = render("fmu_wrapper.c.j2", ctx)
+    config = render("fmu_config.h.j2", ctx)
     files = {
         "modelDescription.xml": md.encode("utf-8"),
-        f"sources/{wrapper}": c_text.encode("utf-8"),
+        f"sources/{wrapper}": wrapper_source(),
+        f"sources/{CONFIG_HEADER}": config.encode("utf-8"),
         "sources/buildDescription.xml": bd.encode("utf-8"),
         "resources/parameters.toml": to_toml(
             spec.params,

@@ -42,6 +42,7 @@ from cabledamp.codegen.fmu import (
     fmu_sources,
     model_switches,
     switch_functions,
+    wrapper_source,
 )
 from cabledamp.control.embedded import design_embedded_controller
 from cabledamp.core.params import PARAMETER_KEYS, to_toml
@@ -380,14 +381,35 @@ def test_guid_and_sources_are_deterministic(alt_params, plant_fmu):
     with zipfile.ZipFile(plant_fmu.path) as zf:
         for name, data in a.files.items():
             assert zf.read(name) == data
-        wrapper = zf.read(f"sources/{plant_fmu.model_identifier}.c").decode()
-    assert f'#define CD_GUID "{a.guid}"' in wrapper
+        config = zf.read("sources/cabledamp_fmu_config.h").decode()
+    assert f'#define CD_GUID "{a.guid}"' in config
     # the GUID is a function of the content: rendering with an empty GUID gives it back
     blank = {k: v.replace(a.guid.encode(), b"") for k, v in a.files.items()}
     assert content_guid(blank) == a.guid
     # another parameter value, another GUID
     c = fmu_sources({**alt_params, "b": alt_params["b"] * 1.5})
     assert c.guid != a.guid
+
+
+def test_the_wrapper_is_one_file_for_every_model_and_its_configuration_differs(
+    plant_fmu, loop_fmu, friction_fmu
+):
+    """The FMI functions are the same C for plant, loop and event indicators; the model is in
+    the rendered configuration header."""
+    wrappers, configs = set(), set()
+    for fmu in (plant_fmu, loop_fmu, friction_fmu):
+        with zipfile.ZipFile(fmu.path) as zf:
+            wrappers.add(zf.read(f"sources/{fmu.model_identifier}.c"))
+            configs.add(zf.read("sources/cabledamp_fmu_config.h"))
+    assert wrappers == {wrapper_source()}
+    assert b"{{" not in wrapper_source() and b"{%" not in wrapper_source()
+    assert len(configs) == 3
+    with zipfile.ZipFile(friction_fmu.path) as zf:
+        config = zf.read("sources/cabledamp_fmu_config.h").decode()
+    assert "#define CD_NZ 2" in config and "#define CD_CLOSED_LOOP" not in config
+    with zipfile.ZipFile(loop_fmu.path) as zf:
+        config = zf.read("sources/cabledamp_fmu_config.h").decode()
+    assert "#define CD_CLOSED_LOOP 1" in config and "#define CD_NZ" not in config
 
 
 def test_strict_warning_flags_on_the_wrapper(plant_fmu, tmp_path):
@@ -707,6 +729,6 @@ def test_models_without_sign_or_max_have_no_event_indicators(plant_fmu, loop_fmu
     for fmu in (plant_fmu, loop_fmu):
         with zipfile.ZipFile(fmu.path) as zf:
             md = zf.read("modelDescription.xml").decode()
-            wrapper = zf.read(f"sources/{fmu.model_identifier}.c").decode()
+            config = zf.read("sources/cabledamp_fmu_config.h").decode()
         assert 'numberOfEventIndicators="0"' in md
-        assert "CD_NZ" not in wrapper and "cd_update_modes" not in wrapper
+        assert "CD_NZ" not in config and "cd_switch" not in config

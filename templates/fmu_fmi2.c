@@ -1,38 +1,15 @@
 /*
- * {{ model_identifier }}: FMI 2.0 wrapper (Model Exchange and Co-Simulation) around the CasADi
- * functions of {{ casadi_header }}, which are translated from the cabledamp model value.
- * {{ description }}
+ * FMI 2.0 wrapper (Model Exchange and Co-Simulation) of a cabledamp FMU: the same file for every
+ * model.  What depends on the model (the variable layout, start values, kinds and nominals, the
+ * CasADi functions, the controller's sample time, the event indicators) is in
+ * cabledamp_fmu_config.h, rendered for each FMU, whose comment describes that model.
  *
  * Every Real variable lives in r[value reference]; the blocks of r are laid out so that the
- * CasADi functions read and write them in place:
- *   states x        r[{{ off.x }} .. {{ off.x + nx - 1 }}]   derivatives  r[{{ off.dx }} .. {{ off.dx + nx - 1 }}]
- *   currents u      r[{{ off.u }} .. {{ off.u + 1 }}]   disturbances r[{{ off.d }} .. {{ off.d + 2 }}] (x, xd, w)
- *   parameters p    r[{{ off.p }} .. {{ off.p + np - 1 }}]   cable forces r[{{ off.q }} .. {{ off.q + 1 }}]
-{% if closed_loop %}
- *   controller s    r[{{ off.s }} .. {{ off.s + ns - 1 }}]   sample time  r[{{ off.ts }}]
-{% endif %}
- *   RK4 max step    r[{{ off.hmax }}] (Co-Simulation)
-{% if closed_loop %}
- * The currents u are the controller's held output (discrete); the controller samples
- * y = [x_n, phi1, phi2, x] at t0 + k Ts: time events in Model Exchange, inside fmi2DoStep in
- * Co-Simulation.
-{% else %}
- * The currents u are inputs.
-{% endif %}
- * Co-Simulation integrates with the classical RK4 ({{ fn.step }}), inputs held over the
- * communication step, in equal substeps no longer than r[{{ off.hmax }}]{% if closed_loop %}, split at the controller's
- * sample instants{% endif %}.
+ * CasADi functions read and write them in place.  Co-Simulation integrates with the classical
+ * RK4, inputs held over the communication step, in equal substeps no longer than r[CD_HMAX]
+ * (split at the controller's sample instants in a closed loop, CD_CLOSED_LOOP).  Model Exchange
+ * has CD_NZ event indicators when the model has sign/max nodes (see the configuration).
  *
-{% if nz %}
- * Model Exchange has {{ nz }} event indicators, one per sign/max of the model's right-hand side
- * ({{ switches | map(attribute="name") | join(", ") }}), each with a mode held between events
- * (d.mode): a max is taut (1: its argument) or slack (0) and its indicator is the argument; a
- * sign slips (+1/-1: the indicator is its argument) or sticks (0: the argument's state is set
- * to 0 and kept there by Filippov's equivalent sign -a/b; the indicator is the stick margin
- * -b - |a|, negative when the friction can no longer hold).  gdot = a + b sign along the ODE.
- * Co-Simulation ignores the modes and integrates sign and max as they are.
- *
-{% endif %}
  * No heap allocation of its own: the instance and its work arrays come from the host's
  * allocateMemory callback and go back through freeMemory.
  */
@@ -41,75 +18,18 @@
 #include <string.h>
 
 #include "fmi2Functions.h"
-#include "{{ casadi_header }}"
+/* the model: its CasADi header, sizes, value references, start values, kinds and nominals */
+#include "cabledamp_fmu_config.h"
 
-#define CD_GUID "{{ guid }}"
-#define CD_NR {{ n_real }}
-#define CD_NX {{ nx }}
-#define CD_NP {{ np }}
-#define CD_X {{ off.x }}
-#define CD_DX {{ off.dx }}
-#define CD_U {{ off.u }}
-#define CD_D {{ off.d }}
-#define CD_P {{ off.p }}
-#define CD_Q {{ off.q }}
-#define CD_HMAX {{ off.hmax }}
-{% if closed_loop %}
-#define CD_CLOSED_LOOP 1
-#define CD_S {{ off.s }}
-#define CD_NS {{ ns }}
-#define CD_NY {{ y_vr | length }}
-#define CD_TS_VR {{ off.ts }}
-#define CD_TS {{ ts }}
-{% endif %}
-#define CD_NFUN {{ functions | length }}
-{% if nz %}
-#define CD_NZ {{ nz }}
-{% endif %}
-
-/* kinds of variables: what fmi2SetReal may change, and when */
-enum { K_STATE, K_DER, K_INPUT, K_TUNABLE, K_FIXED, K_CALC, K_DSTATE, K_CONST };
-
-static const double cd_start[CD_NR] = {
-{% for v in variables %}
-    {{ v.start_c }}, /* {{ v.vr }}: {{ v.name }} */
-{% endfor %}
-};
-
-static const unsigned char cd_kind[CD_NR] = {
-{% for v in variables %}
-    {{ v.kind }}, /* {{ v.name }} */
-{% endfor %}
-};
-
-static const double cd_nominal[CD_NX] = {
-{% for v in nominals %}
-    {{ v }},
-{% endfor %}
-};
-{% if closed_loop %}
-
-/* value references of the controller's measured y = [x_n, phi1, phi2, x] */
-static const fmi2ValueReference cd_y_vr[CD_NY] = { {{ y_vr | join(", ") }} };
-{% endif %}
-
-{% if nz %}
-/* switches: 0 = sign (modes -1, 0 = stick, +1), 1 = max (modes 0 = slack, 1 = taut) */
-static const int cd_switch_kind[CD_NZ] = { {{ switches | map(attribute="kind") | join(", ") }} };
-/* the state that is the argument of a sign (set to 0 when it sticks), or -1 */
-static const int cd_switch_state[CD_NZ] = { {{ switches | map(attribute="state") | join(", ") }} };
-
-{% endif %}
 typedef int (*cd_casadi_fn)(const casadi_real **arg, casadi_real **res, casadi_int *iw,
                             casadi_real *w, int mem);
 typedef int (*cd_casadi_work)(casadi_int *sz_arg, casadi_int *sz_res, casadi_int *sz_iw,
                               casadi_int *sz_w);
 
-static const cd_casadi_work cd_work_fns[CD_NFUN] = {
-{% for f in functions %}
-    {{ f }}_work,
-{% endfor %}
-};
+static const cd_casadi_work cd_work_fns[CD_NFUN] = { CD_WORK_FNS };
+
+/* kinds of variables: what fmi2SetReal may change, and when */
+enum { K_STATE, K_DER, K_INPUT, K_TUNABLE, K_FIXED, K_CALC, K_DSTATE, K_CONST };
 
 typedef enum {
     PH_INSTANTIATED,
@@ -128,9 +48,9 @@ typedef struct {
     double t0;
     long k_next; /* index of the next controller sample (closed loop) */
     int phase;
-{% if nz %}
+#ifdef CD_NZ
     double mode[CD_NZ]; /* Model Exchange: the switches' modes, changed only at events */
-{% endif %}
+#endif
 } cd_data;
 
 typedef struct {
@@ -153,7 +73,7 @@ typedef struct {
 static void cd_log(cd_instance *c, fmi2Status status, const char *category, const char *msg)
 {
     if (c->logger && (c->logging || status >= fmi2Warning)) {
-        c->logger(c->env, c->name ? c->name : "{{ model_identifier }}", status, category, "%s",
+        c->logger(c->env, c->name ? c->name : CD_MODEL_IDENTIFIER, status, category, "%s",
                   msg);
     }
 }
@@ -169,7 +89,8 @@ static int cd_call(cd_instance *c, cd_casadi_fn f)
     return f(c->arg, c->res, c->iw, c->w, 0);
 }
 
-/* xdot = f(x, u, d, p){% if nz %}; in Model Exchange after initialization f(x, u, d, p, mode){% endif %} */
+/* xdot = f(x, u, d, p); with event indicators, in Model Exchange after initialization
+ * f(x, u, d, p, mode) */
 static int cd_ode(cd_instance *c, const double *x, double *xdot)
 {
     c->arg[0] = x;
@@ -177,16 +98,16 @@ static int cd_ode(cd_instance *c, const double *x, double *xdot)
     c->arg[2] = c->d.r + CD_D;
     c->arg[3] = c->d.r + CD_P;
     c->res[0] = xdot;
-{% if nz %}
+#ifdef CD_NZ
     if (c->type == fmi2ModelExchange &&
         (c->d.phase == PH_EVENT || c->d.phase == PH_CONTINUOUS)) {
         c->arg[4] = c->d.mode;
-        return cd_call(c, {{ fn.ode_modes }});
+        return cd_call(c, CD_FN_ODE_MODES);
     }
-{% endif %}
-    return cd_call(c, {{ fn.ode }});
+#endif
+    return cd_call(c, CD_FN_ODE);
 }
-{% if nz %}
+#ifdef CD_NZ
 
 /* the switches at the current state and modes: arguments g, and gdot = a + b sign */
 static int cd_switching(cd_instance *c, double *g, double *a, double *b)
@@ -199,7 +120,7 @@ static int cd_switching(cd_instance *c, double *g, double *a, double *b)
     c->res[0] = g;
     c->res[1] = a;
     c->res[2] = b;
-    return cd_call(c, {{ fn.switching }});
+    return cd_call(c, CD_FN_SWITCHING);
 }
 
 /* a sign's argument within this of zero (relative to the state's nominal) is on the surface */
@@ -250,7 +171,7 @@ static int cd_update_modes(cd_instance *c, int init, int *reset)
     }
     return 0;
 }
-{% endif %}
+#endif
 
 /* one RK4 step of length h from r[CD_X], inputs held; result back into r[CD_X] */
 static int cd_rk4(cd_instance *c, double h)
@@ -262,7 +183,7 @@ static int cd_rk4(cd_instance *c, double h)
     c->arg[3] = c->d.r + CD_P;
     c->arg[4] = &h;
     c->res[0] = c->xtmp;
-    if (cd_call(c, {{ fn.step }})) return 1;
+    if (cd_call(c, CD_FN_STEP)) return 1;
     for (i = 0; i < CD_NX; ++i) {
         if (!isfinite(c->xtmp[i])) return 2;
         c->d.r[CD_X + i] = c->xtmp[i];
@@ -278,9 +199,9 @@ static int cd_forces(cd_instance *c)
     c->arg[2] = c->d.r + CD_D;
     c->arg[3] = c->d.r + CD_P;
     c->res[0] = c->d.r + CD_Q;
-    return cd_call(c, {{ fn.forces }});
+    return cd_call(c, CD_FN_FORCES);
 }
-{% if closed_loop %}
+#ifdef CD_CLOSED_LOOP
 
 /* the controller: u = first output for the measured y and the state s; with update != 0 also
    s <- s_next and the sample counter advances past the current time */
@@ -295,7 +216,7 @@ static int cd_controller(cd_instance *c, int update)
     c->arg[1] = c->d.r + CD_S;
     c->res[0] = u;
     c->res[1] = update ? s_next : NULL;
-    if (cd_call(c, {{ fn.controller }})) return 1;
+    if (cd_call(c, CD_FN_CONTROLLER)) return 1;
     if (!isfinite(u[0]) || !isfinite(u[1])) return 2;
     c->d.r[CD_U] = u[0];
     c->d.r[CD_U + 1] = u[1];
@@ -315,19 +236,19 @@ static int cd_sample_due(const cd_instance *c, double t)
 {
     return t >= cd_next_sample(c) - 1e-9 * CD_TS;
 }
-{% endif %}
+#endif
 
 /* derivatives and cable forces (and, before the first sample, the controller's output) */
 static fmi2Status cd_refresh(cd_instance *c)
 {
-{% if closed_loop %}
+#ifdef CD_CLOSED_LOOP
     /* before the first sample, and in Co-Simulation at a sample instant that the next
        fmi2DoStep takes (with the inputs set for it): the output the sample will give */
     if (c->d.phase == PH_INSTANTIATED || c->d.phase == PH_INIT ||
         (c->d.phase == PH_STEP && cd_sample_due(c, c->d.time))) {
         if (cd_controller(c, 0)) return cd_fail(c, "controller evaluation failed");
     }
-{% endif %}
+#endif
     if (cd_ode(c, c->d.r + CD_X, c->d.r + CD_DX)) return cd_fail(c, "ode evaluation failed");
     if (cd_forces(c)) return cd_fail(c, "cable force evaluation failed");
     return fmi2OK;
@@ -340,12 +261,12 @@ static void cd_defaults(cd_instance *c)
     c->d.t0 = 0.0;
     c->d.k_next = 0;
     c->d.phase = PH_INSTANTIATED;
-{% if nz %}
+#ifdef CD_NZ
     {
         int k;
         for (k = 0; k < CD_NZ; ++k) c->d.mode[k] = 1.0;
     }
-{% endif %}
+#endif
 }
 
 static void cd_release(cd_instance *c)
@@ -390,7 +311,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     if (!functions || !functions->allocateMemory || !functions->freeMemory) return NULL;
     if (!instanceName || !instanceName[0]) {
         if (functions->logger)
-            functions->logger(functions->componentEnvironment, "{{ model_identifier }}", fmi2Error,
+            functions->logger(functions->componentEnvironment, CD_MODEL_IDENTIFIER, fmi2Error,
                               "logStatusError", "fmi2Instantiate: missing instance name");
         return NULL;
     }
@@ -480,12 +401,12 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component comp)
     if (!(c->d.r[CD_HMAX] > 0.0)) return cd_fail(c, "cs_max_step must be positive");
     status = cd_refresh(c); /* fixes the initial controller output (closed loop) */
     if (status != fmi2OK) return status;
-{% if nz %}
+#ifdef CD_NZ
     if (c->type == fmi2ModelExchange) {
         int reset;
         if (cd_update_modes(c, 1, &reset)) return cd_fail(c, "switch evaluation failed");
     }
-{% endif %}
+#endif
     c->d.phase = (c->type == fmi2ModelExchange) ? PH_EVENT : PH_STEP;
     return fmi2OK;
 }
@@ -707,23 +628,23 @@ fmi2Status fmi2NewDiscreteStates(fmi2Component comp, fmi2EventInfo *info)
     info->terminateSimulation = fmi2False;
     info->nominalsOfContinuousStatesChanged = fmi2False;
     info->valuesOfContinuousStatesChanged = fmi2False;
-{% if closed_loop %}
+#ifdef CD_CLOSED_LOOP
     if (cd_sample_due(c, c->d.time)) {
         if (cd_controller(c, 1)) return cd_fail(c, "controller evaluation failed");
     }
     info->nextEventTimeDefined = fmi2True;
     info->nextEventTime = cd_next_sample(c);
-{% else %}
+#else
     info->nextEventTimeDefined = fmi2False;
     info->nextEventTime = 0.0;
-{% endif %}
-{% if nz %}
+#endif
+#ifdef CD_NZ
     {
         int reset;
         if (cd_update_modes(c, 0, &reset)) return cd_fail(c, "switch evaluation failed");
         if (reset) info->valuesOfContinuousStatesChanged = fmi2True;
     }
-{% endif %}
+#endif
     return fmi2OK;
 }
 
@@ -780,7 +701,7 @@ fmi2Status fmi2GetDerivatives(fmi2Component comp, fmi2Real derivatives[], size_t
     return fmi2OK;
 }
 
-{% if nz %}
+#ifdef CD_NZ
 fmi2Status fmi2GetEventIndicators(fmi2Component comp, fmi2Real eventIndicators[], size_t ni)
 {
     cd_instance *c = (cd_instance *)comp;
@@ -796,14 +717,14 @@ fmi2Status fmi2GetEventIndicators(fmi2Component comp, fmi2Real eventIndicators[]
     }
     return fmi2OK;
 }
-{% else %}
+#else
 fmi2Status fmi2GetEventIndicators(fmi2Component comp, fmi2Real eventIndicators[], size_t ni)
 {
     (void)eventIndicators;
     if (!comp) return fmi2Error;
     return ni == 0 ? fmi2OK : cd_fail((cd_instance *)comp, "the FMU has no event indicators");
 }
-{% endif %}
+#endif
 
 fmi2Status fmi2GetContinuousStates(fmi2Component comp, fmi2Real x[], size_t nx)
 {
@@ -881,7 +802,7 @@ fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real currentCommunicationPoint,
         return cd_fail(c, "fmi2DoStep: negative communication step size");
     c->d.time = currentCommunicationPoint;
     t_end = currentCommunicationPoint + communicationStepSize;
-{% if closed_loop %}
+#ifdef CD_CLOSED_LOOP
     /* samples at the step's start and inside it use the inputs held over the step; one at
        the step's end (within 1e-9 Ts) is taken by the next fmi2DoStep, after the host has set
        the inputs for that instant */
@@ -900,10 +821,10 @@ fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real currentCommunicationPoint,
         if (status != fmi2OK) return status;
         c->d.time = t_seg;
     }
-{% else %}
+#else
     status = cd_integrate(c, communicationStepSize);
     if (status != fmi2OK) return status;
-{% endif %}
+#endif
     c->d.time = t_end;
     return fmi2OK;
 }
