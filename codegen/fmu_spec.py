@@ -36,7 +36,13 @@ from cabledamp.derivation import symbols as s
 from cabledamp.derivation.effects import build_model, param_values
 from cabledamp.derivation.model import Model
 from cabledamp.derivation.switches import Switch, model_switches
-from cabledamp.numerics.casadi_functions import linearization, plant_ode, quantities, rk4_step
+from cabledamp.numerics.casadi_functions import (
+    linearization,
+    parametric_split,
+    plant_ode,
+    quantities,
+    rk4_step,
+)
 from cabledamp.numerics.controller_functions import controller_function
 from cabledamp.numerics.simulate import equilibrium
 from cabledamp.numerics.switching import switch_functions
@@ -347,7 +353,8 @@ def fmu_spec(
         )
 
     ode = plant_ode(model, f"{prefix}_ode")
-    step = rk4_step(ode, 1, f"{prefix}_rk4")
+    # one RK4 substep as calls of the split right-hand side (the same bits as inlined)
+    step = rk4_step(ode, 1, f"{prefix}_rk4", split=parametric_split(ode))
     forces = quantities(model, [s.F1, s.F2], f"{prefix}_cable_forces")
     functions = [ode, step, forces]
     fn_names = {"ode": ode.name(), "step": step.name(), "forces": forces.name()}
