@@ -175,12 +175,12 @@ def emit_plant(src, folder: Path, form: str) -> None:
     if form == "inline":
         functions = [ode, rk4_step(ode, n, STEP_NAME, h=Ts)]
     else:
-        rest, stage = parametric_split(ode)
+        parametric, stage = parametric_split(ode)
         x, u, d, p = ode.sx_in()
-        q = rest.call([p], False, True)[0]
+        q = parametric.call([p], False, True)[0]
         xdot = stage.call([x, u, d, p, q], False, True)[0]
         ode_calls = ca.Function(ODE_NAME, [x, u, d, p], [xdot], ode.name_in(), ode.name_out())
-        functions = [ode_calls, rk4_step(ode, n, STEP_NAME, split=(rest, stage), h=Ts)]
+        functions = [ode_calls, rk4_step(ode, n, STEP_NAME, split=(parametric, stage), h=Ts)]
     header = (folder / "plant.h").read_text()
     defines = dict(re.findall(r"#define (CABLEDAMP_PLANT_\w+) (\S+)", header))
     functions.append(linearization(src.model, LIN_NAME))

@@ -6,7 +6,8 @@
 * ``cabledamp_plant_step(x, u, d, p) -> x_next``: one fixed step of T_s seconds, classical RK4 with
   ``substeps`` sub-steps, inputs held over the step (`numerics.casadi_functions.rk4_step` with
   T_s built in), built on `parametric_split`: the parameter-only part of the right-hand side
-  once per call, then one call of the rest per stage (its common subexpressions merged), so the
+  once per call, then one call of the remaining stage function per RK4 stage (its common
+  subexpressions merged), so the
   step holds the right-hand side once instead of inlining it 4 x ``substeps`` times.  Its
   values are bit for bit those of the RK4 with the stages inlined.
 * ``cabledamp_plant_linearization(x, u, d, p) -> (A, B, E)``: the Jacobians of the right-hand

@@ -326,7 +326,7 @@ int cabledamp_plant_ode_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
   return 0;
 }
 
-/* cabledamp_plant_ode_rest:(p[19])->(q[12]) */
+/* cabledamp_plant_ode_parametric:(p[19])->(q[12]) */
 static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2, a3, a4, a5, a6, a7;
   a0=arg[0]? arg[0][14] : 0;

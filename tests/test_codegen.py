@@ -441,17 +441,17 @@ def test_the_step_calls_one_right_hand_side():
     bodies = _casadi_bodies((CHECKED_IN / "plant.c").read_text())
     header = (CHECKED_IN / "plant.h").read_text()
     substeps = int(re.search(r"#define CABLEDAMP_PLANT_SUBSTEPS (\d+)", header).group(1))
-    stage, rest = bodies["cabledamp_plant_ode_stage"], bodies["cabledamp_plant_ode_rest"]
+    stage, par = bodies["cabledamp_plant_ode_stage"], bodies["cabledamp_plant_ode_parametric"]
     step, ode = bodies["cabledamp_plant_step"][1], bodies["cabledamp_plant_ode"][1]
     # the step holds one body of the right-hand side and calls it once per RK4 stage, the
     # parameter-only part once, and computes no geometry of its own
     assert len(re.findall(rf"\b{stage[0]}\(", step)) == 4 * substeps
-    assert len(re.findall(rf"\b{rest[0]}\(", step)) == 1
+    assert len(re.findall(rf"\b{par[0]}\(", step)) == 1
     assert not re.search(r"\b(sqrt|atan|cos|sin)\(", step)
     # cabledamp_plant_ode on its own is one body (the fastest form for a single evaluation)
     assert re.search(r"\batan\(", ode) and not re.search(r"\bcasadi_f\d+\(", ode)
-    # the rest geometry of Eq. (4) is parameter-only: its atan calls are in `rest`, not per stage
-    assert re.search(r"\batan\(", rest[1])
+    # the rest geometry of Eq. (4) is parameter-only: its atan calls are in `par`, not per stage
+    assert re.search(r"\batan\(", par[1])
 
 
 @pytest.mark.parametrize(
@@ -476,7 +476,7 @@ def test_split_right_hand_side_gives_the_bits_of_the_inlined_one(effects):
     ode = plant_ode(model)
     split = parametric_split(ode)
     calls, inlined = rk4_step(ode, 2, split=split), rk4_step(ode, 2)
-    rest, stage = split
+    parametric, stage = split
     pv = np.array(param_values(model, params))
     rng = np.random.default_rng(11)
     for k in range(20):
@@ -487,7 +487,7 @@ def test_split_right_hand_side_gives_the_bits_of_the_inlined_one(effects):
         assert np.array_equal(
             np.array(calls(x, u, d, pv, 1e-3)), np.array(inlined(x, u, d, pv, 1e-3))
         )
-        xdot = stage(x, u, d, pv, rest(pv))
+        xdot = stage(x, u, d, pv, parametric(pv))
         assert np.array_equal(np.array(xdot), np.array(ode(x, u, d, pv)))
 
 

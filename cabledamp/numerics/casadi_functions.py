@@ -142,12 +142,12 @@ def linearization(model: Model, name: str = "cabledamp_linearization") -> ca.Fun
 
 
 def parametric_split(ode: ca.Function) -> tuple[ca.Function, ca.Function]:
-    """``(rest, stage)`` with ``ode(x, u, d, p) == stage(x, u, d, p, rest(p))``, bit for bit.
+    """``(parametric, stage)``: ``ode(x, u, d, p) == stage(x, u, d, p, parametric(p))``, bitwise.
 
-    ``rest(p) -> q`` holds the subexpressions of the right-hand side that depend on the
-    parameters only (for the paper's model the rest lengths and angles of Eq. (4));
-    ``stage`` is the rest of it.  Both have their common subexpressions merged (CasADi ``cse``),
-    which changes the order of no operation.
+    ``parametric(p) -> q`` holds the subexpressions of the right-hand side that depend on the
+    parameters only (for the paper's model the rest lengths and angles of Eq. (4)); ``stage``
+    evaluates the right-hand side from x, u, d, p and q.  Both have their common subexpressions
+    merged (CasADi ``cse``), which changes the order of no operation.
     """
     x, u, d, p = (ca.SX.sym(n, ode.size1_in(i)) for i, n in enumerate(("x", "u", "d", "p")))
     xdot = ca.cse(ode(x, u, d, p))
@@ -155,11 +155,11 @@ def parametric_split(ode: ca.Function) -> tuple[ca.Function, ca.Function]:
     q = ca.vertcat(*syms) if syms else ca.SX(0, 1)
     q_value = ca.vertcat(*parts) if parts else ca.SX(0, 1)
     opts = {"cse": True}
-    rest = ca.Function(f"{ode.name()}_rest", [p], [q_value], ["p"], ["q"], opts)
+    parametric = ca.Function(f"{ode.name()}_parametric", [p], [q_value], ["p"], ["q"], opts)
     stage = ca.Function(
         f"{ode.name()}_stage", [x, u, d, p, q], [body], ["x", "u", "d", "p", "q"], ["xdot"], opts
     )
-    return rest, stage
+    return parametric, stage
 
 
 def _call(f: ca.Function, args: list[ca.SX]) -> ca.SX:
@@ -189,7 +189,7 @@ def rk4_step(
     """One fixed step of the classical RK4 over h with inputs held (x, u, d, p, h) -> x_next.
 
     Without ``split`` the stages are inlined into one expression; with ``split`` (from
-    `parametric_split` of ``ode``) the step computes ``rest(p)`` once and calls ``stage`` once
+    `parametric_split` of ``ode``) the step computes ``parametric(p)`` once and calls ``stage`` once
     per stage.  A number ``h`` is built in: (x, u, d, p) -> x_next.  Same values either way.
     """
     x, u, d, p = (ca.SX.sym(n, ode.size1_in(i)) for i, n in enumerate(("x", "u", "d", "p")))
@@ -200,7 +200,7 @@ def rk4_step(
     if split is None:
         z = rk4(lambda z: ode(z, u, d, p), x, h, substeps)
     else:
-        rest, stage = split
-        q = _call(rest, [p])
+        parametric, stage = split
+        q = _call(parametric, [p])
         z = rk4(lambda z: _call(stage, [z, u, d, p, q]), x, h, substeps)
     return ca.Function(name, args, [z], names, ["x_next"])
