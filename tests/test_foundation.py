@@ -89,9 +89,14 @@ def test_every_effect_extends_the_model_without_changing_the_base(params):
 
 def test_equilibrium_with_preload_has_taut_cables(params):
     model = build_model(params)
+    pv = param_values(model, params)
     x0 = equilibrium(model, params, np.array([1.0, -1.0]))
-    f = np.array(plant_ode(model)(x0, [1.0, -1.0], [0, 0, 0], param_values(model, params)))
+    f = np.array(plant_ode(model)(x0, [1.0, -1.0], [0, 0, 0], pv))
     assert np.abs(f).max() < 1e-8
+    # both cables carry the preload at rest: F_i r_i = k_ti |i_i| on each rotor (Eq. (1))
+    forces = np.array(quantities(model, [s.F1, s.F2], "F")(x0, [1.0, -1.0], [0, 0, 0], pv)).ravel()
+    expected = [params["k_t1"] / params["r_1"], params["k_t2"] / params["r_2"]]
+    assert np.allclose(forces, expected, rtol=1e-9)
 
 
 @pytest.mark.parametrize(
