@@ -34,7 +34,6 @@ extern "C" {
 #define casadi_f2 CASADI_PREFIX(f2)
 #define casadi_f3 CASADI_PREFIX(f3)
 #define casadi_f4 CASADI_PREFIX(f4)
-#define casadi_f5 CASADI_PREFIX(f5)
 #define casadi_s0 CASADI_PREFIX(s0)
 #define casadi_s1 CASADI_PREFIX(s1)
 #define casadi_s2 CASADI_PREFIX(s2)
@@ -380,7 +379,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 /* cabledamp_plant_ode_stage:(x[6],u[2],d[3],p[19],q[12])->(xdot[6]) */
-static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18;
   a00=arg[0]? arg[0][3] : 0;
@@ -539,9 +538,10 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* cabledamp_plant_step_stages:(x[6],u[2],d[3],p[19],q[12])->(x_next[6]) */
-static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real a00, a01, a02, a03, a04, a05, a06, a43, a44, a45, a46, a47;
+/* cabledamp_plant_step:(x[6],u[2],d[3],p[19])->(x_next[6]) */
+static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
   casadi_real a48, a49, a50, a51, a52, a53, a54, a55, a56, a57, a58, a59;
   casadi_real a60, a61, a62, a63, a64, a65, a66, a67, a68, a69, a70;
   a00=arg[0]? arg[0][0] : 0;
@@ -551,13 +551,40 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a04=arg[0]? arg[0][3] : 0;
   a05=arg[0]? arg[0][4] : 0;
   a06=arg[0]? arg[0][5] : 0;
-  arg[5] = arg[0]? arg[0] + 0 : 0;
-  arg[6] = arg[1]? arg[1] + 0 : 0;
-  arg[7] = arg[2]? arg[2] + 0 : 0;
-  arg[8] = arg[3]? arg[3] + 0 : 0;
-  arg[9] = arg[4]? arg[4] + 0 : 0;
+  arg[4] = arg[3]? arg[3] + 0 : 0;
+  res[1]=w+19;
+  if (casadi_f2(arg+4, res+1, iw, w+31, 0)) return 1;
+  a31 = w[19];
+  a32 = w[20];
+  a33 = w[21];
+  a34 = w[22];
+  a35 = w[23];
+  a36 = w[24];
+  a37 = w[25];
+  a38 = w[26];
+  a39 = w[27];
+  a40 = w[28];
+  a41 = w[29];
+  a42 = w[30];
+  arg[4] = arg[0]? arg[0] + 0 : 0;
+  arg[5] = arg[1]? arg[1] + 0 : 0;
+  arg[6] = arg[2]? arg[2] + 0 : 0;
+  arg[7] = arg[3]? arg[3] + 0 : 0;
+  arg[8]=w+30;
   res[1]=w+42;
-  if (casadi_f4(arg+5, res+1, iw, w+48, 0)) return 1;
+  w[30] = a31;
+  w[31] = a32;
+  w[32] = a33;
+  w[33] = a34;
+  w[34] = a35;
+  w[35] = a36;
+  w[36] = a37;
+  w[37] = a38;
+  w[38] = a39;
+  w[39] = a40;
+  w[40] = a41;
+  w[41] = a42;
+  if (casadi_f3(arg+4, res+1, iw, w+48, 0)) return 1;
   a43 = w[42];
   a44 = w[43];
   a45 = w[44];
@@ -577,11 +604,11 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a54=(a05+a54);
   a55=(a49*a48);
   a55=(a06+a55);
-  arg[5]=w+0;
-  arg[6] = arg[1]? arg[1] + 0 : 0;
-  arg[7] = arg[2]? arg[2] + 0 : 0;
-  arg[8] = arg[3]? arg[3] + 0 : 0;
-  arg[9] = arg[4]? arg[4] + 0 : 0;
+  arg[4]=w+0;
+  arg[5] = arg[1]? arg[1] + 0 : 0;
+  arg[6] = arg[2]? arg[2] + 0 : 0;
+  arg[7] = arg[3]? arg[3] + 0 : 0;
+  arg[8]=w+30;
   res[1]=w+42;
   w[0] = a50;
   w[1] = a51;
@@ -589,7 +616,19 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   w[3] = a53;
   w[4] = a54;
   w[5] = a55;
-  if (casadi_f4(arg+5, res+1, iw, w+48, 0)) return 1;
+  w[30] = a31;
+  w[31] = a32;
+  w[32] = a33;
+  w[33] = a34;
+  w[34] = a35;
+  w[35] = a36;
+  w[36] = a37;
+  w[37] = a38;
+  w[38] = a39;
+  w[39] = a40;
+  w[40] = a41;
+  w[41] = a42;
+  if (casadi_f3(arg+4, res+1, iw, w+48, 0)) return 1;
   a50 = w[42];
   a51 = w[43];
   a52 = w[44];
@@ -610,11 +649,11 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a59=(a05+a59);
   a60=(a49*a55);
   a60=(a06+a60);
-  arg[5]=w+0;
-  arg[6] = arg[1]? arg[1] + 0 : 0;
-  arg[7] = arg[2]? arg[2] + 0 : 0;
-  arg[8] = arg[3]? arg[3] + 0 : 0;
-  arg[9] = arg[4]? arg[4] + 0 : 0;
+  arg[4]=w+0;
+  arg[5] = arg[1]? arg[1] + 0 : 0;
+  arg[6] = arg[2]? arg[2] + 0 : 0;
+  arg[7] = arg[3]? arg[3] + 0 : 0;
+  arg[8]=w+30;
   res[1]=w+42;
   w[0] = a50;
   w[1] = a56;
@@ -622,7 +661,19 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   w[3] = a58;
   w[4] = a59;
   w[5] = a60;
-  if (casadi_f4(arg+5, res+1, iw, w+48, 0)) return 1;
+  w[30] = a31;
+  w[31] = a32;
+  w[32] = a33;
+  w[33] = a34;
+  w[34] = a35;
+  w[35] = a36;
+  w[36] = a37;
+  w[37] = a38;
+  w[38] = a39;
+  w[39] = a40;
+  w[40] = a41;
+  w[41] = a42;
+  if (casadi_f3(arg+4, res+1, iw, w+48, 0)) return 1;
   a50 = w[42];
   a56 = w[43];
   a57 = w[44];
@@ -644,11 +695,11 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a65=(a05+a65);
   a66=(a61*a60);
   a66=(a06+a66);
-  arg[5]=w+0;
-  arg[6] = arg[1]? arg[1] + 0 : 0;
-  arg[7] = arg[2]? arg[2] + 0 : 0;
-  arg[8] = arg[3]? arg[3] + 0 : 0;
-  arg[9] = arg[4]? arg[4] + 0 : 0;
+  arg[4]=w+0;
+  arg[5] = arg[1]? arg[1] + 0 : 0;
+  arg[6] = arg[2]? arg[2] + 0 : 0;
+  arg[7] = arg[3]? arg[3] + 0 : 0;
+  arg[8]=w+30;
   res[1]=w+42;
   w[0] = a50;
   w[1] = a62;
@@ -656,7 +707,19 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   w[3] = a64;
   w[4] = a65;
   w[5] = a66;
-  if (casadi_f4(arg+5, res+1, iw, w+48, 0)) return 1;
+  w[30] = a31;
+  w[31] = a32;
+  w[32] = a33;
+  w[33] = a34;
+  w[34] = a35;
+  w[35] = a36;
+  w[36] = a37;
+  w[37] = a38;
+  w[38] = a39;
+  w[39] = a40;
+  w[40] = a41;
+  w[41] = a42;
+  if (casadi_f3(arg+4, res+1, iw, w+48, 0)) return 1;
   a50 = w[42];
   a62 = w[43];
   a63 = w[44];
@@ -701,11 +764,11 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a48=(a48+a66);
   a48=(a01*a48);
   a48=(a06+a48);
-  arg[5]=w+0;
-  arg[6] = arg[1]? arg[1] + 0 : 0;
-  arg[7] = arg[2]? arg[2] + 0 : 0;
-  arg[8] = arg[3]? arg[3] + 0 : 0;
-  arg[9] = arg[4]? arg[4] + 0 : 0;
+  arg[4]=w+0;
+  arg[5] = arg[1]? arg[1] + 0 : 0;
+  arg[6] = arg[2]? arg[2] + 0 : 0;
+  arg[7] = arg[3]? arg[3] + 0 : 0;
+  arg[8]=w+30;
   res[1]=w+42;
   w[0] = a43;
   w[1] = a44;
@@ -713,7 +776,19 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   w[3] = a46;
   w[4] = a47;
   w[5] = a48;
-  if (casadi_f4(arg+5, res+1, iw, w+48, 0)) return 1;
+  w[30] = a31;
+  w[31] = a32;
+  w[32] = a33;
+  w[33] = a34;
+  w[34] = a35;
+  w[35] = a36;
+  w[36] = a37;
+  w[37] = a38;
+  w[38] = a39;
+  w[39] = a40;
+  w[40] = a41;
+  w[41] = a42;
+  if (casadi_f3(arg+4, res+1, iw, w+48, 0)) return 1;
   a66 = w[42];
   a60 = w[43];
   a55 = w[44];
@@ -732,11 +807,11 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a57=(a47+a57);
   a52=(a49*a54);
   a52=(a48+a52);
-  arg[5]=w+0;
-  arg[6] = arg[1]? arg[1] + 0 : 0;
-  arg[7] = arg[2]? arg[2] + 0 : 0;
-  arg[8] = arg[3]? arg[3] + 0 : 0;
-  arg[9] = arg[4]? arg[4] + 0 : 0;
+  arg[4]=w+0;
+  arg[5] = arg[1]? arg[1] + 0 : 0;
+  arg[6] = arg[2]? arg[2] + 0 : 0;
+  arg[7] = arg[3]? arg[3] + 0 : 0;
+  arg[8]=w+30;
   res[1]=w+42;
   w[0] = a64;
   w[1] = a58;
@@ -744,7 +819,19 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   w[3] = a63;
   w[4] = a57;
   w[5] = a52;
-  if (casadi_f4(arg+5, res+1, iw, w+48, 0)) return 1;
+  w[30] = a31;
+  w[31] = a32;
+  w[32] = a33;
+  w[33] = a34;
+  w[34] = a35;
+  w[35] = a36;
+  w[36] = a37;
+  w[37] = a38;
+  w[38] = a39;
+  w[39] = a40;
+  w[40] = a41;
+  w[41] = a42;
+  if (casadi_f3(arg+4, res+1, iw, w+48, 0)) return 1;
   a64 = w[42];
   a58 = w[43];
   a53 = w[44];
@@ -765,11 +852,11 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a50=(a47+a50);
   a49=(a49*a52);
   a49=(a48+a49);
-  arg[5]=w+0;
-  arg[6] = arg[1]? arg[1] + 0 : 0;
-  arg[7] = arg[2]? arg[2] + 0 : 0;
-  arg[8] = arg[3]? arg[3] + 0 : 0;
-  arg[9] = arg[4]? arg[4] + 0 : 0;
+  arg[4]=w+0;
+  arg[5] = arg[1]? arg[1] + 0 : 0;
+  arg[6] = arg[2]? arg[2] + 0 : 0;
+  arg[7] = arg[3]? arg[3] + 0 : 0;
+  arg[8]=w+30;
   res[1]=w+42;
   w[0] = a64;
   w[1] = a62;
@@ -777,7 +864,19 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   w[3] = a51;
   w[4] = a50;
   w[5] = a49;
-  if (casadi_f4(arg+5, res+1, iw, w+48, 0)) return 1;
+  w[30] = a31;
+  w[31] = a32;
+  w[32] = a33;
+  w[33] = a34;
+  w[34] = a35;
+  w[35] = a36;
+  w[36] = a37;
+  w[37] = a38;
+  w[38] = a39;
+  w[39] = a40;
+  w[40] = a41;
+  w[41] = a42;
+  if (casadi_f3(arg+4, res+1, iw, w+48, 0)) return 1;
   a64 = w[42];
   a62 = w[43];
   a56 = w[44];
@@ -798,11 +897,11 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a70=(a47+a70);
   a61=(a61*a49);
   a61=(a48+a61);
-  arg[5]=w+0;
-  arg[6] = arg[1]? arg[1] + 0 : 0;
-  arg[7] = arg[2]? arg[2] + 0 : 0;
-  arg[8] = arg[3]? arg[3] + 0 : 0;
-  arg[9] = arg[4]? arg[4] + 0 : 0;
+  arg[4]=w+0;
+  arg[5] = arg[1]? arg[1] + 0 : 0;
+  arg[6] = arg[2]? arg[2] + 0 : 0;
+  arg[7] = arg[3]? arg[3] + 0 : 0;
+  arg[8]=w+30;
   res[1]=w+42;
   w[0] = a64;
   w[1] = a67;
@@ -810,7 +909,19 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   w[3] = a69;
   w[4] = a70;
   w[5] = a61;
-  if (casadi_f4(arg+5, res+1, iw, w+48, 0)) return 1;
+  w[30] = a31;
+  w[31] = a32;
+  w[32] = a33;
+  w[33] = a34;
+  w[34] = a35;
+  w[35] = a36;
+  w[36] = a37;
+  w[37] = a38;
+  w[38] = a39;
+  w[39] = a40;
+  w[40] = a41;
+  w[41] = a42;
+  if (casadi_f3(arg+4, res+1, iw, w+48, 0)) return 1;
   a64 = w[42];
   a67 = w[43];
   a68 = w[44];
@@ -861,59 +972,6 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a54=(a01*a54);
   a48=(a48+a54);
   if (res[0]!=0) res[0][5]=a48;
-  return 0;
-}
-
-/* cabledamp_plant_step:(x[6],u[2],d[3],p[19])->(x_next[6]) */
-static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real a02, a03, a04, a05, a06, a07, a30, a31, a32, a33, a34, a35;
-  casadi_real a36, a37, a38, a39, a40, a41;
-  arg[4] = arg[3]? arg[3] + 0 : 0;
-  res[1]=w+19;
-  if (casadi_f2(arg+4, res+1, iw, w+31, 0)) return 1;
-  a30 = w[19];
-  a31 = w[20];
-  a32 = w[21];
-  a33 = w[22];
-  a34 = w[23];
-  a35 = w[24];
-  a36 = w[25];
-  a37 = w[26];
-  a38 = w[27];
-  a39 = w[28];
-  a40 = w[29];
-  a41 = w[30];
-  arg[4] = arg[0]? arg[0] + 0 : 0;
-  arg[5] = arg[1]? arg[1] + 0 : 0;
-  arg[6] = arg[2]? arg[2] + 0 : 0;
-  arg[7] = arg[3]? arg[3] + 0 : 0;
-  arg[8]=w+30;
-  res[1]=w+42;
-  w[30] = a30;
-  w[31] = a31;
-  w[32] = a32;
-  w[33] = a33;
-  w[34] = a34;
-  w[35] = a35;
-  w[36] = a36;
-  w[37] = a37;
-  w[38] = a38;
-  w[39] = a39;
-  w[40] = a40;
-  w[41] = a41;
-  if (casadi_f3(arg+4, res+1, iw, w+48, 0)) return 1;
-  a02 = w[42];
-  a03 = w[43];
-  a04 = w[44];
-  a05 = w[45];
-  a06 = w[46];
-  a07 = w[47];
-  if (res[0]!=0) res[0][0]=a02;
-  if (res[0]!=0) res[0][1]=a03;
-  if (res[0]!=0) res[0][2]=a04;
-  if (res[0]!=0) res[0][3]=a05;
-  if (res[0]!=0) res[0][4]=a06;
-  if (res[0]!=0) res[0][5]=a07;
   return 0;
 }
 
@@ -979,23 +1037,23 @@ const casadi_int* cabledamp_plant_step_sparsity_out(casadi_int i) {
 }
 
 int cabledamp_plant_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 14;
-  if (sz_res) *sz_res = 3;
+  if (sz_arg) *sz_arg = 9;
+  if (sz_res) *sz_res = 2;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 192;
+  if (sz_w) *sz_w = 73;
   return 0;
 }
 
 int cabledamp_plant_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 14*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
+  if (sz_arg) *sz_arg = 9*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 2*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 192*sizeof(casadi_real);
+  if (sz_w) *sz_w = 73*sizeof(casadi_real);
   return 0;
 }
 
 /* cabledamp_plant_linearization:(x[6],u[2],d[3],p[19])->(A[6x6],B[6x2],E[6x3]) */
-static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -1402,7 +1460,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 int cabledamp_plant_linearization(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f5(arg, res, iw, w, mem);
+  return casadi_f4(arg, res, iw, w, mem);
 }
 
 int cabledamp_plant_linearization_checkout(void) {

@@ -51,10 +51,10 @@ const casadi_int* cabledamp_plant_step_sparsity_in(casadi_int i);
 const casadi_int* cabledamp_plant_step_sparsity_out(casadi_int i);
 int cabledamp_plant_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int cabledamp_plant_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define cabledamp_plant_step_SZ_ARG 14
-#define cabledamp_plant_step_SZ_RES 3
+#define cabledamp_plant_step_SZ_ARG 9
+#define cabledamp_plant_step_SZ_RES 2
 #define cabledamp_plant_step_SZ_IW 0
-#define cabledamp_plant_step_SZ_W 192
+#define cabledamp_plant_step_SZ_W 73
 int cabledamp_plant_linearization(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int cabledamp_plant_linearization_checkout(void);
 void cabledamp_plant_linearization_release(int mem);

@@ -442,16 +442,12 @@ def test_the_step_calls_one_right_hand_side():
     header = (CHECKED_IN / "plant.h").read_text()
     substeps = int(re.search(r"#define CABLEDAMP_PLANT_SUBSTEPS (\d+)", header).group(1))
     stage, par = bodies["cabledamp_plant_ode_stage"], bodies["cabledamp_plant_ode_parametric"]
-    step, stages = bodies["cabledamp_plant_step"][1], bodies["cabledamp_plant_step_stages"][1]
-    ode = bodies["cabledamp_plant_ode"][1]
-    # the step computes the parameter-only part once and hands it to its RK4 stages, which call
-    # the one body of the right-hand side once per stage and compute no geometry of their own
+    step, ode = bodies["cabledamp_plant_step"][1], bodies["cabledamp_plant_ode"][1]
+    # the step holds one body of the right-hand side and calls it once per RK4 stage, the
+    # parameter-only part once, and computes no geometry of its own
+    assert len(re.findall(rf"\b{stage[0]}\(", step)) == 4 * substeps
     assert len(re.findall(rf"\b{par[0]}\(", step)) == 1
-    assert len(re.findall(rf"\b{bodies['cabledamp_plant_step_stages'][0]}\(", step)) == 1
-    assert len(re.findall(rf"\b{stage[0]}\(", stages)) == 4 * substeps
-    assert not re.search(rf"\b{stage[0]}\(", step)
-    for body in (step, stages):
-        assert not re.search(r"\b(sqrt|atan|cos|sin)\(", body)
+    assert not re.search(r"\b(sqrt|atan|cos|sin)\(", step)
     # cabledamp_plant_ode on its own is one body (the fastest form for a single evaluation)
     assert re.search(r"\batan\(", ode) and not re.search(r"\bcasadi_f\d+\(", ode)
     # the rest geometry of Eq. (4) is parameter-only: its atan calls are in `par`, not per stage

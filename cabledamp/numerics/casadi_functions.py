@@ -189,10 +189,8 @@ def rk4_step(
     """One fixed step of the classical RK4 over h with inputs held (x, u, d, p, h) -> x_next.
 
     Without ``split`` the stages are inlined into one expression; with ``split`` (from
-    `parametric_split` of ``ode``) the step computes ``q = parametric(p)`` once and calls
-    ``<name>_stages(x, u, d, p, q)``, which calls ``stage`` once per RK4 stage (q, an input of
-    its own, is passed on by pointer).  A number ``h`` is built in: (x, u, d, p) -> x_next.  Same
-    values either way.
+    `parametric_split` of ``ode``) the step computes ``parametric(p)`` once and calls ``stage`` once
+    per stage.  A number ``h`` is built in: (x, u, d, p) -> x_next.  Same values either way.
     """
     x, u, d, p = (ca.SX.sym(n, ode.size1_in(i)) for i, n in enumerate(("x", "u", "d", "p")))
     args, names = [x, u, d, p], ["x", "u", "d", "p"]
@@ -201,10 +199,8 @@ def rk4_step(
         args, names = [*args, h], [*names, "h"]
     if split is None:
         z = rk4(lambda z: ode(z, u, d, p), x, h, substeps)
-        return ca.Function(name, args, [z], names, ["x_next"])
-    parametric, stage = split
-    q = ca.SX.sym("q", stage.size1_in(4))
-    z = rk4(lambda z: _call(stage, [z, u, d, p, q]), x, h, substeps)
-    stages = ca.Function(f"{name}_stages", [*args, q], [z], [*names, "q"], ["x_next"])
-    z = _call(stages, [*args, _call(parametric, [p])])
+    else:
+        parametric, stage = split
+        q = _call(parametric, [p])
+        z = rk4(lambda z: _call(stage, [z, u, d, p, q]), x, h, substeps)
     return ca.Function(name, args, [z], names, ["x_next"])
