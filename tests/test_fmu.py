@@ -40,8 +40,6 @@ from cabledamp.codegen.fmu import (
     export_fmu,
     fmi_include_dir,
     fmu_sources,
-    model_switches,
-    switch_functions,
     wrapper_source,
 )
 from cabledamp.control.embedded import design_embedded_controller
@@ -49,9 +47,11 @@ from cabledamp.core.params import PARAMETER_KEYS, to_toml
 from cabledamp.derivation import symbols as sym
 from cabledamp.derivation.effects import build_model
 from cabledamp.derivation.parameters import validate
+from cabledamp.derivation.switches import model_switches
 from cabledamp.numerics.casadi_functions import plant_ode, quantities
 from cabledamp.numerics.controller_functions import controller_function
 from cabledamp.numerics.simulate import Trajectory, cable_forces, equilibrium, simulate
+from cabledamp.numerics.switching import switch_functions
 
 H = 1e-3  # communication / output step [s]
 T_PLANT = 0.5
