@@ -13,6 +13,7 @@ nav:
   - FMU export: fmu.md
   - Python API and examples: python-api.md
   - Layout: layout.md
+  - Architecture notes: architecture.md
 markdown_extensions:
   - tables
   - toc:
