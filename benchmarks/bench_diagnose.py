@@ -36,8 +36,7 @@ def wall(cmd: list[str]) -> tuple[float, float]:
 
 
 def timing(repeat: int) -> None:
-    from cabledamp.core.params import to_toml
-    from cabledamp.derivation.parameters import load_params
+    from cabledamp.derivation.parameters import load_params, to_toml
 
     tmp = tempfile.mkdtemp()
     py = [sys.executable, "-m", "cabledamp.cli"]

@@ -31,7 +31,8 @@ from cabledamp.codegen.emit import CASADI_VERSION, emit_c
 from cabledamp.codegen.fmu_spec import DEFAULT_CS_MAX_STEP, FmuSpec, fmu_spec
 from cabledamp.codegen.fmu_units import base_units
 from cabledamp.codegen.render import TEMPLATE_PACKAGE, render
-from cabledamp.core.params import Params, to_toml
+from cabledamp.core.params import Params
+from cabledamp.derivation.parameters import to_toml
 from cabledamp.derivation.switches import SW_SIGN
 
 FMI_HEADERS: tuple[str, ...] = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")

@@ -31,10 +31,11 @@ import numpy as np
 from cabledamp.codegen.fmu_structure import Unknown, model_structure
 from cabledamp.codegen.fmu_units import parse_unit, per_second
 from cabledamp.control.embedded import design_embedded_controller
-from cabledamp.core.params import OPTIONAL_KEYS, PARAMETER_KEYS, Params
+from cabledamp.core.params import PARAMETER_KEYS, Params
 from cabledamp.derivation import symbols as s
-from cabledamp.derivation.effects import build_model, param_values
+from cabledamp.derivation.effects import STATE_INFO, build_model, param_values
 from cabledamp.derivation.model import Model
+from cabledamp.derivation.parameters import OPTIONAL_KEYS
 from cabledamp.derivation.switches import Switch, model_switches
 from cabledamp.numerics.casadi_functions import (
     linearization,
@@ -61,10 +62,7 @@ _STATE_INFO: dict[str, tuple[str, str]] = {
     "xd_n": ("m/s", "beam-tip velocity"),
     "phid1": ("rad/s", "angular velocity of drive 1"),
     "phid2": ("rad/s", "angular velocity of drive 2"),
-    "M_1lag": ("N m", "actuator_lag: torque of drive 1 behind the current-loop lag"),
-    "M_2lag": ("N m", "actuator_lag: torque of drive 2 behind the current-loop lag"),
-    "q_2": ("m", "second_beam_mode: coordinate of the second modal mass"),
-    "qd_2": ("m/s", "second_beam_mode: velocity of the second modal mass"),
+    **STATE_INFO,  # the states the named effects add
 }
 _OUTPUT_STATES = ("x_n", "phi1", "phi2")
 _INPUT_INFO: dict[str, tuple[str, str]] = {

@@ -44,10 +44,10 @@ from cabledamp.codegen.plant_functions import PlantFunctions, plant_functions
 from cabledamp.codegen.render import render, template_digest
 from cabledamp.core.errors import InputError
 from cabledamp.core.fileio import write_atomic
-from cabledamp.core.params import Params, controller_setting, to_toml
+from cabledamp.core.params import Params, controller_setting
 from cabledamp.derivation.effects import build_model, param_values
 from cabledamp.derivation.model import Model
-from cabledamp.derivation.parameters import validate
+from cabledamp.derivation.parameters import to_toml, validate
 from cabledamp.numerics.controller_functions import ControllerFunction, controller_function
 
 RTOL = 1e-12  # C vs Python, function values (relative to the output's largest magnitude)

@@ -1,37 +1,25 @@
 """The named effects, each an addition to the model value of Eqs. (1)-(6).
 
-An effect is on when its keys are in the parameter set (`EFFECT_KEYS`).  Applying one returns a
-new `Model`: added generalized-force terms, coordinates, first-order states, parameters or a
-wrapped definition.  Every later stage (linearization, CasADi functions, generated C, simulation,
-identification) sees the effect through the same path as the paper's model.
+Each effect is one record in `EFFECTS`: its parameter-file keys (unit, meaning, check), the function
+that extends the model value and the metadata of the states it adds. An effect is on when its keys
+are in the parameter set. Applying one returns a new `Model`: added generalized-force terms,
+coordinates, first-order states, parameters or a wrapped definition. Every later stage
+(linearization, CasADi functions, generated C, simulation, identification) sees the effect through
+the same path as the paper's model.
 """
 
 from __future__ import annotations
 
 import functools
 from collections.abc import Callable
+from dataclasses import dataclass, field
 
 import sympy as sp
 
 from cabledamp.core.errors import InputError
+from cabledamp.core.params import Key
 from cabledamp.derivation import symbols as s
 from cabledamp.derivation.model import Model, Term, paper_model
-
-EFFECT_NAMES: tuple[str, ...] = (
-    "coulomb_friction",
-    "cable_slack",
-    "actuator_lag",
-    "measurement_delay",
-    "second_beam_mode",
-)
-
-EFFECT_KEYS: dict[str, tuple[str, ...]] = {
-    "coulomb_friction": ("tau_c1", "tau_c2"),
-    "cable_slack": ("cable_slack",),
-    "actuator_lag": ("T_a1", "T_a2"),
-    "measurement_delay": ("tau_d",),
-    "second_beam_mode": ("m_2", "k_2", "b_2"),
-}
 
 # effect parameter symbols
 tau_c1, tau_c2 = sp.symbols("tau_c1 tau_c2", real=True)
@@ -98,30 +86,105 @@ def second_beam_mode(model: Model) -> Model:
     )
 
 
-APPLY: dict[str, Callable[[Model], Model]] = {
-    "coulomb_friction": coulomb_friction,
-    "cable_slack": cable_slack,
-    "actuator_lag": actuator_lag,
-    "measurement_delay": measurement_delay,
-    "second_beam_mode": second_beam_mode,
-}
+@dataclass(frozen=True)
+class Effect:
+    """One named effect: its parameter-file keys, how it changes the model value, its states.
+
+    ``switch`` names a boolean key that turns the effect on by itself (``cable_slack``);
+    otherwise the effect is on when all its keys are present.  ``states`` gives each state the
+    effect adds a unit and a description (the FMU's variables).
+    """
+
+    name: str
+    keys: tuple[Key, ...]
+    apply: Callable[[Model], Model]
+    states: dict[str, tuple[str, str]] = field(default_factory=dict)
+    switch: str | None = None
+
+    @property
+    def key_names(self) -> tuple[str, ...]:
+        return tuple(k.name for k in self.keys)
+
+
+# the named effects, in the order they are applied to the model value
+EFFECTS: tuple[Effect, ...] = (
+    Effect(
+        "coulomb_friction",
+        (
+            Key("tau_c1", "N m", "coulomb_friction: dry-friction torque of drive 1", "nonnegative"),
+            Key("tau_c2", "N m", "coulomb_friction: dry-friction torque of drive 2", "nonnegative"),
+        ),
+        coulomb_friction,
+    ),
+    Effect(
+        "cable_slack",
+        (
+            Key(
+                "cable_slack",
+                "-",
+                "cable_slack: 1 = cables cannot push (F_i = max(0, ...))",
+                "bool",
+            ),
+        ),
+        cable_slack,
+        switch="cable_slack",
+    ),
+    Effect(
+        "actuator_lag",
+        (
+            Key("T_a1", "s", "actuator_lag: current-loop time constant of drive 1", "positive"),
+            Key("T_a2", "s", "actuator_lag: current-loop time constant of drive 2", "positive"),
+        ),
+        actuator_lag,
+        states={
+            "M_1lag": ("N m", "actuator_lag: torque of drive 1 behind the current-loop lag"),
+            "M_2lag": ("N m", "actuator_lag: torque of drive 2 behind the current-loop lag"),
+        },
+    ),
+    Effect(
+        "measurement_delay",
+        (Key("tau_d", "s", "measurement_delay: delay of the recorded x_n", "nonnegative"),),
+        measurement_delay,
+    ),
+    Effect(
+        "second_beam_mode",
+        (
+            Key("m_2", "kg", "second_beam_mode: modal mass of the second bending mode", "positive"),
+            Key("k_2", "N/m", "second_beam_mode: modal stiffness of the second mode", "positive"),
+            Key(
+                "b_2", "N s/m", "second_beam_mode: modal damping of the second mode", "nonnegative"
+            ),
+        ),
+        second_beam_mode,
+        states={
+            "q_2": ("m", "second_beam_mode: coordinate of the second modal mass"),
+            "qd_2": ("m/s", "second_beam_mode: velocity of the second modal mass"),
+        },
+    ),
+)
+
+EFFECT_NAMES: tuple[str, ...] = tuple(e.name for e in EFFECTS)
+EFFECT_KEYS: dict[str, tuple[str, ...]] = {e.name: e.key_names for e in EFFECTS}
+EFFECT_PARAMETER_KEYS: tuple[Key, ...] = tuple(k for e in EFFECTS for k in e.keys)
+APPLY: dict[str, Callable[[Model], Model]] = {e.name: e.apply for e in EFFECTS}
+STATE_INFO: dict[str, tuple[str, str]] = {n: info for e in EFFECTS for n, info in e.states.items()}
 
 
 def active_effects(params: dict[str, float], source: str = "<parameters>") -> tuple[str, ...]:
     """The effects switched on by a parameter set (all of an effect's keys, or none)."""
     on = []
-    for name in EFFECT_NAMES:
-        keys = EFFECT_KEYS[name]
-        present = [key for key in keys if key in params]
-        if name == "cable_slack":
-            if params.get("cable_slack", 0.0):
-                on.append(name)
+    for effect in EFFECTS:
+        keys = effect.key_names
+        if effect.switch is not None:
+            if params.get(effect.switch, 0.0):
+                on.append(effect.name)
             continue
+        present = [key for key in keys if key in params]
         if present and len(present) < len(keys):
             missing = next(key for key in keys if key not in params)
-            raise InputError(source, missing, f"{name} needs all of {', '.join(keys)}")
+            raise InputError(source, missing, f"{effect.name} needs all of {', '.join(keys)}")
         if present:
-            on.append(name)
+            on.append(effect.name)
     return tuple(on)
 
 

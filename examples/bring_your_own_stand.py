@@ -25,8 +25,8 @@ from pathlib import Path
 import numpy as np
 
 from cabledamp import api
-from cabledamp.core.params import to_toml
 from cabledamp.core.records import write_record
+from cabledamp.derivation.parameters import to_toml
 
 # the stand "as it is" (unknown to the tool) and what its experimenter writes into the file
 TRUE_STAND = {"k_L": 2.0e4, "b_L": 110.0, "I_1": 9.5e-4}

@@ -18,9 +18,8 @@ from fixtures import other_stand
 from cabledamp.cli import main
 from cabledamp.codegen import emit, render
 from cabledamp.codegen.generate import Options, build_sources, check, generate, read_manifest
-from cabledamp.core.params import to_toml
 from cabledamp.derivation.effects import build_model, param_values
-from cabledamp.derivation.parameters import load_params
+from cabledamp.derivation.parameters import load_params, to_toml
 from cabledamp.numerics.casadi_functions import plant_ode, rk4_step
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -12,10 +12,9 @@ import numpy as np
 import pytest
 
 from cabledamp.cli import main
-from cabledamp.core.params import to_toml
 from cabledamp.core.records import write_record
 from cabledamp.derivation.effects import EFFECT_NAMES, active_effects
-from cabledamp.derivation.parameters import load_params
+from cabledamp.derivation.parameters import load_params, to_toml
 from cabledamp.diagnosis import fit
 from cabledamp.diagnosis.cases import confusion_matrix, format_confusion, make_case
 from cabledamp.diagnosis.workflow import diagnose

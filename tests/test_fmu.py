@@ -43,10 +43,10 @@ from cabledamp.codegen.fmu import (
     wrapper_source,
 )
 from cabledamp.control.embedded import design_embedded_controller
-from cabledamp.core.params import PARAMETER_KEYS, to_toml
+from cabledamp.core.params import PARAMETER_KEYS
 from cabledamp.derivation import symbols as sym
 from cabledamp.derivation.effects import build_model
-from cabledamp.derivation.parameters import validate
+from cabledamp.derivation.parameters import to_toml, validate
 from cabledamp.derivation.switches import model_switches
 from cabledamp.numerics.casadi_functions import plant_ode, quantities
 from cabledamp.numerics.controller_functions import controller_function

@@ -12,9 +12,10 @@ import numpy as np
 import pytest
 
 from cabledamp.cli import main
-from cabledamp.core.params import Params, to_toml
+from cabledamp.core.params import Params
 from cabledamp.core.records import Record, write_record
 from cabledamp.derivation.beam import cantilever_stiffness
+from cabledamp.derivation.parameters import to_toml
 from cabledamp.identification.beam import identify_beam
 from cabledamp.identification.cable_drive import IDENTIFIED, identify, verify
 from cabledamp.numerics.experiments import decay_experiment, sweep_experiment

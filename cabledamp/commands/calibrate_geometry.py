@@ -32,8 +32,7 @@ from cabledamp.commands.common import (
 )
 from cabledamp.core.errors import InputError
 from cabledamp.core.fileio import write_atomic
-from cabledamp.core.params import to_toml
-from cabledamp.derivation.parameters import validate
+from cabledamp.derivation.parameters import to_toml, validate
 from cabledamp.identification.calibration import F_TOL, PAPER_TARGETS, ZETA_TOL, calibrate
 
 

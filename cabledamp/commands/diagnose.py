@@ -28,8 +28,8 @@ from cabledamp.commands.common import (
 )
 from cabledamp.core.errors import InputError
 from cabledamp.core.fileio import write_atomic
-from cabledamp.core.params import to_toml
 from cabledamp.core.records import read_record
+from cabledamp.derivation.parameters import to_toml
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

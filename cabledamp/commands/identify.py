@@ -27,8 +27,8 @@ from cabledamp.commands.common import (
 )
 from cabledamp.core.errors import InputError
 from cabledamp.core.fileio import write_atomic
-from cabledamp.core.params import to_toml
 from cabledamp.core.records import read_record
+from cabledamp.derivation.parameters import to_toml
 
 DEFAULT_CUTOFF = (
     50.0  # Hz, as cabledamp.identification.cable_drive.DEFAULT_CUTOFF (imported lazily)

@@ -14,8 +14,8 @@ from cabledamp.commands.common import (
     write_json,
 )
 from cabledamp.core.fileio import write_atomic
-from cabledamp.core.params import to_toml
 from cabledamp.core.records import DECAY_COLUMNS, read_record
+from cabledamp.derivation.parameters import to_toml
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -11,7 +11,8 @@ from __future__ import annotations
 import argparse
 
 from cabledamp.commands.common import add_json_option, add_params_option, params_from, write_json
-from cabledamp.core.params import CONTROLLER_DEFAULTS, documented_toml
+from cabledamp.core.params import CONTROLLER_DEFAULTS
+from cabledamp.derivation.parameters import documented_toml
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -1,8 +1,10 @@
 """The parameter file (one flat TOML table, the paper's symbols, SI units).
 
 `PARAMETER_KEYS` is the table of base keys in its order; that order is also the order of the
-parameter vector ``p`` of the generated C (``cabledamp_plant_ode``).  Optional keys switch on
-named effects or set controller options; they are listed in `OPTIONAL_KEYS`.
+parameter vector ``p`` of the generated C (``cabledamp_plant_ode``).  `CONTROLLER_KEYS` are the
+embedded controller's settings (defaults apply when absent).  The keys of the named effects
+belong to the effects' records (`cabledamp.derivation.effects`); the functions here take the
+optional keys they accept as an argument, and `cabledamp.derivation.parameters` binds them.
 """
 
 from __future__ import annotations
@@ -51,28 +53,15 @@ PARAMETER_KEYS: tuple[Key, ...] = (
 
 PARAMETER_NAMES: tuple[str, ...] = tuple(k.name for k in PARAMETER_KEYS)
 
-# Optional keys: named-effect parameters (an effect is on when its keys are present) and
-# controller / embedded-code settings (defaults apply when absent).
-OPTIONAL_KEYS: tuple[Key, ...] = (
-    Key("tau_c1", "N m", "coulomb_friction: dry-friction torque of drive 1", "nonnegative"),
-    Key("tau_c2", "N m", "coulomb_friction: dry-friction torque of drive 2", "nonnegative"),
-    Key("cable_slack", "-", "cable_slack: 1 = cables cannot push (F_i = max(0, ...))", "bool"),
-    Key("T_a1", "s", "actuator_lag: current-loop time constant of drive 1", "positive"),
-    Key("T_a2", "s", "actuator_lag: current-loop time constant of drive 2", "positive"),
-    Key("tau_d", "s", "measurement_delay: delay of the recorded x_n", "nonnegative"),
-    Key("m_2", "kg", "second_beam_mode: modal mass of the second bending mode", "positive"),
-    Key("k_2", "N/m", "second_beam_mode: modal stiffness of the second mode", "positive"),
-    Key("b_2", "N s/m", "second_beam_mode: modal damping of the second mode", "nonnegative"),
+# controller / embedded-code settings (defaults apply when absent)
+CONTROLLER_KEYS: tuple[Key, ...] = (
     Key("Ts", "s", "controller sample time (default 1e-3)", "positive"),
     Key("i_max", "A", "drive current limit (default 10)", "positive"),
     Key("F_pre", "N", "cable preload tension at the operating point (default 20)", "positive"),
     Key("F_min", "N", "floor on the commanded cable tension (default 2)", "nonnegative"),
 )
 
-OPTIONAL_NAMES: tuple[str, ...] = tuple(k.name for k in OPTIONAL_KEYS)
 CONTROLLER_DEFAULTS: dict[str, float] = {"Ts": 1e-3, "i_max": 10.0, "F_pre": 20.0, "F_min": 2.0}
-
-_ALL_KEYS = {k.name: k for k in PARAMETER_KEYS + OPTIONAL_KEYS}
 
 Params = dict[str, float]
 
@@ -82,8 +71,8 @@ def default_params_path() -> Path:
     return Path(str(resources.files("cabledamp") / "data" / "default_params.toml"))
 
 
-def _check_value(source: str, name: str, value: Any) -> float:
-    key = _ALL_KEYS[name]
+def _check_value(key: Key, source: str, value: Any) -> float:
+    name = key.name
     if key.constraint == "bool":
         if isinstance(value, bool):
             return 1.0 if value else 0.0
@@ -102,14 +91,17 @@ def _check_value(source: str, name: str, value: Any) -> float:
     return v
 
 
-def check_table(table: dict[str, Any], source: str = "<parameters>") -> Params:
-    """Check a parsed table against the key schema; return it as floats (raises InputError)."""
+def check_table(
+    table: dict[str, Any], optional: tuple[Key, ...], source: str = "<parameters>"
+) -> Params:
+    """Check a parsed table against the base and the ``optional`` keys; return it as floats."""
+    known = {k.name: k for k in PARAMETER_KEYS + optional}
     for name in table:
-        if name not in _ALL_KEYS:
+        if name not in known:
             raise InputError(
                 source, name, "unknown key; run 'cabledamp params' to see the valid keys"
             )
-    out = {name: _check_value(source, name, table[name]) for name in table}
+    out = {name: _check_value(known[name], source, table[name]) for name in table}
     missing = [name for name in PARAMETER_NAMES if name not in table]
     if missing:
         keys = ", ".join(missing)
@@ -149,10 +141,10 @@ def controller_setting(params: Params, name: str) -> float:
     return float(params.get(name, CONTROLLER_DEFAULTS[name]))
 
 
-def to_toml(params: Params, header: str = "") -> str:
-    """Render a parameter set as a commented TOML table (base keys first, in order)."""
+def render_toml(params: Params, optional: tuple[Key, ...], header: str = "") -> str:
+    """A parameter set as a commented TOML table (base keys first, then ``optional`` in order)."""
     lines = [f"# {line}" for line in header.splitlines()] if header else []
-    for key in PARAMETER_KEYS + OPTIONAL_KEYS:
+    for key in PARAMETER_KEYS + optional:
         if key.name in params:
             value = params[key.name]
             if key.constraint == "bool":
@@ -163,14 +155,14 @@ def to_toml(params: Params, header: str = "") -> str:
     return "\n".join(lines) + "\n"
 
 
-def documented_toml(params: Params, header: str = "") -> str:
+def render_documented_toml(params: Params, optional: tuple[Key, ...], header: str = "") -> str:
     """Every key the tools read, with unit and meaning: the set's values, the controller
-    settings (their defaults when absent) and, commented out, the effect keys that are off."""
+    settings (their defaults when absent) and, commented out, the optional keys that are off."""
     full = dict(params)
     for name, value in CONTROLLER_DEFAULTS.items():
         full.setdefault(name, value)
-    lines = [to_toml(full, header).rstrip("\n")]
-    off = [k for k in OPTIONAL_KEYS if k.name not in full]
+    lines = [render_toml(full, optional, header).rstrip("\n")]
+    off = [k for k in optional if k.name not in full]
     if off:
         lines.append("# named effects, off while their keys are absent (set all keys of one):")
         for key in off:

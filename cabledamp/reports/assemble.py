@@ -14,7 +14,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from cabledamp.core.fileio import write_atomic
-from cabledamp.core.params import Params, to_toml
+from cabledamp.core.params import Params
+from cabledamp.derivation.parameters import to_toml
 from cabledamp.reports.claims import all_claims
 
 SectionFn = Callable[[Params, Path], str]

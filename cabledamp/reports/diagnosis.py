@@ -11,7 +11,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from cabledamp.core.fileio import write_atomic  # noqa: E402
-from cabledamp.core.params import to_toml  # noqa: E402
+from cabledamp.derivation.parameters import to_toml  # noqa: E402
 from cabledamp.diagnosis.locate import spectra  # noqa: E402
 from cabledamp.diagnosis.workflow import Diagnosis  # noqa: E402
 
