@@ -17,8 +17,8 @@ from cabledamp.commands.common import (
 )
 from cabledamp.core.fileio import write_atomic
 from cabledamp.derivation.appendix_check import CheckResult, check
-from cabledamp.reports.checks import appendix_markdown as markdown
-from cabledamp.reports.checks import format_number as _fmt
+from cabledamp.reports.appendix import appendix_markdown as markdown
+from cabledamp.reports.appendix import format_number as _fmt
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
