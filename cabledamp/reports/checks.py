@@ -28,15 +28,14 @@ def checks_section(params: Params, outdir: Path) -> str:
     outdir = Path(outdir)
     result = check(params)
     write_json(outdir / "check_appendix.json", result.as_dict())
-    md_check = appendix_markdown(result)
-    write_atomic(outdir / "check_appendix.md", md_check)
+    write_atomic(outdir / "check_appendix.md", appendix_markdown(result))
     table = modal_table(params)
     write_json(outdir / "modes.json", table)
     cal = calibrate(params, starts=8)
     write_json(outdir / "calibration.json", cal.as_dict())
     lines = [
-        md_check,
-        "## Modal table",
+        appendix_markdown(result, level=3),
+        "### Modal table",
         "",
         f"Convention: {table['convention']}.",
         "",
@@ -48,7 +47,7 @@ def checks_section(params: Params, outdir: Path) -> str:
             lines.append(f"| {title} | {m['f_hz']:.4f} | {m['zeta']:.4g} |")
     lines += [
         "",
-        "## Geometry calibration (paper targets, Sec. 3)",
+        "### Geometry calibration (paper targets, Sec. 3)",
         "",
         "| configuration | f target | f | df [Hz] | zeta target | zeta |",
         "| --- | --- | --- | --- | --- | --- |",
