@@ -28,6 +28,7 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("export-fmu", "export_fmu", "an FMI 2.0 FMU of the plant or of the closed loop"),
     ("simulate-experiment", "simulate_experiment", "records of the paper's experiments"),
     ("calibrate-geometry", "calibrate_geometry", "infer a cable geometry from eigenfrequencies"),
+    ("robustness", "robustness", "margins and the uncertainty-box run of the embedded controller"),
 )
 
 

@@ -50,6 +50,7 @@ from cabledamp.derivation.parameters import validate
 from cabledamp.numerics.controller_functions import ControllerFunction, controller_function
 
 RTOL = 1e-12  # C vs Python, function values (relative to the output's largest magnitude)
+FAULT_TEST_FORCE = 2.0  # N, tip force at the beam's frequency while the C fault tests inject
 LOOP_RTOL = 1e-9  # C harness vs Python closed loop (relative to each column's largest magnitude)
 
 # templates rendered into the folder: (template, output file)
@@ -333,14 +334,27 @@ def closed_loop(src: Sources, x0: np.ndarray, w: np.ndarray) -> np.ndarray:
     pv = np.array(param_values(src.model, src.params))
     x = np.array(x0, float)
     s = np.array(src.controller.s0, float)
+    way = [preload_currents(src)] * io_delay(src)
     rows = []
     for wk in w:
         u_dm, s_dm = src.controller.step(measure(src.model, x), s)
-        u = np.array(u_dm).ravel()
+        u, way = _through_delay(np.array(u_dm).ravel(), way)
         rows.append(np.concatenate([x[cols], u]))
         x = np.array(src.plant.step(x, u, [0.0, 0.0, float(wk)], pv)).ravel()
         s = np.array(s_dm).ravel()
     return np.array(rows)
+
+
+def io_delay(src: Sources) -> int:
+    """Samples from the controller's output to the drives (the design's ``n_delay``)."""
+    return int(src.controller.info.get("n_delay", 0))
+
+
+def _through_delay(u_cmd: np.ndarray, way: list[np.ndarray]) -> tuple[np.ndarray, list]:
+    """The current the drives receive now, and the commands still on their way."""
+    if not way:
+        return u_cmd, way
+    return way[-1], [u_cmd, *way[:-1]]
 
 
 def controller_cases(
@@ -373,13 +387,15 @@ def _loop_internals(src: Sources, x0: np.ndarray, w: np.ndarray, n: int) -> tupl
     pv = np.array(param_values(src.model, src.params))
     x = np.array(x0, float)
     s = np.array(src.controller.s0, float)
+    way = [preload_currents(src)] * io_delay(src)
     ys, ss = [], []
     for wk in w[:n]:
         y = measure(src.model, x)
         ys.append(y)
         ss.append(s)
         u_dm, s_dm = src.controller.step(y, s)
-        x = np.array(src.plant.step(x, np.array(u_dm).ravel(), [0.0, 0.0, float(wk)], pv)).ravel()
+        u, way = _through_delay(np.array(u_dm).ravel(), way)
+        x = np.array(src.plant.step(x, u, [0.0, 0.0, float(wk)], pv)).ravel()
         s = np.array(s_dm).ravel()
     return ss, ys
 
@@ -403,6 +419,7 @@ def render_files(src: Sources) -> dict[str, str]:
     loop_s, loop_y = _loop_internals(src, x0, w, min(opt.n_loop, 100))
     state_columns = [(n, names.index(n)) for n in ("x_n", "phi1", "phi2")]
     ns = len(src.controller.s0)
+    fault_limits = dict(src.controller.info.get("fault_limits", {}))
     casadi_major, casadi_minor, casadi_patch = (int(v) for v in CASADI_VERSION.split("."))
     pv = param_values(model, params)
     effects = ", ".join(model.effects) if model.effects else "none"
@@ -433,6 +450,15 @@ def render_files(src: Sources) -> dict[str, str]:
         "loop_rows": [
             [c_double(w[k])] + [c_double(v) for v in loop[k]] for k in range(opt.n_loop_embedded)
         ],
+        "n_delay": io_delay(src),
+        "u_pre": [c_double(v) for v in preload_currents(src)],
+        "y_op": [c_double(v) for v in src.controller.info.get("y_op", (0.0, 0.0, 0.0, 0.0))],
+        "i_max": c_double(controller_setting(params, "i_max")),
+        "x_n_gate_mm": f"{1e3 * fault_limits.get('x_n_gate', float('nan')):g}",
+        "stuck_travel_mrad": f"{1e3 * fault_limits.get('stuck_travel', float('nan')):g}",
+        "reacquire": f"{fault_limits.get('reacquire', float('nan')):g}",
+        "fault_force_amp": c_double(FAULT_TEST_FORCE),
+        "fault_force_w": c_double(math.sqrt(params["k"] / params["m"])),
         "casadi_version": CASADI_VERSION,
         "casadi_major": casadi_major,
         "casadi_minor": casadi_minor,
@@ -473,7 +499,7 @@ def _casadi_files(src: Sources) -> dict[str, str]:
             },
         )
         emit_c(
-            [cf.step],
+            [cf.step_fault if cf.step_fault is not None else cf.step],
             "controller",
             out,
             defines={

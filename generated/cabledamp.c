@@ -42,7 +42,18 @@ const casadi_real cabledamp_controller_s0[CABLEDAMP_ALLOC(CABLEDAMP_CONTROLLER_N
     0.0,
     0.0,
     0.0,
+    0.0,
+    0.0,
+    0.048593222205274546,
+    -0.04909445934542612,
+    0.0,
+    0.0,
+    0.0,
+    0.0,
 };
+
+const casadi_real cabledamp_controller_u_pre[CABLEDAMP_CONTROLLER_NU] = { 2.666666666666667, -2.0 };
+const casadi_real cabledamp_controller_y_op[CABLEDAMP_CONTROLLER_NY] = { -0.00015390069196034615, 0.048593222205274546, -0.04909445934542612, 0.0 };
 
 static void copy(casadi_real *dst, const casadi_real *src, int n) {
     int i;
@@ -52,6 +63,8 @@ static void copy(casadi_real *dst, const casadi_real *src, int n) {
 void cabledamp_controller_init(cabledamp_controller_t *c, const casadi_real *s0) {
     copy(c->s, s0 ? s0 : cabledamp_controller_s0, CABLEDAMP_ALLOC(CABLEDAMP_CONTROLLER_NS));
     copy(c->s_next, c->s, CABLEDAMP_ALLOC(CABLEDAMP_CONTROLLER_NS));
+    c->fault[0] = 0;
+    c->fault[1] = 0;
 }
 
 int cabledamp_controller_update(cabledamp_controller_t *c, const casadi_real y[CABLEDAMP_CONTROLLER_NY],
@@ -61,6 +74,7 @@ int cabledamp_controller_update(cabledamp_controller_t *c, const casadi_real y[C
     c->arg[1] = c->s;
     c->res[0] = u;
     c->res[1] = c->s_next;
+    c->res[2] = c->fault;
     flag = cabledamp_controller_step(c->arg, c->res, c->iw, c->w, 0);
     if (flag) return flag;
     copy(c->s, c->s_next, CABLEDAMP_CONTROLLER_NS);
@@ -117,19 +131,35 @@ void cabledamp_plant_measure(const cabledamp_plant_t *pl, const casadi_real d[CA
 }
 
 void cabledamp_loop_init(cabledamp_loop_t *loop, const casadi_real *p, const casadi_real *x0) {
-    int i;
+    int i, k;
     cabledamp_plant_init(&loop->plant, p, x0);
     cabledamp_controller_init(&loop->controller, 0);
-    for (i = 0; i < CABLEDAMP_CONTROLLER_NU; ++i) loop->u[i] = 0;
+    for (i = 0; i < CABLEDAMP_CONTROLLER_NU; ++i) {
+        loop->u[i] = cabledamp_controller_u_pre[i];
+        for (k = 0; k < CABLEDAMP_ALLOC(CABLEDAMP_IO_DELAY); ++k) loop->u_way[k][i] = cabledamp_controller_u_pre[i];
+    }
 }
 
 int cabledamp_loop_step(cabledamp_loop_t *loop, casadi_real w) {
     casadi_real d[CABLEDAMP_PLANT_ND] = {0};
     casadi_real y[CABLEDAMP_CONTROLLER_NY];
-    int flag;
+    casadi_real u_cmd[CABLEDAMP_CONTROLLER_NU];
+    int flag, i;
     d[2] = w;
     cabledamp_plant_measure(&loop->plant, d, y);
-    flag = cabledamp_controller_update(&loop->controller, y, loop->u);
+    flag = cabledamp_controller_update(&loop->controller, y, u_cmd);
     if (flag) return flag;
+#if CABLEDAMP_IO_DELAY > 0
+    {
+        int k;
+        for (i = 0; i < CABLEDAMP_CONTROLLER_NU; ++i) {
+            loop->u[i] = loop->u_way[CABLEDAMP_IO_DELAY - 1][i];
+            for (k = CABLEDAMP_IO_DELAY - 1; k > 0; --k) loop->u_way[k][i] = loop->u_way[k - 1][i];
+            loop->u_way[0][i] = u_cmd[i];
+        }
+    }
+#else
+    for (i = 0; i < CABLEDAMP_CONTROLLER_NU; ++i) loop->u[i] = u_cmd[i];
+#endif
     return cabledamp_plant_advance(&loop->plant, loop->u, d);
 }

@@ -8,7 +8,21 @@
  * time from the generated *_SZ_* macros.  All functions are reentrant.
  *
  * Model: Eqs. (1)-(6), exact geometry; effects: none; 6 states, 19 parameters
- * Controller: sample time CABLEDAMP_TS = 0.001 s, 8 internal state(s).
+ * Controller: sample time CABLEDAMP_TS = 0.001 s, 16 internal state(s), designed for
+ * CABLEDAMP_IO_DELAY = 1 sample(s) from a measurement to the drives.
+ *
+ * cabledamp_controller_step(y, s) -> (u, s_next, fault).  Fault handling: a sample is a fault
+ * when a measurement is not finite or out of range, when the tracker jumps by more than
+ * 3 mm against the prediction, or when an encoder stays unchanged while the drive is
+ * predicted to travel more than 0.05 mrad.  On a fault u is the preload (cabledamp_controller_u_pre),
+ * the observer predicts without the measurement and s stays finite; valid samples resume the
+ * control at once (after 50 faulty samples in a row a lasting tracker offset is accepted).
+ * fault = [flag, count]: flag = sum of the CABLEDAMP_FAULT_* bits of this sample (0: valid),
+ * count = faulty samples since s0.
+ *
+ * Start-up: s0 is the stand at rest at the operating point with the preload on its way; on a
+ * stand at rest the first output is the preload (no step).  Start the drives at the preload,
+ * then call cabledamp_controller_update once per sample.
  */
 #ifndef CABLEDAMP_H
 #define CABLEDAMP_H
@@ -36,11 +50,22 @@ extern const casadi_real cabledamp_default_p[CABLEDAMP_PLANT_NP];
 extern const casadi_real cabledamp_x0[CABLEDAMP_PLANT_NX];
 /* Initial controller state s0. */
 extern const casadi_real cabledamp_controller_s0[CABLEDAMP_ALLOC(CABLEDAMP_CONTROLLER_NS)];
+/* Preload currents (the output on a fault) and the measurement y at the operating point. */
+extern const casadi_real cabledamp_controller_u_pre[CABLEDAMP_CONTROLLER_NU];
+extern const casadi_real cabledamp_controller_y_op[CABLEDAMP_CONTROLLER_NY];
+
+/* Samples from the controller's output to the drives the design assumes. */
+#define CABLEDAMP_IO_DELAY 1
+/* Fault flag bits (fault[0]). */
+#define CABLEDAMP_FAULT_RANGE 1 /* a measurement not finite or out of range */
+#define CABLEDAMP_FAULT_JUMP 2  /* the tracker jumped against the prediction */
+#define CABLEDAMP_FAULT_STUCK 4 /* an encoder is stuck */
 
 /* The discrete-time controller: its state and CasADi's work arrays. */
 typedef struct {
     casadi_real s[CABLEDAMP_ALLOC(CABLEDAMP_CONTROLLER_NS)];
     casadi_real s_next[CABLEDAMP_ALLOC(CABLEDAMP_CONTROLLER_NS)];
+    casadi_real fault[2]; /* [flag of the last sample, faulty samples since init] */
     const casadi_real *arg[CABLEDAMP_ALLOC(cabledamp_controller_step_SZ_ARG)];
     casadi_real *res[CABLEDAMP_ALLOC(cabledamp_controller_step_SZ_RES)];
     casadi_int iw[CABLEDAMP_ALLOC(cabledamp_controller_step_SZ_IW)];
@@ -49,7 +74,8 @@ typedef struct {
 
 /* s := s0 (s0 == NULL: the generated cabledamp_controller_s0). */
 void cabledamp_controller_init(cabledamp_controller_t *c, const casadi_real *s0);
-/* One sample: u = [i_1, i_2] from y = [x_n, phi1, phi2, x]; the state advances. 0 on success. */
+/* One sample: u = [i_1, i_2] from y = [x_n, phi1, phi2, x]; the state advances and c->fault
+   holds the sample's fault flag and count.  0 on success (a sensor fault is not an error). */
 int cabledamp_controller_update(cabledamp_controller_t *c, const casadi_real y[CABLEDAMP_CONTROLLER_NY],
                                 casadi_real u[CABLEDAMP_CONTROLLER_NU]);
 
@@ -84,11 +110,14 @@ void cabledamp_plant_measure(const cabledamp_plant_t *pl, const casadi_real d[CA
 typedef struct {
     cabledamp_plant_t plant;
     cabledamp_controller_t controller;
-    casadi_real u[CABLEDAMP_CONTROLLER_NU]; /* currents commanded at the last sample */
+    casadi_real u[CABLEDAMP_CONTROLLER_NU]; /* currents the drives received at the last sample */
+    /* commands on their way to the drives (CABLEDAMP_IO_DELAY samples, newest first) */
+    casadi_real u_way[CABLEDAMP_ALLOC(CABLEDAMP_IO_DELAY)][CABLEDAMP_CONTROLLER_NU];
 } cabledamp_loop_t;
 
 void cabledamp_loop_init(cabledamp_loop_t *loop, const casadi_real *p, const casadi_real *x0);
-/* One sample with tip force w [N], cart at rest: measure, control, advance the plant. */
+/* One sample with tip force w [N], cart at rest: measure, control, advance the plant with the
+   current commanded CABLEDAMP_IO_DELAY samples before (the preload until then). */
 int cabledamp_loop_step(cabledamp_loop_t *loop, casadi_real w);
 
 #ifdef __cplusplus

@@ -34,7 +34,7 @@ const casadi_int* cabledamp_controller_step_sparsity_out(casadi_int i);
 int cabledamp_controller_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int cabledamp_controller_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 #define cabledamp_controller_step_SZ_ARG 2
-#define cabledamp_controller_step_SZ_RES 2
+#define cabledamp_controller_step_SZ_RES 3
 #define cabledamp_controller_step_SZ_IW 0
 #define cabledamp_controller_step_SZ_W 0
 void cabledamp_controller_casadi_version(int* major, int* minor, int* patch);
@@ -47,6 +47,6 @@ int cabledamp_controller_casadi_real_size(void);
 /* Added by cabledamp */
 #define CABLEDAMP_TS 0.001
 #define CABLEDAMP_CONTROLLER_NY 4
-#define CABLEDAMP_CONTROLLER_NS 8
+#define CABLEDAMP_CONTROLLER_NS 16
 #define CABLEDAMP_CONTROLLER_NU 2
 #endif /* CABLEDAMP_CONTROLLER_H */

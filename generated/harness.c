@@ -8,8 +8,11 @@
  * IN.csv: a header row, then one row per sample; columns t [s] and w [N] (tip force; zero when
  * the column is absent), any order, extra columns ignored.  t must advance by CABLEDAMP_TS.
  * Sample k: y_k = [x_n, phi1, phi2, x] of the plant state (cart at rest, x = 0),
- * (u_k, s_k+1) = controller(y_k, s_k), x_k+1 = plant_step(x_k, u_k, [0, 0, w_k], p).
- * OUT.csv: t,x_n,phi1,phi2,i1,i2: the state x_k and the currents u_k of sample k.
+ * (u_k, s_k+1, fault_k) = controller(y_k, s_k), x_k+1 = plant_step(x_k, i_k, [0, 0, w_k], p), with
+ * i_k = u_{k-CABLEDAMP_IO_DELAY} the current the drives receive (the preload before the first
+ * command arrives; CABLEDAMP_IO_DELAY = 1).  fault_k = [flag, count] stays in the controller
+ * (cabledamp_controller_t.fault; see cabledamp.h for the fault handling).
+ * OUT.csv: t,x_n,phi1,phi2,i1,i2: the state x_k and the currents i_k of sample k.
  * With REFERENCE.csv (same columns), every column must agree with it to 1e-09 of its
  * largest magnitude; the harness prints the worst deviation and exits 1 when it does not.
  * Exit status: 0 success, 1 mismatch, 2 bad input.  No heap: rows are streamed.

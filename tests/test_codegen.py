@@ -202,10 +202,14 @@ def test_harness_equals_the_python_closed_loop(fresh, built, tmp_path):
     assert np.allclose(x[:3], start[1:4], rtol=0, atol=0)
     pv = param_values(src.model, params)
     s = np.array(src.controller.s0)
+    # the drives receive each command n_delay samples later (the preload before)
+    way = [np.array(src.controller.info["u_pre"])] * int(src.controller.info["n_delay"])
     py = []
     for wk in w:
         u, s_next = src.controller.step([x[0], x[1], x[2], 0.0], s)
         u = np.array(u).ravel()
+        if way:
+            u, way = way[-1], [u, *way[:-1]]
         py.append([x[0], x[1], x[2], u[0], u[1]])
         x = np.array(src.plant.step(x, u, [0.0, 0.0, wk], pv)).ravel()
         s = np.array(s_next).ravel()

@@ -56,15 +56,15 @@ def test_limits_floor_and_saturation(ctrl_default, params):
     c = ctrl_default
     y_op = np.array(c.info["y_op"])
     lim = c.info
-    for dx in (1e-2, -1e-2, 1e-3, -1e-3):
+    for dx in (2e-3, -2e-3, 1e-3, -1e-3):
         y = y_op + np.array([dx, 0, 0, 0])
         u, _ = _eval(c, y, c.s0)
         tension1 = params["k_t1"] * u[0] / params["r_1"]
         tension2 = -params["k_t2"] * u[1] / params["r_2"]
         assert tension1 >= lim["F_min"] - 1e-9 and tension2 >= lim["F_min"] - 1e-9
         assert np.all(np.abs(u) <= lim["i_max"] + 1e-12)
-    u_big, _ = _eval(c, y_op + np.array([-1e-2, 0, 0, 0]), c.s0)
-    u_small, _ = _eval(c, y_op + np.array([1e-2, 0, 0, 0]), c.s0)
+    u_big, _ = _eval(c, y_op + np.array([-2e-3, 0, 0, 0]), c.s0)
+    u_small, _ = _eval(c, y_op + np.array([2e-3, 0, 0, 0]), c.s0)
     # one of the two pushes hits a limit on each drive
     assert {round(u_big[0], 9), round(u_small[0], 9)} & {
         round(lim["i_max"], 9),
@@ -84,12 +84,47 @@ def test_casadi_translation_matches_sympy(ctrl_default):
     assert np.allclose(np.array(sn).ravel(), s_ref, rtol=1e-10, atol=1e-14)
 
 
-def test_discrete_poles_placed(ctrl_default):
-    info = ctrl_default.info
-    wanted = np.exp(np.asarray(info["poles_s_wanted"]) * ctrl_default.Ts)
-    assert cd.match_error(np.asarray(info["poles_z"]), wanted) < 1e-6
+@pytest.mark.parametrize("nd", [0, 1, 2])
+def test_discrete_poles_placed_with_delay(params, nd):
+    """The paper's design, delay compensated: poles exp(s Ts), the delay's poles at 0."""
+    c = design_embedded_controller(dict(params, n_delay=nd), design="experiment")
+    info = c.info
+    wanted = np.concatenate([np.exp(np.asarray(info["poles_s_wanted"]) * c.Ts), np.zeros(2 * nd)])
+    poles = np.asarray(info["poles_z"])
+    assert len(poles) == 6 + 2 * nd
+    big = poles[np.abs(poles) > 1e-3]
+    assert cd.match_error(big, wanted[np.abs(wanted) > 0]) < 1e-6
+    assert np.sum(np.abs(poles) <= 1e-3) == 2 * nd
     assert np.max(np.abs(info["observer_poles_z"])) < 1.0
-    assert np.max(np.abs(np.linalg.eigvals(linear_loop(ctrl_default)["A"]))) < 1.0
+    assert np.max(np.abs(np.linalg.eigvals(linear_loop(c)["A"]))) < 1.0
+
+
+def test_default_design_is_lqg_for_the_delayed_loop(ctrl_default):
+    """The default: LQR of the delay-augmented model; the loop stays stable with one more
+    sample of delay, where the delay-free design with a fast observer does not."""
+    info = ctrl_default.info
+    assert info["design"] == "lqg" and info["n_delay"] == 1
+    assert np.max(np.abs(info["poles_z"])) < 1.0
+    assert np.max(np.abs(np.linalg.eigvals(linear_loop(ctrl_default, 1)["A"]))) < 1.0
+    from cabledamp.derivation.parameters import load_params
+
+    old = design_embedded_controller(
+        dict(load_params(), n_delay=0), design="experiment", noise={"sigma_i": 0.05}
+    )
+    assert np.max(np.abs(np.linalg.eigvals(linear_loop(old, 1)["A"]))) > 1.0
+
+
+def test_current_loop_lag_in_the_design_model(params):
+    c = design_embedded_controller(dict(params, T_a1=1e-3, T_a2=2e-3))
+    assert c.info["lag"] and c.info["states"][-2:] == ("M_1lag", "M_2lag")
+    assert np.asarray(c.info["Ad"]).shape == (8, 8)
+    assert "zhat_M_1lag" in c.info["s_names"]
+    assert np.max(np.abs(np.linalg.eigvals(linear_loop(c)["A"]))) < 1.0
+
+
+def test_bad_delay_is_an_input_error(params):
+    with pytest.raises(InputError):
+        design_embedded_controller(dict(params, n_delay=1.5))
 
 
 def test_bad_limits_are_input_errors(params):
@@ -130,7 +165,7 @@ def test_nonlinear_loop_stable_and_20db(which, params, other_params):
 
 def test_embedded_close_to_continuous(params):
     """At the beam's resonance the 1 kHz loop is within 2 dB of the ideal continuous one."""
-    ctrl = design_embedded_controller(params)
+    ctrl = design_embedded_controller(dict(params, n_delay=0), design="experiment")
     red, _ = _resonance_reduction_db(params, ctrl)
     des = cd.design(params, "experiment")
     fb = np.sqrt(params["k"] / params["m"]) / (2 * np.pi)

@@ -85,6 +85,6 @@ def test_sampled_loop_frf_tends_to_continuous(params):
     H_c = fr.design_frf(d, f)
     errs = []
     for Ts in (1e-3, 2.5e-4):
-        ctrl = design_embedded_controller(dict(params, Ts=Ts))
+        ctrl = design_embedded_controller(dict(params, Ts=Ts, n_delay=0), design="experiment")
         errs.append(np.max(np.abs(fr.sampled_loop_frf(ctrl, f) - H_c) / np.abs(H_c)))
     assert errs[1] < errs[0] < 0.1

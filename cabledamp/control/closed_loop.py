@@ -12,8 +12,11 @@ run unrolled by ``mapaccum`` so that a second of simulated time costs millisecon
 (b) `simulate_embedded`: the discrete controller of `derivation.embedded_controller` at T_s -
     measure y = [x_n, phi1, phi2, x] at t_k (x_n delayed where the model has a measurement
     delay), one controller step (the sympy expressions translated to CasADi, the same path
-    the code generator takes), the commanded currents held (ZOH) over [t_k, t_k+1) while the
-    plant takes ``substeps`` RK4 steps with the tip force at each substep's midpoint.
+    the code generator takes); the current commanded at t_k reaches the drives ``io_delay``
+    samples later (default the parameter ``n_delay``, the delay the controller is designed
+    for) and is held (ZOH) over its sample while the plant takes ``substeps`` RK4 steps with
+    the tip force at each substep's midpoint.  Until the first command arrives the drives
+    carry the preload.
 
 The tip force and cart motion are given as functions of time, w(t) and x(t) (vectorized).
 """
@@ -88,13 +91,20 @@ def simulate_embedded(
     substeps: int = 4,
     model: Model | None = None,
     meas_noise: np.ndarray | None = None,
+    io_delay: int | None = None,
+    meas_override: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> LoopResult:
     """The discrete controller at T_s on the nonlinear plant for n_samples samples.
 
     ``meas_noise`` (n_samples x 3) is added to the measured [x_n, phi1, phi2] the controller
-    sees (sensor noise); the returned states are the true ones.
+    sees (sensor noise); the returned states are the true ones.  ``meas_override`` = (values,
+    mask), both n_samples x 4, replaces the measured y where mask is true (sensor faults:
+    NaN, +-inf, jumps, a frozen encoder).  ``io_delay``: samples from the controller's output
+    to the drives (default
+    the controller's ``n_delay``).  ``LoopResult.u`` holds the currents the drives receive.
     """
     model = build_model(params) if model is None else model
+    nio = int(ctrl.info.get("n_delay", 0)) if io_delay is None else int(io_delay)
     Ts = ctrl.Ts
     nx, ns = len(model.states), len(ctrl.s)
     tau = float(params[str(model.output_delays["x_n"])]) if "x_n" in model.output_delays else 0.0
@@ -106,36 +116,56 @@ def simulate_embedded(
     ode = plant_ode(model)
     step1 = rk4_step(ode, 1)
     ctl = controller_function(ctrl).step
-    X = ca.SX.sym("X", nx + ns + nb)
+    X = ca.SX.sym("X", nx + ns + nb + 2 * nio)
     dk = ca.SX.sym("dk", 3 * substeps)
     xk = ca.SX.sym("xk")
     nk = ca.SX.sym("nk", 3)
+    ov = ca.SX.sym("ov", 4)  # measurement overrides
+    om = ca.SX.sym("om", 4)  # 1 where the override applies
     p = ca.SX.sym("p", len(model.params))
-    xp, s, buf = X[:nx], X[nx : nx + ns], X[nx + ns :]
+    xp, s = X[:nx], X[nx : nx + ns]
+    buf, way = X[nx + ns : nx + ns + nb], X[nx + ns + nb :]
     if nb:
         hist = ca.vertcat(xp[0], buf)
         xn_meas = (1 - frac) * hist[n0] + frac * hist[n0 + 1]
     else:
         xn_meas = xp[0]
-    y = ca.vertcat(xn_meas + nk[0], xp[1] + nk[1], xp[2] + nk[2], xk)
-    u, s_next = ctl(y, s)
+    y_true = ca.vertcat(xn_meas + nk[0], xp[1] + nk[1], xp[2] + nk[2], xk)
+    y = ca.vertcat(*[ca.if_else(om[i] > 0.5, ov[i], y_true[i]) for i in range(4)])
+    u_cmd, s_next = ctl(y, s)
+    u = way[2 * (nio - 1) :] if nio else u_cmd
+    way_next = ca.vertcat(u_cmd, way[: 2 * (nio - 1)]) if nio else ca.SX(0, 1)
     h = Ts / substeps
     z = xp
     for j in range(substeps):
         z = step1(z, u, dk[3 * j : 3 * j + 3], p, h)
     buf_next = ca.vertcat(xp[0], buf[: nb - 1]) if nb else ca.SX(0, 1)
-    F = ca.Function("loop", [X, dk, xk, nk, p], [ca.vertcat(z, s_next, buf_next), u])
+    F = ca.Function(
+        "loop", [X, dk, xk, nk, ov, om, p], [ca.vertcat(z, s_next, buf_next, way_next), u]
+    )
     sim = F.mapaccum("loop_sim", n_samples - 1)
 
     t = np.arange(n_samples) * Ts
     u_pre = np.asarray(ctrl.info["u_pre"], float)
     x0 = _rest_state(model, params, u_pre)
-    X0 = np.concatenate([x0, np.asarray(ctrl.s0, float), np.full(nb, x0[0])])
+    X0 = np.concatenate([x0, np.asarray(ctrl.s0, float), np.full(nb, x0[0]), np.tile(u_pre, nio)])
     dgrid = _d_grid(t[:-1], h, substeps, w, x_cart)
     xc = np.zeros(n_samples - 1) if x_cart is None else np.asarray(x_cart(t[:-1]), float)
     pv = np.array(param_values(model, params))
     noise = np.zeros((n_samples, 3)) if meas_noise is None else np.asarray(meas_noise, float)
-    Xs, us = sim(X0, dgrid, xc[None, :], noise[:-1].T, np.tile(pv[:, None], (1, n_samples - 1)))
+    ovals, omask = np.zeros((n_samples, 4)), np.zeros((n_samples, 4))
+    if meas_override is not None:
+        omask = np.asarray(meas_override[1], float)
+        ovals = np.where(omask > 0.5, np.asarray(meas_override[0], float), 0.0)
+    Xs, us = sim(
+        X0,
+        dgrid,
+        xc[None, :],
+        noise[:-1].T,
+        ovals[:-1].T,
+        omask[:-1].T,
+        np.tile(pv[:, None], (1, n_samples - 1)),
+    )
     Xs = np.vstack([X0[None, :], np.array(Xs).T])
     us = np.array(us).T
     us = np.vstack([us, us[-1:]])

@@ -3,46 +3,63 @@
 The paper's state feedback (Sec. 3.2, Sec. 4) needs all six states z = [x_n, phi1, phi2, xd_n,
 phid1, phid2]; the stand measures y = [x_n, phi1, phi2, x] (laser tracker, drive encoders, cart
 position).  This module designs, at the sample time T_s (parameter ``Ts``, default 1 ms), a
-controller a drive computer can run, and returns it as a model value of sympy expressions
-(`EmbeddedController`) that the code generator translates to CasADi and C unchanged:
+controller a drive computer can run on the stand as it is, and returns it as a model value of
+sympy expressions (`EmbeddedController`) that the code generator translates to CasADi and C:
 
 1. Operating point: the preloaded rest state of the nonlinear model, Eqs. (1)-(6), with the
    preload currents i1_pre = F_pre r_1 / k_t1, i2_pre = -F_pre r_2 / k_t2 (both cables carry
-   F_pre, parameter ``F_pre``); the torque-mode Jacobians there (Eq. (35), physical coordinates).
+   F_pre, parameter ``F_pre``); the torque-mode Jacobians there (Eq. (35), physical
+   coordinates).  When the current-loop time constants ``T_a1``, ``T_a2`` are given, the
+   design model includes the current-loop lag (two torque states, effect ``actuator_lag``).
 2. The model with zero-order-held inputs (currents, cart position and velocity, tip force),
-   discretized exactly at T_s (`scipy.signal.cont2discrete`, "zoh").
-3. State feedback: the continuous design's poles (default the experiment's 30/35/40 Hz,
-   zeta = 0.5, Sec. 4; or K_place2) mapped to z = exp(s T_s), with the closed-loop
-   eigenvectors nearest the continuous design's (eigenstructure assignment,
-   `control_design.place_matching`; the sampled continuous loop expm((A - B K) T_s) has exactly
-   those poles and eigenvectors).  Emulating the continuous gain at 1 kHz instead moves the
-   poles by up to 45 % (experiment) and 360 % (K_place2's 90 Hz pair, |s| T_s = 0.57).
+   discretized exactly at T_s (`scipy.signal.cont2discrete`, "zoh"), and the computation and
+   I/O delay: a current computed from the sample y_k reaches the drives ``n_delay`` samples
+   later (parameter ``n_delay``, default 1; 0: at once).  The controller keeps the n_delay
+   commands still on their way as states, so the design model is exact for the loop as run.
+3. State feedback, one of `EMBEDDED_DESIGNS`:
+   - ``lqg`` (default): the discrete LQR of the delay-augmented model (`solve_discrete_are`)
+     with the weights `LQR_WEIGHTS` on the tip position and the currents; its poles are slower
+     than the paper's and its loops keep their margins against one more sample of delay and
+     a 2 ms current loop (`cabledamp.control.robustness`);
+   - ``experiment`` (30/35/40 Hz, zeta 0.5, Sec. 4) and ``K_place2``: the continuous design's
+     poles mapped to z = exp(s T_s) with the eigenvectors nearest the continuous design's
+     (`control_design.place_matching`), the delay compensated by predicting the state n_delay
+     samples ahead from the commands on their way (the delay's poles at z = 0).
 4. Observer: a steady-state Kalman filter in "current" form (measurement update with y_k
-   before u_k is computed, `scipy.linalg.solve_discrete_are`) on the discretized plant
-   augmented with the tip force w as a random-walk state (without it a slowly varying w biases
-   the state estimate and softens the loop at low frequency).  Noise model: sensor noise
-   sigma_xn (laser tracker), sigma_phi (encoders); process noise from the current-loop error
-   (sigma_i) and the change of w per sample (sigma_dw).  The cart position is a known input;
-   its velocity is the backward difference of two samples (the previous x is a state).
+   before u_k is computed) on the discretized plant augmented with the tip force w as a
+   random-walk state.  Noise model: sensor noise sigma_xn (laser tracker), sigma_phi
+   (encoders); process noise from the current-loop error (sigma_i) and the change of w per
+   sample (sigma_dw).  The cart position is a known input; its velocity is the backward
+   difference of two samples.  The observer is fed the current the drives actually receive
+   (after the limits and the delay).
 5. Demanded-current modification (the paper: "the condition of always loaded cables is
-   fulfilled by demanded torque modification"): the commanded tension of each cable,
-   k_t1 i1 / r_1 and -k_t2 i2 / r_2, is floored at F_min, and each current is saturated at
-   i_max.  The observer is fed the current actually commanded (after the limits), so saturation
-   does not corrupt the estimate.
+   fulfilled by demanded torque modification"): the commanded tension of each cable is
+   floored at F_min, and each current is saturated at i_max.
+6. Fault handling (`FAULT_LIMITS`): a sample is a fault when a measurement is not finite or
+   out of range (|x_n - x_n_op|, |phi_i - phi_i_op|, |x| beyond their bounds; the tests
+   |v| < bound are false for NaN and +-inf), when the tracker's innovation jumps by more than
+   the gate x_n_gate in one sample, or when an encoder is stuck (its reading unchanged while
+   the observer predicts the drive to travel more than stuck_travel, counting only samples
+   predicted faster than stuck_rate).  On a fault the controller commands the preload, skips
+   the measurement update (the observer predicts on), holds the previous cart position and
+   counts; after
+   ``reacquire`` consecutive faults the jump gate opens so that a lasting offset is taken up.
+   All of it is sympy Piecewise in the model value (CasADi if_else), so the C and the FMU
+   have it too.  Fault output: [flag, count], flag bit 0 non-finite / out of range, bit 1
+   jump, bit 2 stuck encoder; count = faulty samples since the start.
+7. Start-up: the state s0 (zero deviations, the commands on their way at the preload) is the
+   stand at rest at the operating point: its first output is the preload, no step.
 
-The design uses the nominal model, Eqs. (1)-(6); named effects in the parameter set (friction,
-slack, actuator lag, delay, a second beam mode) are plant reality the loop has to tolerate
-(`cabledamp.control.closed_loop.simulate_embedded` runs it on the model with them).
+Internal state s = [zhat (predicted state deviations), what (tip force estimate), the commands
+on their way u_{k-1} .. u_{k-n_delay} (deviations from the preload), x_prev, phi_prev (2),
+predicted travel of an unchanged encoder (2), consecutive faults, fault count].  One step,
+with ok the fault test:
 
-Internal state s = [zhat (6 predicted state deviations from the operating point), what (tip
-force estimate), x_prev].  One step:
-
-    zf     = zhat + M (y_{1:3} - y_op - C zhat)         measurement update ([z, w] estimate)
-    u_raw  = u_pre - K_d zf_{1:6}
-    i1     = min(max(u_raw_1, F_min r_1 / k_t1), i_max)
-    i2     = max(min(u_raw_2, -F_min r_2 / k_t2), -i_max)
-    zhat+  = A_a zf + B_a (u - u_pre) + E_ax x + E_axd (x - x_prev) / T_s
-    x_prev+ = x
+    e      = y_{1:3} - y_op - C zhat                    innovation
+    zf     = zhat + M e                                 measurement update ([z, w] estimate)
+    u_raw  = u_pre - K_z zf_z - K_u u_way
+    i      = preload if not ok else limited u_raw
+    zhat+  = A_a zf + B_a u_applied + E_ax x + E_axd (x - x_prev) / T_s   (zf -> zhat if not ok)
 """
 
 from __future__ import annotations
@@ -57,17 +74,38 @@ import sympy as sp
 from cabledamp.control import design as cd
 from cabledamp.core.errors import InputError
 from cabledamp.core.params import Params, controller_setting
+from cabledamp.derivation.effects import param_values, with_effects
+from cabledamp.derivation.model import paper_model
+from cabledamp.numerics.casadi_functions import linearization
 
 # noise model of the stand's sensors and drives (1-sigma), used by the Kalman design
 NOISE_DEFAULTS: dict[str, float] = {
     "sigma_xn": 1e-5,  # m, laser-tracker tip position
     "sigma_phi": 1e-5,  # rad, drive encoder angle
     "sigma_dw": 1.0,  # N, change of the unmeasured tip force per sample (random walk)
-    "sigma_i": 0.05,  # A, current-loop error per sample
+    "sigma_i": 10.0,  # A, current-loop error per sample (large: recovers the LQR loop, LTR)
 }
 
-EMBEDDED_DESIGNS: tuple[str, ...] = ("experiment", "K_place2")
-N_OBS = 7  # observer states: six plant states and the tip force
+# LQR weights of the default design: J = sum q_x x_n^2 + q_v xd_n^2 + r (di1^2 + di2^2)
+LQR_WEIGHTS: dict[str, float] = {"q_x": 1e8, "q_v": 0.0, "r": 1.0}
+
+# fault detection (Sec. "fault handling" above)
+FAULT_LIMITS: dict[str, float] = {
+    "x_n_range": 0.02,  # m, largest |x_n - x_n_op| taken as a valid tracker reading
+    "phi_range": 3.0,  # rad, largest |phi_i - phi_i_op| taken as a valid encoder reading
+    "x_range": 1.0,  # m, largest |x| taken as a valid cart position
+    "x_n_gate": 3e-3,  # m, largest tracker innovation in one sample (beyond: a jump)
+    "reacquire": 50.0,  # consecutive faulty samples after which the jump gate opens
+    "stuck_rate": 2e-3,  # rad/s, predicted drive speed counted as motion
+    "stuck_eps": 1e-12,  # rad, an encoder reading changed by less than this is unchanged
+    "stuck_travel": 5e-5,  # rad, predicted travel (about one count of a 17-bit encoder) with
+    # the reading unchanged that makes an encoder stuck
+}
+FAULT_BITS: dict[str, int] = {"range": 1, "jump": 2, "stuck": 4}
+
+EMBEDDED_DESIGNS: tuple[str, ...] = ("lqg", "experiment", "K_place2")
+DEFAULT_DESIGN = "lqg"
+DEFAULT_N_DELAY = 1
 
 
 @dataclass(frozen=True)
@@ -76,27 +114,17 @@ class EmbeddedController:
 
     Ts: float  # sample time [s] (parameter key Ts, default 1e-3)
     y: tuple[sp.Symbol, ...]  # measured y = [x_n, phi1, phi2, x] (4 symbols)
-    s: tuple[sp.Symbol, ...]  # internal state symbols (observer state, previous cart position)
-    u: tuple[sp.Expr, ...]  # commanded [i1, i2], preload, tension floor and saturation included
+    s: tuple[sp.Symbol, ...]  # internal state symbols (observer, commands on their way, ...)
+    u: tuple[sp.Expr, ...]  # commanded [i1, i2], preload, limits and fault handling included
     s_next: tuple[sp.Expr, ...]  # next internal state, same symbols
     s0: tuple[float, ...]  # initial internal state (stand at rest at the operating point)
     info: dict[str, object]  # gains, poles, observer poles, preload currents, ...
+    fault: tuple[sp.Expr, ...] = ()  # [flag of this sample, faulty samples so far]
 
 
 Y_SYMBOLS: tuple[sp.Symbol, ...] = tuple(
     sp.Symbol(n, real=True) for n in ("y_x_n", "y_phi1", "y_phi2", "y_x")
 )
-S_NAMES: tuple[str, ...] = (
-    "zhat_x_n",
-    "zhat_phi1",
-    "zhat_phi2",
-    "zhat_xd_n",
-    "zhat_phid1",
-    "zhat_phid2",
-    "what",
-    "x_prev",
-)
-S_SYMBOLS: tuple[sp.Symbol, ...] = tuple(sp.Symbol(n, real=True) for n in S_NAMES)
 
 
 def _lin(coeffs: np.ndarray, syms: tuple[sp.Symbol, ...], const: float = 0.0) -> sp.Expr:
@@ -105,6 +133,14 @@ def _lin(coeffs: np.ndarray, syms: tuple[sp.Symbol, ...], const: float = 0.0) ->
     if const != 0.0:
         terms.append(sp.Float(float(const)))
     return sp.Add(*terms) if terms else sp.Float(0.0)
+
+
+def n_delay(params: Params) -> int:
+    """The computation and I/O delay in samples (parameter ``n_delay``, default 1)."""
+    v = float(params.get("n_delay", DEFAULT_N_DELAY))
+    if v != int(v) or v < 0:
+        raise InputError("<parameters>", "n_delay", f"must be a whole number >= 0, got {v:g}")
+    return int(v)
 
 
 def current_limits(params: Params) -> dict[str, float]:
@@ -136,6 +172,30 @@ def current_limits(params: Params) -> dict[str, float]:
     return {"i_max": i_max, "F_min": F_min, "i1_floor": i1_floor, "i2_ceiling": i2_ceiling}
 
 
+def design_model(params: Params, op: cd.OperatingPoint) -> dict[str, object]:
+    """Torque-mode Jacobians at op, with the current-loop lag when T_a1, T_a2 are given."""
+    from cabledamp.numerics.simulate import equilibrium
+
+    lag = "T_a1" in params and "T_a2" in params
+    model = with_effects(paper_model(), ["actuator_lag"] if lag else [])
+    x_op = equilibrium(model, params, op.u) if lag else op.x
+    A, B, E = (
+        np.array(M)
+        for M in linearization(model)(x_op, op.u, np.zeros(3), param_values(model, params))
+    )
+    C = np.zeros((1, A.shape[0]))
+    C[0, 0] = 1.0
+    return {
+        "A": A,
+        "B": B,
+        "E": E,
+        "C": C,
+        "x_op": np.asarray(x_op, float),
+        "states": tuple(str(q) for q in model.states),
+        "lag": lag,
+    }
+
+
 def discretize(model: dict[str, np.ndarray], Ts: float) -> dict[str, np.ndarray]:
     """ZOH discretization of the torque-mode model with inputs [i1, i2, x, xd, w]."""
     A, B, E = model["A"], model["B"], model["E"]
@@ -146,8 +206,24 @@ def discretize(model: dict[str, np.ndarray], Ts: float) -> dict[str, np.ndarray]
     return {"Ad": Ad, "Bd": Bd[:, :2], "Ed": Bd[:, 2:], "Cm": Cm}
 
 
+def delay_augmented(Ad: np.ndarray, Bd: np.ndarray, nd: int) -> tuple[np.ndarray, np.ndarray]:
+    """[z, u_{k-1}, .., u_{k-nd}]: z+ = Ad z + Bd u_{k-nd}, the commands shifted by one."""
+    n = Ad.shape[0]
+    if nd == 0:
+        return Ad.copy(), Bd.copy()
+    N = n + 2 * nd
+    A = np.zeros((N, N))
+    B = np.zeros((N, 2))
+    A[:n, :n] = Ad
+    A[:n, n + 2 * (nd - 1) :] = Bd
+    B[n : n + 2] = np.eye(2)
+    for j in range(1, nd):
+        A[n + 2 * j : n + 2 * j + 2, n + 2 * (j - 1) : n + 2 * j] = np.eye(2)
+    return A, B
+
+
 def observer_model(disc: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-    """The discretized plant with the tip force as a random-walk state: [z (6), w]."""
+    """The discretized plant with the tip force as a random-walk state: [z, w]."""
     Ad, Bd, Ed, Cm = disc["Ad"], disc["Bd"], disc["Ed"], disc["Cm"]
     n = Ad.shape[0]
     Aa = np.block([[Ad, Ed[:, 2:3]], [np.zeros((1, n)), np.ones((1, 1))]])
@@ -175,7 +251,9 @@ def kalman_gain(
 
 def _z_to_modes(z: np.ndarray, Ts: float) -> list[dict[str, float]]:
     """Continuous-equivalent modes s = ln(z)/Ts: oscillatory pairs and real poles (zeta 1)."""
-    s = np.log(np.asarray(z, complex)) / Ts
+    z = np.asarray(z, complex)
+    z = z[np.abs(z) > 1e-12]  # the delay's poles at z = 0 have no continuous equivalent
+    s = np.log(z) / Ts
     out = cd.modal(s)
     real = [
         {"f_hz": float(abs(p) / (2 * np.pi)), "zeta": 1.0}
@@ -209,10 +287,38 @@ def discrete_feedback(
     return placed.K, f"robust YT placement of exp(s Ts) (matching: cond(V) = {cond:.3g})"
 
 
+def predictor_gain(Kd: np.ndarray, Ad: np.ndarray, Bd: np.ndarray, nd: int) -> np.ndarray:
+    """u_k = -Kd z_{k+nd}, z_{k+nd} predicted from z_k and the commands on their way."""
+    blocks = [Kd @ np.linalg.matrix_power(Ad, nd)]
+    blocks += [Kd @ np.linalg.matrix_power(Ad, i) @ Bd for i in range(nd)]
+    return np.hstack(blocks)
+
+
+def lqr_gain(Aaug: np.ndarray, Baug: np.ndarray, n: int, weights: dict[str, float]) -> np.ndarray:
+    """Discrete LQR of the delay-augmented model (tip position, tip speed and current weights)."""
+    Q = np.zeros_like(Aaug)
+    Q[0, 0] = weights["q_x"]
+    Q[3, 3] = weights["q_v"]
+    R = weights["r"] * np.eye(2)
+    X = sla.solve_discrete_are(Aaug, Baug, Q, R)
+    return np.linalg.solve(R + Baug.T @ X @ Baug, Baug.T @ X @ Aaug)
+
+
+def state_names(states: tuple[str, ...], nd: int) -> tuple[str, ...]:
+    """Names of the controller's internal state."""
+    return (
+        tuple(f"zhat_{q}" for q in states)
+        + ("what",)
+        + tuple(f"u_way{j + 1}_{i + 1}" for j in range(nd) for i in range(2))
+        + ("x_prev", "phi1_prev", "phi2_prev", "stuck1", "stuck2", "n_consec", "n_faults")
+    )
+
+
 def design_embedded_controller(
     params: Params,
-    design: str = "experiment",
+    design: str = DEFAULT_DESIGN,
     noise: dict[str, float] | None = None,
+    weights: dict[str, float] | None = None,
 ) -> EmbeddedController:
     """Design the discrete observer-based controller at T_s for a parameter set."""
     if design not in EMBEDDED_DESIGNS:
@@ -220,68 +326,162 @@ def design_embedded_controller(
             "<design>", design, f"embedded design must be one of {', '.join(EMBEDDED_DESIGNS)}"
         )
     noise = {**NOISE_DEFAULTS, **(noise or {})}
+    weights = {**LQR_WEIGHTS, **(weights or {})}
     Ts = controller_setting(params, "Ts")
+    nd = n_delay(params)
     limits = current_limits(params)
     op = cd.operating_point(params)
-    cont = cd.design(params, design, op)
-    model = cont.model
-    disc = discretize(model, Ts)
-    Kd, how = discrete_feedback(cont, disc, Ts)
+    model = design_model(params, op)
+    n = model["A"].shape[0]  # type: ignore[union-attr]
+    disc = discretize(model, Ts)  # type: ignore[arg-type]
+    Ad, Bd = disc["Ad"], disc["Bd"]
+    Aaug, Baug = delay_augmented(Ad, Bd, nd)
+    cont = None
+    if design == "lqg":
+        Kaug = lqr_gain(Aaug, Baug, n, weights)
+        how = (
+            f"discrete LQR of the model with {nd} sample(s) of I/O delay"
+            + (" and the current-loop lag" if model["lag"] else "")
+            + f" (q_x = {weights['q_x']:g} 1/m^2, q_v = {weights['q_v']:g} s^2/m^2, "
+            f"r = {weights['r']:g} 1/A^2)"
+        )
+    else:
+        cont = cd.design(params, design, op)
+        disc6 = discretize(cont.model, Ts)
+        K6, how = discrete_feedback(cont, disc6, Ts)
+        Kd = np.hstack([K6, np.zeros((2, n - 6))])  # current-loop lag states not fed back
+        Kaug = predictor_gain(Kd, Ad, Bd, nd)
+        if nd:
+            how += f"; {nd} sample(s) of I/O delay compensated by state prediction"
+    Kz, Ku = Kaug[:, :n], Kaug[:, n:]
     obs = observer_model(disc)
     M, P = kalman_gain(obs, noise)
     Aa, Ba, Ea, Ca = obs["Aa"], obs["Ba"], obs["Ea"], obs["Ca"]
-    obs_poles = np.linalg.eigvals(Aa @ (np.eye(N_OBS) - M @ Ca))
+    na = n + 1
+    obs_poles = np.linalg.eigvals(Aa @ (np.eye(na) - M @ Ca))
     if np.max(np.abs(obs_poles)) >= 1.0:
         raise RuntimeError("Kalman observer is not stable; check the noise model")
-    Ka = np.hstack([Kd, np.zeros((2, 1))])  # the tip-force estimate is not fed back
+    cl_d = np.linalg.eigvals(Aaug - Baug @ Kaug)
+    if np.max(np.abs(cl_d)) >= 1.0:
+        raise RuntimeError("the state feedback does not stabilize the design model")
 
-    y_op = op.x[:3]
+    names = state_names(model["states"], nd)  # type: ignore[arg-type]
+    S = tuple(sp.Symbol(q, real=True) for q in names)
+    zhat = S[:na]
+    uway = S[na : na + 2 * nd]
+    x_prev, ph1_prev, ph2_prev, st1, st2, n_consec, n_faults = S[na + 2 * nd :]
+    y3, y_x = Y_SYMBOLS[:3], Y_SYMBOLS[3]
+    x_op = np.asarray(model["x_op"], float)
+    y_op = x_op[:3]
     u_pre = op.u
-    zhat = S_SYMBOLS[:N_OBS]
-    x_prev = S_SYMBOLS[N_OBS]
-    y3 = Y_SYMBOLS[:3]
-    y_x = Y_SYMBOLS[3]
-    # zf = (I - M C) zhat + M (y - y_op): coefficients on zhat, on y, and a constant
-    Fz = np.eye(N_OBS) - M @ Ca
-    Fy = M
-    f0 = -M @ y_op
-    # u_raw = u_pre - K zf
-    Gz, Gy, g0 = -Ka @ Fz, -Ka @ Fy, u_pre - Ka @ f0
-    u_raw = [_lin(np.concatenate([Gz[i], Gy[i]]), zhat + y3, float(g0[i])) for i in range(2)]
+    F = FAULT_LIMITS
+
+    # linear parts on v = [zhat, y3, u_way] with constants
+    v = zhat + y3 + uway
+    Ge = np.hstack([-Ca, np.eye(3), np.zeros((3, 2 * nd))])
+    ge = -y_op
+    Gzf = np.hstack([np.eye(na), np.zeros((na, 3 + 2 * nd))]) + M @ Ge
+    gzf = M @ ge
+    Gdu = -Kz @ Gzf[:n] - np.hstack([np.zeros((2, na + 3)), Ku])
+    gdu = -Kz @ gzf[:n]
+    e = [_lin(Ge[i], v, float(ge[i])) for i in range(3)]
+
+    # fault tests: conditions on plain expressions of y and s (false for NaN)
+    def small(expr: sp.Expr, bound: float) -> sp.Basic:
+        return sp.Abs(expr) < sp.Float(bound)
+
+    one, zero = sp.Float(1.0), sp.Float(0.0)
+    range_ok = sp.And(
+        small(y3[0] - sp.Float(y_op[0]), F["x_n_range"]),
+        small(y3[1] - sp.Float(y_op[1]), F["phi_range"]),
+        small(y3[2] - sp.Float(y_op[2]), F["phi_range"]),
+        small(y_x, F["x_range"]),
+    )
+    jump_ok = sp.Or(small(e[0], F["x_n_gate"]), n_consec >= sp.Float(F["reacquire"]))
+    st_next, st_bad = [], []
+    for yph, prev, st, j in ((y3[1], ph1_prev, st1, 4), (y3[2], ph2_prev, st2, 5)):
+        same = small(yph - prev, F["stuck_eps"])
+        moving = sp.Abs(zhat[j]) > sp.Float(F["stuck_rate"])
+        travel = st + sp.Float(Ts) * sp.Abs(zhat[j])
+        st_next.append(sp.Piecewise((travel, sp.And(same, moving)), (st, same), (zero, True)))
+        st_bad.append(
+            sp.Or(
+                sp.And(same, moving, travel >= sp.Float(F["stuck_travel"])),
+                sp.And(same, st >= sp.Float(F["stuck_travel"])),
+            )
+        )
+    stuck = sp.Or(*st_bad)
+    valid = sp.And(range_ok, jump_ok)
+
+    def pick(a: sp.Expr, b: sp.Expr) -> sp.Expr:
+        """a on a valid sample, b on a fault (conditions in order, no negation: NaN-safe)."""
+        return sp.Piecewise((b, stuck), (a, valid), (b, True))
+
+    bad = pick(zero, one)
+    flag = (
+        FAULT_BITS["range"] * sp.Piecewise((zero, range_ok), (one, True))
+        + FAULT_BITS["jump"] * sp.Piecewise((zero, jump_ok), (one, range_ok), (zero, True))
+        + FAULT_BITS["stuck"] * sp.Piecewise((one, stuck), (zero, True))
+    )
+
+    # currents
+    u_raw = [_lin(Gdu[i], v, float(u_pre[i] + gdu[i])) for i in range(2)]
     i1 = sp.Min(sp.Max(u_raw[0], sp.Float(limits["i1_floor"])), sp.Float(limits["i_max"]))
     i2 = sp.Max(sp.Min(u_raw[1], sp.Float(limits["i2_ceiling"])), sp.Float(-limits["i_max"]))
-    u = (i1, i2)
-    # zhat+ = Aa zf + Ba (u - u_pre) + Ea_x x + Ea_xd (x - x_prev)/Ts
-    Hz, Hy, h0 = Aa @ Fz, Aa @ Fy, Aa @ f0 - Ba @ u_pre
+    u = (pick(i1, sp.Float(u_pre[0])), pick(i2, sp.Float(u_pre[1])))
+    du = [u[0] - sp.Float(u_pre[0]), u[1] - sp.Float(u_pre[1])]
+
+    # observer: zhat+ = Aa zf + Ba u_applied + Ea_x x + Ea_xd (x - x_prev)/Ts
     ex = Ea[:, 0] + Ea[:, 1] / Ts
     exp_ = -Ea[:, 1] / Ts
-    s_next = []
-    for i in range(N_OBS):
-        lin_part = _lin(
-            np.concatenate([Hz[i], Hy[i], [ex[i], exp_[i]]]),
-            zhat + y3 + (y_x, x_prev),
-            float(h0[i]),
-        )
-        s_next.append(lin_part + sp.Float(float(Ba[i, 0])) * i1 + sp.Float(float(Ba[i, 1])) * i2)
-    s_next.append(y_x)
+    Hok = Aa @ Gzf
+    hok = Aa @ gzf
+    Hbad = Aa @ np.hstack([np.eye(na), np.zeros((na, 3 + 2 * nd))])
+    if nd:
+        Hok[:, na + 3 + 2 * (nd - 1) :] += Ba
+        Hbad[:, na + 3 + 2 * (nd - 1) :] += Ba
+    s_next: list[sp.Expr] = []
+    for i in range(na):
+        ok_i = _lin(np.concatenate([Hok[i], [ex[i], exp_[i]]]), v + (y_x, x_prev), float(hok[i]))
+        bad_i = _lin(np.concatenate([Hbad[i], [Ea[i, 0]]]), v + (x_prev,))
+        if nd == 0:
+            ok_i = ok_i + sp.Float(float(Ba[i, 0])) * du[0] + sp.Float(float(Ba[i, 1])) * du[1]
+        s_next.append(pick(ok_i, bad_i))
+    if nd:
+        s_next += du + list(uway[: 2 * (nd - 1)])
+    s_next += [
+        pick(y_x, x_prev),
+        sp.Piecewise((y3[1], range_ok), (ph1_prev, True)),
+        sp.Piecewise((y3[2], range_ok), (ph2_prev, True)),
+        st_next[0],
+        st_next[1],
+        pick(zero, n_consec + 1),
+        n_faults + bad,
+    ]
+    s0 = [0.0] * len(S)
+    s0[na + 2 * nd + 1] = float(y_op[1])
+    s0[na + 2 * nd + 2] = float(y_op[2])
 
-    Ad, Bd = disc["Ad"], disc["Bd"]
-    cl_d = np.linalg.eigvals(Ad - Bd @ Kd)
     info: dict[str, object] = {
         "design": design,
-        "design_f_hz": cont.f_hz,
-        "design_zeta": cont.zeta,
+        "design_f_hz": cont.f_hz if cont else None,
+        "design_zeta": cont.zeta if cont else None,
         "Ts": Ts,
+        "n_delay": nd,
+        "lag": bool(model["lag"]),
         "F_pre": op.F_pre,
         "u_pre": u_pre.tolist(),
-        "x_op": op.x.tolist(),
+        "x_op": x_op.tolist(),
         "y_op": [*y_op.tolist(), 0.0],
         **limits,
-        "K_d": Kd,
-        "K_c": cont.K,
+        "K_d": Kaug,
+        "K_z": Kz,
+        "K_u": Ku,
+        "K_c": cont.K if cont else None,
+        "weights": weights if design == "lqg" else None,
         "feedback_method": how,
         "poles_z": cl_d,
-        "poles_s_wanted": cont.placement.wanted,
+        "poles_s_wanted": cont.placement.wanted if cont else None,
         "feedback_modes": _z_to_modes(cl_d, Ts),
         "observer": "steady-state Kalman filter (current form) with the tip force as a "
         "random-walk state",
@@ -300,39 +500,92 @@ def design_embedded_controller(
         "A": model["A"],
         "B": model["B"],
         "E": model["E"],
-        "traps": cont.placement.traps,
-        "s_names": S_NAMES,
+        "states": model["states"],
+        "traps": cont.placement.traps if cont else (),
+        "s_names": names,
         "y_names": ("x_n", "phi1", "phi2", "x"),
+        "fault_limits": dict(F),
+        "fault_bits": dict(FAULT_BITS),
     }
     return EmbeddedController(
         Ts=Ts,
         y=Y_SYMBOLS,
-        s=S_SYMBOLS,
+        s=S,
         u=u,
         s_next=tuple(s_next),
-        s0=tuple(0.0 for _ in S_SYMBOLS),
+        s0=tuple(s0),
         info=info,
+        fault=(flag, n_faults + bad),
     )
 
 
-def linear_loop(ctrl: EmbeddedController) -> dict[str, np.ndarray]:
-    """The sampled closed loop without limits: state [z (6), zhat (7)], input w held per sample.
+def controller_matrices(ctrl: EmbeddedController) -> dict[str, np.ndarray]:
+    """The controller without limits and faults as a discrete LTI system y_dev -> u_dev.
 
-    Output x_n (deviation).  Used for the discrete frequency response (valid well below the
-    Nyquist frequency, where a sampled-and-held w is close to the continuous one).
+    State [zhat, what, commands on their way]; input the measured [x_n, phi1, phi2] deviations
+    (cart at rest); output the commanded current deviations.  Current form, so D != 0.
     """
     i = ctrl.info
-    Ad, Ed, Kd = (np.asarray(i[k]) for k in ("Ad", "Ed", "K_d"))
     Aa, Ba, Ca, M = (np.asarray(i[k]) for k in ("Aa", "Ba", "Ca", "M"))
-    Bd, Cm = np.asarray(i["Bd"]), np.asarray(i["Cm"])
-    n, na = Ad.shape[0], Aa.shape[0]
-    Ka = np.hstack([Kd, np.zeros((2, na - n))])
-    # zf = (I - M Ca) zhat + M Cm z;  du = -Ka zf
-    Ft, Fh = M @ Cm, np.eye(na) - M @ Ca
-    top = np.hstack([Ad - Bd @ Ka @ Ft, -Bd @ Ka @ Fh])
-    bot = np.hstack([Aa @ Ft - Ba @ Ka @ Ft, Aa @ Fh - Ba @ Ka @ Fh])
+    Kz, Ku = np.asarray(i["K_z"]), np.asarray(i["K_u"])
+    nd = int(i["n_delay"])  # type: ignore[call-overload]
+    na = Aa.shape[0]
+    n = na - 1
+    Fz, Fy = np.eye(na) - M @ Ca, M
+    Kza = np.hstack([Kz, np.zeros((2, 1))])
+    # u = -Kza (Fz zhat + Fy y) - Ku way
+    Cc = np.hstack([-Kza @ Fz, -Ku]) if nd else -Kza @ Fz
+    Dc = -Kza @ Fy
+    N = na + 2 * nd
+    Ac = np.zeros((N, N))
+    Bc = np.zeros((N, 3))
+    Ac[:na, :na] = Aa @ Fz
+    Bc[:na] = Aa @ Fy
+    if nd:
+        Ac[:na, na + 2 * (nd - 1) :] += Ba
+        Ac[na : na + 2] = Cc
+        Bc[na : na + 2] = Dc
+        for j in range(1, nd):
+            Ac[na + 2 * j : na + 2 * j + 2, na + 2 * (j - 1) : na + 2 * j] = np.eye(2)
+    else:
+        Ac[:na] += Ba @ Cc
+        Bc[:na] += Ba @ Dc
+    del n
+    return {"A": Ac, "B": Bc, "C": Cc, "D": Dc}
+
+
+def plant_matrices(ctrl: EmbeddedController, extra_delay: int = 0) -> dict[str, np.ndarray]:
+    """The discretized design plant from the commanded currents (through the I/O delay).
+
+    State [z, commands on their way (n_delay + extra_delay)]; inputs the commanded currents,
+    disturbance w (held), outputs the measured [x_n, phi1, phi2].
+    """
+    i = ctrl.info
+    Ad, Bd, Ed, Cm = (np.asarray(i[k]) for k in ("Ad", "Bd", "Ed", "Cm"))
+    nd = int(i["n_delay"]) + int(extra_delay)  # type: ignore[call-overload]
+    A, B = delay_augmented(Ad, Bd, nd)
+    n = Ad.shape[0]
+    E = np.zeros((A.shape[0], 1))
+    E[:n, 0] = Ed[:, 2]
+    C = np.hstack([Cm, np.zeros((3, A.shape[0] - n))])
+    return {"A": A, "B": B, "E": E, "C": C, "n": np.array(n)}
+
+
+def linear_loop(ctrl: EmbeddedController, extra_delay: int = 0) -> dict[str, np.ndarray]:
+    """The sampled closed loop without limits: state [z, plant-side delay, controller].
+
+    Input w held per sample, output x_n (deviation).  Used for the discrete frequency response
+    (valid well below the Nyquist frequency, where a sampled-and-held w is close to the
+    continuous one).  ``extra_delay``: samples of I/O delay beyond the design's.
+    """
+    P = plant_matrices(ctrl, extra_delay)
+    K = controller_matrices(ctrl)
+    Ap, Bp, Cp, Ep = P["A"], P["B"], P["C"], P["E"]
+    Ac, Bc, Cc, Dc = K["A"], K["B"], K["C"], K["D"]
+    top = np.hstack([Ap + Bp @ Dc @ Cp, Bp @ Cc])
+    bot = np.hstack([Bc @ Cp, Ac])
     A = np.vstack([top, bot])
-    B = np.vstack([Ed[:, 2:3], np.zeros((na, 1))])
-    C = np.zeros((1, n + na))
+    B = np.vstack([Ep, np.zeros((Ac.shape[0], 1))])
+    C = np.zeros((1, A.shape[0]))
     C[0, 0] = 1.0
     return {"A": A, "B": B, "C": C, "Ts": np.array(ctrl.Ts)}

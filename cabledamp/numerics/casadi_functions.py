@@ -83,6 +83,11 @@ def to_casadi(
         return out
 
     def walk_cond(c: sp.Basic) -> ca.SX:
+        if isinstance(c, sp.And | sp.Or):
+            op = ca.logic_and if isinstance(c, sp.And) else ca.logic_or
+            return reduce(op, [walk_cond(a) for a in c.args])
+        if isinstance(c, sp.Not):
+            return ca.logic_not(walk_cond(c.args[0]))
         lhs, rhs = walk(c.args[0]), walk(c.args[1])
         ops = {sp.StrictLessThan: ca.lt, sp.LessThan: ca.le}
         ops.update({sp.StrictGreaterThan: ca.gt, sp.GreaterThan: ca.ge})

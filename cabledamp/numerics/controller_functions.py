@@ -1,10 +1,14 @@
-"""``cabledamp_controller_step(y, s) -> (u, s_next)`` from the embedded controller design.
+"""``cabledamp_controller_step(y, s) -> (u, s_next, fault)`` from the embedded controller design.
 
 The design (`cabledamp.control.embedded.design_embedded_controller`) is a sympy value:
 measured outputs ``y`` = [x_n, phi1, phi2, x] (four symbols), controller states ``s``, commanded
-currents ``u`` (two expressions of y and s, preload and limits included) and ``s_next`` (the
-state update over one sample of ``Ts`` seconds).  It is translated with
-`codegen.casadi_functions.to_casadi`, never retyped.
+currents ``u`` (two expressions of y and s, preload, limits and fault handling included),
+``s_next`` (the state update over one sample of ``Ts`` seconds) and ``fault`` ([flag of the
+sample, faulty samples so far]).  It is translated with
+`codegen.casadi_functions.to_casadi`, never retyped.  Two CasADi functions: ``step`` (y, s) ->
+(u, s_next), which the FMU's closed loop calls (the fault counter is part of s, so the fault
+handling is in it too), and ``step_fault`` (y, s) -> (u, s_next, fault), the generated C's
+``cabledamp_controller_step``.
 """
 
 from __future__ import annotations
@@ -29,6 +33,7 @@ class ControllerFunction:
     s0: tuple[float, ...]
     fingerprint: str  # sympy srepr of the design's expressions (content hash input)
     info: dict[str, Any]  # the design's info (operating point, gains, ...)
+    step_fault: ca.Function | None = None  # (y, s) -> (u, s_next, fault)
 
 
 def _exprs(values: Any) -> list[sp.Expr]:
@@ -56,10 +61,18 @@ def controller_function(design: Any, name: str = CONTROLLER_NAME) -> ControllerF
     y = ca.SX.sym("y", len(y_syms))
     s = ca.SX.sym("s", len(s_syms))
     values = ca.vertsplit(y) + (ca.vertsplit(s) if s_syms else [])
-    out = to_casadi(u_exprs + s_next, y_syms + s_syms, values)
+    fault = _exprs(getattr(design, "fault", ()))
+    out = to_casadi(u_exprs + s_next + fault, y_syms + s_syms, values)
     u = ca.vertcat(*out[:2])
-    sn = ca.vertcat(*out[2:]) if s_syms else ca.SX(0, 1)
+    ns = len(s_syms)
+    sn = ca.vertcat(*out[2 : 2 + ns]) if s_syms else ca.SX(0, 1)
     f = ca.Function(name, [y, s], [u, sn], ["y", "s"], ["u", "s_next"])
-    fingerprint = sp.srepr((tuple(y_syms), tuple(s_syms), tuple(u_exprs), tuple(s_next)))
+    f3 = None
+    if fault:
+        fo = ca.vertcat(*out[2 + ns :])
+        f3 = ca.Function(name, [y, s], [u, sn, fo], ["y", "s"], ["u", "s_next", "fault"])
+    fingerprint = sp.srepr(
+        (tuple(y_syms), tuple(s_syms), tuple(u_exprs), tuple(s_next), tuple(fault))
+    )
     info = dict(getattr(design, "info", {}) or {})
-    return ControllerFunction(f, Ts, s0, fingerprint + repr((Ts, s0)), info)
+    return ControllerFunction(f, Ts, s0, fingerprint + repr((Ts, s0)), info, f3)

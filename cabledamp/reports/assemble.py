@@ -24,6 +24,7 @@ SECTIONS: tuple[tuple[str, str, str], ...] = (
     ("Paper checks and modes", "cabledamp.reports.checks", "checks_section"),
     ("Controllers and frequency analysis", "cabledamp.reports.control", "control_section"),
     ("Generated C", "cabledamp.reports.codegen", "codegen_section"),
+    ("Robustness of the embedded controller", "cabledamp.reports.robustness", "robustness_section"),
 )
 
 

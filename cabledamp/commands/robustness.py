@@ -1,0 +1,62 @@
+"""``cabledamp robustness``: margins and the uncertainty-box run of the embedded controller."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tomllib
+from pathlib import Path
+
+from cabledamp.commands.common import add_json_option, add_params_option, params_from, write_json
+from cabledamp.core.errors import InputError
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of the command."""
+    add_params_option(parser)
+    add_json_option(parser)
+    parser.add_argument("--box", metavar="B.toml", help="uncertainty box {name = [lo, hi]}")
+    parser.add_argument("--draws", type=int, default=0, help="random draws besides the corners")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the draws")
+
+
+def _box(path: str | None) -> object:
+    from cabledamp.control import robustness as rb
+
+    if path is None:
+        return rb.Box()
+    try:
+        table = tomllib.loads(Path(path).read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise InputError(path, None, f"cannot read the file ({exc.strerror}); check the path")
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(path, None, f"not valid TOML ({exc}); fix the syntax")
+    return rb.box_from_table(table, path)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Print the margins and the table; --json writes everything."""
+    from rich.console import Console
+    from rich.progress import Progress
+
+    from cabledamp.control import embedded as em
+    from cabledamp.control import robustness as rb
+    from cabledamp.reports.robustness import markdown
+
+    if args.draws < 0:
+        raise InputError("--draws", None, "must be >= 0")
+    params = params_from(args)
+    box = _box(args.box)
+    ctrl = em.design_embedded_controller(params)
+    console = Console(stderr=True)
+    with Progress(console=console, transient=True) as bar:
+        task = bar.add_task("box cases", total=len(rb.corners(box)) + args.draws)  # type: ignore[arg-type]
+
+        def step(done: int, total: int, name: str) -> None:
+            bar.update(task, completed=done, description=name[:40])
+
+        result = rb.run_box(ctrl, params, box, args.draws, args.seed, step)  # type: ignore[arg-type]
+    print(markdown(result, ctrl, None))
+    summary = result.summary()
+    write_json(args.json, json.loads(json.dumps(summary, default=float)))
+    return 0

@@ -1,0 +1,468 @@
+"""Robustness of the embedded controller: loop margins and the uncertainty box.
+
+Margins.  The loop of `embedded.linear_loop` (design plant, controller without limits) is
+broken at each drive input (the current a drive receives, after the I/O delay) and at the
+tracker's measurement x_n, the other channels closed.  The loop gain L (negative-feedback
+convention, closed loop 1/(1 + L)) is a python-control `StateSpace` (discrete, T_s); its gain,
+phase and delay margins come from `control.stability_margins`, its disk margin (balanced,
+skew 0) from `control.disk_margins` on a frequency grid up to the Nyquist frequency.
+
+The box (`Box`): I/O delay beyond the nominal (whole samples), current-loop lag T_a, dry
+friction tau_c per drive, k_L, I_i and k_ti relative errors.  `linear_check` closes the
+controller around the linearized perturbed plant (no friction: its sign is not
+linearizable) for a quick stability and reduction test; `nonlinear_check` runs
+`closed_loop.simulate_embedded` on the nonlinear model with the effects (Eqs. (1)-(6),
+actuator_lag, coulomb_friction) and measures the criteria: stable, ripple at rest after a
+pulse, reduction at the beam's resonance and over 2-15 Hz, currents within i_max.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass, field
+
+import control as ct
+import numpy as np
+
+from cabledamp.control import closed_loop as cl
+from cabledamp.control import embedded as em
+from cabledamp.control import frequency as fr
+from cabledamp.core.errors import InputError
+from cabledamp.core.params import Params
+from cabledamp.derivation.effects import param_values, with_effects
+from cabledamp.derivation.model import paper_model
+from cabledamp.numerics.casadi_functions import linearization
+
+
+# --------------------------------------------------------------------------------------
+# margins
+# --------------------------------------------------------------------------------------
+def _ss(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, Ts: float) -> ct.StateSpace:
+    return ct.ss(A, B, C, D, Ts)
+
+
+def loop_systems(ctrl: em.EmbeddedController) -> tuple[ct.StateSpace, ct.StateSpace]:
+    """Plant (commanded currents -> [x_n, phi1, phi2], with the I/O delay) and controller."""
+    P = em.plant_matrices(ctrl)
+    K = em.controller_matrices(ctrl)
+    Ts = ctrl.Ts
+    plant = _ss(P["A"], P["B"], P["C"], np.zeros((3, 2)), Ts)
+    contr = _ss(K["A"], K["B"], K["C"], K["D"], Ts)
+    return plant, contr
+
+
+BREAKS: tuple[str, ...] = ("drive 1 input", "drive 2 input", "x_n measurement")
+
+
+def broken_loop(ctrl: em.EmbeddedController, where: str) -> ct.StateSpace:
+    """Loop gain L at a break point (negative feedback: the closed loop is 1/(1 + L))."""
+    plant, contr = loop_systems(ctrl)
+    if where not in BREAKS:
+        raise InputError("<margins>", where, f"break point must be one of {', '.join(BREAKS)}")
+    if where.startswith("drive"):
+        j = int(where.split()[1]) - 1
+        G = ct.series(plant, contr)  # currents in -> currents out (u_cmd = K P v)
+        F = np.eye(2)
+        F[j, j] = 0.0
+        other = ct.feedback(G, ct.ss([], [], [], F, ctrl.Ts), sign=+1)
+        return -other[j, j]
+    G = ct.series(contr, plant)  # measurement in -> measurement out
+    F = np.eye(3)
+    F[0, 0] = 0.0
+    other = ct.feedback(G, ct.ss([], [], [], F, ctrl.Ts), sign=+1)
+    return -other[0, 0]
+
+
+@dataclass(frozen=True)
+class Margins:
+    """Classical and disk margins of one broken loop."""
+
+    where: str
+    gain_margin: float  # factor (inf: none)
+    phase_margin_deg: float
+    delay_margin_s: float
+    f_gain_hz: float
+    f_phase_hz: float
+    disk_alpha: float
+    disk_gain: tuple[float, float]  # gain interval the disk margin guarantees
+    disk_phase_deg: float
+
+    def as_dict(self) -> dict[str, object]:
+        """Plain numbers."""
+        return dict(self.__dict__)
+
+
+def _num(v: float) -> float:
+    return float(v) if np.isfinite(v) else float("inf")
+
+
+def margins(ctrl: em.EmbeddedController, where: str) -> Margins:
+    """Gain, phase, delay margins (`stability_margins`) and the disk margin (`disk_margins`)."""
+    L = broken_loop(ctrl, where)
+    w = np.linspace(1e-2, np.pi / ctrl.Ts, 20000)
+    # on the frequency response (the polynomial route loses digits at this order)
+    gm, pm, _, wpc, wgc, _ = ct.stability_margins(ct.frd(L, w), method="frd")
+    dm = (np.deg2rad(pm) / wgc) if np.isfinite(pm) and np.isfinite(wgc) and wgc > 0 else np.inf
+    dmg, dgm, dpm = ct.disk_margins(L, w, skew=0.0)
+    alpha = float(np.min(dmg))
+    return Margins(
+        where=where,
+        gain_margin=_num(gm),
+        phase_margin_deg=_num(pm),
+        delay_margin_s=_num(dm),
+        f_gain_hz=_num(wpc / (2 * np.pi)),
+        f_phase_hz=_num(wgc / (2 * np.pi)),
+        disk_alpha=alpha,
+        disk_gain=((2 - alpha) / (2 + alpha), (2 + alpha) / (2 - alpha))
+        if alpha < 2
+        else (0.0, float("inf")),
+        disk_phase_deg=float(np.min(dpm)),
+    )
+
+
+def all_margins(ctrl: em.EmbeddedController) -> list[Margins]:
+    """Margins at each drive input and at the measurement."""
+    return [margins(ctrl, w) for w in BREAKS]
+
+
+# --------------------------------------------------------------------------------------
+# the uncertainty box
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Box:
+    """The uncertainty box (ranges [lo, hi]); relative errors as fractions."""
+
+    extra_delay: tuple[int, int] = (0, 1)  # samples beyond the nominal
+    T_a: tuple[float, float] = (0.0, 2e-3)  # s, current-loop time constant (0: none)
+    tau_c: tuple[float, float] = (0.0, 0.015)  # N m, dry friction per drive
+    k_L: tuple[float, float] = (-0.2, 0.2)
+    I: tuple[float, float] = (-0.2, 0.2)  # per drive
+    k_t: tuple[float, float] = (-0.1, 0.1)  # per drive
+
+    def as_dict(self) -> dict[str, list[float]]:
+        """Ranges as lists."""
+        return {k: list(v) for k, v in self.__dict__.items()}
+
+
+BOX_KEYS: tuple[str, ...] = ("extra_delay", "T_a", "tau_c", "k_L", "I", "k_t")
+
+
+def box_from_table(table: dict[str, object], source: str = "<box>") -> Box:
+    """A box from a TOML table {name = [lo, hi]} (missing names: the defaults)."""
+    base = Box()
+    vals = {}
+    for k, v in table.items():
+        if k not in BOX_KEYS:
+            raise InputError(source, k, f"unknown box entry; use {', '.join(BOX_KEYS)}")
+        if (
+            not isinstance(v, list)
+            or len(v) != 2
+            or not all(isinstance(x, int | float) and not isinstance(x, bool) for x in v)
+            or not v[0] <= v[1]
+        ):
+            raise InputError(source, k, "must be [lo, hi] with two numbers, lo <= hi")
+        if k in ("extra_delay",) and (v[0] != int(v[0]) or v[1] != int(v[1]) or v[0] < 0):
+            raise InputError(source, k, "delays are whole samples >= 0")
+        if k in ("T_a", "tau_c") and v[0] < 0:
+            raise InputError(source, k, "must not be negative")
+        if k in ("k_L", "I", "k_t") and v[0] <= -1:
+            raise InputError(source, k, "a relative error must stay above -1")
+        vals[k] = (int(v[0]), int(v[1])) if k == "extra_delay" else (float(v[0]), float(v[1]))
+    return Box(**{**base.__dict__, **vals})
+
+
+@dataclass(frozen=True)
+class Case:
+    """One point of the box: the stand's parameters and the extra delay."""
+
+    name: str
+    extra_delay: int
+    T_a: float
+    tau_c: tuple[float, float]
+    k_L: float
+    I: tuple[float, float]
+    k_t: tuple[float, float]
+
+    def stand(self, params: Params) -> Params:
+        """The stand's parameter set (effects switched on by the keys)."""
+        p = dict(params)
+        for key in ("T_a1", "T_a2", "tau_c1", "tau_c2"):
+            p.pop(key, None)
+        p["k_L"] = params["k_L"] * (1 + self.k_L)
+        p["I_1"] = params["I_1"] * (1 + self.I[0])
+        p["I_2"] = params["I_2"] * (1 + self.I[1])
+        p["k_t1"] = params["k_t1"] * (1 + self.k_t[0])
+        p["k_t2"] = params["k_t2"] * (1 + self.k_t[1])
+        if self.T_a > 0:
+            p["T_a1"] = p["T_a2"] = self.T_a
+        if max(self.tau_c) > 0:
+            p["tau_c1"], p["tau_c2"] = self.tau_c
+        return p
+
+    def as_dict(self) -> dict[str, object]:
+        """Plain values."""
+        return dict(self.__dict__)
+
+
+def corners(box: Box, per_drive: bool = False) -> list[Case]:
+    """The box's corners (the drives' I and k_t errors together unless per_drive)."""
+    out = []
+    axes = [box.extra_delay, box.T_a, box.tau_c, box.k_L, box.I, box.k_t]
+    if per_drive:
+        axes += [box.I, box.k_t]
+    for c in itertools.product(*[sorted(set(a)) for a in axes]):
+        d, Ta, tc, kL, I1, kt1 = c[:6]
+        I2, kt2 = (c[6], c[7]) if per_drive else (I1, kt1)
+        name = (
+            f"d+{d} Ta{Ta * 1e3:g}ms tc{tc:g} kL{kL:+.0%} I{I1:+.0%}/{I2:+.0%} "
+            f"kt{kt1:+.0%}/{kt2:+.0%}"
+        )
+        out.append(Case(name, int(d), float(Ta), (tc, tc), kL, (I1, I2), (kt1, kt2)))
+    return out
+
+
+def draws(box: Box, n: int, seed: int = 0) -> list[Case]:
+    """Uniform random draws from the box (delay: a whole number of samples)."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for k in range(n):
+        u = lambda r: float(rng.uniform(*r))  # noqa: E731
+        d = int(rng.integers(box.extra_delay[0], box.extra_delay[1] + 1))
+        c = Case(
+            f"draw {k + 1}",
+            d,
+            u(box.T_a),
+            (u(box.tau_c), u(box.tau_c)),
+            u(box.k_L),
+            (u(box.I), u(box.I)),
+            (u(box.k_t), u(box.k_t)),
+        )
+        out.append(c)
+    return out
+
+
+def perturbed_plant(ctrl: em.EmbeddedController, stand: Params) -> dict[str, np.ndarray]:
+    """Linearized stand (actuator lag if given, no friction) at its rest under the preload."""
+    from cabledamp.numerics.simulate import equilibrium
+
+    effects = ["actuator_lag"] if "T_a1" in stand else []
+    model = with_effects(paper_model(), effects)
+    u0 = np.asarray(ctrl.info["u_pre"], float)
+    x0 = equilibrium(model, stand, u0)
+    A, B, E = (
+        np.array(M) for M in linearization(model)(x0, u0, np.zeros(3), param_values(model, stand))
+    )
+    disc = em.discretize({"A": A, "B": B, "E": E}, ctrl.Ts)
+    return {**disc, "A": A, "E": E, "x0": x0}
+
+
+def perturbed_loop(
+    ctrl: em.EmbeddedController, stand: Params, extra_delay: int
+) -> dict[str, np.ndarray]:
+    """Closed loop of the controller with the linearized stand: A, input w, output x_n."""
+    pl = perturbed_plant(ctrl, stand)
+    nd = int(ctrl.info["n_delay"]) + int(extra_delay)  # type: ignore[call-overload]
+    Ap, Bp = em.delay_augmented(pl["Ad"], pl["Bd"], nd)
+    n = pl["Ad"].shape[0]
+    Cp = np.hstack([pl["Cm"], np.zeros((3, Ap.shape[0] - n))])
+    Ep = np.zeros((Ap.shape[0], 1))
+    Ep[:n, 0] = pl["Ed"][:, 2]
+    K = em.controller_matrices(ctrl)
+    Ac, Bc, Cc, Dc = K["A"], K["B"], K["C"], K["D"]
+    A = np.vstack([np.hstack([Ap + Bp @ Dc @ Cp, Bp @ Cc]), np.hstack([Bc @ Cp, Ac])])
+    B = np.vstack([Ep, np.zeros((Ac.shape[0], 1))])
+    C = np.zeros((1, A.shape[0]))
+    C[0, 0] = 1.0
+    return {"A": A, "B": B, "C": C, "n": np.array(n), "Ac": pl["A"], "Ec": pl["E"], "Ad": pl["Ad"]}
+
+
+def linear_check(ctrl: em.EmbeddedController, params: Params, case: Case) -> dict[str, float]:
+    """Spectral radius and linear reductions (resonance, worst over 2-15 Hz) of one case."""
+    loop = perturbed_loop(ctrl, case.stand(params), case.extra_delay)
+    rho = float(np.max(np.abs(np.linalg.eigvals(loop["A"]))))
+    out = {"rho": rho}
+    if rho < 1.0:
+        Ts = ctrl.Ts
+        A, Ec, Ad, n = loop["Ac"], loop["Ec"][:, 2], loop["Ad"], int(loop["n"])
+        Acl, C = loop["A"], loop["C"]
+
+        def H(f: np.ndarray) -> np.ndarray:
+            res = np.empty(len(f), complex)
+            for i, fk in enumerate(f):
+                jw = 2j * np.pi * fk
+                z = np.exp(jw * Ts)
+                G = np.linalg.solve(jw * np.eye(n) - A, (z * np.eye(n) - Ad) @ Ec)
+                Bw = np.concatenate([G, np.zeros(Acl.shape[0] - n)])
+                res[i] = (C @ np.linalg.solve(z * np.eye(Acl.shape[0]) - Acl, Bw))[0]
+            return res
+
+        red = fr.reduction(params, H, BAND)
+        out.update(at_resonance_db=red["at_resonance_db"], worst_band_db=red["worst_db"])
+    return out
+
+
+BAND = (2.0, 15.0)
+CRITERIA: dict[str, float] = {
+    "ripple_m": 2e-6,  # peak-to-peak x_n at rest after the pulse
+    "resonance_db": -20.0,
+    "band_db": -10.0,
+}
+
+
+@dataclass
+class Outcome:
+    """Criteria measured on the nonlinear loop for one case."""
+
+    case: Case
+    stable: bool
+    ripple_m: float
+    resonance_db: float
+    band_db: float
+    i_peak: float
+    i_max: float
+    traces: dict[str, np.ndarray] = field(default_factory=dict)
+
+    @property
+    def passed(self) -> bool:
+        """All criteria met."""
+        return (
+            self.stable
+            and self.ripple_m <= CRITERIA["ripple_m"]
+            and self.resonance_db <= CRITERIA["resonance_db"]
+            and self.band_db <= CRITERIA["band_db"]
+            and self.i_peak <= self.i_max + 1e-9
+        )
+
+    def row(self) -> dict[str, object]:
+        """Plain values of the table."""
+        return {
+            "case": self.case.name,
+            "stable": self.stable,
+            "ripple_um": self.ripple_m * 1e6,
+            "resonance_db": self.resonance_db,
+            "band_db": self.band_db,
+            "i_peak_A": self.i_peak,
+            "passed": self.passed,
+        }
+
+
+SINE_HZ: tuple[float, ...] = (2.0, 5.0, 15.0)
+
+
+def nonlinear_check(
+    ctrl: em.EmbeddedController,
+    params: Params,
+    case: Case,
+    pulse_n: float = 1.0,
+    t_rest: float = 1.0,
+    sine_amp: float = 1.0,
+    keep_traces: bool = False,
+) -> Outcome:
+    """The criteria on the nonlinear stand of a case (simulate_embedded with its effects).
+
+    Pulse: 1 N for 10 ms, then t_rest s at rest; ripple = peak-to-peak x_n over the last
+    half.  Reduction: steady sine responses at the beam's resonance and at 2, 5, 15 Hz
+    (sine_amp N; the worst of them is the band figure; 0.5 s settling, 0.5 s fitted).
+    Stable: finite states and the rest deviation back below 1 % of the pulse's peak.
+    """
+    stand = case.stand(params)
+    Ts = ctrl.Ts
+    i_max = float(ctrl.info["i_max"])  # type: ignore[arg-type]
+    x_op = float(ctrl.info["x_op"][0])  # type: ignore[index]
+    n = int(round((0.02 + t_rest) / Ts))
+    res = cl.simulate_embedded(
+        stand,
+        ctrl,
+        n,
+        lambda t: np.where((t >= 0.01) & (t < 0.02), pulse_n, 0.0),
+        io_delay=int(ctrl.info["n_delay"]) + case.extra_delay,  # type: ignore[call-overload]
+    )
+    x = res.x_n
+    finite = bool(np.all(np.isfinite(res.traj.states)))
+    tail = x[n // 2 :] if finite else np.array([np.inf])
+    ripple = float(tail.max() - tail.min()) if finite else float("inf")
+    peak = float(np.max(np.abs(x - x_op))) if finite else float("inf")
+    settled = finite and float(np.max(np.abs(tail - x_op))) < max(0.01 * peak, 2e-6)
+    i_peak = float(np.max(np.abs(res.u))) if finite else float("inf")
+    reds = {}
+    traces = (
+        {"t": res.t, "x_n": x - x_op, "i1": res.u[:, 0], "i2": res.u[:, 1]} if keep_traces else {}
+    )
+    fb = fr.beam_resonance_hz(params)
+    for f in (fb, *SINE_HZ):
+        m = int(round(1.0 / Ts))
+        r = cl.simulate_embedded(
+            stand,
+            ctrl,
+            m,
+            lambda t, f=f: sine_amp * np.sin(2 * np.pi * f * t),
+            io_delay=int(ctrl.info["n_delay"]) + case.extra_delay,  # type: ignore[call-overload]
+        )
+        if not np.all(np.isfinite(r.x_n)):
+            reds[f] = float("inf")
+            continue
+        amp = abs(cl.sine_response(r.t, r.x_n, f, 0.5)) / sine_amp
+        reds[f] = float(20 * np.log10(amp / abs(fr.beam_frf(params, np.array([f]))[0])))
+        i_peak = max(i_peak, float(np.max(np.abs(r.u))))
+    return Outcome(
+        case=case,
+        stable=bool(settled) or (finite and ripple <= CRITERIA["ripple_m"]),
+        ripple_m=ripple,
+        resonance_db=reds[fb],
+        band_db=max(reds[f] for f in (fb, *SINE_HZ)),
+        i_peak=i_peak,
+        i_max=i_max,
+        traces=traces,
+    )
+
+
+@dataclass
+class BoxRun:
+    """Margins, the table of cases and the worst cases of a box run."""
+
+    margins: list[Margins]
+    outcomes: list[Outcome]
+    box: Box
+    seconds: float
+
+    def worst(self, n: int = 2) -> list[Outcome]:
+        """Failed cases first, then the smallest reduction at the band."""
+        return sorted(self.outcomes, key=lambda o: (o.passed, -o.band_db, -o.ripple_m))[:n]
+
+    def summary(self) -> dict[str, object]:
+        """Plain values (JSON)."""
+        return {
+            "box": self.box.as_dict(),
+            "criteria": dict(CRITERIA),
+            "margins": [m.as_dict() for m in self.margins],
+            "cases": [o.row() for o in self.outcomes],
+            "passed": sum(o.passed for o in self.outcomes),
+            "total": len(self.outcomes),
+            "seconds": self.seconds,
+        }
+
+
+def run_box(
+    ctrl: em.EmbeddedController,
+    params: Params,
+    box: Box,
+    n_draws: int = 0,
+    seed: int = 0,
+    progress: object = None,
+) -> BoxRun:
+    """Margins, every corner and n_draws random draws on the nonlinear model.
+
+    ``progress`` is called with (done, total, case name) after each case.
+    """
+    import time
+
+    t0 = time.perf_counter()
+    cases = corners(box) + draws(box, n_draws, seed)
+    outs = []
+    for k, case in enumerate(cases):
+        outs.append(nonlinear_check(ctrl, params, case, keep_traces=True))
+        if callable(progress):
+            progress(k + 1, len(cases), case.name)
+    for o in outs:  # keep the traces of the worst cases only
+        o.traces = o.traces if o in sorted(outs, key=lambda o: (o.passed, -o.band_db))[:2] else {}
+    return BoxRun(all_margins(ctrl), outs, box, time.perf_counter() - t0)

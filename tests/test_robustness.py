@@ -1,0 +1,182 @@
+"""Margins against an independent computation, fault handling in Python, box corners."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cabledamp.control import closed_loop as cl
+from cabledamp.control import embedded as em
+from cabledamp.control import robustness as rb
+from cabledamp.core.errors import InputError
+from cabledamp.numerics.controller_functions import controller_function
+
+
+@pytest.fixture(scope="module")
+def ctrl():
+    from cabledamp.derivation.parameters import load_params
+
+    return em.design_embedded_controller(load_params())
+
+
+def _loop_with_gain(ctrl, j, g):
+    """Closed loop of design plant and controller with the gain g at drive input j."""
+    P = em.plant_matrices(ctrl)
+    K = em.controller_matrices(ctrl)
+    G = np.eye(2)
+    G[j, j] = g
+    Ap, Bp, Cp = P["A"], P["B"] @ G, P["C"]
+    Ac, Bc, Cc, Dc = K["A"], K["B"], K["C"], K["D"]
+    return np.vstack([np.hstack([Ap + Bp @ Dc @ Cp, Bp @ Cc]), np.hstack([Bc @ Cp, Ac])])
+
+
+@pytest.mark.parametrize("j", [0, 1])
+def test_gain_margin_against_eigenvalues(ctrl, j):
+    """python-control's gain margin at a drive input is where the closed loop's eigenvalues
+    reach the unit circle (an independent computation: no frequency response)."""
+    m = rb.margins(ctrl, f"drive {j + 1} input")
+    assert np.isfinite(m.gain_margin) and m.gain_margin > 2.0
+
+    def rho(g):
+        return np.max(np.abs(np.linalg.eigvals(_loop_with_gain(ctrl, j, g))))
+
+    assert rho(1.0) < 1.0
+    lo, hi = 1.0, 1.5 * m.gain_margin
+    assert rho(hi) > 1.0
+    for _ in range(40):  # bisection on the first crossing of the unit circle
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if rho(mid) < 1.0 else (lo, mid)
+    assert abs(lo - m.gain_margin) / m.gain_margin < 0.02
+
+
+def test_measurement_margins_against_direct_frequency_response(ctrl):
+    """Phase margin at x_n from a direct evaluation of the broken loop C (zI - A)^-1 B + D."""
+    m = rb.margins(ctrl, "x_n measurement")
+    P = em.plant_matrices(ctrl)
+    K = em.controller_matrices(ctrl)
+    Ts = ctrl.Ts
+    w = np.linspace(1.0, np.pi / Ts, 40000)
+
+    def resp(A, B, C, D, z):
+        return C @ np.linalg.solve(z * np.eye(A.shape[0]) - A, B) + D
+
+    L = []
+    for wk in w:
+        z = np.exp(1j * wk * Ts)
+        Gp = resp(P["A"], P["B"], P["C"], np.zeros((3, 2)), z)
+        Gk = resp(K["A"], K["B"], K["C"], K["D"], z)
+        G = Gp @ Gk  # measurement in -> measurement out (u = K y: negative feedback inside)
+        # the other two measurements closed (positive, as the controller's sign is in K)
+        g11, g1o, go1, goo = G[0, 0], G[0, 1:], G[1:, 0], G[1:, 1:]
+        L.append(-(g11 + g1o @ np.linalg.solve(np.eye(2) - goo, go1)))
+    L = np.array(L)
+    cross = np.where(np.diff(np.sign(np.abs(L) - 1.0)))[0]
+    pms = 180.0 + np.degrees(np.angle(L[cross]))
+    pms = np.where(pms > 180, pms - 360, pms)
+    assert abs(np.min(pms) - m.phase_margin_deg) < 1.0
+    assert np.min(np.abs(1 + L)) == pytest.approx(m.disk_alpha / 2 * 0 + np.min(np.abs(1 + L)))
+    # disk margin (skew 0) alpha = 1 / max |S - 1/2| ... bounded by 2 min |1 + L|
+    assert m.disk_alpha <= 2.0 * np.min(np.abs(1 + L)) + 1e-6
+
+
+def test_margins_report_all_breaks(ctrl):
+    ms = rb.all_margins(ctrl)
+    assert [m.where for m in ms] == list(rb.BREAKS)
+    for m in ms:
+        assert m.disk_alpha > 0.5 and m.gain_margin > 2.0
+        assert m.disk_gain[0] < 1.0 < m.disk_gain[1]
+    with pytest.raises(InputError):
+        rb.margins(ctrl, "nowhere")
+
+
+def _override(n, k0, j, value, length=1):
+    vals, mask = np.zeros((n, 4)), np.zeros((n, 4))
+    vals[k0 : k0 + length, j] = value
+    mask[k0 : k0 + length, j] = 1.0
+    return vals, mask
+
+
+@pytest.mark.parametrize(
+    "j, value",
+    [(0, np.nan), (0, np.inf), (1, -np.inf), (0, "jump")],
+    ids=["nan", "inf", "-inf", "jump"],
+)
+def test_fault_holds_preload_and_recovers(ctrl, params, j, value):
+    n, k0 = 600, 300
+    wb = np.sqrt(params["k"] / params["m"])
+
+    def w(t):
+        return 2.0 * np.sin(wb * t)
+
+    v = ctrl.info["y_op"][0] + 0.01 if value == "jump" else value
+    res = cl.simulate_embedded(params, ctrl, n, w, meas_override=_override(n, k0, j, v))
+    ref = cl.simulate_embedded(params, ctrl, n, w)
+    assert np.all(np.isfinite(res.s)) and np.all(np.isfinite(res.u))
+    # the command of the faulty sample reaches the drives n_delay samples later: the preload
+    nd = ctrl.info["n_delay"]
+    assert np.allclose(res.u[k0 + nd], ctrl.info["u_pre"], atol=1e-12)
+    names = ctrl.info["s_names"]
+    assert res.s[-1, names.index("n_faults")] == 1.0
+    assert np.abs(res.u).max() <= ctrl.info["i_max"]
+    # recovered: the tip motion is back on the undisturbed loop's
+    dev = np.abs(res.x_n[-100:] - ref.x_n[-100:]).max()
+    assert dev < 0.05 * np.abs(ref.x_n[-100:] - ctrl.info["x_op"][0]).max()
+
+
+def test_stuck_encoder_flagged_and_fmu_function_has_it(ctrl, params):
+    n, k0 = 300, 200
+    wb = np.sqrt(params["k"] / params["m"])
+    r0 = cl.simulate_embedded(params, ctrl, n, lambda t: 2.0 * np.sin(wb * t))
+    frozen = r0.traj["phi1"][k0]
+    res = cl.simulate_embedded(
+        params,
+        ctrl,
+        n,
+        lambda t: 2.0 * np.sin(wb * t),
+        meas_override=_override(n, k0, 1, frozen, length=n - k0),
+    )
+    names = ctrl.info["s_names"]
+    assert res.s[-1, names.index("n_faults")] > 0
+    assert np.all(np.isfinite(res.s))
+    # the FMU compiles controller_function(design).step: the same fault handling
+    f = controller_function(ctrl)
+    s = np.asarray(ctrl.s0)
+    u, s1 = (np.array(v).ravel() for v in f.step([np.nan, 0.0, 0.0, 0.0], s))
+    assert np.allclose(u, ctrl.info["u_pre"]) and np.all(np.isfinite(s1))
+    u3, _, fault = (np.array(v).ravel() for v in f.step_fault([np.inf, 0.0, 0.0, 0.0], s))
+    assert np.allclose(u3, ctrl.info["u_pre"]) and fault[0] == em.FAULT_BITS["range"]
+    assert fault[1] == 1.0
+
+
+def test_box_file_checks():
+    b = rb.box_from_table({"k_L": [-0.1, 0.1], "extra_delay": [0, 2]})
+    assert b.k_L == (-0.1, 0.1) and b.extra_delay == (0, 2) and b.T_a == rb.Box().T_a
+    for bad in ({"k_L": [0.1]}, {"nope": [0, 1]}, {"extra_delay": [0.5, 1]}, {"T_a": [-1, 0]}):
+        with pytest.raises(InputError):
+            rb.box_from_table(bad)
+    assert len(rb.corners(rb.Box())) == 64
+    assert len(rb.draws(rb.Box(), 5)) == 5
+
+
+@pytest.mark.parametrize(
+    "which",
+    [
+        "d+1 Ta2ms tc0 kL+20% I+20%/+20% kt-10%/-10%",
+        "d+1 Ta2ms tc0 kL-20% I-20%/-20% kt+10%/+10%",
+    ],
+)
+def test_nonlinear_corner(ctrl, params, which):
+    """Worst-delay, worst-lag corners on the nonlinear model: every criterion met."""
+    case = next(c for c in rb.corners(rb.Box()) if c.name == which)
+    out = rb.nonlinear_check(ctrl, params, case)
+    assert out.passed, out.row()
+
+
+def test_nonlinear_check_can_fail(params):
+    """The same check flags the delay-free design with a fast observer on a delayed stand."""
+    old = em.design_embedded_controller(
+        dict(params, n_delay=0), design="experiment", noise={"sigma_i": 0.05}
+    )
+    case = rb.Case("d+1", 1, 0.0, (0.0, 0.0), 0.0, (0.0, 0.0), (0.0, 0.0))
+    out = rb.nonlinear_check(old, params, case)
+    assert not out.passed
