@@ -455,7 +455,7 @@ def render_files(src: Sources) -> dict[str, str]:
         "y_op": [c_double(v) for v in src.controller.info.get("y_op", (0.0, 0.0, 0.0, 0.0))],
         "i_max": c_double(controller_setting(params, "i_max")),
         "x_n_gate_mm": f"{1e3 * fault_limits.get('x_n_gate', float('nan')):g}",
-        "stuck_travel_mrad": f"{1e3 * fault_limits.get('stuck_travel', float('nan')):g}",
+        "stuck_travel_mm": f"{1e3 * fault_limits.get('stuck_travel', float('nan')):g}",
         "reacquire": f"{fault_limits.get('reacquire', float('nan')):g}",
         "fault_force_amp": c_double(FAULT_TEST_FORCE),
         "fault_force_w": c_double(math.sqrt(params["k"] / params["m"])),

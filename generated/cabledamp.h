@@ -8,13 +8,13 @@
  * time from the generated *_SZ_* macros.  All functions are reentrant.
  *
  * Model: Eqs. (1)-(6), exact geometry; effects: none; 6 states, 19 parameters
- * Controller: sample time CABLEDAMP_TS = 0.001 s, 16 internal state(s), designed for
+ * Controller: sample time CABLEDAMP_TS = 0.001 s, 19 internal state(s), designed for
  * CABLEDAMP_IO_DELAY = 1 sample(s) from a measurement to the drives.
  *
  * cabledamp_controller_step(y, s) -> (u, s_next, fault).  Fault handling: a sample is a fault
  * when a measurement is not finite or out of range, when the tracker jumps by more than
- * 3 mm against the prediction, or when an encoder stays unchanged while the drive is
- * predicted to travel more than 0.05 mrad.  On a fault u is the preload (cabledamp_controller_u_pre),
+ * 3 mm against the prediction, or when an encoder stays unchanged while the tip is
+ * estimated to travel more than 0.1 mm.  On a fault u is the preload (cabledamp_controller_u_pre),
  * the observer predicts without the measurement and s stays finite; valid samples resume the
  * control at once (after 50 faulty samples in a row a lasting tracker offset is accepted).
  * fault = [flag, count]: flag = sum of the CABLEDAMP_FAULT_* bits of this sample (0: valid),

@@ -46,7 +46,29 @@ def test_rest_is_a_fixed_point(ctrl_default):
     c = ctrl_default
     u, sn = _eval(c, c.info["y_op"], c.s0)
     assert np.allclose(u, c.info["u_pre"], rtol=1e-9, atol=1e-9)
-    assert np.allclose(sn, c.s0, atol=1e-9)
+    started = c.info["s_names"].index("started")
+    assert sn[started] == 1.0  # the first valid sample starts the controller
+    assert np.allclose(np.delete(sn, started), np.delete(c.s0, started), atol=1e-9)
+    u2, sn2 = _eval(c, c.info["y_op"], sn)
+    assert np.allclose(u2, c.info["u_pre"], atol=1e-9) and np.allclose(sn2, sn, atol=1e-9)
+
+
+def test_start_up_on_a_stand_resting_elsewhere(ctrl_default):
+    """Encoders read other angles at rest (another cable stretch): no step at the start, the
+    first sample's angles are taken as the operating point's."""
+    c = ctrl_default
+    y = np.array(c.info["y_op"]) + np.array([0.0, 8e-3, -6e-3, 0.0])
+    u, sn = _eval(c, y, c.s0)
+    assert np.allclose(u, c.info["u_pre"], atol=1e-9)
+    names = c.info["s_names"]
+    assert sn[names.index("phi1_ref")] == pytest.approx(8e-3)
+    u2, _ = _eval(c, y, sn)
+    assert np.allclose(u2, c.info["u_pre"], atol=1e-9)
+    # the same angles once started are a real deviation: the feedback acts
+    s_started = np.array(c.s0)
+    s_started[names.index("started")] = 1.0
+    u3, _ = _eval(c, y, s_started)
+    assert np.abs(u3 - c.info["u_pre"]).max() > 0.1
     # preload: both cables at F_pre through the drive torques
     p_i1, p_i2 = c.info["u_pre"]
     assert p_i1 > 0 > p_i2

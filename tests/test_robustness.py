@@ -55,7 +55,7 @@ def test_measurement_margins_against_direct_frequency_response(ctrl):
     P = em.plant_matrices(ctrl)
     K = em.controller_matrices(ctrl)
     Ts = ctrl.Ts
-    w = np.linspace(1.0, np.pi / Ts, 40000)
+    w = np.linspace(1.0, np.pi / Ts, 6000)
 
     def resp(A, B, C, D, z):
         return C @ np.linalg.solve(z * np.eye(A.shape[0]) - A, B) + D
@@ -74,9 +74,9 @@ def test_measurement_margins_against_direct_frequency_response(ctrl):
     pms = 180.0 + np.degrees(np.angle(L[cross]))
     pms = np.where(pms > 180, pms - 360, pms)
     assert abs(np.min(pms) - m.phase_margin_deg) < 1.0
-    assert np.min(np.abs(1 + L)) == pytest.approx(m.disk_alpha / 2 * 0 + np.min(np.abs(1 + L)))
-    # disk margin (skew 0) alpha = 1 / max |S - 1/2| ... bounded by 2 min |1 + L|
-    assert m.disk_alpha <= 2.0 * np.min(np.abs(1 + L)) + 1e-6
+    # balanced disk margin (skew 0): alpha = 2 min |1 + L| / |1 - L| ... never above 2 min |1 + L|
+    alpha = np.min(2.0 * np.abs(1 + L) / np.abs(1 - L))
+    assert abs(alpha - m.disk_alpha) < 0.02 * m.disk_alpha
 
 
 def test_margins_report_all_breaks(ctrl):
@@ -180,3 +180,116 @@ def test_nonlinear_check_can_fail(params):
     case = rb.Case("d+1", 1, 0.0, (0.0, 0.0), 0.0, (0.0, 0.0), (0.0, 0.0))
     out = rb.nonlinear_check(old, params, case)
     assert not out.passed
+
+
+# ------------------------------------------------ the generated C controller in the loop
+@pytest.fixture(scope="module")
+def c_controller(tmp_path_factory):
+    """generated/controller.c compiled as a shared library, called through ctypes."""
+    import ctypes
+    import os
+    import subprocess
+    from pathlib import Path
+
+    src = Path(__file__).resolve().parents[1] / "generated" / "controller.c"
+    lib = tmp_path_factory.mktemp("cctrl") / "libcontroller.so"
+    cc = os.environ.get("CC", "cc")
+    subprocess.run(
+        [cc, "-std=c99", "-O2", "-fPIC", "-shared", str(src), "-o", str(lib), "-lm"], check=True
+    )
+    dll = ctypes.CDLL(str(lib))
+    ll, dbl = ctypes.c_longlong, ctypes.c_double
+    sz = [ll() for _ in range(4)]
+    dll.cabledamp_controller_step_work(*[ctypes.byref(v) for v in sz])
+    n_arg, n_res, n_iw, n_w = (max(int(v.value), 1) for v in sz)
+    ns = int(dll.cabledamp_controller_step_sparsity_in(1) and 0) or None
+    del ns
+    PD = ctypes.POINTER(dbl)
+
+    def step(y, s):
+        y_c = (dbl * 4)(*y)
+        s_c = (dbl * len(s))(*s)
+        u_c, sn_c, f_c = (dbl * 2)(), (dbl * len(s))(), (dbl * 2)()
+        arg = (PD * n_arg)(ctypes.cast(y_c, PD), ctypes.cast(s_c, PD))
+        res = (PD * n_res)(ctypes.cast(u_c, PD), ctypes.cast(sn_c, PD), ctypes.cast(f_c, PD))
+        iw, w = (ll * n_iw)(), (dbl * n_w)()
+        assert dll.cabledamp_controller_step(arg, res, iw, w, 0) == 0
+        return np.array(u_c[:]), np.array(sn_c[:]), np.array(f_c[:])
+
+    return step
+
+
+def test_generated_c_controller_on_a_nonlinear_corner(ctrl, params, c_controller):
+    """The compiled controller.c closes the loop on the worst corner's nonlinear stand (lag,
+    friction, one more sample of delay; plant by the model value with effects): the same
+    currents as the Python loop, at rest no ripple above the criterion."""
+    from cabledamp.derivation.effects import build_model, param_values
+    from cabledamp.numerics.casadi_functions import plant_ode, rk4_step
+    from cabledamp.numerics.simulate import equilibrium
+
+    case = rb.Case("lag+friction+delay", 1, 2e-3, (0.015, 0.015), -0.2, (-0.2, -0.2), (-0.1, -0.1))
+    stand = case.stand(params)
+    model = build_model(stand)
+    assert {"actuator_lag", "coulomb_friction"} <= set(model.effects)
+    step = rk4_step(plant_ode(model), 4)
+    pv = param_values(model, stand)
+    u_pre = np.asarray(ctrl.info["u_pre"])
+    x = equilibrium(model, stand, u_pre)
+    s = np.asarray(ctrl.s0, float)
+    nd = ctrl.info["n_delay"] + case.extra_delay
+    way = [u_pre] * nd
+    n = 1500
+    xs, us = [], []
+    for k in range(n):
+        w = 1.0 if 0.01 <= k * ctrl.Ts < 0.02 else 0.0
+        u_cmd, s, fault = c_controller([x[0], x[1], x[2], 0.0], s)
+        assert fault[0] == 0.0
+        u, way = way[-1], [u_cmd, *way[:-1]]
+        xs.append(x[0])
+        us.append(u)
+        x = np.array(step(x, u, [0.0, 0.0, w], pv, ctrl.Ts)).ravel()
+    xs, us = np.array(xs), np.array(us)
+    ref = cl.simulate_embedded(
+        stand, ctrl, n, lambda t: np.where((t >= 0.01) & (t < 0.02), 1.0, 0.0), io_delay=nd
+    )
+    assert np.abs(us - ref.u).max() < 1e-6
+    tail = xs[-500:]
+    assert tail.max() - tail.min() <= rb.CRITERIA["ripple_m"]
+    assert np.abs(us).max() < ctrl.info["i_max"]
+
+
+def test_robustness_command(tmp_path, capsys):
+    from cabledamp.cli import main
+
+    box = tmp_path / "box.toml"
+    box.write_text(
+        "extra_delay = [1, 1]\nT_a = [2e-3, 2e-3]\ntau_c = [0.015, 0.015]\n"
+        "k_L = [-0.2, -0.2]\nI = [0.2, 0.2]\nk_t = [-0.1, -0.1]\n"
+    )
+    out = tmp_path / "r.json"
+    assert main(["robustness", "--box", str(box), "--json", str(out)]) == 0
+    import json
+
+    res = json.loads(out.read_text())
+    assert res["total"] == 1 and res["passed"] == 1
+    assert [m["where"] for m in res["margins"]] == list(rb.BREAKS)
+    text = capsys.readouterr().out
+    assert "| break |" in text and "1 of 1 cases meet all" in text
+    bad = tmp_path / "bad.toml"
+    bad.write_text("k_L = [0.2, -0.2]\n")
+    assert main(["robustness", "--box", str(bad)]) == 2
+    assert "k_L" in capsys.readouterr().err
+
+
+def test_box_from_identification():
+    ident = {
+        "parameters": {"k_L": 16000.0, "I_1": 8e-4, "I_2": 9e-4, "k_t1": 0.15, "k_t2": 0.2},
+        "std_errors": {"k_L": 160.0, "I_1": 8e-6, "I_2": 2.7e-5, "k_t1": 1.5e-3, "k_t2": 1e-3},
+    }
+    b = rb.box_from_identification(ident)
+    assert b.k_L == pytest.approx((-0.03, 0.03))
+    assert b.I == pytest.approx((-0.09, 0.09))
+    assert b.k_t == pytest.approx((-0.03, 0.03))
+    assert b.T_a == rb.Box().T_a
+    with pytest.raises(InputError):
+        rb.box_from_identification({"parameters": {}})

@@ -16,6 +16,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_params_option(parser)
     add_json_option(parser)
     parser.add_argument("--box", metavar="B.toml", help="uncertainty box {name = [lo, hi]}")
+    parser.add_argument(
+        "--from-identify",
+        metavar="ID.json",
+        help="k_L, I_i, k_ti ranges: +-3 standard errors of `cabledamp identify --json`",
+    )
     parser.add_argument("--draws", type=int, default=0, help="random draws besides the corners")
     parser.add_argument("--seed", type=int, default=0, help="seed of the draws")
 
@@ -47,6 +52,14 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("--draws", None, "must be >= 0")
     params = params_from(args)
     box = _box(args.box)
+    if args.from_identify:
+        try:
+            ident = json.loads(Path(args.from_identify).read_text(encoding="utf-8"))
+        except OSError as exc:
+            raise InputError(args.from_identify, None, f"cannot read the file ({exc.strerror})")
+        except json.JSONDecodeError as exc:
+            raise InputError(args.from_identify, None, f"not valid JSON ({exc})")
+        box = rb.box_from_identification(ident, box, source=args.from_identify)  # type: ignore[arg-type]
     ctrl = em.design_embedded_controller(params)
     console = Console(stderr=True)
     with Progress(console=console, transient=True) as bar:

@@ -39,8 +39,8 @@ sympy expressions (`EmbeddedController`) that the code generator translates to C
    out of range (|x_n - x_n_op|, |phi_i - phi_i_op|, |x| beyond their bounds; the tests
    |v| < bound are false for NaN and +-inf), when the tracker's innovation jumps by more than
    the gate x_n_gate in one sample, or when an encoder is stuck (its reading unchanged while
-   the observer predicts the drive to travel more than stuck_travel, counting only samples
-   predicted faster than stuck_rate).  On a fault the controller commands the preload, skips
+   the estimated tip travels more than stuck_travel, counting only samples with a tip speed
+   above stuck_rate).  On a fault the controller commands the preload, skips
    the measurement update (the observer predicts on), holds the previous cart position and
    counts; after
    ``reacquire`` consecutive faults the jump gate opens so that a lasting offset is taken up.
@@ -52,7 +52,7 @@ sympy expressions (`EmbeddedController`) that the code generator translates to C
 
 Internal state s = [zhat (predicted state deviations), what (tip force estimate), the commands
 on their way u_{k-1} .. u_{k-n_delay} (deviations from the preload), x_prev, phi_prev (2),
-predicted travel of an unchanged encoder (2), consecutive faults, fault count].  One step,
+tip travel with an unchanged encoder (2), consecutive faults, fault count].  One step,
 with ok the fault test:
 
     e      = y_{1:3} - y_op - C zhat                    innovation
@@ -87,7 +87,7 @@ NOISE_DEFAULTS: dict[str, float] = {
 }
 
 # LQR weights of the default design: J = sum q_x x_n^2 + q_v xd_n^2 + r (di1^2 + di2^2)
-LQR_WEIGHTS: dict[str, float] = {"q_x": 1e8, "q_v": 0.0, "r": 1.0}
+LQR_WEIGHTS: dict[str, float] = {"q_x": 1e8, "q_v": 1e3, "r": 1.0}
 
 # fault detection (Sec. "fault handling" above)
 FAULT_LIMITS: dict[str, float] = {
@@ -96,12 +96,15 @@ FAULT_LIMITS: dict[str, float] = {
     "x_range": 1.0,  # m, largest |x| taken as a valid cart position
     "x_n_gate": 3e-3,  # m, largest tracker innovation in one sample (beyond: a jump)
     "reacquire": 50.0,  # consecutive faulty samples after which the jump gate opens
-    "stuck_rate": 2e-3,  # rad/s, predicted drive speed counted as motion
+    "stuck_rate": 1e-3,  # m/s, estimated tip speed counted as motion
     "stuck_eps": 1e-12,  # rad, an encoder reading changed by less than this is unchanged
-    "stuck_travel": 5e-5,  # rad, predicted travel (about one count of a 17-bit encoder) with
-    # the reading unchanged that makes an encoder stuck
+    "stuck_travel": 1e-4,  # m, estimated tip travel with an encoder reading unchanged that
+    # makes the encoder stuck (the cables tie the drives to the tip: 0.1 mm is ~5 mrad of
+    # drive travel; a drive held by dry friction lets the tip move a few um only)
 }
 FAULT_BITS: dict[str, int] = {"range": 1, "jump": 2, "stuck": 4}
+
+FRICTION_SPEED = 2e-3  # rad/s, speed scale of the smooth sign in the friction compensation
 
 EMBEDDED_DESIGNS: tuple[str, ...] = ("lqg", "experiment", "K_place2")
 DEFAULT_DESIGN = "lqg"
@@ -222,11 +225,15 @@ def delay_augmented(Ad: np.ndarray, Bd: np.ndarray, nd: int) -> tuple[np.ndarray
     return A, B
 
 
-def observer_model(disc: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-    """The discretized plant with the tip force as a random-walk state: [z, w]."""
+def observer_model(disc: dict[str, np.ndarray], leak: float = 1.0) -> dict[str, np.ndarray]:
+    """The discretized plant with the tip force as a state: [z, w], w+ = leak w + noise.
+
+    leak = 1: a random walk (integrating); leak = exp(-T_s / T_w) < 1: a first-order
+    Gauss-Markov force of correlation time T_w (a leaky estimate).
+    """
     Ad, Bd, Ed, Cm = disc["Ad"], disc["Bd"], disc["Ed"], disc["Cm"]
     n = Ad.shape[0]
-    Aa = np.block([[Ad, Ed[:, 2:3]], [np.zeros((1, n)), np.ones((1, 1))]])
+    Aa = np.block([[Ad, Ed[:, 2:3]], [np.zeros((1, n)), np.full((1, 1), leak)]])
     Ba = np.vstack([Bd, np.zeros((1, 2))])
     Ea = np.vstack([Ed[:, :2], np.zeros((1, 2))])
     Ca = np.hstack([Cm, np.zeros((Cm.shape[0], 1))])
@@ -311,6 +318,7 @@ def state_names(states: tuple[str, ...], nd: int) -> tuple[str, ...]:
         + ("what",)
         + tuple(f"u_way{j + 1}_{i + 1}" for j in range(nd) for i in range(2))
         + ("x_prev", "phi1_prev", "phi2_prev", "stuck1", "stuck2", "n_consec", "n_faults")
+        + ("phi1_ref", "phi2_ref", "started")
     )
 
 
@@ -319,6 +327,8 @@ def design_embedded_controller(
     design: str = DEFAULT_DESIGN,
     noise: dict[str, float] | None = None,
     weights: dict[str, float] | None = None,
+    force_leak_s: float | None = None,
+    friction_comp: tuple[float, float] | None = None,
 ) -> EmbeddedController:
     """Design the discrete observer-based controller at T_s for a parameter set."""
     if design not in EMBEDDED_DESIGNS:
@@ -354,7 +364,8 @@ def design_embedded_controller(
         if nd:
             how += f"; {nd} sample(s) of I/O delay compensated by state prediction"
     Kz, Ku = Kaug[:, :n], Kaug[:, n:]
-    obs = observer_model(disc)
+    leak = 1.0 if not force_leak_s else float(np.exp(-Ts / force_leak_s))
+    obs = observer_model(disc, leak)
     M, P = kalman_gain(obs, noise)
     Aa, Ba, Ea, Ca = obs["Aa"], obs["Ba"], obs["Ea"], obs["Ca"]
     na = n + 1
@@ -369,8 +380,12 @@ def design_embedded_controller(
     S = tuple(sp.Symbol(q, real=True) for q in names)
     zhat = S[:na]
     uway = S[na : na + 2 * nd]
-    x_prev, ph1_prev, ph2_prev, st1, st2, n_consec, n_faults = S[na + 2 * nd :]
-    y3, y_x = Y_SYMBOLS[:3], Y_SYMBOLS[3]
+    x_prev, ph1_prev, ph2_prev, st1, st2, n_consec, n_faults = S[na + 2 * nd : na + 2 * nd + 7]
+    ref1, ref2, started = S[na + 2 * nd + 7 :]
+    y_raw, y_x = Y_SYMBOLS[:3], Y_SYMBOLS[3]
+    # encoder angles relative to the references taken at start-up (placeholders until the end)
+    yc1, yc2 = sp.Symbol("_y_phi1_rel", real=True), sp.Symbol("_y_phi2_rel", real=True)
+    y3 = (y_raw[0], yc1, yc2)
     x_op = np.asarray(model["x_op"], float)
     y_op = x_op[:3]
     u_pre = op.u
@@ -392,14 +407,14 @@ def design_embedded_controller(
 
     one, zero = sp.Float(1.0), sp.Float(0.0)
     range_ok = sp.And(
-        small(y3[0] - sp.Float(y_op[0]), F["x_n_range"]),
-        small(y3[1] - sp.Float(y_op[1]), F["phi_range"]),
-        small(y3[2] - sp.Float(y_op[2]), F["phi_range"]),
+        small(y_raw[0] - sp.Float(y_op[0]), F["x_n_range"]),
+        small(y_raw[1] - sp.Float(y_op[1]), F["phi_range"]),
+        small(y_raw[2] - sp.Float(y_op[2]), F["phi_range"]),
         small(y_x, F["x_range"]),
     )
     jump_ok = sp.Or(small(e[0], F["x_n_gate"]), n_consec >= sp.Float(F["reacquire"]))
     st_next, st_bad = [], []
-    for yph, prev, st, j in ((y3[1], ph1_prev, st1, 4), (y3[2], ph2_prev, st2, 5)):
+    for yph, prev, st, j in ((y_raw[1], ph1_prev, st1, 3), (y_raw[2], ph2_prev, st2, 3)):
         same = small(yph - prev, F["stuck_eps"])
         moving = sp.Abs(zhat[j]) > sp.Float(F["stuck_rate"])
         travel = st + sp.Float(Ts) * sp.Abs(zhat[j])
@@ -426,6 +441,12 @@ def design_embedded_controller(
 
     # currents
     u_raw = [_lin(Gdu[i], v, float(u_pre[i] + gdu[i])) for i in range(2)]
+    if friction_comp is not None:
+        # dry-friction compensation: + tau_ci / k_ti tanh(phid_i / v_f) with the estimated speed
+        for i, j in ((0, 4), (1, 5)):
+            speed = _lin(Gzf[j], v, float(gzf[j]))
+            gain = float(friction_comp[i]) / params[f"k_t{i + 1}"]
+            u_raw[i] = u_raw[i] + sp.Float(gain) * sp.tanh(speed / sp.Float(FRICTION_SPEED))
     i1 = sp.Min(sp.Max(u_raw[0], sp.Float(limits["i1_floor"])), sp.Float(limits["i_max"]))
     i2 = sp.Max(sp.Min(u_raw[1], sp.Float(limits["i2_ceiling"])), sp.Float(-limits["i_max"]))
     u = (pick(i1, sp.Float(u_pre[0])), pick(i2, sp.Float(u_pre[1])))
@@ -451,13 +472,28 @@ def design_embedded_controller(
         s_next += du + list(uway[: 2 * (nd - 1)])
     s_next += [
         pick(y_x, x_prev),
-        sp.Piecewise((y3[1], range_ok), (ph1_prev, True)),
-        sp.Piecewise((y3[2], range_ok), (ph2_prev, True)),
+        sp.Piecewise((y_raw[1], range_ok), (ph1_prev, True)),
+        sp.Piecewise((y_raw[2], range_ok), (ph2_prev, True)),
         st_next[0],
         st_next[1],
         pick(zero, n_consec + 1),
         n_faults + bad,
     ]
+    # start-up: the first valid sample's encoder angles are the operating point's (encoders
+    # count from where the stand rests; a stand that rests elsewhere gets no step)
+    first = sp.And(started < sp.Float(0.5), range_ok)
+    ref_now = [
+        sp.Piecewise((y_raw[i] - sp.Float(y_op[i]), first), (r, True))
+        for i, r in ((1, ref1), (2, ref2))
+    ]
+    s_next += [
+        ref_now[0],
+        ref_now[1],
+        sp.Piecewise((one, started > sp.Float(0.5)), (one, range_ok), (zero, True)),
+    ]
+    rel = {yc1: y_raw[1] - ref_now[0], yc2: y_raw[2] - ref_now[1]}
+    u = tuple(sp.sympify(e).xreplace(rel) for e in u)
+    s_next = [sp.sympify(e).xreplace(rel) for e in s_next]
     s0 = [0.0] * len(S)
     s0[na + 2 * nd + 1] = float(y_op[1])
     s0[na + 2 * nd + 2] = float(y_op[2])

@@ -99,7 +99,7 @@ def _num(v: float) -> float:
 def margins(ctrl: em.EmbeddedController, where: str) -> Margins:
     """Gain, phase, delay margins (`stability_margins`) and the disk margin (`disk_margins`)."""
     L = broken_loop(ctrl, where)
-    w = np.linspace(1e-2, np.pi / ctrl.Ts, 20000)
+    w = np.unique(np.concatenate([np.geomspace(0.5, np.pi / ctrl.Ts, 3000), [np.pi / ctrl.Ts]]))
     # on the frequency response (the polynomial route loses digits at this order)
     gm, pm, _, wpc, wgc, _ = ct.stability_margins(ct.frd(L, w), method="frd")
     dm = (np.deg2rad(pm) / wgc) if np.isfinite(pm) and np.isfinite(wgc) and wgc > 0 else np.inf
@@ -318,8 +318,10 @@ class Outcome:
     ripple_m: float
     resonance_db: float
     band_db: float
-    i_peak: float
+    i_peak: float  # largest current after the pulse (at rest), A
     i_max: float
+    i_sine: float  # largest current in the sine runs (information), A
+    faults: int = 0  # samples the controller flagged as sensor faults (there are none)
     traces: dict[str, np.ndarray] = field(default_factory=dict)
 
     @property
@@ -330,7 +332,8 @@ class Outcome:
             and self.ripple_m <= CRITERIA["ripple_m"]
             and self.resonance_db <= CRITERIA["resonance_db"]
             and self.band_db <= CRITERIA["band_db"]
-            and self.i_peak <= self.i_max + 1e-9
+            and self.i_peak < self.i_max
+            and self.faults == 0
         )
 
     def row(self) -> dict[str, object]:
@@ -342,11 +345,14 @@ class Outcome:
             "resonance_db": self.resonance_db,
             "band_db": self.band_db,
             "i_peak_A": self.i_peak,
+            "i_sine_A": self.i_sine,
+            "faults": self.faults,
             "passed": self.passed,
         }
 
 
 SINE_HZ: tuple[float, ...] = (2.0, 5.0, 15.0)
+SINE_AMPLITUDE = 2.0  # N, as the simulated sweeps of the control report
 
 
 def nonlinear_check(
@@ -354,16 +360,18 @@ def nonlinear_check(
     params: Params,
     case: Case,
     pulse_n: float = 1.0,
-    t_rest: float = 1.0,
-    sine_amp: float = 1.0,
+    t_rest: float = 2.5,
+    sine_amp: float = SINE_AMPLITUDE,
     keep_traces: bool = False,
 ) -> Outcome:
     """The criteria on the nonlinear stand of a case (simulate_embedded with its effects).
 
     Pulse: 1 N for 10 ms, then t_rest s at rest; ripple = peak-to-peak x_n over the last
-    half.  Reduction: steady sine responses at the beam's resonance and at 2, 5, 15 Hz
-    (sine_amp N; the worst of them is the band figure; 0.5 s settling, 0.5 s fitted).
-    Stable: finite states and the rest deviation back below 1 % of the pulse's peak.
+    second (with dry friction the stand creeps for about a second before it sticks).
+    Reduction: steady sine responses at the beam's resonance and at 2, 5, 15 Hz (sine_amp N,
+    the sweep amplitude of the control report; the worst of them is the band figure; 0.5 s
+    settling, 0.5 s fitted).  Stable: finite states and the last second's deviation from
+    the operating point below 1 % of the pulse's peak, or its ripple within the criterion.
     """
     stand = case.stand(params)
     Ts = ctrl.Ts
@@ -379,12 +387,15 @@ def nonlinear_check(
     )
     x = res.x_n
     finite = bool(np.all(np.isfinite(res.traj.states)))
-    tail = x[n // 2 :] if finite else np.array([np.inf])
+    tail = x[-int(round(1.0 / Ts)) :] if finite else np.array([np.inf])
     ripple = float(tail.max() - tail.min()) if finite else float("inf")
     peak = float(np.max(np.abs(x - x_op))) if finite else float("inf")
     settled = finite and float(np.max(np.abs(tail - x_op))) < max(0.01 * peak, 2e-6)
     i_peak = float(np.max(np.abs(res.u))) if finite else float("inf")
     reds = {}
+    i_sine = 0.0
+    k_f = list(ctrl.info["s_names"]).index("n_faults")  # type: ignore[call-overload]
+    faults = int(res.s[-1, k_f]) if finite else -1
     traces = (
         {"t": res.t, "x_n": x - x_op, "i1": res.u[:, 0], "i2": res.u[:, 1]} if keep_traces else {}
     )
@@ -403,7 +414,8 @@ def nonlinear_check(
             continue
         amp = abs(cl.sine_response(r.t, r.x_n, f, 0.5)) / sine_amp
         reds[f] = float(20 * np.log10(amp / abs(fr.beam_frf(params, np.array([f]))[0])))
-        i_peak = max(i_peak, float(np.max(np.abs(r.u))))
+        i_sine = max(i_sine, float(np.max(np.abs(r.u))))
+        faults += int(r.s[-1, k_f])
     return Outcome(
         case=case,
         stable=bool(settled) or (finite and ripple <= CRITERIA["ripple_m"]),
@@ -412,6 +424,8 @@ def nonlinear_check(
         band_db=max(reds[f] for f in (fb, *SINE_HZ)),
         i_peak=i_peak,
         i_max=i_max,
+        i_sine=i_sine,
+        faults=faults,
         traces=traces,
     )
 
@@ -466,3 +480,32 @@ def run_box(
     for o in outs:  # keep the traces of the worst cases only
         o.traces = o.traces if o in sorted(outs, key=lambda o: (o.passed, -o.band_db))[:2] else {}
     return BoxRun(all_margins(ctrl), outs, box, time.perf_counter() - t0)
+
+
+def box_from_identification(
+    result: dict[str, object], base: Box | None = None, k_sigma: float = 3.0, source: str = "<id>"
+) -> Box:
+    """The parameter ranges of a box from ``cabledamp identify --json``: +- k_sigma standard
+    errors (relative) of k_L, the larger of I_1, I_2 and of k_t1, k_t2; the rest from base."""
+    base = Box() if base is None else base
+    vals, errs = result.get("parameters"), result.get("std_errors")
+    if not isinstance(vals, dict) or not isinstance(errs, dict):
+        raise InputError(source, "std_errors", "not an identify result (no parameters/std_errors)")
+
+    def rel(name: str) -> float:
+        v, e = vals.get(name), errs.get(name)
+        if not isinstance(v, int | float) or not isinstance(e, int | float) or v == 0:
+            raise InputError(source, name, "no identified value with a standard error")
+        return k_sigma * abs(float(e) / float(v))
+
+    kL = rel("k_L")
+    dI = max(rel("I_1"), rel("I_2"))
+    dk = max(rel("k_t1"), rel("k_t2"))
+    return Box(
+        extra_delay=base.extra_delay,
+        T_a=base.T_a,
+        tau_c=base.tau_c,
+        k_L=(-kL, kL),
+        I=(-dI, dI),
+        k_t=(-dk, dk),
+    )

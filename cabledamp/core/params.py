@@ -67,6 +67,12 @@ OPTIONAL_KEYS: tuple[Key, ...] = (
     Key("i_max", "A", "drive current limit (default 10)", "positive"),
     Key("F_pre", "N", "cable preload tension at the operating point (default 20)", "positive"),
     Key("F_min", "N", "floor on the commanded cable tension (default 2)", "nonnegative"),
+    Key(
+        "n_delay",
+        "samples",
+        "computation and I/O delay to the drives (whole, default 1)",
+        "nonnegative",
+    ),
 )
 
 OPTIONAL_NAMES: tuple[str, ...] = tuple(k.name for k in OPTIONAL_KEYS)
