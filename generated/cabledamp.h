@@ -8,7 +8,7 @@
  * time from the generated *_SZ_* macros.  All functions are reentrant.
  *
  * Model: Eqs. (1)-(6), exact geometry; effects: none; 6 states, 19 parameters
- * Controller: sample time CABLEDAMP_TS = 0.001 s, 19 internal state(s), designed for
+ * Controller: sample time CABLEDAMP_TS = 0.001 s, 20 internal state(s), designed for
  * CABLEDAMP_IO_DELAY = 1 sample(s) from a measurement to the drives.
  *
  * cabledamp_controller_step(y, s) -> (u, s_next, fault).  Fault handling: a sample is a fault

@@ -54,14 +54,15 @@ def test_rest_is_a_fixed_point(ctrl_default):
 
 
 def test_start_up_on_a_stand_resting_elsewhere(ctrl_default):
-    """Encoders read other angles at rest (another cable stretch): no step at the start, the
-    first sample's angles are taken as the operating point's."""
+    """The stand rests elsewhere (another cable stretch, tension imbalance): no step at the
+    start, the first sample is taken as the operating point."""
     c = ctrl_default
-    y = np.array(c.info["y_op"]) + np.array([0.0, 8e-3, -6e-3, 0.0])
+    y = np.array(c.info["y_op"]) + np.array([5e-4, 8e-3, -6e-3, 0.0])
     u, sn = _eval(c, y, c.s0)
     assert np.allclose(u, c.info["u_pre"], atol=1e-9)
     names = c.info["s_names"]
     assert sn[names.index("phi1_ref")] == pytest.approx(8e-3)
+    assert sn[names.index("x_n_ref")] == pytest.approx(5e-4)
     u2, _ = _eval(c, y, sn)
     assert np.allclose(u2, c.info["u_pre"], atol=1e-9)
     # the same angles once started are a real deviation: the feedback acts
@@ -78,15 +79,17 @@ def test_limits_floor_and_saturation(ctrl_default, params):
     c = ctrl_default
     y_op = np.array(c.info["y_op"])
     lim = c.info
+    s_run = np.array(c.s0)  # a running controller (started at the operating point)
+    s_run[c.info["s_names"].index("started")] = 1.0
     for dx in (2e-3, -2e-3, 1e-3, -1e-3):
         y = y_op + np.array([dx, 0, 0, 0])
-        u, _ = _eval(c, y, c.s0)
+        u, _ = _eval(c, y, s_run)
         tension1 = params["k_t1"] * u[0] / params["r_1"]
         tension2 = -params["k_t2"] * u[1] / params["r_2"]
         assert tension1 >= lim["F_min"] - 1e-9 and tension2 >= lim["F_min"] - 1e-9
         assert np.all(np.abs(u) <= lim["i_max"] + 1e-12)
-    u_big, _ = _eval(c, y_op + np.array([-2e-3, 0, 0, 0]), c.s0)
-    u_small, _ = _eval(c, y_op + np.array([2e-3, 0, 0, 0]), c.s0)
+    u_big, _ = _eval(c, y_op + np.array([-2e-3, 0, 0, 0]), s_run)
+    u_small, _ = _eval(c, y_op + np.array([2e-3, 0, 0, 0]), s_run)
     # one of the two pushes hits a limit on each drive
     assert {round(u_big[0], 9), round(u_small[0], 9)} & {
         round(lim["i_max"], 9),

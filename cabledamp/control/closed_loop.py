@@ -82,6 +82,21 @@ def _rest_state(model: Model, params: Params, u0: np.ndarray) -> np.ndarray:
     return equilibrium(model, params, u0)
 
 
+_STEP_CACHE: dict[int, tuple[EmbeddedController, ca.Function]] = {}
+
+
+def _controller_step(ctrl: EmbeddedController) -> ca.Function:
+    """The controller's CasADi step, translated once per controller (a few kept)."""
+    hit = _STEP_CACHE.get(id(ctrl))
+    if hit is not None and hit[0] is ctrl:
+        return hit[1]
+    if len(_STEP_CACHE) >= 8:
+        _STEP_CACHE.pop(next(iter(_STEP_CACHE)))
+    fn = controller_function(ctrl).step
+    _STEP_CACHE[id(ctrl)] = (ctrl, fn)
+    return fn
+
+
 def simulate_embedded(
     params: Params,
     ctrl: EmbeddedController,
@@ -115,7 +130,7 @@ def simulate_embedded(
 
     ode = plant_ode(model)
     step1 = rk4_step(ode, 1)
-    ctl = controller_function(ctrl).step
+    ctl = _controller_step(ctrl)
     X = ca.SX.sym("X", nx + ns + nb + 2 * nio)
     dk = ca.SX.sym("dk", 3 * substeps)
     xk = ca.SX.sym("xk")

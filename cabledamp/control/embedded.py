@@ -47,12 +47,16 @@ sympy expressions (`EmbeddedController`) that the code generator translates to C
    All of it is sympy Piecewise in the model value (CasADi if_else), so the C and the FMU
    have it too.  Fault output: [flag, count], flag bit 0 non-finite / out of range, bit 1
    jump, bit 2 stuck encoder; count = faulty samples since the start.
-7. Start-up: the state s0 (zero deviations, the commands on their way at the preload) is the
-   stand at rest at the operating point: its first output is the preload, no step.
+7. Start-up: from s0 (zero deviations, the commands on their way at the preload, not
+   started) the first valid sample is taken as the operating point: its x_n, phi1, phi2
+   become references the later samples are measured against (encoders count from where the
+   stand rests, and a real stand rests a little elsewhere than the model's x_op).  So the
+   first output is the preload, with no step, wherever the stand rests.
 
 Internal state s = [zhat (predicted state deviations), what (tip force estimate), the commands
 on their way u_{k-1} .. u_{k-n_delay} (deviations from the preload), x_prev, phi_prev (2),
-tip travel with an unchanged encoder (2), consecutive faults, fault count].  One step,
+tip travel with an unchanged encoder (2), consecutive faults, fault count, start-up
+references of x_n, phi1, phi2, started].  One step,
 with ok the fault test:
 
     e      = y_{1:3} - y_op - C zhat                    innovation
@@ -318,7 +322,7 @@ def state_names(states: tuple[str, ...], nd: int) -> tuple[str, ...]:
         + ("what",)
         + tuple(f"u_way{j + 1}_{i + 1}" for j in range(nd) for i in range(2))
         + ("x_prev", "phi1_prev", "phi2_prev", "stuck1", "stuck2", "n_consec", "n_faults")
-        + ("phi1_ref", "phi2_ref", "started")
+        + ("x_n_ref", "phi1_ref", "phi2_ref", "started")
     )
 
 
@@ -381,11 +385,11 @@ def design_embedded_controller(
     zhat = S[:na]
     uway = S[na : na + 2 * nd]
     x_prev, ph1_prev, ph2_prev, st1, st2, n_consec, n_faults = S[na + 2 * nd : na + 2 * nd + 7]
-    ref1, ref2, started = S[na + 2 * nd + 7 :]
+    ref0, ref1, ref2, started = S[na + 2 * nd + 7 :]
     y_raw, y_x = Y_SYMBOLS[:3], Y_SYMBOLS[3]
-    # encoder angles relative to the references taken at start-up (placeholders until the end)
-    yc1, yc2 = sp.Symbol("_y_phi1_rel", real=True), sp.Symbol("_y_phi2_rel", real=True)
-    y3 = (y_raw[0], yc1, yc2)
+    # measurements relative to the references taken at start-up (placeholders until the end)
+    yc0, yc1, yc2 = (sp.Symbol(f"_y{i}_rel", real=True) for i in range(3))
+    y3 = (yc0, yc1, yc2)
     x_op = np.asarray(model["x_op"], float)
     y_op = x_op[:3]
     u_pre = op.u
@@ -412,7 +416,14 @@ def design_embedded_controller(
         small(y_raw[2] - sp.Float(y_op[2]), F["phi_range"]),
         small(y_x, F["x_range"]),
     )
-    jump_ok = sp.Or(small(e[0], F["x_n_gate"]), n_consec >= sp.Float(F["reacquire"]))
+    # the tracker's innovation against the stored reference (plain symbols in a condition);
+    # no jump test at the first sample, which sets the references
+    e0 = e[0].xreplace({yc0: y_raw[0] - ref0})
+    jump_ok = sp.Or(
+        small(e0, F["x_n_gate"]),
+        n_consec >= sp.Float(F["reacquire"]),
+        started < sp.Float(0.5),
+    )
     st_next, st_bad = [], []
     for yph, prev, st, j in ((y_raw[1], ph1_prev, st1, 3), (y_raw[2], ph2_prev, st2, 3)):
         same = small(yph - prev, F["stuck_eps"])
@@ -479,20 +490,21 @@ def design_embedded_controller(
         pick(zero, n_consec + 1),
         n_faults + bad,
     ]
-    # start-up: the first valid sample's encoder angles are the operating point's (encoders
-    # count from where the stand rests; a stand that rests elsewhere gets no step)
+    # start-up: the first valid sample is the operating point (the encoders count from where
+    # the stand rests, and a stand resting elsewhere than the model's x_op gets no step)
     first = sp.And(started < sp.Float(0.5), range_ok)
     ref_now = [
         sp.Piecewise((y_raw[i] - sp.Float(y_op[i]), first), (r, True))
-        for i, r in ((1, ref1), (2, ref2))
+        for i, r in ((0, ref0), (1, ref1), (2, ref2))
     ]
     s_next += [
-        ref_now[0],
-        ref_now[1],
+        *ref_now,
         sp.Piecewise((one, started > sp.Float(0.5)), (one, range_ok), (zero, True)),
     ]
-    rel = {yc1: y_raw[1] - ref_now[0], yc2: y_raw[2] - ref_now[1]}
+    rel = {yc: y_raw[i] - ref_now[i] for i, yc in enumerate((yc0, yc1, yc2))}
     u = tuple(sp.sympify(e).xreplace(rel) for e in u)
+    flag = sp.sympify(flag).xreplace(rel)
+    bad = sp.sympify(bad).xreplace(rel)
     s_next = [sp.sympify(e).xreplace(rel) for e in s_next]
     s0 = [0.0] * len(S)
     s0[na + 2 * nd + 1] = float(y_op[1])

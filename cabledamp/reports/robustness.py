@@ -21,6 +21,8 @@ def markdown(run: rb.BoxRun, ctrl: em.EmbeddedController, figure: str | None) ->
     """Margins table, case table, worst cases."""
     info = ctrl.info
     L = [
+        "`cabledamp robustness` runs the whole box (`--box B.toml`, `--draws N`).",
+        "",
         f"Embedded controller: design {info['design']}, {info['feedback_method']}; "
         f"I/O delay {info['n_delay']} sample(s) at Ts = {ctrl.Ts * 1e3:g} ms.",
         "",
@@ -98,10 +100,15 @@ def worst_figure(run: rb.BoxRun, path: Path) -> None:
     plt.close(fig)
 
 
+# the report's cases: the default box's corners at its largest delay, current-loop lag and
+# friction (the hardest face; the whole box: `cabledamp robustness`, bench_robustness.py)
+REPORT_BOX = rb.Box(extra_delay=(1, 1), T_a=(2e-3, 2e-3), tau_c=(0.015, 0.015))
+
+
 def robustness_section(params: Params, outdir: Path) -> str:
-    """The section of ``cabledamp run``: margins and the default box's corners."""
+    """The section of ``cabledamp run``: margins and the box's hardest face (8 corners)."""
     ctrl = em.design_embedded_controller(params)
-    run = rb.run_box(ctrl, params, rb.Box())
+    run = rb.run_box(ctrl, params, REPORT_BOX)
     worst_figure(run, outdir / "robustness_worst.png")
     write_atomic(outdir / "robustness.json", json.dumps(run.summary(), indent=2, default=float))
     return markdown(run, ctrl, "robustness_worst.png")
