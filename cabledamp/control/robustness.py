@@ -378,12 +378,15 @@ def nonlinear_check(
     i_max = float(ctrl.info["i_max"])  # type: ignore[arg-type]
     x_op = float(ctrl.info["x_op"][0])  # type: ignore[index]
     n = int(round((0.02 + t_rest) / Ts))
+    # RK4 substeps no longer than the current-loop lag (explicit RK4 on a fast lag state)
+    sub = max(4, int(np.ceil(Ts / case.T_a))) if case.T_a > 0 else 4
     res = cl.simulate_embedded(
         stand,
         ctrl,
         n,
         lambda t: np.where((t >= 0.01) & (t < 0.02), pulse_n, 0.0),
         io_delay=int(ctrl.info["n_delay"]) + case.extra_delay,  # type: ignore[call-overload]
+        substeps=sub,
     )
     x = res.x_n
     finite = bool(np.all(np.isfinite(res.traj.states)))
@@ -408,6 +411,7 @@ def nonlinear_check(
             m,
             lambda t, f=f: sine_amp * np.sin(2 * np.pi * f * t),
             io_delay=int(ctrl.info["n_delay"]) + case.extra_delay,  # type: ignore[call-overload]
+            substeps=sub,
         )
         if not np.all(np.isfinite(r.x_n)):
             reds[f] = float("inf")
