@@ -18,11 +18,11 @@ def _f(v: float, fmt: str = ".3g") -> str:
 
 
 def markdown(run: rb.BoxRun, ctrl: em.EmbeddedController, figure: str | None) -> str:
-    """Margins table, case table, worst cases."""
+    """Margins table, case table, worst cases (figure: the report's worst-case plot)."""
     info = ctrl.info
+    head = ["`cabledamp robustness` runs the whole box (`--box B.toml`, `--draws N`).", ""]
     L = [
-        "`cabledamp robustness` runs the whole box (`--box B.toml`, `--draws N`).",
-        "",
+        *(head if figure else []),
         f"Embedded controller: design {info['design']}, {info['feedback_method']}; "
         f"I/O delay {info['n_delay']} sample(s) at Ts = {ctrl.Ts * 1e3:g} ms.",
         "",
@@ -46,7 +46,8 @@ def markdown(run: rb.BoxRun, ctrl: em.EmbeddedController, figure: str | None) ->
         f"Box: {json.dumps(run.box.as_dict())}. Criteria on the nonlinear model: stable, "
         f"ripple of x_n at rest after a 1 N pulse <= {c['ripple_m'] * 1e6:g} um, |x_n/w| "
         f"<= {c['resonance_db']:g} dB of the beam alone at its resonance and <= "
-        f"{c['band_db']:g} dB at 2, 5, 15 Hz, currents within i_max. "
+        f"{c['band_db']:g} dB at 2, 5, 15 Hz ({rb.SINE_AMPLITUDE:g} N sines), currents "
+        "below i_max, no false sensor fault. "
         f"{n_pass} of {len(run.outcomes)} cases meet all ({run.seconds:.0f} s).",
         "",
         "| case | stable | ripple [um] | resonance [dB] | worst 2-15 Hz [dB] | peak current [A] | "
