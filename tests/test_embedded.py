@@ -201,3 +201,20 @@ def test_embedded_close_to_continuous(params):
     beam = abs(1.0 / (params["m"] * s * s + params["b"] * s + params["k"]))
     red_c = 20 * np.log10(abs(cl.sine_response(res.t, res.x_n, fb, 0.6)) / beam)
     assert abs(red - red_c) < 2.0
+
+
+def test_running_state_linearizes_to_the_linear_controller(ctrl_default):
+    """About info["s_op"] (started, at the operating point) the CasADi step's Jacobians are
+    the linear controller of `controller_matrices` (s0 is the not-yet-started state)."""
+    import casadi as ca
+
+    from cabledamp.control.embedded import S_NAMES, controller_matrices
+
+    c = ctrl_default
+    assert tuple(c.info["s_names"]) == S_NAMES
+    f = controller_function(c).step
+    y, s = ca.SX.sym("y", 4), ca.SX.sym("s", len(c.s))
+    u, _ = f(y, s)
+    Du = np.array(ca.Function("j", [y, s], [ca.jacobian(u, y)])(c.info["y_op"], c.info["s_op"]))
+    K = controller_matrices(c)
+    assert np.allclose(Du[:, :3], K["D"], rtol=1e-9, atol=1e-9 * np.abs(K["D"]).max())

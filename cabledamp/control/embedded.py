@@ -326,6 +326,11 @@ def state_names(states: tuple[str, ...], nd: int) -> tuple[str, ...]:
     )
 
 
+# the internal state of the default design on the bundled parameters (no current-loop lag,
+# DEFAULT_N_DELAY); a design's own names are info["s_names"]
+S_NAMES: tuple[str, ...] = state_names(cd.STATE_NAMES, DEFAULT_N_DELAY)
+
+
 def design_embedded_controller(
     params: Params,
     design: str = DEFAULT_DESIGN,
@@ -509,6 +514,8 @@ def design_embedded_controller(
     s0 = [0.0] * len(S)
     s0[na + 2 * nd + 1] = float(y_op[1])
     s0[na + 2 * nd + 2] = float(y_op[2])
+    s_op = list(s0)  # running at the operating point (started): linearize about this, not s0
+    s_op[names.index("started")] = 1.0
 
     info: dict[str, object] = {
         "design": design,
@@ -551,6 +558,7 @@ def design_embedded_controller(
         "states": model["states"],
         "traps": cont.placement.traps if cont else (),
         "s_names": names,
+        "s_op": s_op,
         "y_names": ("x_n", "phi1", "phi2", "x"),
         "fault_limits": dict(F),
         "fault_bits": dict(FAULT_BITS),
