@@ -35,6 +35,7 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("design", "design", "the embedded state feedback for chosen poles and damping ratio"),
     ("simulate-experiment", "simulate_experiment", "records of the paper's experiments"),
     ("calibrate-geometry", "calibrate_geometry", "infer a cable geometry from eigenfrequencies"),
+    ("robustness", "robustness", "margins and the uncertainty-box run of the embedded controller"),
 )
 
 # a negative number, exponents included (argparse alone takes "-70e9" for an option)

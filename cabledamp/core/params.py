@@ -59,6 +59,12 @@ CONTROLLER_KEYS: tuple[Key, ...] = (
     Key("i_max", "A", "drive current limit (default 10)", "positive"),
     Key("F_pre", "N", "cable preload tension at the operating point (default 20)", "positive"),
     Key("F_min", "N", "floor on the commanded cable tension (default 2)", "nonnegative"),
+    Key(
+        "n_delay",
+        "samples",
+        "computation and I/O delay to the drives (whole, default 1)",
+        "nonnegative",
+    ),
 )
 
 CONTROLLER_DEFAULTS: dict[str, float] = {"Ts": 1e-3, "i_max": 10.0, "F_pre": 20.0, "F_min": 2.0}
