@@ -77,7 +77,7 @@ import sympy as sp
 
 from cabledamp.control import design as cd
 from cabledamp.core.errors import InputError
-from cabledamp.core.params import Params, controller_setting
+from cabledamp.core.params import CONTROLLER_DEFAULTS, Params, controller_setting
 from cabledamp.derivation.effects import param_values, with_effects
 from cabledamp.derivation.model import paper_model
 from cabledamp.numerics.casadi_functions import linearization
@@ -112,7 +112,7 @@ FRICTION_SPEED = 2e-3  # rad/s, speed scale of the smooth sign in the friction c
 
 EMBEDDED_DESIGNS: tuple[str, ...] = ("lqg", "experiment", "K_place2")
 DEFAULT_DESIGN = "lqg"
-DEFAULT_N_DELAY = 1
+DEFAULT_N_DELAY = int(CONTROLLER_DEFAULTS["n_delay"])
 
 
 @dataclass(frozen=True)
@@ -144,7 +144,7 @@ def _lin(coeffs: np.ndarray, syms: tuple[sp.Symbol, ...], const: float = 0.0) ->
 
 def n_delay(params: Params) -> int:
     """The computation and I/O delay in samples (parameter ``n_delay``, default 1)."""
-    v = float(params.get("n_delay", DEFAULT_N_DELAY))
+    v = controller_setting(params, "n_delay")
     if v != int(v) or v < 0:
         raise InputError("<parameters>", "n_delay", f"must be a whole number >= 0, got {v:g}")
     return int(v)

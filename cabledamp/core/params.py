@@ -67,7 +67,13 @@ CONTROLLER_KEYS: tuple[Key, ...] = (
     ),
 )
 
-CONTROLLER_DEFAULTS: dict[str, float] = {"Ts": 1e-3, "i_max": 10.0, "F_pre": 20.0, "F_min": 2.0}
+CONTROLLER_DEFAULTS: dict[str, float] = {
+    "Ts": 1e-3,
+    "i_max": 10.0,
+    "F_pre": 20.0,
+    "F_min": 2.0,
+    "n_delay": 1.0,
+}
 
 Params = dict[str, float]
 
