@@ -295,24 +295,21 @@ def measure(model: Model, x: np.ndarray, cart: float = 0.0) -> np.ndarray:
     return np.array([x[names.index("x_n")], x[names.index("phi1")], x[names.index("phi2")], cart])
 
 
-def preload_currents(src: Sources) -> np.ndarray:
-    """The controller's operating-point currents (design info ``u_pre``, else from ``F_pre``).
-
-    Both cables carry F_pre at rest: i1 = F_pre r_1 / k_t1, i2 = -F_pre r_2 / k_t2.
-    """
+def operating_currents(src: Sources) -> np.ndarray:
+    """The controller's operating-point currents (design info ``u_pre``, else the preload)."""
     u_pre = src.controller.info.get("u_pre")
     if u_pre is not None:
         return np.asarray(u_pre, float).ravel()
-    p = src.params
-    F_pre = controller_setting(p, "F_pre")
-    return np.array([F_pre * p["r_1"] / p["k_t1"], -F_pre * p["r_2"] / p["k_t2"]])
+    from cabledamp.numerics.simulate import preload_currents
+
+    return preload_currents(src.params)
 
 
 def initial_state(src: Sources) -> np.ndarray:
     """The closed loop's start: the rest state of the plant under the preload currents."""
     from cabledamp.numerics.simulate import equilibrium
 
-    return equilibrium(src.model, src.params, preload_currents(src))
+    return equilibrium(src.model, src.params, operating_currents(src))
 
 
 def tip_force(src: Sources) -> tuple[np.ndarray, np.ndarray]:
@@ -335,7 +332,7 @@ def closed_loop(src: Sources, x0: np.ndarray, w: np.ndarray) -> np.ndarray:
     pv = np.array(param_values(src.model, src.params))
     x = np.array(x0, float)
     s = np.array(src.controller.s0, float)
-    way = [preload_currents(src)] * io_delay(src)
+    way = [operating_currents(src)] * io_delay(src)
     rows = []
     for wk in w:
         u_dm, s_dm = src.controller.step(measure(src.model, x), s)
@@ -388,7 +385,7 @@ def _loop_internals(src: Sources, x0: np.ndarray, w: np.ndarray, n: int) -> tupl
     pv = np.array(param_values(src.model, src.params))
     x = np.array(x0, float)
     s = np.array(src.controller.s0, float)
-    way = [preload_currents(src)] * io_delay(src)
+    way = [operating_currents(src)] * io_delay(src)
     ys, ss = [], []
     for wk in w[:n]:
         y = measure(src.model, x)
@@ -452,7 +449,7 @@ def render_files(src: Sources) -> dict[str, str]:
             [c_double(w[k])] + [c_double(v) for v in loop[k]] for k in range(opt.n_loop_embedded)
         ],
         "n_delay": io_delay(src),
-        "u_pre": [c_double(v) for v in preload_currents(src)],
+        "u_pre": [c_double(v) for v in operating_currents(src)],
         "y_op": [c_double(v) for v in src.controller.info.get("y_op", (0.0, 0.0, 0.0, 0.0))],
         "i_max": c_double(controller_setting(params, "i_max")),
         "x_n_gate_mm": f"{1e3 * fault_limits.get('x_n_gate', float('nan')):g}",

@@ -39,7 +39,9 @@ from cabledamp.core.errors import InputError
 from cabledamp.core.params import Params, controller_setting
 from cabledamp.derivation.effects import param_values
 from cabledamp.derivation.model import paper_model
+from cabledamp.derivation.modes import modes_of_eigenvalues
 from cabledamp.numerics.casadi_functions import linearization
+from cabledamp.numerics.simulate import equilibrium, preload_currents
 
 # Sec. 3 and 4: the three designs of the paper (frequencies in Hz, common damping ratio)
 DESIGNS: dict[str, dict[str, object]] = {
@@ -80,14 +82,8 @@ def design_poles(f_hz: tuple[float, ...] | list[float], zeta: float) -> np.ndarr
     return np.array(out)
 
 
-def modal(poles: np.ndarray) -> list[dict[str, float]]:
-    """Oscillatory modes of a pole set as {f_hz, zeta}, sorted by frequency (one per pair)."""
-    modes = [
-        {"f_hz": float(abs(p) / (2 * np.pi)), "zeta": float(-p.real / abs(p))}
-        for p in np.asarray(poles)
-        if p.imag > 1e-9 * max(abs(p), 1.0)
-    ]
-    return sorted(modes, key=lambda m: m["f_hz"])
+# oscillatory modes {f_hz, zeta} of a pole set, sorted by frequency (one per pair)
+modal = modes_of_eigenvalues
 
 
 def match_error(achieved: np.ndarray, wanted: np.ndarray) -> float:
@@ -113,16 +109,8 @@ class OperatingPoint:
     F_pre: float
 
 
-def preload_currents(params: Params, F_pre: float | None = None) -> np.ndarray:
-    """Currents that tension both cables with F_pre: i1 = F r_1 / k_t1, i2 = -F r_2 / k_t2."""
-    F = controller_setting(params, "F_pre") if F_pre is None else float(F_pre)
-    return np.array([F * params["r_1"] / params["k_t1"], -F * params["r_2"] / params["k_t2"]])
-
-
 def operating_point(params: Params, F_pre: float | None = None) -> OperatingPoint:
     """The preloaded rest state of Eqs. (1)-(6) (F_pre = 0: the unloaded stand at the origin)."""
-    from cabledamp.numerics.simulate import equilibrium
-
     F = controller_setting(params, "F_pre") if F_pre is None else float(F_pre)
     u = preload_currents(params, F)
     d = np.zeros(3)
@@ -167,16 +155,6 @@ def position_mode(torque: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         "D_x": np.array([D_x]),
         "A6": A,
         "B6": torque["B"],
-    }
-
-
-def beam_alone(params: Params) -> dict[str, np.ndarray]:
-    """Eq. (28)-(30) in physical coordinates [x_n, xd_n], input w."""
-    m, k, b = params["m"], params["k"], params["b"]
-    return {
-        "A": np.array([[0.0, 1.0], [-k / m, -b / m]]),
-        "E": np.array([[0.0], [1.0 / m]]),
-        "C": np.array([[1.0, 0.0]]),
     }
 
 

@@ -20,6 +20,8 @@ import scipy.linalg as sla
 from cabledamp.control import design as cd
 from cabledamp.control.embedded import EmbeddedController, linear_loop
 from cabledamp.core.params import Params
+from cabledamp.derivation import statespace
+from cabledamp.numerics.simulate import preload_currents
 
 BAND_HZ = (0.5, 15.0)  # the band of the -20 dB claim
 CLAIM_DB = -20.0
@@ -73,9 +75,10 @@ def sampled_loop_frf(ctrl: EmbeddedController, f_hz: np.ndarray) -> np.ndarray:
 
 
 def beam_frf(params: Params, f_hz: np.ndarray) -> np.ndarray:
-    """Eq. (30): 1 / (m s^2 + b s + k)."""
+    """x_n/w of the beam alone, Eq. (30), from the derived realization (28)."""
+    num, den = statespace.numeric_transfer(statespace.beam_alone(), "w", params)
     s = 2j * np.pi * np.asarray(f_hz, float)
-    return 1.0 / (params["m"] * s**2 + params["b"] * s + params["k"])
+    return np.polyval(num, s) / np.polyval(den, s)
 
 
 def beam_resonance_hz(params: Params) -> float:
@@ -215,7 +218,7 @@ def cost(
     from cabledamp.control.embedded import current_limits
 
     lim = current_limits(params)
-    u_pre = cd.preload_currents(params)
+    u_pre = preload_currents(params)
     f = np.geomspace(*f_band, 2000)
     di = np.abs(current_demand(des, f))
     peak = di.max(axis=1)

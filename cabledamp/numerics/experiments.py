@@ -36,7 +36,7 @@ from scipy.signal import chirp
 from cabledamp.core.errors import InputError
 from cabledamp.core.params import PARAMETER_NAMES, Params, controller_setting
 from cabledamp.derivation.effects import build_model
-from cabledamp.numerics.simulate import cable_forces, measured_x_n, simulate
+from cabledamp.numerics.simulate import cable_forces, measured_x_n, preload_currents, simulate
 
 # noise levels at noise = 1 (see the module docstring)
 TRACKER_NOISE = 5e-6  # m RMS
@@ -57,16 +57,12 @@ ACCEL_SENSITIVITY = 0.1  # V per m/s^2
 DECAY_DEFLECTION = 1.5e-3  # m, initial tip deflection
 
 
-def preload_currents(params: Params, preload: float | None = None) -> tuple[float, float]:
-    """Currents (i1, i2) that tension both cables with ``preload`` newtons at rest.
-
-    ``preload`` defaults to the parameter set's ``F_pre`` (20 N when absent).  i1 is positive,
-    i2 negative (the sign convention of Eqs. (1) and (3)).
-    """
+def _preload(params: Params, preload: float | None) -> np.ndarray:
+    """The preload currents of a requested tension (positive, in N; default ``F_pre``)."""
     force = controller_setting(params, "F_pre") if preload is None else float(preload)
     if not math.isfinite(force) or force <= 0.0:
         raise InputError("simulate-experiment", "preload", "must be a positive tension in N")
-    return force * params["r_1"] / params["k_t1"], -force * params["r_2"] / params["k_t2"]
+    return preload_currents(params, force)
 
 
 def drift(t: np.ndarray, rms: float, rng: np.random.Generator, n_sines: int = 3) -> np.ndarray:
@@ -114,7 +110,7 @@ def sweep_currents(
         raise InputError(source, "f0", f"need 0 < f0 < f1 < fs/2 = {fs / 2:g} Hz")
     if method not in ("logarithmic", "linear"):
         raise InputError(source, "method", "must be 'logarithmic' or 'linear'")
-    i_pre = np.array(preload_currents(params, preload))
+    i_pre = _preload(params, preload)
     u = np.tile(i_pre, (len(t), 1))
     u[:, drive - 1] += amplitude * chirp(t, f0, t[-1], f1, method=method)
     return u
@@ -134,7 +130,7 @@ def taut_amplitude(
     40 % of the swept drive's preload current, reduced where the effect-free model (Eqs.
     (1)-(6) of the parameter set) would let a cable tension fall below 25 % of the preload.
     """
-    i_pre = preload_currents(params, preload)
+    i_pre = _preload(params, preload)
     amp = DEFAULT_AMPLITUDE_FRACTION * abs(i_pre[drive - 1])
     base = {k: v for k, v in params.items() if k in PARAMETER_NAMES or k == "F_pre"}
     u = sweep_currents(base, drive, t, f0, f1, amp, preload, method)

@@ -9,13 +9,15 @@ two neighbouring samples over each step, with ``substeps`` RK4 steps per sample.
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 import sympy as sp
 
-from cabledamp.core.params import Params
+from cabledamp.core.errors import InputError
+from cabledamp.core.params import Params, controller_setting
 from cabledamp.derivation import symbols as s
 from cabledamp.derivation.effects import build_model, param_values, with_effects
 from cabledamp.derivation.model import Model, paper_model
@@ -73,6 +75,19 @@ def _solve_rest(
     x0 = np.zeros(nx)
     x0[unknown] = sol
     return x0
+
+
+def preload_currents(params: Params, force: float | None = None) -> np.ndarray:
+    """Currents (i1, i2) that tension both cables with ``force`` newtons at rest.
+
+    The rotor balance of Eq. (1) at rest, k_ti |i_i| = F r_i, with i1 positive and i2 negative
+    (the sign convention of Eqs. (1) and (3)); ``force`` defaults to ``F_pre``, 0 gives the
+    unloaded stand.
+    """
+    F = controller_setting(params, "F_pre") if force is None else float(force)
+    if not math.isfinite(F) or F < 0.0:
+        raise InputError("<parameters>", "F_pre", f"must be a tension >= 0 in N, got {F:g}")
+    return np.array([F * params["r_1"] / params["k_t1"], -F * params["r_2"] / params["k_t2"]])
 
 
 def equilibrium(
