@@ -193,20 +193,25 @@ def text_bytes(obj: Path) -> int:
     return sum(int(m.group(1)) for m in re.finditer(r"^\.text\S*\s+(\d+)", out.stdout, re.M))
 
 
-def count_instructions(folder: Path, tmp: Path, cc: str, u_pre: np.ndarray) -> dict[str, int]:
-    """Instructions per call (callgrind, 1000 calls, libm included) and code size of a folder."""
-    tmp.mkdir()
+def compile_folder(folder: Path, out: Path, cc: str, flags: list[str] | None = None) -> list[str]:
+    """Object files of the generated plant, controller and embedding API (-O2)."""
     objs = []
     for name, extra in (
         ("plant.c", ["-Wno-unused-parameter"]),
         ("controller.c", ["-Wno-unused-parameter"]),
         ("cabledamp.c", []),
     ):
-        obj = tmp / (name[:-2] + ".o")
-        subprocess.run(
-            [cc, "-std=c99", "-O2", *extra, "-c", str(folder / name), "-o", str(obj)], check=True
-        )
+        obj = out / (name[:-2] + ".o")
+        cmd = [cc, "-std=c99", "-O2", *(flags or []), *extra, "-c", str(folder / name)]
+        subprocess.run([*cmd, "-o", str(obj)], check=True, cwd=out)
         objs.append(str(obj))
+    return objs
+
+
+def count_instructions(folder: Path, tmp: Path, cc: str, u_pre: np.ndarray) -> dict[str, int]:
+    """Instructions per call (callgrind, 1000 calls, libm included) and code size of a folder."""
+    tmp.mkdir()
+    objs = compile_folder(folder, tmp, cc)
     (tmp / "count.c").write_text(COUNT_DRIVER)
     exe = tmp / "count"
     subprocess.run(
@@ -358,29 +363,7 @@ def main() -> int:
         folder = tmp / "generated"
         generate(params, folder)
         (tmp / "bench.c").write_text(DRIVER)
-        objs = []
-        for name, extra in (
-            ("plant.c", ["-Wno-unused-parameter"]),
-            ("controller.c", ["-Wno-unused-parameter"]),
-            ("cabledamp.c", []),
-        ):
-            obj = tmp / (name[:-2] + ".o")
-            subprocess.run(
-                [
-                    args.cc,
-                    "-std=c99",
-                    "-O2",
-                    "-fstack-usage",
-                    *extra,
-                    "-c",
-                    str(folder / name),
-                    "-o",
-                    str(obj),
-                ],
-                check=True,
-                cwd=tmp,
-            )
-            objs.append(str(obj))
+        objs = compile_folder(folder, tmp, args.cc, ["-fstack-usage"])
         ref_obj = tmp / "reference_plant.o"
         subprocess.run(
             [
