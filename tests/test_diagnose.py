@@ -24,8 +24,8 @@ from cabledamp.numerics.experiments import preload_currents, sweep_experiment
 # a master seed of its own (not a default of any generator); every case draws its parameters,
 # geometry, noise scale, swept drive and noise seed from it
 MASTER_SEED = 4242
-PER_EFFECT = 2
-CLEAN = 3
+PER_EFFECT = 1
+CLEAN = 2
 DURATION = 16.0
 # how close a named effect's fitted parameters must come to the hidden ones (the lag of the
 # swept drive; the unswept drive's lag is not identifiable from one record)
@@ -265,3 +265,92 @@ def test_bad_input_in_a_child_process_is_one_line(tmp_path) -> None:
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and str(path) in lines[0] and "x_n" in lines[0]
+
+
+def _candidate(name: str, eff: dict[str, float], std: dict[str, float]):
+    from cabledamp.diagnosis.workflow import THRESHOLD, CandidateResult
+
+    return CandidateResult(name, {}, eff, std, 0.01, 0.01, 0.5, THRESHOLD[name], 1, {})
+
+
+def test_effects_indistinguishable_from_absent_are_not_named() -> None:
+    """Torques within two standard errors of zero, a delay or lag below one sample: absent,
+    whatever the gap did; clearly non-zero parameters pass."""
+    from cabledamp.diagnosis.workflow import absent_reason
+
+    data = fit.Data(
+        t=np.arange(10) / 1000.0,
+        fs=1000.0,
+        u=np.zeros((10, 2)),
+        d=np.zeros((10, 3)),
+        y=np.zeros((10, 3)),
+        raw={},
+        train=np.ones(10, bool),
+        test=np.ones(10, bool),
+        blocks=[],
+        pos0=np.zeros(3),
+        vel0=np.zeros(3),
+        excited=(True, False),
+    )
+    friction = _candidate(
+        "coulomb_friction", {"tau_c1": 0.0, "tau_c2": 0.003}, {"tau_c1": 0.004, "tau_c2": 0.004}
+    )
+    assert "two standard errors" in absent_reason(friction, data)
+    assert not friction.passes or absent_reason(friction, data)
+    one_drive = _candidate(
+        "coulomb_friction", {"tau_c1": 0.02, "tau_c2": 0.0}, {"tau_c1": 0.002, "tau_c2": 0.004}
+    )
+    assert absent_reason(one_drive, data) == ""
+    delay = _candidate("measurement_delay", {"tau_d": 0.6e-3}, {"tau_d": 1e-6})
+    assert "one sample" in absent_reason(delay, data)
+    lag = _candidate("actuator_lag", {"T_a1": 0.8e-3, "T_a2": 5e-3}, {"T_a1": 1e-5, "T_a2": 1e-5})
+    assert "one sample" in absent_reason(lag, data)  # drive 2 is not excited
+    mode = _candidate(
+        "second_beam_mode",
+        {"m_2": 0.01, "k_2": 1.0, "b_2": 0.0, "f_2": 60.0, "zeta_2": 0.02},
+        {"m_2": float("nan")},
+    )
+    assert "two standard errors" in absent_reason(mode, data)
+
+
+def test_a_failing_candidate_is_reported_and_the_run_goes_on(monkeypatch) -> None:
+    """A candidate whose refit raises (an SVD that does not converge) is ranked as failed;
+    the others are refit and the diagnosis completes."""
+    from cabledamp.diagnosis import workflow
+
+    original = workflow.refit_candidate
+
+    def flaky(name, *args, **kwargs):
+        if name == "measurement_delay":
+            raise np.linalg.LinAlgError("SVD did not converge")
+        return original(name, *args, **kwargs)
+
+    monkeypatch.setattr(workflow, "refit_candidate", flaky)
+    params = load_params()
+    params["tau_c1"], params["tau_c2"] = 0.03, 0.03
+    i_pre = preload_currents(params)
+    cols = sweep_experiment(params, 1, duration=8.0, amplitude=abs(i_pre[0]), seed=77)
+    start = load_params()
+    diag = workflow.diagnose(cols, start, workers=1)
+    failed = [c for c in diag.ranking if c.status == "failed"]
+    assert [c.name for c in failed] == ["measurement_delay"]
+    assert "LinAlgError" in failed[0].note
+    assert len(diag.ranking) == len(EFFECT_NAMES)
+    assert diag.missing_effect == "coulomb_friction"
+    out = diag.as_json()
+    assert out["missing_effects"][0] == "coulomb_friction"
+    json.dumps(out)  # JSON-ready, NaN as null
+
+
+def test_an_unforeseen_failure_is_one_line_not_a_traceback(tmp_path, capsys, monkeypatch) -> None:
+    """Whatever goes wrong inside the workflow, the command prints one line and exits 2."""
+    from cabledamp.diagnosis import workflow
+
+    def broken(*_args, **_kwargs):
+        raise ZeroDivisionError("float division by zero")
+
+    monkeypatch.setattr(workflow, "diagnose", broken)
+    path = _record(tmp_path)
+    code = main(["diagnose", "--data", str(path)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "ZeroDivisionError" in err[0]

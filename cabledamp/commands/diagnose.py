@@ -18,12 +18,16 @@ import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from cabledamp.commands.common import add_json_option, add_params_option, params_from, write_json
 from cabledamp.core.errors import InputError
 from cabledamp.core.fileio import write_atomic
 from cabledamp.core.params import to_toml
 from cabledamp.core.records import read_record
+
+if TYPE_CHECKING:
+    from cabledamp.diagnosis.workflow import Diagnosis
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -44,20 +48,47 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _progress() -> tuple[Callable[[str], None], Callable[[], None]]:
-    """A spinner with the current step on stderr when it is a terminal; silent otherwise."""
+    """A spinner with the current step on stderr when it is a terminal, and one line per
+    refit candidate; silent otherwise."""
     if not sys.stderr.isatty():
         return (lambda _msg: None), (lambda: None)
     from rich.console import Console
 
-    console = Console(stderr=True)
+    console = Console(stderr=True, highlight=False)
     status = console.status("diagnose: starting")
     status.start()
     t0 = time.perf_counter()
 
     def update(msg: str) -> None:
-        status.update(f"diagnose [{time.perf_counter() - t0:5.1f} s]: {msg}")
+        stamp = f"diagnose [{time.perf_counter() - t0:5.1f} s]"
+        if msg.startswith("result: "):
+            console.print(f"{stamp} {msg[len('result: ') :]}", markup=False)
+        else:
+            status.update(f"{stamp}: {msg}")
 
     return update, status.stop
+
+
+def _diagnose_safely(
+    args: argparse.Namespace, columns: dict, params: dict, update: Callable[[str], None]
+) -> Diagnosis:
+    """The workflow; any failure it did not foresee becomes one line (exit 2), never a
+    traceback."""
+    from cabledamp.diagnosis.workflow import diagnose
+
+    try:
+        return diagnose(
+            columns, params, source=str(args.data), progress=update, n_blocks=args.blocks
+        )
+    except InputError:
+        raise
+    except Exception as err:  # noqa: BLE001 - the command reports, it does not crash
+        raise InputError(
+            str(args.data),
+            None,
+            f"the diagnosis failed on this record ({type(err).__name__}: {err}); check the "
+            "units and the geometry in the parameter file",
+        ) from err
 
 
 def run_generate(params_file: Path, out: str) -> None:
@@ -75,8 +106,6 @@ def run_generate(params_file: Path, out: str) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Diagnose the record; print the ranking and the result."""
-    from cabledamp.diagnosis.workflow import diagnose
-
     if args.blocks < 4 or args.blocks % 2:
         raise InputError("--blocks", "blocks", "must be an even number >= 4")
     params = params_from(args)
@@ -84,27 +113,40 @@ def run(args: argparse.Namespace) -> int:
     update, stop = _progress()
     t0 = time.perf_counter()
     try:
-        diag = diagnose(
-            record.columns, params, source=str(args.data), progress=update, n_blocks=args.blocks
-        )
+        diag = _diagnose_safely(args, record.columns, params, update)
     finally:
         stop()
     seconds = time.perf_counter() - t0
-    print(f"{'candidate':<20} {'held-out gap':>12} {'improvement':>12} {'threshold':>10}")
-    print(f"{'(paper model)':<20} {diag.gap_before:>12.4f}")
-    for c in diag.ranking:
-        print(f"{c.name:<20} {c.gap:>12.4f} {c.improvement:>+12.3f} {c.threshold:>10.2f}")
-    chosen = diag.chosen
-    print(f"\nmissing effect: {diag.missing_effect}")
-    print(f"gap before {diag.gap_before:.4f}, after {diag.gap_after:.4f} (held-out x_n)")
-    for k, v in chosen.effect_params.items():
-        err = f" +/- {chosen.std[k]:.2g}" if k in chosen.std else ""
+    for k, st in enumerate(diag.steps, start=1):
+        label = " + ".join(st.effects) or "paper model"
+        print(f"round {k}: candidates added to {label} (held-out gap {st.gap:.4f})")
+        print(f"  {'candidate':<20} {'held-out gap':>12} {'improvement':>12} {'threshold':>10}")
+        for c in st.ranking:
+            note = "passes" if c.passes else (c.note or "")
+            if c.status == "failed":
+                print(f"  {c.name:<20} {'failed':>12} {'':>12} {c.threshold:>10.2f}  {note}")
+                continue
+            print(
+                f"  {c.name:<20} {c.gap:>12.4f} {c.improvement:>+12.3f} "
+                f"{c.threshold:>10.2f}  {note}"
+            )
+    final = diag.final
+    names = ", ".join(diag.missing_effects) or "none"
+    print(f"\nmissing effects: {names}")
+    print("held-out gap (x_n): " + " -> ".join(f"{g['gap']:.4f}" for g in diag.gap_sequence()))
+    floor = diag.noise.get("gap_floor", float("nan"))
+    print(f"noise floor of this record: {floor:.4f}")
+    for k, v in final.effect_params.items():
+        err = f" +/- {final.std[k]:.2g}" if k in final.std else ""
         print(f"  {k} = {v:.5g}{err}")
+    if diag.rest:
+        bands = ", ".join(f"{a:.1f}-{b:.1f} Hz" for a, b in diag.rest["frequency_bands_hz"])
+        print(f"unexplained rest: in the {diag.rest['equation']} equation; {bands or '-'}")
     print(f"({seconds:.1f} s)")
     result = diag.as_json()
     result["seconds"] = seconds
     header = (
-        f"cabledamp diagnose --data {args.data}: missing effect {diag.missing_effect}, "
+        f"cabledamp diagnose --data {args.data}: missing effects {names}, "
         f"held-out gap {diag.gap_before:.4f} -> {diag.gap_after:.4f}"
     )
     if args.out_params:

@@ -463,7 +463,14 @@ def output_error_fit(
         rel = 0.0
         for _ in range(5):
             a = jtj + lam * np.diag(np.diag(jtj) + 1e-12 * np.trace(jtj))
-            step = -np.linalg.solve(a, g) * scales
+            try:
+                step = -np.linalg.solve(a, g) * scales
+            except np.linalg.LinAlgError:
+                lam *= 8
+                continue
+            if not np.all(np.isfinite(step)):
+                lam *= 8
+                continue
             trial = dict(params)
             for keys, dv in zip(groups, step, strict=True):
                 v = params[keys[0]] + dv
@@ -496,18 +503,36 @@ def output_error_fit(
         sim = simulate_outputs(effects, params, data, groups=())
         sim.dy = np.zeros((len(data), 3, 0))
         r = weighted_residual(sim.y, data, weights, mask)
-    std: dict[str, float] = {}
-    if groups and jac.size and np.all(np.isfinite(jac)):
-        dof = max(len(r) - len(groups), 1)
-        sigma2 = cost / dof
-        js = jac * scales[None, :]
-        cov = np.linalg.pinv(js.T @ js) * sigma2
-        # residuals are coloured: inflate by their correlation length
-        corr = _correlation_length(r)
-        for j, keys in enumerate(groups):
-            for k in keys:
-                std[k] = float(scales[j] * np.sqrt(max(cov[j, j], 0.0) * corr))
+    std = standard_errors(jac, scales, r, cost, groups)
     return Fit(effects, params, groups, cost, std, it, sim, converged)
+
+
+def standard_errors(
+    jac: np.ndarray,
+    scales: np.ndarray,
+    r: np.ndarray,
+    cost: float,
+    groups: tuple[tuple[str, ...], ...],
+) -> dict[str, float]:
+    """Standard errors from the Gauss-Newton covariance, inflated by the residual's
+    correlation length; NaN where the covariance cannot be formed (a singular or non-finite
+    Jacobian, an SVD that does not converge)."""
+    std: dict[str, float] = {k: float("nan") for keys in groups for k in keys}
+    if not (groups and jac.size and np.all(np.isfinite(jac)) and np.isfinite(cost)):
+        return std
+    dof = max(len(r) - len(groups), 1)
+    sigma2 = cost / dof
+    js = jac * scales[None, :]
+    try:
+        cov = np.linalg.pinv(js.T @ js) * sigma2
+    except (np.linalg.LinAlgError, ValueError):
+        return std
+    # residuals are coloured: inflate by their correlation length
+    corr = _correlation_length(r) if np.all(np.isfinite(r)) else float("nan")
+    for j, keys in enumerate(groups):
+        for k in keys:
+            std[k] = float(scales[j] * np.sqrt(max(cov[j, j], 0.0) * corr))
+    return std
 
 
 def _correlation_length(r: np.ndarray, max_lag: int = 400) -> float:

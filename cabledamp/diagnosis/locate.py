@@ -184,3 +184,151 @@ def params_force(data: fit.Data, params: dict[str, float]) -> np.ndarray:
         + params["b"] * (f["x_n"][1] - f["x"][1])
         + params["k"] * (f["x_n"][0] - f["x"][0])
     )
+
+
+# --------------------------------------------------------------------------------------
+# what noise alone leaves, and where an unexplained rest lives
+# --------------------------------------------------------------------------------------
+
+# The final model's gap is "clearly above" the record's noise floor when it exceeds this
+# multiple of it.  Set from effect-free records of the calibration family
+# (benchmarks/bench_diagnose.py --calibrate): the largest gap/floor ratio there, with margin.
+UNEXPLAINED_RATIO = 2.0
+
+
+def _white_level(signal: np.ndarray, fs: float) -> float:
+    """Variance of the white part of a signal: the median of its spectrum in the top 40 %
+    of the frequency range (robust against a peak there), times the bandwidth."""
+    x = np.asarray(signal, float) - float(np.mean(signal))
+    f, p = welch(x, fs=fs, nperseg=int(min(len(x) // 8, 1024)))
+    sel = f >= 0.3 * fs
+    return float(np.median(p[sel]) * fs / 2.0) if sel.any() else 0.0
+
+
+def noise_floor(data: fit.Data, final: Any, band: tuple[float, float]) -> dict[str, object]:
+    """The held-out gap measurement noise alone would leave, from the record itself.
+
+    Two parts: the tracker's white noise on x_n (its spectrum well above the excited band,
+    where the stand hardly responds), and the model's response to the current sensor's white
+    noise (the simulation is driven by the measured currents; their noise level from the same
+    high-frequency part of their spectra): the final model simulated with that much extra
+    noise on the currents.  The gap is compared with UNEXPLAINED_RATIO times the floor.
+    """
+    from cabledamp.diagnosis.workflow import held_out_gap
+
+    sig = float(np.std(data.y[data.test, 0]))
+    var_x = _white_level(data.raw["x_n"], data.fs)
+    sig_u = [np.sqrt(_white_level(data.u[:, j], data.fs)) for j in range(2)]
+    var_resp = 0.0
+    if final.fit is not None and max(sig_u) > 0:
+        rng = np.random.default_rng(20221)
+        noisy = fit.Data(**{**data.__dict__})
+        noisy.u = data.u + rng.standard_normal(data.u.shape) * np.array(sig_u)[None, :]
+        try:
+            sim = fit.simulate_outputs(final.effects, final.params, noisy)
+            d = sim.y[data.test, 0] - final.fit.sim.y[data.test, 0]
+            var_resp = float(np.mean(d**2)) if np.all(np.isfinite(d)) else 0.0
+        except (RuntimeError, ValueError, FloatingPointError):
+            var_resp = 0.0
+    floor = float(np.sqrt(var_x + var_resp) / max(sig, 1e-30))
+    gap = held_out_gap(final.fit.sim.y, data) if final.fit is not None else float("nan")
+    return {
+        "tracker_noise_rms_m": float(np.sqrt(var_x)),
+        "current_noise_rms_a": [float(v) for v in sig_u],
+        "response_to_current_noise_rms_m": float(np.sqrt(var_resp)),
+        "gap_floor": floor,
+        "ratio_limit": UNEXPLAINED_RATIO,
+        "unexplained_above": UNEXPLAINED_RATIO * floor,
+        "final_gap_over_floor": gap / floor if floor > 0 else float("nan"),
+    }
+
+
+def equation_residuals(data: fit.Data, final: Any) -> dict[str, np.ndarray]:
+    """Equation-error residuals of Eq. (1) (beam, drive 1, drive 2) at the final model's
+    parameters, from the measured, filtered states; dry friction and a current lag (to first
+    order, M = k_t (i - T_a di/dt)) enter where the final model holds them."""
+    p = final.params
+    ee = fit.equation_error_system(data, p)
+    theta = np.array([p[k] for k in ee.names])
+    out = {e: ee.target[e] - ee.rows[e] @ theta for e in ee.rows}
+    ct = ee.cable_terms
+    if "coulomb_friction" in final.effects:
+        out["drive1"] = out["drive1"] + p["tau_c1"] * ct["sign1"] / p["r_1"]
+        out["drive2"] = out["drive2"] - p["tau_c2"] * ct["sign2"] / p["r_2"]
+    if "actuator_lag" in final.effects:
+        out["drive1"] = out["drive1"] - p["k_t1"] * p["T_a1"] * ct["di1"] / p["r_1"]
+        out["drive2"] = out["drive2"] + p["k_t2"] * p["T_a2"] * ct["di2"] / p["r_2"]
+    return out
+
+
+def _coherent_rms(res: np.ndarray, data: fit.Data, band: tuple[float, float]) -> float:
+    """RMS of the part of a residual coherent with the varied currents inside the band."""
+    nper = _nper(data)
+    f, p_res = welch(res, fs=data.fs, nperseg=nper)
+    coh = np.zeros_like(f)
+    for j in range(2):
+        if data.excited[j]:
+            _, c = coherence(res, data.u[:, j], fs=data.fs, nperseg=nper)
+            coh = np.maximum(coh, c)
+    sel = (f >= band[0]) & (f <= band[1])
+    df = float(f[1] - f[0])
+    return float(np.sqrt(np.sum(coh[sel] * p_res[sel]) * df))
+
+
+def unexplained_rest(
+    data: fit.Data, final: Any, band: tuple[float, float], noise: dict[str, object]
+) -> dict[str, object]:
+    """Where the final model's rest lives: which equation (beam, drive 1, drive 2, or the
+    x_n measurement), which frequencies, which operating condition."""
+    keep = slice(int(fit.BURN_IN_S * data.fs), None)
+    res_eq = equation_residuals(data, final)
+    ee = fit.equation_error_system(data, final.params)
+    ct = ee.cable_terms
+    p = final.params
+    scale = {"beam": float(np.std(params_force(data, p)[keep]))}
+    for i in (1, 2):
+        force = p["k_L"] * ct[f"xi{i}/L{i}"] + p["b_L"] * ct[f"xid{i}/L{i}"]
+        scale[f"drive{i}"] = float(np.std(force[keep]))
+    eq_score = {
+        e: _coherent_rms(r[keep], data, band) / max(scale[e], 1e-30) for e, r in res_eq.items()
+    }
+    # the x_n measurement: part of the output residual that a gain, an offset and a
+    # quadratic term of the simulated x_n explain
+    y_sim = final.fit.sim.y[:, 0]
+    res = data.y[:, 0] - y_sim
+    a = np.column_stack([y_sim, y_sim**2 - np.mean(y_sim**2), np.ones_like(y_sim)])
+    coef, *_ = np.linalg.lstsq(a[data.train], res[data.train], rcond=None)
+    explained = 1.0 - float(np.var(res[data.test] - a[data.test] @ coef)) / max(
+        float(np.var(res[data.test])), 1e-300
+    )
+    where = max(eq_score, key=lambda e: eq_score[e])
+    if explained > 0.5:
+        where = "x_n measurement"
+    # frequencies: where the residual spectrum stands above its own level far above the band
+    f, p_res = welch(res, fs=data.fs, nperseg=_nper(data))
+    floor_psd = float(np.median(p_res[f >= 0.3 * data.fs])) if np.any(f >= 0.3 * data.fs) else 0
+    excess = p_res / max(floor_psd, 1e-300)
+    sel = (f > 0.3) & (excess > 10.0)
+    bands: list[list[float]] = []
+    for fk in f[sel]:
+        if bands and fk - bands[-1][1] <= 2 * (f[1] - f[0]):
+            bands[-1][1] = float(fk)
+        else:
+            bands.append([float(fk), float(fk)])
+    power = [
+        float(np.sum(p_res[(f >= lo) & (f <= hi)])) for lo, hi in bands
+    ]  # rank the bands by residual power
+    top = [bands[k] for k in np.argsort(power)[::-1][:3]]
+    cond = conditions(data, {k: final.params[k] for k in PARAMETER_NAMES}, final.fit.sim)
+    hot = {k: v for k, v in cond.items() if not k.startswith("fraction") and v > 1.5}
+    peak_f = float(f[sel][np.argmax(p_res[sel])]) if sel.any() else float("nan")
+    return {
+        "equation": where,
+        "equation_coherent_residual_over_scale": eq_score,
+        "measurement_gain_offset_quadratic_explains": explained,
+        "measurement_fit": {"gain": float(coef[0]), "quadratic": float(coef[1])},
+        "frequency_bands_hz": top,
+        "peak_frequency_hz": peak_f,
+        "conditions": hot,
+        "gap_over_floor": noise.get("final_gap_over_floor"),
+    }

@@ -41,7 +41,7 @@ def plot_time(diag: Diagnosis, path: Path) -> None:
     axes[2].plot(d.t, 1e6 * (after - d.y[:, 0]), "C2", lw=0.5)
     axes[2].set_ylim(axes[1].get_ylim())
     axes[2].set_ylabel("residual after [um]")
-    label = diag.missing_effect if diag.missing_effect != "none" else "no effect named"
+    label = " + ".join(diag.named) if diag.named else "no effect named"
     axes[2].set_title(f"with {label}: held-out gap {diag.gap_after:.4f}")
     axes[2].set_xlabel("t [s] (grey: held-out blocks)")
     fig.tight_layout()
@@ -95,10 +95,10 @@ def plot_ranking(diag: Diagnosis, path: Path) -> None:
     """Candidates' held-out improvement against their thresholds; channel gaps before/after."""
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     names = [c.name for c in diag.ranking]
-    imp = [c.improvement for c in diag.ranking]
+    imp = [c.improvement if np.isfinite(c.improvement) else -0.5 for c in diag.ranking]
     thr = [c.threshold for c in diag.ranking]
     y = np.arange(len(names))
-    colors = ["C2" if n == diag.missing_effect else "C0" for n in names]
+    colors = ["C2" if c.passes else ("0.6" if c.status != "ok" else "C0") for c in diag.ranking]
     axes[0].barh(y, np.clip(imp, -0.5, 1.0), color=colors)
     axes[0].scatter(thr, y, marker="|", s=300, color="k", label="threshold")
     axes[0].set_yticks(y, names)
@@ -107,13 +107,44 @@ def plot_ranking(diag: Diagnosis, path: Path) -> None:
     axes[0].legend(loc="lower right")
     chans = ["x_n", "phi1", "phi2"]
     gb = [diag.channel_gaps.get("none", {}).get(c, np.nan) for c in chans]
-    ga = [diag.channel_gaps.get(diag.missing_effect, {}).get(c, np.nan) for c in chans]
+    ga = [diag.channel_gaps.get("final", {}).get(c, np.nan) for c in chans]
     x = np.arange(3)
     axes[1].bar(x - 0.2, gb, 0.4, label="before", color="C0")
     axes[1].bar(x + 0.2, ga, 0.4, label="after", color="C2")
     axes[1].set_xticks(x, chans)
     axes[1].set_ylabel("held-out gap per channel")
     axes[1].legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_rest(diag: Diagnosis, path: Path) -> None:
+    """The final model's x_n residual spectrum against the record's noise floor, and its
+    residual over time with the first round's (where an unexplained rest lives)."""
+    from scipy.signal import welch
+
+    d = diag.data
+    final = diag.final.fit.sim.y[:, 0]  # type: ignore[union-attr]
+    before = diag.baseline.fit.sim.y[:, 0]  # type: ignore[union-attr]
+    nper = int(min(len(d) // 4, 4 * d.fs))
+    f, pb = welch(d.y[:, 0] - before, fs=d.fs, nperseg=nper)
+    _, pa = welch(d.y[:, 0] - final, fs=d.fs, nperseg=nper)
+    floor = float(diag.noise.get("gap_floor", np.nan)) * float(np.std(d.y[d.test, 0]))
+    sel = f > 0.2
+    fig, axes = plt.subplots(2, 1, figsize=(10, 7))
+    axes[0].loglog(f[sel], pb[sel], "C0", lw=0.8, label="residual, paper model")
+    axes[0].loglog(f[sel], pa[sel], "C2", lw=0.8, label="residual, final model")
+    if np.isfinite(floor) and floor > 0:
+        axes[0].axhline(floor**2 / (d.fs / 2), color="k", ls="--", lw=0.8, label="noise floor")
+    for lo, hi in diag.rest.get("frequency_bands_hz", []):  # type: ignore[union-attr]
+        axes[0].axvspan(lo, hi, color="C3", alpha=0.15)
+    axes[0].set_xlabel("f [Hz] (red: where the rest stands above the floor)")
+    axes[0].set_ylabel("PSD [m^2/Hz]")
+    axes[0].legend(loc="lower left")
+    axes[1].plot(d.t, 1e6 * (d.y[:, 0] - final), "C2", lw=0.5)
+    axes[1].set_xlabel("t [s]")
+    axes[1].set_ylabel("final residual [um]")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -135,8 +166,13 @@ def report_markdown(diag: Diagnosis, figures: dict[str, str]) -> str:
         f"{diag.data.fs:g} Hz; excited band {loc['excited_band_hz'][0]:.2f}-"  # type: ignore[index]
         f"{loc['excited_band_hz'][1]:.2f} Hz.",  # type: ignore[index]
         "",
-        f"**Missing effect: `{diag.missing_effect}`** - held-out gap {diag.gap_before:.4f} "
-        f"before, {diag.gap_after:.4f} after.",
+        f"**Missing effects: {', '.join(f'`{e}`' for e in diag.missing_effects) or '`none`'}**"
+        f" - held-out gap {diag.gap_before:.4f} before, {diag.gap_after:.4f} after; the "
+        f"record's noise leaves {float(diag.noise.get('gap_floor', np.nan)):.4f}.",
+        "",
+        "| model | held-out gap |",
+        "| --- | ---: |",
+        *[f"| {g['model']} | {float(g['gap']):.4f} |" for g in diag.gap_sequence()],  # type: ignore[arg-type]
         "",
         "## 1. Baseline",
         "",
@@ -163,31 +199,75 @@ def report_markdown(diag: Diagnosis, figures: dict[str, str]) -> str:
         lines.append(f"| equation {k}: residual RMS / force scale | {v / max(scale, 1e-30):.4g} |")
     for c, g in diag.channel_gaps.get("none", {}).items():
         lines.append(f"| channel {c}: held-out gap | {g:.4g} |")
-    lines += ["", f"![frequency]({figures['frequency']})", "", "## 3. Which effect is missing", ""]
     lines += [
-        "Each candidate refit together with the nominal parameters; score = held-out gap x "
-        "(1 + penalty x added parameters); named when 1 - score/gap_before exceeds the "
-        "family's threshold (set from effect-free records).",
         "",
-        "| candidate | held-out gap | improvement | threshold | fitted effect parameters |",
-        "| --- | ---: | ---: | ---: | --- |",
+        f"![frequency]({figures['frequency']})",
+        "",
+        "## 3. Which effects are missing",
+        "",
     ]
-    for c in diag.ranking:
-        eff = ", ".join(
-            f"{k}={v:.4g}" + (f" +/- {c.std[k]:.2g}" if k in c.std else "")
-            for k, v in c.effect_params.items()
-        )
-        lines.append(
-            f"| `{c.name}` | {c.gap:.4f} | {c.improvement:+.3f} | {c.threshold:.2f} | {eff} |"
-        )
-    lines += ["", f"![ranking]({figures['ranking']})", "", "## 4. The extended model", ""]
-    if diag.missing_effect != "none":
-        ch = diag.chosen
-        lines += ["Shift of the nominal parameters when the effect is added:", ""]
+    lines += [
+        "Forward selection: each candidate refit together with the nominal parameters and the "
+        "effects already added; score = held-out gap x (1 + penalty x added parameters); it "
+        "passes when 1 - score/(current gap) exceeds the family's threshold (set from "
+        "effect-free records) and its parameters are distinguishable from absent. The best "
+        "passing one is added, the rest tested again.",
+        "",
+    ]
+    for k, st in enumerate(diag.steps, start=1):
+        label = " + ".join(st.effects) or "paper model"
+        lines += [
+            f"Round {k}, against {label} (gap {st.gap:.4f}): added `{st.added or 'nothing'}`.",
+            "",
+            "| candidate | held-out gap | improvement | threshold | verdict | parameters |",
+            "| --- | ---: | ---: | ---: | --- | --- |",
+        ]
+        for c in st.ranking:
+            eff = ", ".join(
+                f"{a}={v:.4g}" + (f" +/- {c.std[a]:.2g}" if a in c.std else "")
+                for a, v in c.effect_params.items()
+            )
+            verdict = "passes" if c.passes else (c.note or "below threshold")
+            lines.append(
+                f"| `{c.name}` | {c.gap:.4f} | {c.improvement:+.3f} | {c.threshold:.2f} | "
+                f"{verdict} | {eff} |"
+            )
+        lines.append("")
+    lines += [f"![ranking]({figures['ranking']})", "", "## 4. What is left", ""]
+    nz = diag.noise
+    lines += [
+        f"Noise floor from the record itself: tracker white noise "
+        f"{1e6 * float(nz.get('tracker_noise_rms_m', np.nan)):.2f} um RMS, the model's "
+        f"response to the current sensors' noise "
+        f"{1e6 * float(nz.get('response_to_current_noise_rms_m', np.nan)):.2f} um RMS: a gap "
+        f"of {float(nz.get('gap_floor', np.nan)):.4f}. The final model leaves "
+        f"{float(nz.get('final_gap_over_floor', np.nan)):.2f} times that (limit "
+        f"{float(nz.get('ratio_limit', np.nan)):.1f}).",
+        "",
+    ]
+    if diag.rest:
+        r = diag.rest
+        bands = ", ".join(f"{a:.1f}-{b:.1f} Hz" for a, b in r["frequency_bands_hz"])  # type: ignore[union-attr]
+        cond = (
+            ", ".join(f"{a} ({_fmt(b)})" for a, b in r["conditions"].items()) or "none stands out"
+        )  # type: ignore[union-attr]
+        lines += [
+            f"**Unexplained rest**: it lives in the **{r['equation']}** equation; frequencies "
+            f"{bands or '-'}; operating conditions: {cond}.",
+            "",
+            f"![rest]({figures['rest']})",
+            "",
+        ]
+    lines += ["## 5. The extended model", ""]
+    if diag.named:
+        lines += ["Shift of the nominal parameters when the effects are added:", ""]
         lines += ["| parameter | relative shift |", "| --- | ---: |"]
-        lines += [f"| `{k}` | {v:+.3%} |" for k, v in ch.nominal_shift.items()]
+        lines += [
+            f"| `{k}` | {v:+.3%} |"
+            for k, v in diag.as_json()["nominal_shift_relative"].items()  # type: ignore[union-attr]
+        ]
     else:
-        lines += ["No candidate beat what noise explains; the parameter file is the paper model."]
+        lines += ["No named effect passed; the parameter file is the paper model."]
     lines += ["", "```toml", to_toml(diag.parameters).rstrip(), "```", ""]
     return "\n".join(lines)
 
@@ -200,10 +280,12 @@ def write_report(diag: Diagnosis, outdir: str | Path) -> Path:
         "time": "diagnose_time.png",
         "frequency": "diagnose_frequency.png",
         "ranking": "diagnose_ranking.png",
+        "rest": "diagnose_rest.png",
     }
     plot_time(diag, out / figures["time"])
     plot_frequency(diag, out / figures["frequency"])
     plot_ranking(diag, out / figures["ranking"])
+    plot_rest(diag, out / figures["rest"])
     path = out / "report.md"
     write_atomic(path, report_markdown(diag, figures))
     return path
