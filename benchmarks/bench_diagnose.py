@@ -2,14 +2,16 @@
 
 Run:
   .venv/bin/python benchmarks/bench_diagnose.py                 # wall time, 40 s record at 1 kHz
-  .venv/bin/python benchmarks/bench_diagnose.py --calibrate 10  # thresholds from clean records
+  .venv/bin/python benchmarks/bench_diagnose.py --calibrate 4   # thresholds, unexplained ratio
   .venv/bin/python benchmarks/bench_diagnose.py --confusion 4   # 4 records per hidden effect
 
 Timing: `cabledamp diagnose` in a fresh process (Python start, imports, CSV read, the whole
 workflow; --report adds the plots) on records written by `cabledamp simulate-experiment`.
-Calibration: effect-free records of the hidden-effect family (`cabledamp.diagnosis.cases`, seeds
-other than the test's); for each candidate the largest held-out improvement it reached on noise
-alone.  Prints Markdown.
+Calibration: records of the hidden-effect family (`cabledamp.diagnosis.cases`, our own
+simulate-experiment, seeds other than the tests'); for each candidate the largest held-out
+improvement it reached on noise alone, and the final model's gap over the record's noise floor
+where the right effects were named (what UNEXPLAINED_RATIO must stay above).  Prints Markdown.
+The independent records of `benchmarks/bench_independent.py` are never used here.
 """
 
 from __future__ import annotations
@@ -70,27 +72,51 @@ def timing(repeat: int) -> None:
 
 
 def calibrate(n: int, seed: int) -> None:
+    """Thresholds and the unexplained ratio from records of the calibration family
+    (`cabledamp.diagnosis.cases`): n effect-free records and n per named effect."""
+    from cabledamp.derivation.effects import EFFECT_NAMES
     from cabledamp.diagnosis.cases import make_case
+    from cabledamp.diagnosis.locate import UNEXPLAINED_RATIO
     from cabledamp.diagnosis.workflow import THRESHOLD, diagnose
 
     rng = np.random.default_rng(seed)
     best: dict[str, list[tuple[float, float]]] = {}
-    for _ in range(n):
-        case = make_case("none", rng)
-        diag = diagnose(case.columns, case.start)
-        for c in diag.ranking:
-            raw = 1.0 - c.gap / diag.gap_before
-            best.setdefault(c.name, []).append((raw, c.improvement))
-        print(f"clean record: named {diag.missing_effect}, gap {diag.gap_before:.4f}", flush=True)
+    ratios: dict[str, list[float]] = {}
+    for effect in ("none", *EFFECT_NAMES):
+        for _ in range(n):
+            case = make_case(effect, rng)
+            diag = diagnose(case.columns, case.start)
+            if effect == "none":
+                for c in diag.ranking:
+                    raw = 1.0 - c.gap / diag.gap_before
+                    best.setdefault(c.name, []).append((raw, c.improvement))
+            ratio = float(diag.noise["final_gap_over_floor"])
+            right = diag.named == ([] if effect == "none" else [effect])
+            if right:
+                ratios.setdefault(effect, []).append(ratio)
+            print(
+                f"{effect:<18} -> {','.join(diag.missing_effects) or '[]':<30} gap "
+                f"{diag.gap_before:.4f} -> {diag.gap_after:.4f}, final gap / floor {ratio:.2f}",
+                flush=True,
+            )
     print(
         f"\n| candidate | largest 1 - gap/gap_before on {n} clean records | largest penalized "
         "improvement | threshold |"
     )
     print("| --- | ---: | ---: | ---: |")
     for name, vals in best.items():
-        raw = max(v[0] for v in vals)
-        pen = max(v[1] for v in vals)
+        raw = max(v[0] for v in vals if np.isfinite(v[0]))
+        pen = max(v[1] for v in vals if np.isfinite(v[1]))
         print(f"| `{name}` | {raw:+.4f} | {pen:+.4f} | {THRESHOLD[name]:.2f} |")
+    print(
+        "\n| hidden (named right) | records | final gap / noise floor: median | largest | "
+        "limit (UNEXPLAINED_RATIO) |\n| --- | ---: | ---: | ---: | ---: |"
+    )
+    for name, vals in ratios.items():
+        print(
+            f"| `{name}` | {len(vals)} | {np.median(vals):.2f} | {max(vals):.2f} | "
+            f"{UNEXPLAINED_RATIO:.2f} |"
+        )
 
 
 def confusion(n: int, seed: int) -> None:
@@ -105,7 +131,7 @@ def confusion(n: int, seed: int) -> None:
         for effect in ("none", *EFFECT_NAMES):
             case = make_case(effect, rng)
             diag = diagnose(case.columns, case.start)
-            pairs.append((effect, diag.missing_effect))
+            pairs.append((effect, diag.named[0] if diag.named else "none"))
             print(
                 f"{effect:<18} -> {diag.missing_effect:<18} gap {diag.gap_before:.4f} -> "
                 f"{diag.gap_after:.4f}",

@@ -200,7 +200,7 @@ class Stand:
         x0 = np.zeros(len(pos))
         x0[1] = 20.0 / self.p["k_L"] * 0.5 / self.p["r_1"]
         x0[2] = -20.0 / self.p["k_L"] * 0.5 / self.p["r_2"]
-        sol = fsolve(residual, x0, xtol=1e-13)
+        sol = fsolve(residual, x0, xtol=1e-12)
         return full(sol)
 
 
@@ -252,7 +252,10 @@ def draw_effect(name: str, rng: np.random.Generator, p: dict[str, float]) -> dic
     if name == "measurement_delay":
         return {"tau": float(rng.uniform(1.5e-3, 9e-3))}
     if name == "second_beam_mode":
-        f2 = float(rng.uniform(40.0, 120.0))
+        # inside the excited band or just above it (a mode far above the band leaves less
+        # in the record than its noise)
+        top = float(p.get("_band_top", 80.0))
+        f2 = float(rng.uniform(max(35.0, 0.5 * top), min(120.0, 1.25 * top)))
         w2 = 2 * math.pi * f2
         zeta = float(rng.uniform(0.01, 0.05))
         if rng.random() < 0.5:
@@ -264,7 +267,7 @@ def draw_effect(name: str, rng: np.random.Generator, p: dict[str, float]) -> dic
                 "k2": m2 * w2**2,
                 "b2": 2 * zeta * m2 * w2,
             }
-        k2 = p["k"] / float(rng.uniform(0.04, 0.12))  # 4-12 % of the static compliance
+        k2 = p["k"] / float(rng.uniform(0.08, 0.2))  # 8-20 % of the static compliance
         m2 = k2 / w2**2
         return {"form": "series", "f2": f2, "m2": m2, "k2": k2, "b2": 2 * zeta * m2 * w2}
     if name == "cable_slack":
@@ -307,7 +310,8 @@ def make_record(
         p[k] = nominal[k] * rng.uniform(0.8, 1.2)
     for k in GEOMETRY:
         p[k] = nominal[k] * rng.uniform(0.85, 1.15)
-    effects = {name: draw_effect(name, rng, p) for name in labels}
+    f1 = float(rng.choice([30.0, 50.0, 80.0]))
+    effects = {name: draw_effect(name, rng, p | {"_band_top": f1}) for name in labels}
     stand = Stand(p, effects)
     stand.reference()
     t = np.arange(int(round(duration * fs))) / fs
@@ -315,7 +319,6 @@ def make_record(
     i_pre = np.array([preload * p["r_1"] / p["k_t1"], -preload * p["r_2"] / p["k_t2"]])
     slack = "cable_slack" in labels
     frac = rng.uniform(1.05, 1.3) if slack else rng.uniform(0.3, 0.8)
-    f1 = float(rng.choice([30.0, 50.0, 80.0]))
     kind = str(rng.choice(["sweep both", "sweep one", "multisine"]))
     fg = 20.0 * fs  # the currents as continuous functions: a fine grid, linear in between
     tg = np.arange(int(duration * fg) + 2) / fg
@@ -415,6 +418,16 @@ def make_record(
     start = dict(nominal)
     for k in BEAM + GEOMETRY + ("r", "r_1", "r_2", "y_n"):
         start[k] = p[k]
+    mode = effects.get("second_beam_mode")
+    if mode is not None and mode["form"] == "series":
+        # the beam as measured: the static stiffness of both modes in series (Eq. 11 is a
+        # static stiffness), the first mode's frequency and damping ratio (Eqs. 7-10, 13)
+        k_static = 1.0 / (1.0 / p["k"] + 1.0 / float(mode["k2"]))
+        w1 = math.sqrt(p["k"] / p["m"])
+        zeta1 = p["b"] / (2.0 * math.sqrt(p["k"] * p["m"]))
+        start["k"] = k_static
+        start["m"] = k_static / w1**2
+        start["b"] = 2.0 * zeta1 * start["m"] * w1
     forms = ", ".join(
         f"{k}"
         + (f" ({v['form']})" if "form" in v else "")

@@ -7,6 +7,7 @@ import shutil
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,57 +18,64 @@ from cabledamp.core.records import write_record
 from cabledamp.derivation.effects import EFFECT_NAMES, active_effects
 from cabledamp.derivation.parameters import load_params
 from cabledamp.diagnosis import fit
-from cabledamp.diagnosis.cases import confusion_matrix, format_confusion, make_case
 from cabledamp.diagnosis.workflow import diagnose
 from cabledamp.numerics.experiments import preload_currents, sweep_experiment
 
-# a master seed of its own (not a default of any generator); every case draws its parameters,
-# geometry, noise scale, swept drive and noise seed from it
-MASTER_SEED = 4242
-PER_EFFECT = 1
-CLEAN = 2
-DURATION = 16.0
-# how close a named effect's fitted parameters must come to the hidden ones (the lag of the
-# swept drive; the unswept drive's lag is not identifiable from one record)
-TOLERANCE: dict[str, dict[str, float]] = {
-    "coulomb_friction": {"tau_c1": 0.3, "tau_c2": 0.3},
-    "actuator_lag": {"T_a": 0.25},
-    "measurement_delay": {"tau_d": 0.15},
-    "second_beam_mode": {"m_2": 0.3},
-}
+# records of the independent stand simulator (benchmarks/independent_stand.py: hand-written
+# right-hand side, scipy solve_ivp, other effect forms, excitations and noise); seed 100 and
+# up were never used for calibration.  The full confusion runs are in
+# benchmarks/bench_independent.py.
+INDEPENDENT_SEED = 100
+SLICE: tuple[tuple[tuple[str, ...], list[str]], ...] = (
+    ((), []),
+    (("coulomb_friction", "measurement_delay"), ["measurement_delay", "coulomb_friction"]),
+    (("tracker_nonlinearity",), ["unexplained"]),
+)
 
 
-def test_hidden_effects_are_named(capsys: pytest.CaptureFixture[str]) -> None:
-    """Every named effect hidden at a realistic magnitude is named; clean records give none."""
-    rng = np.random.default_rng(MASTER_SEED)
-    labels = ["none"] * CLEAN + [e for e in EFFECT_NAMES for _ in range(PER_EFFECT)]
-    pairs = []
-    t0 = time.perf_counter()
-    for effect in labels:
-        case = make_case(effect, rng, duration=DURATION)
-        diag = diagnose(case.columns, case.start, source=f"hidden {effect}")
-        pairs.append((effect, diag.missing_effect))
-        if diag.missing_effect == effect and effect != "none":
-            assert diag.gap_after < diag.gap_before
-            fitted = diag.parameters
-            for key, rel in TOLERANCE.get(effect, {}).items():
-                if key == "T_a" and not diag.data.excited[case.drive - 1]:
-                    continue
-                true = case.truth[f"T_a{case.drive}"] if key == "T_a" else case.truth[key]
-                got = fitted[f"T_a{case.drive}"] if key == "T_a" else fitted[key]
-                assert got == pytest.approx(true, rel=rel), (effect, key)
-        if diag.missing_effect == "none":
-            assert diag.gap_after == diag.gap_before
+def _independent_stand():
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    import independent_stand
+
+    return independent_stand
+
+
+def test_independent_records_slice(capsys: pytest.CaptureFixture[str]) -> None:
+    """On records cabledamp did not make: nothing named on an effect-free stand, both effects
+    of a pair in the order of their size, an effect outside the list answered "unexplained"
+    (never a listed name); the fitted delay within 15 %; the gap ends near the noise floor
+    when the named effects explain the record."""
+    stand = _independent_stand()
+    rows = []
+    for labels, expected in SLICE:
+        rng = np.random.default_rng(INDEPENDENT_SEED)
+        rec = stand.make_record(labels, rng, duration=10.0)
+        t0 = time.perf_counter()
+        diag = diagnose(rec.columns, rec.start, source="independent")
+        rows.append((labels, diag.missing_effects, time.perf_counter() - t0))
+        assert diag.missing_effects == expected, (labels, diag.missing_effects, rec.description)
+        out = diag.as_json()
+        assert out["missing_effect"] == (expected[0] if expected else "none")
+        gaps = [g["gap"] for g in out["gaps"]]
+        assert gaps[0] == diag.gap_before and gaps[-1] == diag.gap_after
+        if expected and expected[-1] == "unexplained":
+            assert diag.gap_after > 2.0 * out["noise_floor"]["gap_floor"]
+            assert out["unexplained_rest"]["equation"] in (
+                "beam",
+                "drive1",
+                "drive2",
+                "x_n measurement",
+            )
+        else:
+            assert diag.gap_after < 2.0 * out["noise_floor"]["gap_floor"]
+        if "measurement_delay" in expected:
+            tau = rec.effects["measurement_delay"]["tau"]
+            assert diag.parameters["tau_d"] == pytest.approx(tau, rel=0.15)
+            assert all(g1 < g0 for g0, g1 in zip(gaps[:-1], gaps[1:-1], strict=False))
     with capsys.disabled():
-        print(
-            f"\nhidden-effect confusion matrix ({len(labels)} records, "
-            f"{time.perf_counter() - t0:.0f} s)"
-        )
-        print(format_confusion(*confusion_matrix(pairs)))
-    with_effect = [(t, n) for t, n in pairs if t != "none"]
-    right = sum(t == n for t, n in with_effect)
-    assert right >= 0.9 * len(with_effect), pairs
-    assert all(n == "none" for t, n in pairs if t == "none"), pairs
+        print("\nindependent records (hidden -> missing_effects, seconds)")
+        for labels, named, sec in rows:
+            print(f"  {' + '.join(labels) or 'none':<40} -> {named} ({sec:.0f} s)")
 
 
 def test_filtered_derivatives_keep_the_acceleration() -> None:

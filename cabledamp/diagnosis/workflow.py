@@ -49,12 +49,15 @@ PENALTY = 0.01
 # the largest relative improvement any candidate reached on an effect-free record, times a
 # safety factor, and larger for families with many members (a delay or a mode frequency is a
 # scan over a continuum and fits noise more readily than a fixed-structure term).
+# With the fair baseline no candidate improved an effect-free record by more than +0.001
+# (benchmarks/bench_diagnose.py --calibrate, docs/diagnose.md); the thresholds keep a wide
+# margin above that, wider for the scanned families.
 THRESHOLD: dict[str, float] = {
-    "coulomb_friction": 0.10,
-    "cable_slack": 0.10,
-    "actuator_lag": 0.10,
-    "measurement_delay": 0.15,
-    "second_beam_mode": 0.15,
+    "coulomb_friction": 0.06,
+    "cable_slack": 0.06,
+    "actuator_lag": 0.06,
+    "measurement_delay": 0.08,
+    "second_beam_mode": 0.08,
 }
 FAMILY_MEMBERS: dict[str, str] = {
     "coulomb_friction": "one structure, 2 linear parameters (either drive or both)",
@@ -175,12 +178,14 @@ class Diagnosis:
         """Gap before, after each addition, and of the final model."""
         out: list[dict[str, object]] = [{"model": "paper model", "gap": self.gap_before}]
         effects: list[str] = []
-        for st in self.steps:
+        for k, st in enumerate(self.steps):
             if st.added is None:
                 continue
             effects.append(st.added)
-            c = next(c for c in st.ranking if c.name == st.added)
-            out.append({"model": "+ " + " + ".join(effects), "added": st.added, "gap": c.gap})
+            # the model with the addition, as refit fairly in the next round (or the final)
+            gap = self.steps[k + 1].gap if k + 1 < len(self.steps) else self.final.gap
+            out.append({"model": "+ " + " + ".join(effects), "added": st.added, "gap": gap})
+        out.append({"model": "final", "gap": self.gap_after})
         return out
 
     def as_json(self) -> dict[str, object]:
@@ -483,9 +488,8 @@ def _start_values(
         t1, t2 = (max(c[k], 1e-4) for k in ("tau_c1", "tau_c2"))
         eff = {"tau_c1": t1, "tau_c2": t2}
         one = [{"tau_c1": t1, "tau_c2": 0.0}, {"tau_c1": 0.0, "tau_c2": t2}]
-        scan = [{"tau_c1": v, "tau_c2": v} for v in (0.005, 0.02)]
-        scan += [{"tau_c1": v, "tau_c2": 0.0} for v in (0.005, 0.02)]
-        scan += [{"tau_c1": 0.0, "tau_c2": v} for v in (0.005, 0.02)]
+        scan = [{"tau_c1": 0.02, "tau_c2": 0.02}]
+        scan += [{"tau_c1": 0.02, "tau_c2": 0.0}, {"tau_c1": 0.0, "tau_c2": 0.02}]
         cands = [with_(p, eff), with_(nominal, eff)] + [with_(p, e) for e in one + scan]
         return [_best_of(effects, cands, data, weights)]
     if name == "cable_slack":
@@ -511,7 +515,7 @@ def _start_values(
         cands.append(with_(nominal, {"T_a1": guess, "T_a2": guess}))
         if data.excited[0] and data.excited[1]:
             cands.append(with_(p, {"T_a1": clip(t1), "T_a2": clip(t2)}))
-        for v in np.geomspace(lo, hi, 7):
+        for v in np.geomspace(lo, hi, 5):
             cands.append(with_(p, {"T_a1": float(v), "T_a2": float(v)}))
         return [_best_of(effects, cands, data, weights)]
     if name == "measurement_delay":
@@ -584,9 +588,10 @@ def _mode_start(
     weights: np.ndarray,
     start: Params,
 ) -> Params:
-    """The second mode's start: a scan over its frequency (`mode_frequencies`); at each
-    member one Levenberg-Marquardt step of the modal mass together with k_L and b_L (the mass
-    enters nearly linearly); the member with the lowest training cost is kept."""
+    """The second mode's start: a scan over its frequency (`mode_frequencies`).  At each
+    member one sensitivity simulation at a small modal mass, and the Gauss-Newton step of the
+    modal mass together with k_L and b_L (the mass enters nearly linearly); the member whose
+    linearized training cost after that step is lowest is kept."""
     p = base.params
     effects = tuple(base.effects) + ("second_beam_mode",)
     groups = (("k_L",), ("b_L",), ("m_2",))
@@ -595,11 +600,28 @@ def _mode_start(
         q = dict(p)
         q.update({"m_2": 0.02 * p["m"], "f_2": float(f2), "zeta_2": 0.03})
         try:
-            f = fit.output_error_fit(effects, q, data, groups, weights, max_iter=1)
+            sim = fit.simulate_outputs(effects, q, data, groups)
         except (RuntimeError, ValueError, np.linalg.LinAlgError):
             continue
-        if np.isfinite(f.cost) and (best is None or f.cost < best[0]):
-            best = (f.cost, f.params)
+        r = fit.weighted_residual(sim.y, data, weights, data.train)
+        jac = np.column_stack(
+            [
+                (sim.dy[data.train, :, j] * weights[None, :]).ravel(order="F")
+                for j in range(len(groups))
+            ]
+        )
+        if not (np.all(np.isfinite(r)) and np.all(np.isfinite(jac))):
+            continue
+        scale = np.array([q["k_L"], q["b_L"], q["m_2"]])
+        step, *_ = np.linalg.lstsq(jac * scale[None, :], r, rcond=None)
+        step = step * scale
+        m2 = max(q["m_2"] + step[2], 1e-3)
+        step[2] = m2 - q["m_2"]
+        rest = r - jac @ step
+        cost = float(rest @ rest)
+        if best is None or cost < best[0]:
+            q.update({"k_L": q["k_L"] + step[0], "b_L": max(q["b_L"] + step[1], 0.0), "m_2": m2})
+            best = (cost, q)
     if best is None:
         q = dict(p)
         q.update({"m_2": 0.02 * p["m"], "f_2": 2.5 * band[1], "zeta_2": 0.05})
