@@ -51,6 +51,11 @@ def run_one(labels: tuple[str, ...], rng: np.random.Generator, duration: float) 
             "gaps": [float(g["gap"]) for g in d.gap_sequence()],
             "floor": float(d.noise["gap_floor"]),  # type: ignore[arg-type]
             "rest": d.rest.get("equation", ""),
+            "discovered": [
+                f"{t['equation']}: {t['expression']} (gap {float(t['gap_after']):.4f})"
+                for t in d.discovered
+                if "gap_after" in t
+            ],
         }
     except Exception as err:  # noqa: BLE001 - a crash is a result of the benchmark
         traceback.print_exc()
@@ -102,6 +107,8 @@ def main() -> None:
             f"| {r['description']}",
             flush=True,
         )
+        for term in r.get("discovered", []):
+            print(f"         discovered: {term}", flush=True)
     total = time.perf_counter() - t0
 
     def named(r: dict) -> list[str]:

@@ -13,6 +13,7 @@ from collections.abc import Callable
 import sympy as sp
 
 from cabledamp.core.errors import InputError
+from cabledamp.core.params import TERM_KEY
 from cabledamp.derivation import symbols as s
 from cabledamp.derivation.model import Model, Term, paper_model
 
@@ -124,21 +125,72 @@ def active_effects(params: dict[str, float], source: str = "<parameters>") -> tu
     return tuple(on)
 
 
+_TERM_VARS = {
+    "x_n": s.x_n,
+    "xd_n": s.xd_n,
+    "phi1": s.phi1,
+    "phi2": s.phi2,
+    "phid1": s.phid1,
+    "phid2": s.phid2,
+    "i1": s.i1,
+    "i2": s.i2,
+}
+_TERM_COORD = {"beam": s.x_n, "drive1": s.phi1, "drive2": s.phi2}
+
+
+def term_basis(key: str) -> tuple[sp.Symbol, sp.Expr]:
+    """The coordinate and the basis function a discovered-term key names (`TERM_KEY`)."""
+    m = TERM_KEY.match(key)
+    if m is None:
+        raise InputError("<parameters>", key, "not a discovered-term key (term_<eq>__<basis>)")
+    eq, unary, periodic, n, var = m.groups()
+    v = _TERM_VARS[var]
+    if unary == "abs":
+        f = v * sp.Abs(v)
+    elif unary == "pow2":
+        f = v**2
+    elif unary == "pow3":
+        f = v**3
+    elif unary == "sign":
+        f = sp.sign(v)
+    elif periodic is not None:
+        f = {"sin": sp.sin, "cos": sp.cos, "tanh": sp.tanh}[periodic](int(n) * v)
+    else:
+        f = v
+    return _TERM_COORD[eq], f
+
+
+def discovered_terms(model: Model, keys: tuple[str, ...] | list[str]) -> Model:
+    """Generic terms found by `cabledamp diagnose`: coefficient (the key's value) times a basis
+    function of a state or input, added to the generalized force of one equation of Eq. (1)."""
+    terms, params, names = list(model.terms), list(model.params), list(model.effects)
+    for key in sorted(keys):
+        coord, f = term_basis(key)
+        c = sp.Symbol(key, real=True)
+        terms.append(Term(f"discovered_{key}", coord, c * f))
+        params.append(c)
+        names.append(key)
+    return model.with_changes(terms=tuple(terms), params=tuple(params), effects=tuple(names))
+
+
 def with_effects(model: Model, names: tuple[str, ...] | list[str]) -> Model:
-    """Apply named effects in the documented order."""
+    """Apply named effects in the documented order, then discovered terms (``term_...``)."""
     for name in EFFECT_NAMES:
         if name in names:
             model = APPLY[name](model)
             model = model.with_changes(effects=model.effects + (name,))
-    return model
+    keys = [n for n in names if TERM_KEY.match(n)]
+    return discovered_terms(model, keys) if keys else model
 
 
 def build_model(params: dict[str, float] | None = None) -> Model:
-    """The model for a parameter set: Eqs. (1)-(6) plus the effects its keys switch on."""
+    """The model for a parameter set: Eqs. (1)-(6) plus the effects its keys switch on and the
+    discovered terms it holds."""
     model = paper_model()
     if params is None:
         return model
-    return with_effects(model, active_effects(params))
+    terms = tuple(k for k in params if TERM_KEY.match(k))
+    return with_effects(model, active_effects(params) + terms)
 
 
 def param_values(model: Model, params: dict[str, float]) -> list[float]:

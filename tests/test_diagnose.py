@@ -7,16 +7,18 @@ import shutil
 import subprocess
 import sys
 import time
+import tomllib
 from pathlib import Path
 
 import numpy as np
 import pytest
+import sympy as sp
 
 from cabledamp.cli import main
 from cabledamp.core.params import to_toml
 from cabledamp.core.records import write_record
-from cabledamp.derivation.effects import EFFECT_NAMES, active_effects
-from cabledamp.derivation.parameters import load_params
+from cabledamp.derivation.effects import EFFECT_NAMES, active_effects, build_model
+from cabledamp.derivation.parameters import load_params, validate
 from cabledamp.diagnosis import fit
 from cabledamp.diagnosis.workflow import diagnose
 from cabledamp.numerics.experiments import preload_currents, sweep_experiment
@@ -29,7 +31,7 @@ INDEPENDENT_SEED = 100
 SLICE: tuple[tuple[tuple[str, ...], list[str]], ...] = (
     ((), []),
     (("coulomb_friction", "measurement_delay"), ["measurement_delay", "coulomb_friction"]),
-    (("tracker_nonlinearity",), ["unexplained"]),
+    (("cogging_torque",), ["unexplained"]),
 )
 
 
@@ -59,13 +61,19 @@ def test_independent_records_slice(capsys: pytest.CaptureFixture[str]) -> None:
         gaps = [g["gap"] for g in out["gaps"]]
         assert gaps[0] == diag.gap_before and gaps[-1] == diag.gap_after
         if expected and expected[-1] == "unexplained":
-            assert diag.gap_after > 2.0 * out["noise_floor"]["gap_floor"]
-            assert out["unexplained_rest"]["equation"] in (
-                "beam",
-                "drive1",
-                "drive2",
-                "x_n measurement",
-            )
+            assert diag.unexplained_gap > 2.0 * out["noise_floor"]["gap_floor"]
+            assert out["unexplained_rest"]["equation"] in ("drive1", "drive2")
+            # beyond the list: a term periodic in a drive angle, confirmed on held-out data,
+            # written into the parameter file, and the model value carries it
+            term = out["discovered_terms"][0]
+            assert term["in_parameter_file"] and "drive" in term["equation"]
+            assert "sin(" in term["expression"] and term["gap_after"] < diag.unexplained_gap / 3
+            assert term["gap_after"] == pytest.approx(diag.gap_after)
+            keys = [k for k in diag.parameters if k.startswith("term_drive")]
+            assert set(keys) == set(term["coefficients"])
+            text = to_toml(diag.parameters)
+            model = build_model(validate(tomllib.loads(text), "extended"))
+            assert all(k in model.effects for k in keys)
         else:
             assert diag.gap_after < 2.0 * out["noise_floor"]["gap_floor"]
         if "measurement_delay" in expected:
@@ -362,3 +370,23 @@ def test_an_unforeseen_failure_is_one_line_not_a_traceback(tmp_path, capsys, mon
     code = main(["diagnose", "--data", str(path)])
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and "ZeroDivisionError" in err[0]
+
+
+def test_discovered_term_keys_are_checked_and_written() -> None:
+    """A discovered-term key names its equation and basis; unknown forms are refused; the
+    parameter file round-trips it and the model value adds coefficient x basis to Eq. (1)."""
+    from cabledamp.core.errors import InputError
+    from cabledamp.derivation import symbols as sy
+
+    params = load_params()
+    params["term_drive2__sin37_phi2"] = -0.04
+    params["term_beam__abs_xd_n"] = 0.5
+    again = validate(tomllib.loads(to_toml(params)), "round trip")
+    assert again["term_drive2__sin37_phi2"] == -0.04
+    model = build_model(again)
+    rates = model.rates()
+    extra = rates[sy.phid2] - build_model(load_params()).rates()[sy.phid2]
+    coefficient = sp.Symbol("term_drive2__sin37_phi2", real=True)
+    assert sp.simplify(extra - coefficient * sp.sin(37 * sy.phi2) / sy.I_2) == 0
+    with pytest.raises(InputError):
+        validate({**load_params(), "term_drive3__phi1": 1.0}, "bad")

@@ -142,6 +142,14 @@ def run(args: argparse.Namespace) -> int:
     if diag.rest:
         bands = ", ".join(f"{a:.1f}-{b:.1f} Hz" for a, b in diag.rest["frequency_bands_hz"])
         print(f"unexplained rest: in the {diag.rest['equation']} equation; {bands or '-'}")
+        print(f"  gap with the named effects {diag.unexplained_gap:.4f}")
+    for t in diag.discovered:
+        if "gap_after" not in t:
+            print(f"term search failed: {t.get('failed', '')}")
+            continue
+        where = "in the parameter file" if t["in_parameter_file"] else "reported only"
+        print(f"discovered term ({t['equation']}): {t['expression']}")
+        print(f"  held-out gap {float(t['gap_after']):.4f} ({where})")
     print(f"({seconds:.1f} s)")
     result = diag.as_json()
     result["seconds"] = seconds

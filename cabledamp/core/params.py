@@ -8,6 +8,7 @@ named effects or set controller options; they are listed in `OPTIONAL_KEYS`.
 from __future__ import annotations
 
 import math
+import re
 import tomllib
 from dataclasses import dataclass
 from importlib import resources
@@ -70,6 +71,15 @@ OPTIONAL_KEYS: tuple[Key, ...] = (
 )
 
 OPTIONAL_NAMES: tuple[str, ...] = tuple(k.name for k in OPTIONAL_KEYS)
+
+# A discovered term (`cabledamp diagnose`): ``term_<equation>__<basis>`` holds the coefficient
+# of a function of one state or input added to the generalized force of one equation of Eq. (1)
+# (beam: N, drives: N m); the basis is ``<var>``, ``abs_<var>`` (var |var|), ``pow2_<var>``,
+# ``pow3_<var>``, ``sign_<var>``, ``sin<N>_<var>``, ``cos<N>_<var>`` or ``tanh<N>_<var>``.
+TERM_KEY = re.compile(
+    r"^term_(beam|drive1|drive2)__(?:(abs|pow2|pow3|sign)_|(sin|cos|tanh)(\d+)_)?"
+    r"(x_n|xd_n|phi1|phi2|phid1|phid2|i1|i2)$"
+)
 CONTROLLER_DEFAULTS: dict[str, float] = {"Ts": 1e-3, "i_max": 10.0, "F_pre": 20.0, "F_min": 2.0}
 
 _ALL_KEYS = {k.name: k for k in PARAMETER_KEYS + OPTIONAL_KEYS}
@@ -83,7 +93,7 @@ def default_params_path() -> Path:
 
 
 def _check_value(source: str, name: str, value: Any) -> float:
-    key = _ALL_KEYS[name]
+    key = _ALL_KEYS.get(name) or Key(name, "-", "discovered term coefficient", "finite")
     if key.constraint == "bool":
         if isinstance(value, bool):
             return 1.0 if value else 0.0
@@ -105,7 +115,7 @@ def _check_value(source: str, name: str, value: Any) -> float:
 def check_table(table: dict[str, Any], source: str = "<parameters>") -> Params:
     """Check a parsed table against the key schema; return it as floats (raises InputError)."""
     for name in table:
-        if name not in _ALL_KEYS:
+        if name not in _ALL_KEYS and not TERM_KEY.match(name):
             raise InputError(
                 source, name, "unknown key; run 'cabledamp params' to see the valid keys"
             )
@@ -150,6 +160,11 @@ def to_toml(params: Params, header: str = "") -> str:
             else:
                 text = repr(float(value))
             lines.append(f"{key.name} = {text}  # [{key.unit}] {key.meaning}")
+    for name in sorted(k for k in params if TERM_KEY.match(k)):
+        m = TERM_KEY.match(name)
+        assert m is not None
+        unit = "N" if m.group(1) == "beam" else "N m"
+        lines.append(f"{name} = {float(params[name])!r}  # [{unit}] discovered term, {m.group(1)}")
     return "\n".join(lines) + "\n"
 
 

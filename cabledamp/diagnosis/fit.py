@@ -76,6 +76,8 @@ def bounds(key: str, start: Params, fs: float) -> tuple[float, float]:
         return 1.5 * f_beam, 0.4 * fs
     if key == "zeta_2":
         return 2e-3, 0.7
+    if key.startswith("term_"):
+        return -np.inf, np.inf
     return LOWER.get(key, 1e-3 * abs(start[key])), UPPER.get(key, np.inf)
 
 

@@ -38,7 +38,7 @@ from multiprocessing import get_context
 import numpy as np
 
 from cabledamp.core.errors import InputError
-from cabledamp.core.params import PARAMETER_NAMES, Params
+from cabledamp.core.params import PARAMETER_NAMES, TERM_KEY, Params
 from cabledamp.derivation.effects import EFFECT_KEYS, EFFECT_NAMES
 from cabledamp.diagnosis import fit
 
@@ -152,6 +152,8 @@ class Diagnosis:
     location: dict[str, object] = field(default_factory=dict)
     noise: dict[str, object] = field(default_factory=dict)
     rest: dict[str, object] = field(default_factory=dict)
+    discovered: list[dict[str, object]] = field(default_factory=list)
+    unexplained_gap: float = float("nan")  # the named effects' gap, before discovered terms
     source: str = ""
 
     @property
@@ -222,6 +224,9 @@ class Diagnosis:
             ],
             "noise_floor": self.noise,
             "unexplained_rest": self.rest,
+            "discovered_terms": [
+                {k: v for k, v in t.items() if k != "fit"} for t in self.discovered
+            ],
             "channel_gaps": self.channel_gaps,
             "location": self.location,
             "split": {
@@ -334,7 +339,7 @@ def _model_result(
     f.params = fit.modal_to_physical(f.params)
     eff: dict[str, float] = {}
     for e in effects:
-        eff.update({k: f.params[k] for k in EFFECT_KEYS[e]})
+        eff.update({k: f.params[k] for k in EFFECT_KEYS.get(e, (e,))})
         if e == "second_beam_mode":
             eff.update({k: f.params[k] for k in ("f_2", "zeta_2")})
     std = {k: v for k, v in f.std.items() if k in eff}
@@ -828,6 +833,9 @@ def extended_parameters(start: Params, final: CandidateResult) -> Params:
         if e in final.effects:
             for k in EFFECT_KEYS[e]:
                 out[k] = float(final.params[k])
+    for e in final.effects:
+        if TERM_KEY.match(e):
+            out[e] = float(final.params[e])
     return out
 
 
@@ -913,9 +921,16 @@ def diagnose(
     location = locate(data, base, final, ee_res, band)
     noise = noise_floor(data, final, band)
     rest: dict[str, object] = {}
+    discovered: list[dict[str, object]] = []
+    named_gap = final.gap
     if final.gap > float(noise["unexplained_above"]):  # type: ignore[arg-type]
         missing.append("unexplained")
         rest = unexplained_rest(data, final, band, noise)
+        progress("beyond the list: sparse regression of the equation residuals on a library")
+        discovered, final = _discover(data, final, weights)
+        params = extended_parameters(start, final)
+        if final.fit is not None:
+            gaps["final"] = channel_gaps(final.fit.sim.y, data)
     return Diagnosis(
         missing_effects=missing,
         gap_before=base.gap,
@@ -930,5 +945,28 @@ def diagnose(
         location=location,
         noise=noise,
         rest=rest,
+        discovered=discovered,
+        unexplained_gap=named_gap,
         source=source,
     )
+
+
+def _discover(
+    data: fit.Data, final: CandidateResult, weights: np.ndarray
+) -> tuple[list[dict[str, object]], CandidateResult]:
+    """Discovered terms that pass the held-out test; the final model with the best equation
+    term added (the model the parameter file describes)."""
+    from cabledamp.diagnosis.discover import discover
+
+    try:
+        terms = discover(data, final, weights)
+    except Exception as err:  # noqa: BLE001 - the search is optional, the diagnosis stands
+        return [{"equation": "", "expression": "", "failed": f"{type(err).__name__}: {err}"}], final
+    for t in terms:
+        f = t.get("fit")
+        if t["in_parameter_file"] and isinstance(f, fit.Fit):
+            keys = tuple(sorted(t["coefficients"]))  # type: ignore[arg-type]
+            model = _model_result("discovered_terms", f.effects, f, data, final, len(keys))
+            model.effects = tuple(final.effects) + keys
+            return terms, model
+    return terms, final

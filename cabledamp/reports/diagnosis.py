@@ -258,7 +258,29 @@ def report_markdown(diag: Diagnosis, figures: dict[str, str]) -> str:
             f"![rest]({figures['rest']})",
             "",
         ]
-    lines += ["## 5. The extended model", ""]
+    if diag.rest:
+        lines += ["## 5. Beyond the list: proposed terms", ""]
+        lines += [
+            "Sparse regression (greedy orthogonal matching pursuit on a library of functions "
+            "of the measured states and currents) of each equation's residual, confirmed by "
+            "refitting the whole model with the term on the training blocks and scoring it "
+            "on the held-out blocks like a named effect; on the measurement side a gain, a "
+            "quadratic term and an offset of the recorded x_n.",
+            "",
+        ]
+        terms = [t for t in diag.discovered if "gap_after" in t]
+        if terms:
+            lines += ["| equation | term | held-out gap | in the parameter file |"]
+            lines += ["| --- | --- | ---: | --- |"]
+            for t in terms:
+                lines.append(
+                    f"| {t['equation']} | `{t['expression']}` | {float(t['gap_after']):.4f} | "  # type: ignore[arg-type]
+                    f"{'yes' if t['in_parameter_file'] else 'no'} |"
+                )
+        else:
+            lines += ["No library term passed the held-out test."]
+        lines.append("")
+    lines += ["## 6. The extended model", ""]
     if diag.named:
         lines += ["Shift of the nominal parameters when the effects are added:", ""]
         lines += ["| parameter | relative shift |", "| --- | ---: |"]

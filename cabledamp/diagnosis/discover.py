@@ -1,0 +1,282 @@
+"""Beyond the named effects: propose the term the model lacks, and confirm it on held-out data.
+
+For an unexplained rest, the equation-error residuals of Eq. (1) at the final model's parameters
+(`cabledamp.diagnosis.locate.equation_residuals`, converted to the missing generalized force of
+each equation: N on the beam, N m on a drive) are regressed on a library of candidate terms --
+functions of the measured, filtered states and currents that a mechatronics engineer would
+suspect: the variable itself, var |var|, var^2, var^3, sign(var), tanh(20 var) of velocities,
+and sin/cos(N phi_i) periodic in a drive angle (N scanned over 1-150 per revolution).  The
+regression is sparse: a greedy orthogonal matching pursuit (least squares, numpy) adds at most
+two groups of columns, each only when it lowers the residual on the *held-out* samples by a
+clear fraction.  The winner is then confirmed the way a named effect is: the whole model refit
+with the term (its coefficients free, `cabledamp.derivation.effects.discovered_terms`) by output
+error on the training blocks, scored by its held-out gap against the threshold of a
+fixed-structure effect, coefficients more than two standard errors from zero.
+
+On the measurement side a gain, a quadratic nonlinearity and an offset of the recorded x_n are
+fitted to the output residual (training blocks) and scored on the held-out blocks; the
+parameter file has no output map for them, so they are reported but not written into it.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from cabledamp.core.params import Params
+from cabledamp.derivation.effects import term_basis
+from cabledamp.diagnosis import fit
+from cabledamp.diagnosis.locate import equation_residuals
+
+MIN_HELD_OUT_GAIN = 0.03  # a library group must lower the held-out residual by this fraction
+MAX_GROUPS = 2
+PERIODS = range(1, 151)  # sin/cos(N phi_i) per revolution
+TERM_THRESHOLD = 0.06  # held-out improvement a confirmed term must reach (as a named effect)
+SECOND_EQUATION_GAIN = 0.5  # a further equation's terms must remove this much of its rest
+
+_VARS_OF = {
+    "beam": ("x_n", "xd_n", "i1", "i2"),
+    "drive1": ("phi1", "phid1", "i1", "x_n"),
+    "drive2": ("phi2", "phid2", "i2", "x_n"),
+}
+
+
+def _signals(data: fit.Data) -> dict[str, np.ndarray]:
+    f = data.filt
+    cut = min(60.0, 0.3 * data.fs)
+    i1 = fit.filtered_derivatives(data.u[:, 0], data.fs, cut, nder=0)[0]
+    i2 = fit.filtered_derivatives(data.u[:, 1], data.fs, cut, nder=0)[0]
+    return {
+        "x_n": f["x_n"][0],
+        "xd_n": f["x_n"][1],
+        "phi1": f["phi1"][0],
+        "phid1": f["phi1"][1],
+        "phi2": f["phi2"][0],
+        "phid2": f["phi2"][1],
+        "i1": i1,
+        "i2": i2,
+    }
+
+
+def _basis(key: str, sig: dict[str, np.ndarray]) -> np.ndarray:
+    """The numeric column of a term key (the same function the symbolic term holds)."""
+    import sympy as sp
+
+    _, expr = term_basis(key)
+    (sym,) = expr.free_symbols
+    fn = sp.lambdify(sym, expr, modules=[{"sign": np.sign, "Abs": np.abs}, "numpy"])
+    return np.asarray(fn(sig[str(sym)]), float) * np.ones(len(sig["x_n"]))
+
+
+def library(
+    eq: str, sig: dict[str, np.ndarray], target: np.ndarray, train: np.ndarray
+) -> list[tuple[str, ...]]:
+    """Groups of term keys for one equation: the monomials and signed powers of its
+    variables, tanh/sign of its velocities, and the best-fitting period N of its drive angle."""
+    groups: list[tuple[str, ...]] = []
+    for var in _VARS_OF[eq]:
+        groups += [(f"term_{eq}__{var}",), (f"term_{eq}__abs_{var}",)]
+        groups += [(f"term_{eq}__pow2_{var}",), (f"term_{eq}__pow3_{var}",)]
+        if var.startswith(("phid", "xd")):
+            groups += [(f"term_{eq}__tanh20_{var}",), (f"term_{eq}__sign_{var}",)]
+    if eq.startswith("drive"):
+        phi = sig[f"phi{eq[-1]}"]
+        best = (np.inf, 0)
+        y = target[train]
+        for n in PERIODS:
+            a = np.column_stack([np.sin(n * phi[train]), np.cos(n * phi[train])])
+            coef, *_ = np.linalg.lstsq(a, y, rcond=None)
+            sse = float(np.sum((y - a @ coef) ** 2))
+            if sse < best[0]:
+                best = (sse, n)
+        n = best[1]
+        groups.append((f"term_{eq}__sin{n}_phi{eq[-1]}", f"term_{eq}__cos{n}_phi{eq[-1]}"))
+    return groups
+
+
+def _pursuit(
+    target: np.ndarray,
+    cols: dict[str, np.ndarray],
+    groups: list[tuple[str, ...]],
+    train: np.ndarray,
+    test: np.ndarray,
+) -> tuple[list[str], dict[str, float], float]:
+    """Greedy orthogonal matching pursuit over groups; returns keys, coefficients and the
+    held-out fraction of the residual's sum of squares they remove."""
+    chosen: list[str] = []
+    sse0 = float(np.sum(target[test] ** 2))
+    current = sse0
+    coefs: dict[str, float] = {}
+    for _ in range(MAX_GROUPS):
+        best: tuple[float, tuple[str, ...], np.ndarray] | None = None
+        for g in groups:
+            if any(k in chosen for k in g):
+                continue
+            keys = chosen + list(g)
+            a = np.column_stack([cols[k] for k in keys] + [np.ones(len(target))])
+            scale = np.maximum(np.std(a[train], axis=0), 1e-300)
+            scale[-1] = 1.0
+            coef, *_ = np.linalg.lstsq(a[train] / scale, target[train], rcond=None)
+            coef = coef / scale
+            if not np.all(np.isfinite(coef)):
+                continue
+            sse = float(np.sum((target[test] - a[test] @ coef) ** 2))
+            if best is None or sse < best[0]:
+                best = (sse, g, coef)
+        if best is None or (current - best[0]) < MIN_HELD_OUT_GAIN * sse0:
+            break
+        current = best[0]
+        chosen += list(best[1])
+        coefs = {k: float(c) for k, c in zip(chosen, best[2][:-1], strict=True)}
+    return chosen, coefs, 1.0 - current / max(sse0, 1e-300)
+
+
+def propose(data: fit.Data, final: Any) -> tuple[list[str], dict[str, float]] | None:
+    """The equations and the sparse sets of library terms that explain their residuals on
+    held-out samples: the best equation, and any other whose terms remove at least
+    `SECOND_EQUATION_GAIN` of its held-out residual (None when no group passes)."""
+    sig = _signals(data)
+    res = equation_residuals(data, final)
+    p = final.params
+    force = {"beam": res["beam"], "drive1": -p["r_1"] * res["drive1"]}
+    force["drive2"] = p["r_2"] * res["drive2"]
+    keep = np.zeros(len(data), bool)
+    keep[int(fit.BURN_IN_S * data.fs) :] = True
+    train, test = data.train & keep, data.test & keep
+    found: list[tuple[float, str, dict[str, float]]] = []
+    for eq, target in force.items():
+        target = target - np.mean(target[train])
+        groups = library(eq, sig, target, train)
+        cols = {k: _basis(k, sig) for g in groups for k in g}
+        keys, coefs, gain = _pursuit(target, cols, groups, train, test)
+        if keys:
+            found.append((gain, eq, coefs))
+    if not found:
+        return None
+    found.sort(key=lambda z: -z[0])
+    eqs = [found[0][1]]
+    coefs = dict(found[0][2])
+    for gain, eq, c in found[1:]:
+        if gain >= SECOND_EQUATION_GAIN:
+            eqs.append(eq)
+            coefs.update(c)
+    return eqs, coefs
+
+
+def expression(coefs: dict[str, float]) -> str:
+    """The discovered generalized force as a readable expression."""
+    parts = []
+    for key, c in coefs.items():
+        _, f = term_basis(key)
+        parts.append(f"{c:+.4g}*{f}")
+    return " ".join(parts).lstrip("+")
+
+
+def _groups_of(keys: tuple[str, ...]) -> dict[str, list[str]]:
+    """Terms as the regression chose them: a sin/cos pair of one period is one group."""
+    pairs: dict[str, list[str]] = {}
+    for k in keys:
+        pairs.setdefault(k.replace("__cos", "__sin"), []).append(k)
+    return pairs
+
+
+def confirm(
+    data: fit.Data,
+    final: Any,
+    weights: np.ndarray,
+    eqs: list[str],
+    coefs: dict[str, float],
+) -> dict[str, object]:
+    """Refit the whole model with the proposed terms (coefficients free) on the training
+    blocks; groups whose coefficients stay within two standard errors of zero are dropped and
+    the model refit once more.  Its held-out gap, coefficients, standard errors, and whether
+    it passes."""
+    from cabledamp.diagnosis.workflow import _model_groups, held_out_gap
+
+    keys = tuple(sorted(coefs))
+    f: fit.Fit | None = None
+    std: dict[str, float] = {}
+    for _ in range(2):
+        effects = tuple(final.effects) + keys
+        start: Params = dict(final.params)
+        start.update({k: coefs[k] for k in keys})
+        groups = _model_groups(tuple(final.effects), data) + tuple((k,) for k in keys)
+        f = fit.output_error_fit(effects, start, data, groups, weights, max_iter=8)
+        std = {k: float(f.std.get(k, np.nan)) for k in keys}
+        keep = [
+            g
+            for g in _groups_of(keys).values()
+            if any(np.isfinite(std[k]) and abs(f.params[k]) > 2 * std[k] for k in g)
+        ]
+        kept = tuple(sorted(k for g in keep for k in g))
+        if kept == keys or not kept:
+            break
+        keys = kept
+    assert f is not None
+    gap = held_out_gap(f.sim.y, data) if np.isfinite(f.cost) else float("nan")
+    score = gap * (1.0 + 0.01 * len(keys))
+    improvement = 1.0 - score / final.gap if final.gap > 0 else 0.0
+    coef_fit = {k: float(f.params[k]) for k in keys}
+    significant = all(
+        any(np.isfinite(std[k]) and abs(coef_fit[k]) > 2 * std[k] for k in g)
+        for g in _groups_of(keys).values()
+    )
+    passes = bool(np.isfinite(gap) and improvement > TERM_THRESHOLD and significant)
+    used = sorted({k.split("__")[0][len("term_") :] for k in keys})
+    return {
+        "equation": " + ".join(e for e in eqs if e in used) or " + ".join(eqs),
+        "expression": expression(coef_fit),
+        "coefficients": coef_fit,
+        "std_errors": {k: std[k] for k in keys},
+        "gap_after": gap,
+        "improvement": improvement,
+        "passes": passes,
+        "in_parameter_file": passes,
+        "fit": f,
+    }
+
+
+def measurement_term(data: fit.Data, final: Any) -> dict[str, object]:
+    """A gain, a quadratic nonlinearity and an offset of the recorded x_n, fitted to the
+    output residual on the training blocks, scored on the held-out blocks."""
+    from cabledamp.diagnosis.workflow import held_out_gap
+
+    y = final.fit.sim.y[:, 0]
+    sq = y**2 - np.mean(y**2)
+    a = np.column_stack([y, sq, np.ones_like(y)])
+    res = data.y[:, 0] - y
+    coef, *_ = np.linalg.lstsq(a[data.train], res[data.train], rcond=None)
+    corrected = final.fit.sim.y.copy()
+    corrected[:, 0] = y + a @ coef
+    gap = held_out_gap(corrected, data)
+    improvement = 1.0 - gap * 1.03 / final.gap if final.gap > 0 else 0.0
+    g, q = float(coef[0]), float(coef[1])
+    return {
+        "equation": "x_n measurement",
+        "expression": f"x_n_recorded = (1 {g:+.4g})*x_n {q:+.4g}*x_n**2 + offset",
+        "coefficients": {"gain_error": g, "quadratic": q, "offset": float(coef[2])},
+        "gap_after": gap,
+        "improvement": improvement,
+        "passes": bool(improvement > TERM_THRESHOLD),
+        "in_parameter_file": False,
+    }
+
+
+def discover(data: fit.Data, final: Any, weights: np.ndarray) -> list[dict[str, object]]:
+    """Terms beyond the named effects that pass the held-out test, best first (each with
+    the refit model's gap); the equation term's refit is returned under ``"fit"``."""
+    out = []
+    proposal = propose(data, final)
+    if proposal is not None:
+        eqs, coefs = proposal
+        try:
+            term = confirm(data, final, weights, eqs, coefs)
+        except (RuntimeError, ValueError, FloatingPointError, np.linalg.LinAlgError):
+            term = None
+        if term is not None and term["passes"]:
+            out.append(term)
+    meas = measurement_term(data, final)
+    if meas["passes"]:
+        out.append(meas)
+    return sorted(out, key=lambda t: float(t["gap_after"]))  # type: ignore[arg-type]
