@@ -166,11 +166,12 @@ def propose(data: fit.Data, final: Any) -> tuple[list[str], dict[str, float]] | 
 
 def expression(coefs: dict[str, float]) -> str:
     """The discovered generalized force as a readable expression."""
-    parts = []
+    by_eq: dict[str, list[str]] = {}
     for key, c in coefs.items():
         _, f = term_basis(key)
-        parts.append(f"{c:+.4g}*{f}")
-    return " ".join(parts).lstrip("+")
+        eq = key.split("__")[0][len("term_") :]
+        by_eq.setdefault(eq, []).append(f"{c:+.4g}*{f}")
+    return "; ".join(f"{eq}: " + " ".join(p).lstrip("+") for eq, p in by_eq.items())
 
 
 def _groups_of(keys: tuple[str, ...]) -> dict[str, list[str]]:
