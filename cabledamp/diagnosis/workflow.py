@@ -100,6 +100,13 @@ class CandidateResult:
     effects: tuple[str, ...] = ()
     status: str = "ok"  # "ok", "failed" (numerically) or "absent" (parameters ~ zero)
     note: str = ""
+    own: tuple[str, ...] = ()  # the candidate's own effect keys (its ranking line)
+
+    def own_params(self) -> tuple[dict[str, float], dict[str, float]]:
+        """The candidate's own effect parameters and their standard errors."""
+        keys = self.own or tuple(self.effect_params)
+        vals = {k: v for k, v in self.effect_params.items() if k in keys}
+        return vals, {k: v for k, v in self.std.items() if k in vals}
 
     @property
     def passes(self) -> bool:
@@ -118,8 +125,8 @@ class CandidateResult:
             "threshold": self.threshold,
             "passes": self.passes,
             "n_added_parameters": self.n_added,
-            "effect_parameters": self.effect_params,
-            "std_errors": self.std,
+            "effect_parameters": self.own_params()[0],
+            "std_errors": self.own_params()[1],
             "nominal_shift_relative": self.nominal_shift,
             "family": FAMILY_MEMBERS.get(self.name, ""),
         }
@@ -206,7 +213,7 @@ class Diagnosis:
             "gaps": self.gap_sequence(),
             "parameters": self.parameters,
             "effect_parameters": final.effect_params,
-            "effect_std_errors": final.std,
+            "effect_std_errors": {k: v for k, v in final.std.items() if k in final.effect_params},
             "nominal_parameters_before": {k: self.baseline.params[k] for k in fit.NOMINAL_FREE},
             "nominal_std_errors_before": {
                 k: v for k, v in self.baseline.std.items() if k in fit.NOMINAL_FREE
@@ -342,7 +349,7 @@ def _model_result(
         eff.update({k: f.params[k] for k in EFFECT_KEYS.get(e, (e,))})
         if e == "second_beam_mode":
             eff.update({k: f.params[k] for k in ("f_2", "zeta_2")})
-    std = {k: v for k, v in f.std.items() if k in eff}
+    std = {k: v for k, v in f.std.items() if k in eff or k in fit.NOMINAL_FREE}
     shift = {}
     if reference is not None:
         shift = {
@@ -707,8 +714,7 @@ def refit_candidate(
     out = _model_result(name, effects, best, data, base, len(_effect_groups(name, data)))
     # the candidate's own parameters only, for its ranking line
     own = set(EFFECT_KEYS[name]) | ({"f_2", "zeta_2"} if name == "second_beam_mode" else set())
-    out.effect_params = {k: v for k, v in out.effect_params.items() if k in own}
-    out.std = {k: v for k, v in out.std.items() if k in own}
+    out.own = tuple(k for k in out.effect_params if k in own)
     if not np.isfinite(out.gap):
         raise FloatingPointError("non-finite held-out gap")
     reason = absent_reason(out, data)

@@ -223,9 +223,10 @@ def report_markdown(diag: Diagnosis, figures: dict[str, str]) -> str:
             "| --- | ---: | ---: | ---: | --- | --- |",
         ]
         for c in st.ranking:
+            own, own_std = c.own_params()
             eff = ", ".join(
-                f"{a}={v:.4g}" + (f" +/- {c.std[a]:.2g}" if a in c.std else "")
-                for a, v in c.effect_params.items()
+                f"{a}={v:.4g}" + (f" +/- {own_std[a]:.2g}" if a in own_std else "")
+                for a, v in own.items()
             )
             verdict = "passes" if c.passes else (c.note or "below threshold")
             lines.append(
@@ -240,7 +241,7 @@ def report_markdown(diag: Diagnosis, figures: dict[str, str]) -> str:
         f"{1e6 * float(nz.get('tracker_noise_rms_m', np.nan)):.2f} um RMS, the model's "
         f"response to the current sensors' noise "
         f"{1e6 * float(nz.get('response_to_current_noise_rms_m', np.nan)):.2f} um RMS: a gap "
-        f"of {float(nz.get('gap_floor', np.nan)):.4f}. The final model leaves "
+        f"of {float(nz.get('gap_floor', np.nan)):.4f}. The named effects leave "
         f"{float(nz.get('final_gap_over_floor', np.nan)):.2f} times that (limit "
         f"{float(nz.get('ratio_limit', np.nan)):.1f}).",
         "",
