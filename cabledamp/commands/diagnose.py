@@ -117,6 +117,18 @@ def run(args: argparse.Namespace) -> int:
     finally:
         stop()
     seconds = time.perf_counter() - t0
+    try:
+        return _report(args, diag, seconds)
+    except InputError:
+        raise
+    except Exception as err:  # noqa: BLE001 - the command reports, it does not crash
+        raise InputError(
+            str(args.data), None, f"writing the results failed ({type(err).__name__}: {err})"
+        ) from err
+
+
+def _report(args: argparse.Namespace, diag: Diagnosis, seconds: float) -> int:
+    """Print the rounds and the result; write the JSON, parameter file, report, code."""
     for k, st in enumerate(diag.steps, start=1):
         label = " + ".join(st.effects) or "paper model"
         print(f"round {k}: candidates added to {label} (held-out gap {st.gap:.4f})")
