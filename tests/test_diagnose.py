@@ -7,66 +7,82 @@ import shutil
 import subprocess
 import sys
 import time
+import tomllib
+from pathlib import Path
 
 import numpy as np
 import pytest
+import sympy as sp
 
 from cabledamp.cli import main
 from cabledamp.core.records import write_record
-from cabledamp.derivation.effects import EFFECT_NAMES, active_effects
-from cabledamp.derivation.parameters import load_params, to_toml
+from cabledamp.derivation.effects import EFFECT_NAMES, active_effects, build_model
+from cabledamp.derivation.parameters import load_params, to_toml, validate
 from cabledamp.diagnosis import fit
-from cabledamp.diagnosis.cases import confusion_matrix, format_confusion, make_case
 from cabledamp.diagnosis.workflow import diagnose
 from cabledamp.numerics.experiments import preload_currents, sweep_experiment
 
-# a master seed of its own (not a default of any generator); every case draws its parameters,
-# geometry, noise scale, swept drive and noise seed from it
-MASTER_SEED = 4242
-PER_EFFECT = 2
-CLEAN = 3
-DURATION = 16.0
-# how close a named effect's fitted parameters must come to the hidden ones (the lag of the
-# swept drive; the unswept drive's lag is not identifiable from one record)
-TOLERANCE: dict[str, dict[str, float]] = {
-    "coulomb_friction": {"tau_c1": 0.3, "tau_c2": 0.3},
-    "actuator_lag": {"T_a": 0.25},
-    "measurement_delay": {"tau_d": 0.15},
-    "second_beam_mode": {"m_2": 0.3},
-}
+# records of the independent stand simulator (benchmarks/independent_stand.py: hand-written
+# right-hand side, scipy solve_ivp, other effect forms, excitations and noise); seed 100 and
+# up were never used for calibration.  The full confusion runs are in
+# benchmarks/bench_independent.py.
+INDEPENDENT_SEED = 100
+SLICE: tuple[tuple[tuple[str, ...], list[str]], ...] = (
+    ((), []),
+    (("coulomb_friction", "measurement_delay"), ["measurement_delay", "coulomb_friction"]),
+    (("cogging_torque",), ["unexplained"]),
+)
 
 
-def test_hidden_effects_are_named(capsys: pytest.CaptureFixture[str]) -> None:
-    """Every named effect hidden at a realistic magnitude is named; clean records give none."""
-    rng = np.random.default_rng(MASTER_SEED)
-    labels = ["none"] * CLEAN + [e for e in EFFECT_NAMES for _ in range(PER_EFFECT)]
-    pairs = []
-    t0 = time.perf_counter()
-    for effect in labels:
-        case = make_case(effect, rng, duration=DURATION)
-        diag = diagnose(case.columns, case.start, source=f"hidden {effect}")
-        pairs.append((effect, diag.missing_effect))
-        if diag.missing_effect == effect and effect != "none":
-            assert diag.gap_after < diag.gap_before
-            fitted = diag.parameters
-            for key, rel in TOLERANCE.get(effect, {}).items():
-                if key == "T_a" and not diag.data.excited[case.drive - 1]:
-                    continue
-                true = case.truth[f"T_a{case.drive}"] if key == "T_a" else case.truth[key]
-                got = fitted[f"T_a{case.drive}"] if key == "T_a" else fitted[key]
-                assert got == pytest.approx(true, rel=rel), (effect, key)
-        if diag.missing_effect == "none":
-            assert diag.gap_after == diag.gap_before
+def _independent_stand():
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    import independent_stand
+
+    return independent_stand
+
+
+def test_independent_records_slice(capsys: pytest.CaptureFixture[str]) -> None:
+    """On records cabledamp did not make: nothing named on an effect-free stand, both effects
+    of a pair in the order of their size, an effect outside the list answered "unexplained"
+    (never a listed name); the fitted delay within 15 %; the gap ends near the noise floor
+    when the named effects explain the record."""
+    stand = _independent_stand()
+    rows = []
+    for labels, expected in SLICE:
+        rng = np.random.default_rng(INDEPENDENT_SEED)
+        rec = stand.make_record(labels, rng, duration=10.0)
+        t0 = time.perf_counter()
+        diag = diagnose(rec.columns, rec.start, source="independent")
+        rows.append((labels, diag.missing_effects, time.perf_counter() - t0))
+        assert diag.missing_effects == expected, (labels, diag.missing_effects, rec.description)
+        out = diag.as_json()
+        assert out["missing_effect"] == (expected[0] if expected else "none")
+        gaps = [g["gap"] for g in out["gaps"]]
+        assert gaps[0] == diag.gap_before and gaps[-1] == diag.gap_after
+        if expected and expected[-1] == "unexplained":
+            assert diag.unexplained_gap > 2.0 * out["noise_floor"]["gap_floor"]
+            assert out["unexplained_rest"]["equation"] in ("drive1", "drive2")
+            # beyond the list: a term periodic in a drive angle, confirmed on held-out data,
+            # written into the parameter file, and the model value carries it
+            term = out["discovered_terms"][0]
+            assert term["in_parameter_file"] and "drive" in term["equation"]
+            assert "sin(" in term["expression"] and term["gap_after"] < diag.unexplained_gap / 3
+            assert term["gap_after"] == pytest.approx(diag.gap_after)
+            keys = [k for k in diag.parameters if k.startswith("term_drive")]
+            assert set(keys) == set(term["coefficients"])
+            text = to_toml(diag.parameters)
+            model = build_model(validate(tomllib.loads(text), "extended"))
+            assert all(k in model.effects for k in keys)
+        else:
+            assert diag.gap_after < 2.0 * out["noise_floor"]["gap_floor"]
+        if "measurement_delay" in expected:
+            tau = rec.effects["measurement_delay"]["tau"]
+            assert diag.parameters["tau_d"] == pytest.approx(tau, rel=0.15)
+            assert all(g1 < g0 for g0, g1 in zip(gaps[:-1], gaps[1:-1], strict=False))
     with capsys.disabled():
-        print(
-            f"\nhidden-effect confusion matrix ({len(labels)} records, "
-            f"{time.perf_counter() - t0:.0f} s)"
-        )
-        print(format_confusion(*confusion_matrix(pairs)))
-    with_effect = [(t, n) for t, n in pairs if t != "none"]
-    right = sum(t == n for t, n in with_effect)
-    assert right >= 0.9 * len(with_effect), pairs
-    assert all(n == "none" for t, n in pairs if t == "none"), pairs
+        print("\nindependent records (hidden -> missing_effects, seconds)")
+        for labels, named, sec in rows:
+            print(f"  {' + '.join(labels) or 'none':<40} -> {named} ({sec:.0f} s)")
 
 
 def test_filtered_derivatives_keep_the_acceleration() -> None:
@@ -264,3 +280,112 @@ def test_bad_input_in_a_child_process_is_one_line(tmp_path) -> None:
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and str(path) in lines[0] and "x_n" in lines[0]
+
+
+def _candidate(name: str, eff: dict[str, float], std: dict[str, float]):
+    from cabledamp.diagnosis.workflow import THRESHOLD, CandidateResult
+
+    return CandidateResult(name, {}, eff, std, 0.01, 0.01, 0.5, THRESHOLD[name], 1, {})
+
+
+def test_effects_indistinguishable_from_absent_are_not_named() -> None:
+    """Torques within two standard errors of zero, a delay or lag below one sample: absent,
+    whatever the gap did; clearly non-zero parameters pass."""
+    from cabledamp.diagnosis.workflow import absent_reason
+
+    data = fit.Data(
+        t=np.arange(10) / 1000.0,
+        fs=1000.0,
+        u=np.zeros((10, 2)),
+        d=np.zeros((10, 3)),
+        y=np.zeros((10, 3)),
+        raw={},
+        train=np.ones(10, bool),
+        test=np.ones(10, bool),
+        blocks=[],
+        pos0=np.zeros(3),
+        vel0=np.zeros(3),
+        excited=(True, False),
+    )
+    friction = _candidate(
+        "coulomb_friction", {"tau_c1": 0.0, "tau_c2": 0.003}, {"tau_c1": 0.004, "tau_c2": 0.004}
+    )
+    assert "two standard errors" in absent_reason(friction, data)
+    assert not friction.passes or absent_reason(friction, data)
+    one_drive = _candidate(
+        "coulomb_friction", {"tau_c1": 0.02, "tau_c2": 0.0}, {"tau_c1": 0.002, "tau_c2": 0.004}
+    )
+    assert absent_reason(one_drive, data) == ""
+    delay = _candidate("measurement_delay", {"tau_d": 0.6e-3}, {"tau_d": 1e-6})
+    assert "one sample" in absent_reason(delay, data)
+    lag = _candidate("actuator_lag", {"T_a1": 0.8e-3, "T_a2": 5e-3}, {"T_a1": 1e-5, "T_a2": 1e-5})
+    assert "one sample" in absent_reason(lag, data)  # drive 2 is not excited
+    mode = _candidate(
+        "second_beam_mode",
+        {"m_2": 0.01, "k_2": 1.0, "b_2": 0.0, "f_2": 60.0, "zeta_2": 0.02},
+        {"m_2": float("nan")},
+    )
+    assert "two standard errors" in absent_reason(mode, data)
+
+
+def test_a_failing_candidate_is_reported_and_the_run_goes_on(monkeypatch) -> None:
+    """A candidate whose refit raises (an SVD that does not converge) is ranked as failed;
+    the others are refit and the diagnosis completes."""
+    from cabledamp.diagnosis import workflow
+
+    original = workflow.refit_candidate
+
+    def flaky(name, *args, **kwargs):
+        if name == "measurement_delay":
+            raise np.linalg.LinAlgError("SVD did not converge")
+        return original(name, *args, **kwargs)
+
+    monkeypatch.setattr(workflow, "refit_candidate", flaky)
+    params = load_params()
+    params["tau_c1"], params["tau_c2"] = 0.03, 0.03
+    i_pre = preload_currents(params)
+    cols = sweep_experiment(params, 1, duration=8.0, amplitude=abs(i_pre[0]), seed=77)
+    start = load_params()
+    diag = workflow.diagnose(cols, start, workers=1)
+    failed = [c for c in diag.ranking if c.status == "failed"]
+    assert [c.name for c in failed] == ["measurement_delay"]
+    assert "LinAlgError" in failed[0].note
+    assert len(diag.ranking) == len(EFFECT_NAMES)
+    assert diag.missing_effect == "coulomb_friction"
+    out = diag.as_json()
+    assert out["missing_effects"][0] == "coulomb_friction"
+    json.dumps(out)  # JSON-ready, NaN as null
+
+
+def test_an_unforeseen_failure_is_one_line_not_a_traceback(tmp_path, capsys, monkeypatch) -> None:
+    """Whatever goes wrong inside the workflow, the command prints one line and exits 2."""
+    from cabledamp.diagnosis import workflow
+
+    def broken(*_args, **_kwargs):
+        raise ZeroDivisionError("float division by zero")
+
+    monkeypatch.setattr(workflow, "diagnose", broken)
+    path = _record(tmp_path)
+    code = main(["diagnose", "--data", str(path)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "ZeroDivisionError" in err[0]
+
+
+def test_discovered_term_keys_are_checked_and_written() -> None:
+    """A discovered-term key names its equation and basis; unknown forms are refused; the
+    parameter file round-trips it and the model value adds coefficient x basis to Eq. (1)."""
+    from cabledamp.core.errors import InputError
+    from cabledamp.derivation import symbols as sy
+
+    params = load_params()
+    params["term_drive2__sin37_phi2"] = -0.04
+    params["term_beam__abs_xd_n"] = 0.5
+    again = validate(tomllib.loads(to_toml(params)), "round trip")
+    assert again["term_drive2__sin37_phi2"] == -0.04
+    model = build_model(again)
+    rates = model.rates()
+    extra = rates[sy.phid2] - build_model(load_params()).rates()[sy.phid2]
+    coefficient = sp.Symbol("term_drive2__sin37_phi2", real=True)
+    assert sp.simplify(extra - coefficient * sp.sin(37 * sy.phi2) / sy.I_2) == 0
+    with pytest.raises(InputError):
+        validate({**load_params(), "term_drive3__phi1": 1.0}, "bad")

@@ -10,8 +10,9 @@ optional keys they accept as an argument, and `cabledamp.derivation.parameters` 
 from __future__ import annotations
 
 import math
+import re
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -75,6 +76,15 @@ CONTROLLER_DEFAULTS: dict[str, float] = {
     "n_delay": 1.0,
 }
 
+# A discovered term (`cabledamp diagnose`): ``term_<equation>__<basis>`` holds the coefficient
+# of a function of one state or input added to the generalized force of one equation of Eq. (1)
+# (beam: N, drives: N m); the basis is ``<var>``, ``abs_<var>`` (var |var|), ``pow2_<var>``,
+# ``pow3_<var>``, ``sign_<var>``, ``sin<N>_<var>``, ``cos<N>_<var>`` or ``tanh<N>_<var>``.
+TERM_KEY = re.compile(
+    r"^term_(beam|drive1|drive2)__(?:(abs|pow2|pow3|sign)_|(sin|cos|tanh)(\d+)_)?"
+    r"(x_n|xd_n|phi1|phi2|phid1|phid2|i1|i2)$"
+)
+
 Params = dict[str, float]
 
 
@@ -109,11 +119,15 @@ def check_table(
     """Check a parsed table against the base and the ``optional`` keys; return it as floats."""
     known = {k.name: k for k in PARAMETER_KEYS + optional}
     for name in table:
-        if name not in known:
+        if name not in known and not TERM_KEY.match(name):
             raise InputError(
                 source, name, "unknown key; run 'cabledamp params' to see the valid keys"
             )
-    out = {name: _check_value(known[name], source, table[name]) for name in table}
+    term = Key("term", "-", "discovered term coefficient", "finite")
+    out = {
+        name: _check_value(known.get(name, replace(term, name=name)), source, table[name])
+        for name in table
+    }
     missing = [name for name in PARAMETER_NAMES if name not in table]
     if missing:
         keys = ", ".join(missing)
@@ -164,6 +178,12 @@ def render_toml(params: Params, optional: tuple[Key, ...], header: str = "") -> 
             else:
                 text = repr(float(value))
             lines.append(f"{key.name} = {text}  # [{key.unit}] {key.meaning}")
+    for name in sorted(k for k in params if TERM_KEY.match(k)):
+        m = TERM_KEY.match(name)
+        if m is None:
+            continue
+        unit = "N" if m.group(1) == "beam" else "N m"
+        lines.append(f"{name} = {float(params[name])!r}  # [{unit}] discovered term, {m.group(1)}")
     return "\n".join(lines) + "\n"
 
 
