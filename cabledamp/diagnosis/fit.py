@@ -27,8 +27,9 @@ from cabledamp.core.params import Params
 from cabledamp.derivation import symbols as s
 from cabledamp.derivation.effects import param_values, with_effects
 from cabledamp.derivation.model import Model, paper_model
+from cabledamp.numerics import signals
 from cabledamp.numerics.casadi_functions import plant_ode, quantities, rk4_step
-from cabledamp.numerics.signals import DRIFT_CUTOFF, highpass
+from cabledamp.numerics.signals import DRIFT_CUTOFF, delayed
 
 # parameters identified from the record (geometry and beam are known from the parameter file)
 NOMINAL_FREE: tuple[str, ...] = ("k_L", "b_L", "I_1", "I_2", "b_M1", "b_M2", "k_t1", "k_t2")
@@ -101,9 +102,12 @@ def filtered_derivatives(
     return [np.fft.irfft(spec * h * jw**k, 2 * n)[:n] for k in range(nder + 1)]
 
 
+DRIFT_ORDER = 2  # the workflow's drift filter (its thresholds are calibrated with it)
+
+
 def remove_drift(y: np.ndarray, fs: float) -> np.ndarray:
     """The record's drift (below 0.3 Hz) removed, zero phase, along axis 0 (2nd order)."""
-    return highpass(y, fs, DRIFT_CUTOFF_HZ, order=2)
+    return signals.remove_drift(y, fs, DRIFT_CUTOFF_HZ, DRIFT_ORDER)
 
 
 @dataclass
@@ -306,18 +310,6 @@ class SimOut:
     names: tuple[str, ...]
 
 
-def _shift(a: np.ndarray, delay: float, fs: float) -> np.ndarray:
-    """a(t - delay) along axis 0 by linear interpolation (held at the first sample)."""
-    k = delay * fs
-    i = int(np.floor(k))
-    frac = k - i
-    n = len(a)
-    idx0 = np.clip(np.arange(n) - i, 0, n - 1)
-    idx1 = np.clip(np.arange(n) - i - 1, 0, n - 1)
-    with np.errstate(invalid="ignore", over="ignore"):
-        return (1 - frac) * a[idx0] + frac * a[idx1]
-
-
 def simulate_outputs(
     effects: tuple[str, ...],
     params: Params,
@@ -357,11 +349,11 @@ def simulate_outputs(
     delay = "measurement_delay" in effects
     if delay:
         tau = params["tau_d"]
-        y[:, 0] = _shift(states[:, 0], tau, data.fs)
+        y[:, 0] = delayed(states[:, 0], tau, data.fs)
         for c in col.values():
-            c[:, 0] = _shift(c[:, 0], tau, data.fs)
+            c[:, 0] = delayed(c[:, 0], tau, data.fs)
         dtau = np.zeros((n, 3))
-        dtau[:, 0] = -_shift(states[:, 3], tau, data.fs)
+        dtau[:, 0] = -delayed(states[:, 3], tau, data.fs)
         col["tau_d"] = dtau
     if modal and "k_2" in col:
         w = 2 * np.pi * params["f_2"]

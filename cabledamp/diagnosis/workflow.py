@@ -41,6 +41,7 @@ from cabledamp.core.errors import InputError
 from cabledamp.core.params import PARAMETER_NAMES, TERM_KEY, Params
 from cabledamp.derivation.effects import EFFECT_KEYS, EFFECT_NAMES
 from cabledamp.diagnosis import fit
+from cabledamp.numerics.signals import delayed
 
 # Penalty per added parameter on the held-out gap (score = gap * (1 + PENALTY * n_added)).
 PENALTY = 0.01
@@ -552,7 +553,7 @@ def _delay_scan(
         grid.append(tau)
     best = (np.inf, 2e-4)
     for v in grid:
-        y = fit.remove_drift(fit._shift(xn, v, data.fs), data.fs)
+        y = fit.remove_drift(delayed(xn, v, data.fs), data.fs)
         r = (data.y[mask, 0] - y[mask]) * weights[0]
         c = float(r @ r)
         if c < best[0]:

@@ -38,9 +38,26 @@ def highpass(signal: np.ndarray, fs: float, cutoff: float, order: int = 2) -> np
     return sosfiltfilt(sos, x - mean, axis=0)
 
 
-def remove_drift(signal: np.ndarray, fs: float, cutoff: float = DRIFT_CUTOFF) -> np.ndarray:
-    """Subtract the content below ``cutoff`` (the paper's 0.3 Hz drift): 4th-order, zero phase."""
-    return highpass(signal, fs, cutoff, order=4)
+def remove_drift(
+    signal: np.ndarray, fs: float, cutoff: float = DRIFT_CUTOFF, order: int = 4
+) -> np.ndarray:
+    """Subtract the content below ``cutoff`` (the paper's 0.3 Hz drift), zero phase, along
+    axis 0; 4th order for the identification, the discrepancy workflow uses 2nd order."""
+    return highpass(signal, fs, cutoff, order=order)
+
+
+def delayed(signal: np.ndarray, delay: float, fs: float) -> np.ndarray:
+    """signal(t - delay) along axis 0 of a uniformly sampled signal, by linear interpolation
+    between samples (held at the first sample before the start); fractional delays allowed."""
+    a = np.asarray(signal, float)
+    k = delay * fs
+    i = int(np.floor(k))
+    frac = k - i
+    n = len(a)
+    idx0 = np.clip(np.arange(n) - i, 0, n - 1)
+    idx1 = np.clip(np.arange(n) - i - 1, 0, n - 1)
+    with np.errstate(invalid="ignore", over="ignore"):
+        return (1 - frac) * a[idx0] + frac * a[idx1]
 
 
 def derivative(signal: np.ndarray, fs: float, order: int = 1) -> np.ndarray:

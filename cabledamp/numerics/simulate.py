@@ -22,6 +22,7 @@ from cabledamp.derivation import symbols as s
 from cabledamp.derivation.effects import build_model, param_values, with_effects
 from cabledamp.derivation.model import Model, paper_model
 from cabledamp.numerics.casadi_functions import plant_ode, quantities, rk4_step
+from cabledamp.numerics.signals import delayed
 
 
 @dataclass(frozen=True)
@@ -175,15 +176,10 @@ def cable_forces(params: Params, traj: Trajectory, model: Model | None = None) -
     return np.array(q).T
 
 
-def delayed(t: np.ndarray, signal: np.ndarray, delay: float) -> np.ndarray:
-    """signal(t - delay) by linear interpolation (held at the first sample before the start)."""
-    return np.interp(t - delay, t, signal, left=signal[0])
-
-
 def measured_x_n(model: Model, params: Params, traj: Trajectory) -> np.ndarray:
     """The recorded tip position: x_n, delayed where the model has a measurement delay."""
     xn = traj["x_n"]
     delay_sym: sp.Symbol | None = model.output_delays.get("x_n")
     if delay_sym is None:
         return xn
-    return delayed(traj.t, xn, float(params[str(delay_sym)]))
+    return delayed(xn, float(params[str(delay_sym)]), 1.0 / float(traj.t[1] - traj.t[0]))
