@@ -1,14 +1,19 @@
-"""``cabledamp design``: the embedded controller's state feedback for chosen poles.
+"""``cabledamp design``: pole placement for the embedded controller, shown and written.
 
 The torque-mode state feedback of Sec. 3.2 / Sec. 4 placed at the poles ``--poles F1,F2,F3``
 (Hz) with damping ratio ``--zeta`` (defaults: the design ``--base``, the experiment's
-30/35/40 Hz at zeta = 0.5, or K_place2's 30/80/90 Hz at 0.8), at the preloaded operating point
-of the parameter set; then, as for the embedded controller, mapped to the sample time Ts
-(poles z = exp(s Ts), eigenvectors matched to the continuous design).  Printed: the placed
-poles, the gains K (continuous, u = -K z) and K_d (discrete), the discrete closed-loop modes and
-the peak current demand per newton of tip force (0.5-20 Hz).  The generated C
-(``cabledamp generate``) embeds the experiment's design; this command shows what other poles
-give before a design is chosen.
+30/35/40 Hz at zeta = 0.5, or K_place2's 30/80/90 Hz at 0.8) at the preloaded operating point
+of the parameter set, then as the embedded controller runs it: mapped to the sample time Ts
+(poles z = exp(s Ts), eigenvectors matched to the continuous design) and the ``n_delay``
+samples of I/O delay compensated by predicting the state (the delay's poles at z = 0).
+Printed: the gains K (continuous, u = -K z) and K_d (discrete, on the plant states and the
+commands on their way), the discrete closed-loop modes and the peak current demand per newton
+of tip force (0.5-20 Hz).
+
+The generated C (``cabledamp generate``) embeds the default LQG design unless the parameter
+set holds the keys ``design_f1``, ``design_f2``, ``design_f3``, ``design_zeta``; ``--out P.toml``
+writes the parameter set with these keys, so that ``cabledamp generate --params P.toml`` (and
+``export-fmu``, ``robustness``) embed the design shown here.
 """
 
 from __future__ import annotations
@@ -17,22 +22,33 @@ import argparse
 from dataclasses import dataclass
 from typing import Any
 
-from cabledamp.commands.common import add_json_option, add_params_option, params_from, write_json
+from cabledamp.commands.common import (
+    OUTPUT_FILE,
+    add_json_option,
+    add_params_option,
+    add_path_option,
+    params_from,
+    write_json,
+)
 from cabledamp.core.errors import InputError
 
 BASES: tuple[str, ...] = ("experiment", "K_place2")
+ZERO_POLE = 1e-6  # |z| below this: a pole of the delay (z = 0), no continuous equivalent
 
 
 @dataclass(frozen=True)
 class EmbeddedDesign:
-    """A torque-mode design and its discrete counterpart at Ts."""
+    """A torque-mode design and the embedded controller's feedback for it at Ts."""
 
     continuous: Any  # cabledamp.control.design.Design
-    K_d: Any  # discrete gain (2 x 6), du = -K_d dz
-    poles_z: Any  # discrete closed-loop poles
+    K_d: Any  # discrete gain (2 x (plant states + 2 n_delay)), du = -K_d [dz, commands on way]
+    poles_z: Any  # discrete closed-loop poles (the delay's at z = 0)
     Ts: float
+    n_delay: int
+    gain_states: tuple[str, ...]  # the columns of K_d
     method: str
     current_demand: dict[str, Any]  # `cabledamp.control.frequency.cost` (0.5-20 Hz)
+    parameter_keys: dict[str, float]  # design_f1..3, design_zeta: this design in a parameter set
 
     def as_dict(self) -> dict[str, Any]:
         """Plain values for JSON."""
@@ -41,7 +57,8 @@ class EmbeddedDesign:
         from cabledamp.control import design as cd
 
         c = self.continuous
-        s = np.log(np.asarray(self.poles_z, complex)) / self.Ts
+        z = np.asarray(self.poles_z, complex)
+        s = np.log(z[np.abs(z) > ZERO_POLE]) / self.Ts
         return {
             "base": c.name,
             "f_hz": list(c.f_hz),
@@ -49,13 +66,17 @@ class EmbeddedDesign:
             "K": np.asarray(c.K).tolist(),
             "K_d": np.asarray(self.K_d).tolist(),
             "states": list(c.state_names),
+            "gain_states": list(self.gain_states),
             "poles_s": [[p.real, p.imag] for p in np.asarray(c.placement.achieved, complex)],
+            "poles_z": [[p.real, p.imag] for p in z],
             "modes_continuous": cd.modal(np.asarray(c.placement.achieved)),
             "modes_discrete": cd.modal(s),
             "Ts": self.Ts,
+            "n_delay": self.n_delay,
             "feedback_method": self.method,
             "traps": list(c.placement.traps),
             "current_demand": self.current_demand,
+            "parameter_keys": dict(self.parameter_keys),
         }
 
 
@@ -65,13 +86,17 @@ def embedded_design(
     zeta: float | None = None,
     base: str = "experiment",
 ) -> EmbeddedDesign:
-    """Place the torque-mode poles and map them to Ts (as `design_embedded_controller`)."""
+    """Place the torque-mode poles; the embedded controller's feedback for them at Ts.
+
+    The discrete gain is the one `design_embedded_controller` embeds for the parameter set
+    with these poles as its design_f1..3, design_zeta keys.
+    """
     import numpy as np
 
     from cabledamp.control import design as cd
     from cabledamp.control import frequency as fr
-    from cabledamp.control.embedded import discrete_feedback, discretize
-    from cabledamp.core.params import controller_setting
+    from cabledamp.control.embedded import design_embedded_controller
+    from cabledamp.core.params import DESIGN_KEYS, controller_setting
 
     if base not in BASES:
         raise InputError("--base", None, f"'{base}' is not one of {', '.join(BASES)}")
@@ -95,11 +120,22 @@ def embedded_design(
             None,
             f"{max(cont.f_hz):g} Hz is too fast for Ts = {Ts:g} s (|s| Ts = {fastest:.2f} > 1)",
         )
-    disc = discretize(cont.model, Ts)
-    K_d, method = discrete_feedback(cont, disc, Ts)
-    poles_z = np.linalg.eigvals(disc["Ad"] - disc["Bd"] @ K_d)
+    keys = dict(zip(DESIGN_KEYS, (*cont.f_hz, cont.zeta), strict=True))
+    info = design_embedded_controller({**params, **keys}).info
+    names = info["s_names"]
+    gain_states = (*info["states"], *(q for q in names if q.startswith("u_way")))  # type: ignore[union-attr]
     current = fr.cost(params, cont)
-    return EmbeddedDesign(cont, K_d, poles_z, Ts, method, current)
+    return EmbeddedDesign(
+        cont,
+        np.asarray(info["K_d"]),
+        np.asarray(info["poles_z"]),
+        Ts,
+        int(info["n_delay"]),  # type: ignore[call-overload]
+        tuple(gain_states),
+        str(info["feedback_method"]),
+        current,
+        keys,
+    )
 
 
 def _floats(text: str) -> tuple[float, ...]:
@@ -119,23 +155,36 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--poles", metavar="F1,F2,F3", help="closed-loop pole frequencies in Hz (default: --base's)"
     )
     parser.add_argument("--zeta", type=float, help="their damping ratio (default: --base's)")
+    add_path_option(
+        parser,
+        "--out",
+        OUTPUT_FILE,
+        metavar="P.toml",
+        help="write the parameter set with this design (keys design_f1..3, design_zeta); "
+        "'cabledamp generate --params P.toml' embeds it",
+    )
     add_json_option(parser)
 
 
 def run(args: argparse.Namespace) -> int:
-    """Place, discretize, print the gains and modes; --json writes them."""
+    """Place, discretize, print the gains and modes; --out writes the parameter set."""
     import numpy as np
+
+    from cabledamp.core.fileio import write_atomic
+    from cabledamp.derivation.parameters import to_toml, validate
 
     params = params_from(args)
     f_hz = _floats(args.poles) if args.poles else None
     des = embedded_design(params, f_hz, args.zeta, args.base)
     d = des.as_dict()
     print(f"torque-mode state feedback from '{d['base']}': poles {d['f_hz']} Hz, zeta {d['zeta']}")
-    print(f"{'':<10} " + " ".join(f"{n:>11}" for n in d["states"]))
+    width = max(11, *(len(n) + 1 for n in des.gain_states))
+    print(f"{'':<10} " + " ".join(f"{n:>{width}}" for n in des.gain_states))
     for name, K in (("K", d["K"]), ("K_d", d["K_d"])):
         for i, row in enumerate(K):
-            print(f"{name + f' (i{i + 1})':<10} " + " ".join(f"{v:>11.4g}" for v in row))
-    print(f"discrete closed loop at Ts = {des.Ts:g} s ({des.method}):")
+            print(f"{name + f' (i{i + 1})':<10} " + " ".join(f"{v:>{width}.4g}" for v in row))
+    print(f"discrete closed loop at Ts = {des.Ts:g} s, {des.n_delay} sample(s) of I/O delay:")
+    print(f"  {des.method}")
     for m in d["modes_discrete"]:
         print(f"  {m['f_hz']:8.3f} Hz  zeta {m['zeta']:.4f}")
     c = des.current_demand
@@ -149,5 +198,13 @@ def run(args: argparse.Namespace) -> int:
     )
     if np.any(np.abs(des.poles_z) >= 1.0):
         raise InputError("--poles", None, "the discrete closed loop is unstable at this Ts")
+    if args.out:
+        chosen = validate({**params, **des.parameter_keys}, str(args.out))
+        header = (
+            f"cabledamp design: the embedded controller placed at {d['f_hz']} Hz, "
+            f"zeta {d['zeta']} (keys design_f1..3, design_zeta)"
+        )
+        write_atomic(args.out, to_toml(chosen, header))
+        print(f"wrote {args.out}: 'cabledamp generate --params {args.out}' embeds this design")
     write_json(args.json, d)
     return 0

@@ -7,10 +7,13 @@ Models (deviations from the preloaded rest state, the operating point of Sec. 3;
 * ``torque``: Eq. (35) in physical coordinates, states [x_n, phi1, phi2, xd_n, phid1, phid2],
   inputs [i1, i2, x, xd, w], outputs [x_n, phi1, phi2]; continuous time.
 * ``controller``: the embedded discrete controller (the function of ``controller.c``) about its
-  operating point, limits inactive: inputs [x_n, phi1, phi2, x], outputs [i1, i2], its internal
-  states; sample time Ts.  Taken from the CasADi function itself (Jacobians), not retyped.
-* ``closed-loop``: the torque-mode plant sampled with zero-order hold at Ts under that
-  controller: input w, outputs [x_n, i1, i2].
+  running operating point (started, no fault, limits inactive): inputs [x_n, phi1, phi2, x],
+  outputs the commanded [i1, i2], states the observer, the commands on their way and the
+  previous cart position (the fault and start-up bookkeeping held); sample time Ts.  Taken from
+  the CasADi function itself (Jacobians), not retyped.
+* ``closed-loop``: the design plant (torque mode, with the current-loop lag when the set has
+  it) sampled with zero-order hold at Ts, the commanded currents reaching it ``n_delay``
+  samples later, under that controller: input w, outputs [x_n, commanded i1, i2].
 
 Each file holds A, B, C, D, dt (0: continuous), the state, input and output names, and the
 operating point.  In Python, `cabledamp.api.linear_models` returns the same models as
@@ -125,14 +128,25 @@ def linear_systems(params: dict[str, float], which: tuple[str, ...] = MODELS) ->
     return out
 
 
-def _controller(params: dict[str, float]) -> tuple[Linear, dict[str, Any]]:
+def _controller(params: dict[str, float]) -> tuple[Linear, Any]:
+    """The controller function linearized about its running operating point ``info["s_op"]``.
+
+    Kept: the states of the linear controller, the observer (zhat, what), the commands on their
+    way and the previous cart position; the fault and start-up bookkeeping after them (previous
+    encoder readings, stuck-encoder travel, fault counters, start-up references, started) is
+    held at its running value, which is exact to first order: each held state is either
+    constant (the references, their deviation zero) or has no first-order effect on u and on
+    the kept states (checked here).
+    """
     import casadi as ca
     import numpy as np
 
-    from cabledamp.control.embedded import S_NAMES, design_embedded_controller
+    from cabledamp.control.embedded import design_embedded_controller
     from cabledamp.numerics.controller_functions import controller_function
 
     design = design_embedded_controller(params)
+    info = design.info
+    names = tuple(info["s_names"])
     fn = controller_function(design)
     y, s = ca.SX.sym("y", 4), ca.SX.sym("s", len(design.s))
     u, s_next = fn.step(y, s)
@@ -142,36 +156,51 @@ def _controller(params: dict[str, float]) -> tuple[Linear, dict[str, Any]]:
         [ca.jacobian(s_next, s), ca.jacobian(s_next, y)]
         + [ca.jacobian(u, s), ca.jacobian(u, y), u],
     )
-    y_op = np.asarray(design.info["y_op"], float)
-    A, B, C, D, u_op = (np.array(m) for m in jac(y_op, np.asarray(design.s0, float)))
-    info = design.info
+    y_op = np.asarray(info["y_op"], float)
+    s_op = np.asarray(info["s_op"], float)
+    A, B, C, D, u_op = (np.array(m) for m in jac(y_op, s_op))
+    n_keep = names.index("x_prev") + 1
+    keep, held = slice(0, n_keep), slice(n_keep, None)
+    constant = (
+        np.all(A[held, held] == np.eye(len(names) - n_keep), axis=1)
+        & np.all(A[held, keep] == 0.0, axis=1)
+        & np.all(B[held] == 0.0, axis=1)
+    )
+    no_effect = np.all(A[keep, held] == 0.0, axis=0) & np.all(C[:, held] == 0.0, axis=0)
+    if not np.all(constant | no_effect):
+        bad = [q for q, ok in zip(names[n_keep:], constant | no_effect, strict=True) if not ok]
+        raise RuntimeError(f"controller state(s) {', '.join(bad)} take part in the linear loop")
     lin = Linear(
         "controller",
-        A,
-        B,
-        C,
+        A[keep, keep],
+        B[keep],
+        C[:, keep],
         D,
         float(design.Ts),
-        tuple(S_NAMES),
-        ("x_n", "phi1", "phi2", "x"),
+        names[:n_keep],
+        tuple(info["y_names"]),
         ("i1", "i2"),
-        {"y": y_op.tolist(), "u": u_op.ravel().tolist(), "s": list(design.s0)},
-        "the embedded discrete controller (controller.c) about its operating point",
+        {"y": y_op.tolist(), "u": u_op.ravel().tolist(), "s": s_op.tolist(), "s_names": names},
+        "the embedded discrete controller (controller.c) about its running operating point",
     )
-    return lin, info
+    return lin, design
 
 
-def _closed_loop(ctrl: Linear, info: dict[str, Any]) -> Linear:
+def _closed_loop(ctrl: Linear, design: Any) -> Linear:
+    """The sampled plant with the I/O delay (`embedded.plant_matrices`) under the controller."""
     import numpy as np
 
-    Ad, Bd, Ed, Cm = (np.asarray(info[k], float) for k in ("Ad", "Bd", "Ed", "Cm"))
-    Dy, By = ctrl.D[:, :3], ctrl.B[:, :3]  # the cart input x stays at rest
-    A = np.block([[Ad + Bd @ Dy @ Cm, Bd @ ctrl.C], [By @ Cm, ctrl.A]])
-    B = np.vstack([Ed[:, 2:3], np.zeros((ctrl.A.shape[0], 1))])
-    n = Ad.shape[0]
-    C = np.vstack([np.eye(n + ctrl.A.shape[0])[:1], np.hstack([Dy @ Cm, ctrl.C])])
-    from cabledamp.control.design import STATE_NAMES
+    from cabledamp.control.embedded import plant_matrices
 
+    info = design.info
+    P = plant_matrices(design)
+    Ap, Bp, Ep, Cp = P["A"], P["B"], P["E"], P["C"]
+    nd = int(info["n_delay"])
+    Dy, By = ctrl.D[:, :3], ctrl.B[:, :3]  # the cart input x stays at rest
+    A = np.block([[Ap + Bp @ Dy @ Cp, Bp @ ctrl.C], [By @ Cp, ctrl.A]])
+    B = np.vstack([Ep, np.zeros((ctrl.A.shape[0], 1))])
+    C = np.vstack([np.eye(A.shape[0])[:1], np.hstack([Dy @ Cp, ctrl.C])])
+    delay = tuple(f"i{i + 1}_way{j + 1}" for j in range(nd) for i in range(2))
     return Linear(
         "closed-loop",
         A,
@@ -179,11 +208,11 @@ def _closed_loop(ctrl: Linear, info: dict[str, Any]) -> Linear:
         C,
         np.zeros((3, 1)),
         ctrl.dt,
-        (*STATE_NAMES, *(f"s_{s}" for s in ctrl.states)),
+        (*info["states"], *delay, *(f"s_{q}" for q in ctrl.states)),
         ("w",),
         ("x_n", "i1", "i2"),
         {"x": info["x_op"], "u": info["u_pre"]},
-        "torque-mode plant (zero-order hold at Ts) under the embedded controller",
+        f"plant (zero-order hold at Ts, {nd} sample(s) of I/O delay) under the embedded controller",
     )
 
 

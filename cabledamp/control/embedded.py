@@ -25,6 +25,9 @@ sympy expressions (`EmbeddedController`) that the code generator translates to C
      poles mapped to z = exp(s T_s) with the eigenvectors nearest the continuous design's
      (`control_design.place_matching`), the delay compensated by predicting the state n_delay
      samples ahead from the commands on their way (the delay's poles at z = 0).
+   With the parameter keys ``design_f1``, ``design_f2``, ``design_f3`` [Hz] and
+   ``design_zeta`` (all four; `cabledamp design --out` writes them) the default is the
+   torque-mode pole placement at those poles (the ``experiment`` path) instead of ``lqg``.
 4. Observer: a steady-state Kalman filter in "current" form (measurement update with y_k
    before u_k is computed) on the discretized plant augmented with the tip force w as a
    random-walk state.  Noise model: sensor noise sigma_xn (laser tracker), sigma_phi
@@ -77,7 +80,12 @@ import sympy as sp
 
 from cabledamp.control import design as cd
 from cabledamp.core.errors import InputError
-from cabledamp.core.params import CONTROLLER_DEFAULTS, Params, controller_setting
+from cabledamp.core.params import (
+    CONTROLLER_DEFAULTS,
+    Params,
+    controller_setting,
+    placement_request,
+)
 from cabledamp.derivation.effects import param_values, with_effects
 from cabledamp.derivation.model import paper_model
 from cabledamp.numerics.casadi_functions import linearization
@@ -331,15 +339,47 @@ def state_names(states: tuple[str, ...], nd: int) -> tuple[str, ...]:
 S_NAMES: tuple[str, ...] = state_names(cd.STATE_NAMES, DEFAULT_N_DELAY)
 
 
+def _placed(
+    params: Params,
+    design: str,
+    op: cd.OperatingPoint,
+    request: tuple[tuple[float, float, float], float] | None,
+    Ts: float,
+) -> cd.Design:
+    """The continuous design, at the parameter set's poles when it asks for them."""
+    if request is None:
+        return cd.design(params, design, op)
+    f_hz, zeta = request
+    fastest = max(f_hz) * 2 * np.pi * Ts
+    if fastest > 1.0:
+        raise InputError(
+            "<parameters>",
+            "design_f1",
+            f"{max(f_hz):g} Hz is too fast for Ts = {Ts:g} s (|s| Ts = {fastest:.2f} > 1)",
+        )
+    try:
+        return cd.design(params, design, op, f_hz=f_hz, zeta=zeta)
+    except RuntimeError as exc:
+        raise InputError("<parameters>", "design_f1", f"cannot place these poles ({exc})")
+
+
 def design_embedded_controller(
     params: Params,
-    design: str = DEFAULT_DESIGN,
+    design: str | None = None,
     noise: dict[str, float] | None = None,
     weights: dict[str, float] | None = None,
     force_leak_s: float | None = None,
     friction_comp: tuple[float, float] | None = None,
 ) -> EmbeddedController:
-    """Design the discrete observer-based controller at T_s for a parameter set."""
+    """Design the discrete observer-based controller at T_s for a parameter set.
+
+    ``design`` None: pole placement at the parameter set's design_f1..3, design_zeta when it
+    has them (the "experiment" path at those poles), else `DEFAULT_DESIGN`; a name: that
+    design with its own poles.
+    """
+    request = placement_request(params) if design is None else None
+    if design is None:
+        design = "experiment" if request else DEFAULT_DESIGN
     if design not in EMBEDDED_DESIGNS:
         raise InputError(
             "<design>", design, f"embedded design must be one of {', '.join(EMBEDDED_DESIGNS)}"
@@ -365,9 +405,14 @@ def design_embedded_controller(
             f"r = {weights['r']:g} 1/A^2)"
         )
     else:
-        cont = cd.design(params, design, op)
+        cont = _placed(params, design, op, request, Ts)
         disc6 = discretize(cont.model, Ts)
         K6, how = discrete_feedback(cont, disc6, Ts)
+        if request:
+            how = (
+                f"torque-mode pole placement at {', '.join(f'{f:g}' for f in cont.f_hz)} Hz, "
+                f"zeta {cont.zeta:g} (parameter keys design_f1..3, design_zeta); " + how
+            )
         Kd = np.hstack([K6, np.zeros((2, n - 6))])  # current-loop lag states not fed back
         Kaug = predictor_gain(Kd, Ad, Bd, nd)
         if nd:

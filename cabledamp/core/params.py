@@ -65,7 +65,14 @@ CONTROLLER_KEYS: tuple[Key, ...] = (
         "computation and I/O delay to the drives (whole, default 1)",
         "nonnegative",
     ),
+    # all four or none: the embedded controller placed at these torque-mode poles (Sec. 4's
+    # design path, the delay compensated by prediction) instead of the default LQG design
+    Key("design_f1", "Hz", "embedded pole placement: 1st pole frequency (absent: LQG)", "positive"),
+    Key("design_f2", "Hz", "embedded pole placement: 2nd pole frequency", "positive"),
+    Key("design_f3", "Hz", "embedded pole placement: 3rd pole frequency", "positive"),
+    Key("design_zeta", "-", "embedded pole placement: damping ratio, 0 < zeta < 1", "positive"),
 )
+DESIGN_KEYS: tuple[str, ...] = ("design_f1", "design_f2", "design_f3", "design_zeta")
 
 CONTROLLER_DEFAULTS: dict[str, float] = {
     "Ts": 1e-3,
@@ -123,7 +130,33 @@ def check_table(
             f"missing key{'s' if len(missing) > 1 else ''} {keys}; a parameter file holds every "
             "base key: start from the output of 'cabledamp params' (or set them with --set)",
         )
+    placement_request(out, source)
     return out
+
+
+def placement_request(
+    params: Params, source: str = "<parameters>"
+) -> tuple[tuple[float, float, float], float] | None:
+    """The embedded pole placement the set asks for, ((f1, f2, f3) Hz, zeta), or None (LQG).
+
+    All four `DESIGN_KEYS` or none of them; zeta in (0, 1).
+    """
+    present = [k for k in DESIGN_KEYS if k in params]
+    if not present:
+        return None
+    missing = [k for k in DESIGN_KEYS if k not in params]
+    if missing:
+        raise InputError(
+            source,
+            missing[0],
+            f"missing; the embedded pole placement needs all of {', '.join(DESIGN_KEYS)} "
+            f"(or none of them for the default LQG design), got only {', '.join(present)}",
+        )
+    zeta = float(params["design_zeta"])
+    if not 0.0 < zeta < 1.0:
+        raise InputError(source, "design_zeta", f"must lie in (0, 1), got {zeta:g}")
+    f = (float(params["design_f1"]), float(params["design_f2"]), float(params["design_f3"]))
+    return f, zeta
 
 
 def read_table(path: str | Path | None = None) -> tuple[dict[str, Any], str]:
@@ -174,9 +207,14 @@ def render_documented_toml(params: Params, optional: tuple[Key, ...], header: st
     for name, value in CONTROLLER_DEFAULTS.items():
         full.setdefault(name, value)
     lines = [render_toml(full, optional, header).rstrip("\n")]
-    off = [k for k in optional if k.name not in full]
+    off = [k for k in optional if k.name not in full and k.name not in DESIGN_KEYS]
     if off:
         lines.append("# named effects, off while their keys are absent (set all keys of one):")
+        for key in off:
+            lines.append(f"# {key.name} = ...  # [{key.unit}] {key.meaning}")
+    off = [k for k in optional if k.name not in full and k.name in DESIGN_KEYS]
+    if off:
+        lines.append("# embedded pole placement instead of the LQG default (set all four):")
         for key in off:
             lines.append(f"# {key.name} = ...  # [{key.unit}] {key.meaning}")
     return "\n".join(lines) + "\n"
