@@ -1,5 +1,8 @@
 """Bring your own stand: records -> identified parameters -> controller design -> C code.
 
+Without ``--out design.toml`` (and ``--params identified.toml`` further on) the C embeds the
+default LQG design for the identified stand.
+
 Run it as a script (``python examples/bring_your_own_stand.py --out my_stand``) or paste the
 steps into a notebook.  The "measured" records are simulated here for a stand that is not the
 paper's (stiffer cables, a heavier rotor on drive 1); with a real stand, pass your own CSV files
@@ -10,9 +13,9 @@ The same steps on the command line:
     cabledamp params > my_stand.toml                      # edit geometry and beam values
     cabledamp identify --params my_stand.toml --data drive1.csv --data drive2.csv \\
         --save-params identified.toml
-    cabledamp design --params identified.toml --poles 30,35,40 --zeta 0.5
-    cabledamp export-linear --params identified.toml --model closed-loop --out loop.mat
-    cabledamp generate --params identified.toml --out generated_my_stand
+    cabledamp design --params identified.toml --poles 30,35,40 --zeta 0.5 --out design.toml
+    cabledamp export-linear --params design.toml --model closed-loop --out loop.mat
+    cabledamp generate --params design.toml --out generated_my_stand
     make -C generated_my_stand O=build check
 """
 
@@ -53,7 +56,8 @@ def main(out: Path, duration: float = 20.0, build: bool = False) -> dict[str, ob
     (out / "identified.toml").write_text(to_toml(identified, "identified from drive1/2.csv"))
     print("identified:", {k: f"{result.parameters[k]:.4g}" for k in TRUE_STAND})
 
-    # 3. the modes of the identified stand and a controller design with chosen poles
+    # 3. the modes of the identified stand and a controller design with chosen poles; its
+    #    parameter keys (design_f1..3, design_zeta) make the embedded controller use it
     table = api.modes(identified)
     print("torque-mode frequencies [Hz]:", [round(m["f_hz"], 2) for m in table["torque_mode"]])
     des = api.design(identified, f_hz=(30.0, 35.0, 40.0), zeta=0.5)
@@ -61,15 +65,17 @@ def main(out: Path, duration: float = 20.0, build: bool = False) -> dict[str, ob
         "discrete closed-loop modes:",
         [round(m["f_hz"], 2) for m in des.as_dict()["modes_discrete"]],
     )
+    chosen = {**identified, **des.parameter_keys}
+    (out / "design.toml").write_text(to_toml(chosen, "identified stand, poles 30/35/40 Hz"))
 
     # 4. the linear models as python-control objects: the sampled loop's tip compliance
-    models = api.linear_models(identified, which=("torque", "closed-loop"))
+    models = api.linear_models(chosen, which=("torque", "closed-loop"))
     loop = models["closed-loop"]
     poles = np.abs(loop.poles())
     print(f"closed loop: {loop.nstates} states, largest |pole| {poles.max():.4f} (stable < 1)")
 
-    # 5. the C code for the identified stand (and, with a compiler, its own tests)
-    gen = api.generate(identified, out / "generated")
+    # 5. the C code for the identified stand with that design (and, with a compiler, its tests)
+    gen = api.generate(chosen, out / "generated")
     print(f"generated {len(gen.files)} files into {gen.out_dir}")
     if build:
         import subprocess
@@ -79,6 +85,7 @@ def main(out: Path, duration: float = 20.0, build: bool = False) -> dict[str, ob
         "identified": {k: result.parameters[k] for k in TRUE_STAND},
         "true": TRUE_STAND,
         "max_abs_pole": float(poles.max()),
+        "K_d": des.K_d.tolist(),
         "files": len(gen.files),
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")

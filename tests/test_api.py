@@ -315,3 +315,7 @@ def test_the_bring_your_own_stand_example_runs(tmp_path):
     assert summary["max_abs_pole"] < 1.0
     assert (tmp_path / "stand" / "generated" / "controller.c").is_file()
     assert "k_L = " in (tmp_path / "stand" / "identified.toml").read_text()
+    assert "design_zeta = 0.5" in (tmp_path / "stand" / "generated" / "parameters.toml").read_text()
+    chosen = api.load_params(tmp_path / "stand" / "design.toml")
+    K_d = design_embedded_controller(chosen).info["K_d"]
+    np.testing.assert_allclose(summary["K_d"], K_d, rtol=1e-9)

@@ -15,6 +15,7 @@ import pytest
 
 from cabledamp.control import design as cd
 from cabledamp.control import frequency as fr
+from cabledamp.control import robustness as rb
 from cabledamp.control.embedded import design_embedded_controller
 from cabledamp.derivation.appendix_check import check
 from cabledamp.derivation.modes import modal_table
@@ -144,12 +145,52 @@ def test_placement_traps_and_observer_as_stated(params, designs):
     assert f"singular values {sv[0]:.3g}, " in control
     exps = np.log2(designs["K_place2"].placement.scaling).round().astype(int)
     assert "exponents " + ", ".join(f"{k}".replace("-", "−") for k in exps) in control
-    info = design_embedded_controller(params).info
+    assert f"‖K‖ = {np.linalg.norm(designs['K_place2'].K, 2):.1e}".replace("e+0", "e") in control
+
+
+def _minus(text: str) -> str:
+    return text.replace("-", "−")
+
+
+def test_embedded_controller_as_stated(params):
+    """The default embedded design (LQG with the I/O delay): observer and feedback poles, the
+    gain, the margins (`cabledamp robustness`) and its −20 dB row (`cabledamp run`)."""
+    control = _text("docs/control.md")
+    ctrl = design_embedded_controller(params)
+    info = ctrl.info
+    assert info["design"] == "lqg" and f"default {info['n_delay']}" in control
     poles = ", ".join(f"{m['f_hz']:.1f}" for m in info["observer_modes"])
     assert f"observer poles {poles} Hz" in control
+    fb = ", ".join(f"{m['f_hz']:.2f} Hz / {m['zeta']:.3f}" for m in info["feedback_modes"])
+    assert f"feedback poles {fb};" in control
     kd = np.asarray(info["K_d"])
-    assert f"K_d = [[{kd[0, 0]:.4g}, {kd[0, 1]:.4g}," in control
-    assert f"‖K‖ = {np.linalg.norm(designs['K_place2'].K, 2):.1e}".replace("e+0", "e") in control
+    assert kd.shape == (2, 8)
+    rows = "; ".join("[" + ", ".join(f"{v:.4g}" for v in row) + "]" for row in kd)
+    assert f"K_d = [{rows}]" in control
+    m = rb.all_margins(ctrl)
+    gms = ", ".join(f"{x.gain_margin:.3g}" for x in m)
+    alphas = ", ".join(f"{x.disk_alpha:.3g}" for x in m)
+    assert f"gain margins {gms} and disk margins α {alphas}" in control
+    red = fr.reduction(params, lambda f: fr.sampled_loop_frf(ctrl, f))
+    row = (
+        f"| embedded ({info['design']}, {ctrl.Ts * 1e3:g} ms), `cabledamp run` | "
+        f"{red['worst_db']:.1f} dB (at {red['f_worst_hz']:.3g} Hz) | "
+        f"{red['at_resonance_db']:.1f} dB | band: "
+        f"{'met' if red['meets_20db_band'] else 'not met'} |"
+    )
+    assert _minus(row) in control
+
+
+def test_design_command_as_stated(params):
+    """`cabledamp design` on the defaults: its K_d (with the delay) and current demand."""
+    from cabledamp.commands.design import embedded_design
+
+    control = _text("docs/control.md")
+    des = embedded_design(params)
+    row = ", ".join(f"{v:.4g}" for v in des.K_d[0])
+    assert f"K_d (i1) = {row} and a peak demand" in control
+    a, b = des.current_demand["peak_A_per_N"]
+    assert f"peak demand of {a:.3g} / {b:.3g} A/N" in control
 
 
 def test_the_python_api_page_runs():
