@@ -32,7 +32,7 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("generate", "generate", "CasADi C code, harnesses and C tests for plant and controller"),
     ("export-fmu", "export_fmu", "an FMI 2.0 FMU of the plant or of the closed loop"),
     ("export-linear", "export_linear", "the linear models (A, B, C, D) as JSON, .mat or .npz"),
-    ("design", "design", "the embedded state feedback for chosen poles and damping ratio"),
+    ("design", "design", "embedded pole placement; --out writes a parameter file that embeds it"),
     ("simulate-experiment", "simulate_experiment", "records of the paper's experiments"),
     ("calibrate-geometry", "calibrate_geometry", "infer a cable geometry from eigenfrequencies"),
     ("robustness", "robustness", "margins and the uncertainty-box run of the embedded controller"),

@@ -179,6 +179,10 @@ def test_embedded_controller_as_stated(params):
         f"{'met' if red['meets_20db_band'] else 'not met'} |"
     )
     assert _minus(row) in control
+    readme = _text("README.md")
+    emb = f"{red['worst_db']:.1f} dB / {red['at_resonance_db']:.1f} dB | `cabledamp run`"
+    assert _minus(emb) in readme
+    assert f"at drive 1, drive 2, x_n | {gms} |" in readme
 
 
 def test_design_command_as_stated(params):
