@@ -106,29 +106,10 @@ def test_controller_is_the_generated_function_about_its_operating_point(stand, m
 def _delayed_plant(models, nd: int):
     """The sampled torque-mode plant and a pure delay of nd samples on the commanded currents."""
     dt = models["controller"].dt
-    pd = control.c2d(models["torque"], dt, "zoh")
-    plant = control.ss(
-        pd.A,
-        pd.B,
-        pd.C,
-        pd.D,
-        dt,
-        inputs=["i1_drive", "i2_drive", "x", "xd", "w"],
-        outputs=pd.output_labels,
-        name="plant",
-    )
+    drive = ["i1_drive", "i2_drive"]
+    plant = control.ss(control.c2d(models["torque"], dt, "zoh"), inputs=[*drive, "x", "xd", "w"])
     z_nd = control.ss(control.tf([1.0], [1.0] + [0.0] * nd, dt))
-    delay = control.append(z_nd, z_nd)
-    delay = control.ss(
-        delay.A,
-        delay.B,
-        delay.C,
-        delay.D,
-        dt,
-        inputs=["i1", "i2"],
-        outputs=["i1_drive", "i2_drive"],
-        name="delay",
-    )
+    delay = control.ss(control.append(z_nd, z_nd), inputs=["i1", "i2"], outputs=drive)
     return plant, delay
 
 
@@ -165,6 +146,31 @@ def test_closed_loop_is_plant_and_controller_connected(stand, models):
         check_unused=False,
     )
     assert abs(no_delay(w[1])[0, 0] / loop(w[1])[0, 0] - 1) > 1e-3
+
+
+@pytest.mark.parametrize(
+    "extra", [{"n_delay": 0.0}, {"n_delay": 2.0}, {"T_a1": 1e-3, "T_a2": 2e-3}], ids=str
+)
+def test_closed_loop_follows_the_delay_and_the_lag(stand, extra):
+    """Other delays and the current-loop lag: the exported loop is still the design's own."""
+    p = {**stand, **extra}
+    design = design_embedded_controller(p)
+    loop = api.linear_models(p, which=("closed-loop",))["closed-loop"]
+    nd, n = design.info["n_delay"], len(design.info["states"])
+    assert loop.state_labels[: n + 2 * nd] == [
+        *design.info["states"],
+        *(f"i{i}_way{j}" for j in range(1, nd + 1) for i in (1, 2)),
+    ]
+    own = linear_loop(design)
+    got, want = loop.poles(), [*np.linalg.eigvals(own["A"]), 0.0]
+    # the delay's poles at z = 0 form Jordan blocks (computed to ~eps^(1/k)): count them
+    assert sum(abs(z) < 1e-3 for z in got) == sum(abs(z) < 1e-3 for z in want)
+    key = lambda p: (round(p.real, 8), round(p.imag, 8))  # noqa: E731
+    big = lambda ps: sorted((z for z in ps if abs(z) >= 1e-3), key=key)  # noqa: E731
+    np.testing.assert_allclose(big(got), big(want), atol=1e-8)
+    z = np.exp(2j * np.pi * np.array([5.0, 20.0]) * design.Ts)
+    H = [own["C"] @ np.linalg.solve(zk * np.eye(len(own["A"])) - own["A"], own["B"]) for zk in z]
+    np.testing.assert_allclose(loop(z)[0, 0], np.ravel(H), rtol=1e-6)
 
 
 @pytest.mark.parametrize("fmt", ["json", "mat", "npz"])
