@@ -85,8 +85,10 @@ def linear_models(params: Params | None = None, which: Sequence[str] = MODELS) -
 
     ``position`` (Eq. (31); inputs phi1, phi2, x, w; output x_n), ``torque`` (Eq. (35); inputs
     i1, i2, x, xd, w; outputs x_n, phi1, phi2), ``controller`` (the embedded discrete
-    controller, dt = Ts; inputs x_n, phi1, phi2, x; outputs i1, i2) and ``closed-loop`` (input
-    w; outputs x_n, i1, i2; dt = Ts).  Deviations from the preloaded operating point, SI units;
+    controller about its running state ``info["s_op"]``, dt = Ts; inputs x_n, phi1, phi2, x;
+    outputs i1, i2; states named as the design's ``info["s_names"]``) and ``closed-loop``
+    (plant, ``n_delay`` samples of I/O delay and controller; input w; outputs x_n, i1, i2;
+    dt = Ts).  Deviations from the preloaded operating point, SI units;
     the same matrices ``cabledamp export-linear`` writes.
     """
     from cabledamp.commands.export_linear import linear_systems
@@ -103,10 +105,13 @@ def design(
 ) -> Any:
     """The torque-mode state feedback placed at ``f_hz`` (three frequencies, Hz) with damping
     ratio ``zeta`` (defaults: the design ``base``, Sec. 4's experiment or Sec. 3.2's
-    K_place2), and its discrete counterpart at the sample time Ts, as ``cabledamp design``.
+    K_place2), and the embedded controller's feedback for it at the sample time Ts with the
+    I/O delay compensated, as ``cabledamp design``.
 
-    Returns an ``EmbeddedDesign``: ``.continuous.K``, ``.K_d``, ``.poles_z``,
-    ``.current_demand`` and ``.as_dict()``.
+    Returns an ``EmbeddedDesign``: ``.continuous.K``, ``.K_d`` (on the plant states and the
+    commands on their way, ``.gain_states``), ``.poles_z``, ``.current_demand``,
+    ``.parameter_keys`` (design_f1..3, design_zeta: add them to a parameter set and
+    `generate` embeds this design instead of the default LQG one) and ``.as_dict()``.
     """
     from cabledamp.commands.design import embedded_design
 
