@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import matplotlib
@@ -151,8 +152,9 @@ def plot_rest(diag: Diagnosis, path: Path) -> None:
 
 
 def _fmt(v: object) -> str:
+    """A table value; a ratio that is not a number (the condition never occurs) said so."""
     if isinstance(v, float):
-        return f"{v:.4g}"
+        return f"{v:.4g}" if math.isfinite(v) else "- (condition not reached in the record)"
     return str(v)
 
 
