@@ -14,7 +14,9 @@ which is what a cable wrapped on two pulleys does.  The model uses that conventi
 
 from __future__ import annotations
 
-from typing import Literal
+import functools
+from collections.abc import Callable
+from typing import Literal, TypeVar
 
 import sympy as sp
 
@@ -23,6 +25,18 @@ from cabledamp.derivation import symbols as s
 
 Convention = Literal["projection", "printed"]
 WRAP_CONVENTION: Convention = "projection"
+T = TypeVar("T")
+
+
+def per_convention(fn: Callable[[Convention], T]) -> Callable[..., T]:
+    """Cache a derivation once per wrap convention (``f()`` and ``f("projection")`` share it)."""
+    cached = functools.lru_cache(maxsize=4)(fn)
+
+    @functools.wraps(fn)
+    def wrapper(convention: Convention = WRAP_CONVENTION) -> T:
+        return cached(convention)
+
+    return wrapper
 
 
 def free_length(side: int, xn: sp.Expr = s.x_n) -> sp.Expr:

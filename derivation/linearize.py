@@ -30,7 +30,6 @@ the exact linearization only under the first wrap sign, the one the model uses
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
 import sympy as sp
@@ -231,7 +230,7 @@ def linear_forms(
     return forms, value
 
 
-@lru_cache(maxsize=4)
+@geometry.per_convention
 def linearize(convention: geometry.Convention = geometry.WRAP_CONVENTION) -> Linearization:
     """Jacobians of the model value of Eqs. (1)-(6) at the operating point (Eq. (26))."""
     model = paper_model(convention)
@@ -257,7 +256,7 @@ class Slopes:
     dxi_dphi: tuple[sp.Expr, sp.Expr]  # d xi_i / d phi_i
 
 
-@lru_cache(maxsize=4)
+@geometry.per_convention
 def slopes(convention: geometry.Convention = geometry.WRAP_CONVENTION) -> Slopes:
     """dL_i/dx_n, dalpha_i/dx_n, dxi_i/dx_n at x_n = 0 from the exact (3)-(4)."""
     at0 = {s.x_n: 0, s.phi1: 0, s.phi2: 0}

@@ -18,7 +18,6 @@ Transfer functions are C adj(sI - A) B / det(sI - A), computed as
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
 import sympy as sp
@@ -83,7 +82,7 @@ def _beam_equation(convention: geometry.Convention) -> tuple[sp.Expr, ...]:
     return M, D, K, Fu, Fd
 
 
-@lru_cache(maxsize=4)
+@geometry.per_convention
 def beam_alone(convention: geometry.Convention = geometry.WRAP_CONVENTION) -> StateSpace:
     """Eq. (28): the beam without cables (k_L = b_L = 0), inputs x and w, z_2 = x_n."""
     M, D, K, _, Fd = _beam_equation(convention)
@@ -99,7 +98,7 @@ def beam_alone(convention: geometry.Convention = geometry.WRAP_CONVENTION) -> St
     )
 
 
-@lru_cache(maxsize=4)
+@geometry.per_convention
 def position_mode(convention: geometry.Convention = geometry.WRAP_CONVENTION) -> StateSpace:
     """Eq. (31): drives in position control (phi_i prescribed), only the beam equation of (26)."""
     M, D, K, _, Fd = _beam_equation(convention)
@@ -121,7 +120,7 @@ def position_mode(convention: geometry.Convention = geometry.WRAP_CONVENTION) ->
     )
 
 
-@lru_cache(maxsize=4)
+@geometry.per_convention
 def torque_mode(convention: geometry.Convention = geometry.WRAP_CONVENTION) -> StateSpace:
     """Eq. (35): drives in torque (current) control, the full (26), states scaled as (36)."""
     M, D, K, Fu, Fd = _beam_equation(convention)
@@ -141,7 +140,7 @@ def torque_mode(convention: geometry.Convention = geometry.WRAP_CONVENTION) -> S
     )
 
 
-@lru_cache(maxsize=4)
+@geometry.per_convention
 def torque_mode_physical(
     convention: geometry.Convention = geometry.WRAP_CONVENTION,
 ) -> StateSpace:
@@ -158,7 +157,7 @@ def torque_mode_physical(
     )
 
 
-@lru_cache(maxsize=4)
+@geometry.per_convention
 def position_mode_physical(
     convention: geometry.Convention = geometry.WRAP_CONVENTION,
 ) -> StateSpace:
@@ -194,7 +193,7 @@ def transfer_function(ss: StateSpace, input_name: str) -> tuple[sp.Poly, sp.Poly
     return num, sp.Poly(den.as_expr(), s)
 
 
-@lru_cache(maxsize=4)
+@geometry.per_convention
 def torque_coefficients(
     convention: geometry.Convention = geometry.WRAP_CONVENTION,
 ) -> dict[str, sp.Expr]:
