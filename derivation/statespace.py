@@ -76,7 +76,9 @@ def _observer_form(
     return A.applyfunc(sp.expand), B.applyfunc(sp.expand)
 
 
+@geometry.per_convention
 def _beam_equation(convention: geometry.Convention) -> tuple[sp.Expr, ...]:
+    """M, D, K, Fu, Fd of the second-order form of the linearization (26)."""
     lin = linearize(convention)
     M, D, K, Fu, Fd = lin.second_order()
     return M, D, K, Fu, Fd
