@@ -29,6 +29,7 @@ the exact linearization only under the first wrap sign, the one the model uses
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -96,6 +97,7 @@ def _reduce_poly(p: sp.Expr) -> sp.Expr:
     return p.xreplace({v: k for k, v in reps.items()})
 
 
+@functools.lru_cache(maxsize=256)
 def to_operating_point(expr: sp.Expr) -> sp.Expr:
     """Rewrite an expression evaluated at x_n = 0 in the operating-point symbols (exact).
 
