@@ -41,8 +41,10 @@ import numpy as np
 import sympy as sp
 
 from cabledamp.codegen.emit import emit_c
-from cabledamp.codegen.generate import build_sources, generate, initial_state
+from cabledamp.codegen.generate import generate
 from cabledamp.codegen.plant_functions import LIN_NAME, ODE_NAME, STEP_NAME
+from cabledamp.codegen.reference_data import initial_state
+from cabledamp.codegen.sources import build_sources
 from cabledamp.derivation.effects import param_values
 from cabledamp.derivation.parameters import load_params
 from cabledamp.numerics.casadi_functions import (

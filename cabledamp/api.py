@@ -165,8 +165,8 @@ def generate(
 ) -> Any:
     """The generated C folder for ``params`` (``cabledamp generate --out out``); a no-op when
     it is up to date.  Returns the result: ``.out_dir``, ``.files``, ``.content_hash``."""
-    from cabledamp.codegen.generate import Options
     from cabledamp.codegen.generate import generate as _generate
+    from cabledamp.codegen.sources import Options
 
     params = load_params() if params is None else params
     return _generate(params, Path(out), Options(substeps=substeps), force=force)

@@ -17,7 +17,9 @@ from fixtures import other_stand
 
 from cabledamp.cli import main
 from cabledamp.codegen import emit, render
-from cabledamp.codegen.generate import Options, build_sources, check, generate, read_manifest
+from cabledamp.codegen.generate import check, generate
+from cabledamp.codegen.manifest import read_manifest
+from cabledamp.codegen.sources import Options, build_sources
 from cabledamp.derivation.effects import build_model, param_values
 from cabledamp.derivation.parameters import load_params, to_toml
 from cabledamp.numerics.casadi_functions import plant_ode, rk4_step
@@ -132,6 +134,7 @@ def test_deterministic_across_hash_seeds(tmp_path, fresh):
 
 def test_noop_regeneration_is_skipped_and_a_damaged_file_is_restored(fresh, monkeypatch):
     import cabledamp.codegen.generate as gen
+    from cabledamp.codegen.manifest import input_hash
 
     params = load_params()
 
@@ -143,7 +146,7 @@ def test_noop_regeneration_is_skipped_and_a_damaged_file_is_restored(fresh, monk
         again = generate(params, fresh)
     assert not again.written and again.as_dict()["up_to_date"]
     other = dict(params, b_L=params["b_L"] * 1.01)
-    assert gen.input_hash(other) != gen.input_hash(params)
+    assert input_hash(other) != input_hash(params)
     original = (fresh / "plant.c").read_bytes()
     (fresh / "plant.c").write_bytes(original + b"/* edited */\n")
     assert check(params, fresh).differing == ["plant.c"]

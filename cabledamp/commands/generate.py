@@ -66,7 +66,9 @@ def _command(params_file: str | None, out: Path, substeps: int) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Generate (or check) the folder; --json writes the file list and the content hash."""
-    from cabledamp.codegen.generate import Options, check, folder_inputs, generate
+    from cabledamp.codegen.generate import check, generate
+    from cabledamp.codegen.manifest import folder_inputs
+    from cabledamp.codegen.sources import Options
     from cabledamp.core.errors import InputError
 
     if args.substeps is not None and args.substeps < 1:

@@ -1,0 +1,65 @@
+"""The inputs of a generation: its options, the model value and the embedded controller
+translated to CasADi (`codegen.plant_functions`, `cabledamp.numerics.controller_functions`), and
+C literals of numbers."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from cabledamp.codegen.plant_functions import PlantFunctions, plant_functions
+from cabledamp.core.params import Params
+from cabledamp.derivation.effects import build_model
+from cabledamp.derivation.model import Model
+from cabledamp.numerics.controller_functions import ControllerFunction, controller_function
+
+
+@dataclass(frozen=True)
+class Options:
+    """Settings of the generated code and of its reference data."""
+
+    substeps: int = 2  # RK4 sub-steps per plant step
+    n_points: int = 8  # reference points per parameter vector
+    n_param_vectors: int = 3  # the parameter set and perturbed copies
+    n_controller_points: int = 16
+    n_loop: int = 500  # samples of the harness's reference run
+    n_loop_embedded: int = 200  # of which the C unit tests carry the first ones
+    seed: int = 20220401
+
+
+@dataclass(frozen=True)
+class Sources:
+    """The model, the CasADi functions and the numbers the templates need."""
+
+    params: Params
+    model: Model
+    plant: PlantFunctions
+    controller: ControllerFunction
+    options: Options
+
+
+def c_double(v: float) -> str:
+    """A C double literal that parses back to exactly ``v`` (shortest round-trip repr)."""
+    v = float(v)
+    if not math.isfinite(v):
+        raise ValueError(f"cannot write a non-finite number {v!r} into C")
+    text = repr(v)
+    return text if any(ch in text for ch in ".en") else text + ".0"
+
+
+def c_vector(values: Any) -> list[str]:
+    return [c_double(v) for v in np.asarray(values, float).ravel(order="F")]
+
+
+def build_sources(params: Params, options: Options | None = None) -> Sources:
+    """Derive model and controller for a parameter set and translate them to CasADi."""
+    from cabledamp.control.embedded import design_embedded_controller
+
+    options = options or Options()
+    model = build_model(params)
+    controller = controller_function(design_embedded_controller(params))
+    plant = plant_functions(model, controller.Ts, options.substeps)
+    return Sources(params, model, plant, controller, options)
