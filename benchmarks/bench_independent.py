@@ -27,16 +27,9 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 from independent_stand import LISTED, PAIRS, UNLISTED, make_record  # noqa: E402
 
-SHORT = {
-    "none": "none",
-    "coulomb_friction": "coulomb",
-    "cable_slack": "slack",
-    "actuator_lag": "lag",
-    "measurement_delay": "delay",
-    "second_beam_mode": "mode2",
-    "unexplained": "unexpl",
-    "crash": "crash",
-}
+from cabledamp.diagnosis.cases import SHORT_NAMES  # noqa: E402
+
+SHORT = SHORT_NAMES
 
 
 def run_one(labels: tuple[str, ...], rng: np.random.Generator, duration: float) -> dict:

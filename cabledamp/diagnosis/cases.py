@@ -102,16 +102,22 @@ def confusion_matrix(pairs: list[tuple[str, str]]) -> tuple[list[str], np.ndarra
     return labels, counts
 
 
+# column labels of the confusion matrices
+SHORT_NAMES: dict[str, str] = {
+    "none": "none",
+    "coulomb_friction": "coulomb",
+    "cable_slack": "slack",
+    "actuator_lag": "lag",
+    "measurement_delay": "delay",
+    "second_beam_mode": "mode2",
+    "unexplained": "unexpl",
+    "crash": "crash",
+}
+
+
 def format_confusion(labels: list[str], counts: np.ndarray) -> str:
     """A plain-text confusion matrix (rows: hidden effect, columns: named)."""
-    short = {
-        "none": "none",
-        "coulomb_friction": "coulomb",
-        "cable_slack": "slack",
-        "actuator_lag": "lag",
-        "measurement_delay": "delay",
-        "second_beam_mode": "mode2",
-    }
+    short = SHORT_NAMES
     corner = "hidden / named"
     head = f"{corner:<18}" + "".join(f"{short[n]:>9}" for n in labels)
     lines = [head]
