@@ -3,7 +3,7 @@
  * (benchmarks/bench_codegen.py): Eqs. (1)-(6) with the exact geometry (3)-(5), written the way
  * a person would, using d xi_1/d x_n = cos(alpha_1) and d xi_2/d x_n = -cos(alpha_2) (the
  * projection convention of derivation/geometry.py) instead of the expanded derivative.  Same
- * calling data as cabledamp_plant_ode: x[6], u[2], d[3], p[19] in the contract's order.
+ * calling data as cabledamp_plant_ode: x[6], u[2], d[3], p[19] in the parameter file's order.
  */
 #include <math.h>
 
