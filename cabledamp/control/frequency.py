@@ -14,6 +14,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import control
 import numpy as np
 import scipy.linalg as sla
 
@@ -28,26 +29,10 @@ CLAIM_DB = -20.0
 
 
 def frf(A: np.ndarray, B: np.ndarray, C: np.ndarray, f_hz: np.ndarray) -> np.ndarray:
-    """C (j 2 pi f I - A)^-1 B for a single input and output, at every f."""
+    """C (j 2 pi f I - A)^-1 B for a single input and output, at every f (python-control)."""
     A, B, C = np.asarray(A), np.asarray(B).reshape(-1, 1), np.asarray(C).reshape(1, -1)
-    n = A.shape[0]
-    out = np.empty(len(np.atleast_1d(f_hz)), complex)
-    for i, f in enumerate(np.atleast_1d(f_hz)):
-        out[i] = (C @ np.linalg.solve(2j * np.pi * f * np.eye(n) - A, B))[0, 0]
-    return out
-
-
-def frf_discrete(
-    A: np.ndarray, B: np.ndarray, C: np.ndarray, Ts: float, f_hz: np.ndarray
-) -> np.ndarray:
-    """C (z I - A)^-1 B at z = exp(j 2 pi f Ts)."""
-    A, B, C = np.asarray(A), np.asarray(B).reshape(-1, 1), np.asarray(C).reshape(1, -1)
-    n = A.shape[0]
-    out = np.empty(len(np.atleast_1d(f_hz)), complex)
-    for i, f in enumerate(np.atleast_1d(f_hz)):
-        z = np.exp(2j * np.pi * f * Ts)
-        out[i] = (C @ np.linalg.solve(z * np.eye(n) - A, B))[0, 0]
-    return out
+    sys = control.ss(A, B, C, np.zeros((1, 1)))
+    return np.atleast_1d(sys(2j * np.pi * np.atleast_1d(np.asarray(f_hz, float))))
 
 
 def sampled_loop_frf(ctrl: EmbeddedController, f_hz: np.ndarray) -> np.ndarray:
