@@ -68,20 +68,18 @@ def model_structure(
     initial: list[Unknown] = []
     dx_idx = idx[off["dx"] : off["dx"] + nx]
     q_idx = idx[off["q"] : off["q"] + 2]
+
+    def unknowns(indices: list[int], expr: ca.SX, knowns: ca.SX, kidx: list[int]) -> list[Unknown]:
+        return [
+            Unknown(i, dp) for i, dp in zip(indices, _rows_deps(expr, knowns, kidx), strict=True)
+        ]
+
     if ctrl is None:
-        knowns = ca.vertcat(x, u, d)
-        kidx = ix + iu + id_
-        for i, deps in zip(q_idx, _rows_deps(q, knowns, kidx), strict=True):
-            outputs.append(Unknown(i, deps))
-        derivs = [Unknown(i, dp) for i, dp in zip(dx_idx, _rows_deps(f, knowns, kidx), strict=True)]
-        kinit = ca.vertcat(x, u, d, p)
-        iinit = ix + iu + id_ + ip
-        initial += [
-            Unknown(i, dp) for i, dp in zip(dx_idx, _rows_deps(f, kinit, iinit), strict=True)
-        ]
-        initial += [
-            Unknown(i, dp) for i, dp in zip(q_idx, _rows_deps(q, kinit, iinit), strict=True)
-        ]
+        knowns, kidx = ca.vertcat(x, u, d), ix + iu + id_
+        outputs += unknowns(q_idx, q, knowns, kidx)
+        derivs = unknowns(dx_idx, f, knowns, kidx)
+        kinit, iinit = ca.vertcat(x, u, d, p), ix + iu + id_ + ip
+        initial += unknowns(dx_idx, f, kinit, iinit) + unknowns(q_idx, q, kinit, iinit)
     else:
         sv = ca.SX.sym("s", ns)
         full = ca.vertcat(x, u, d)
@@ -89,22 +87,15 @@ def model_structure(
         uc = ctrl(y, sv)[0]
         fc = ode(x, uc, d, p)
         iss = idx[off["s"] : off["s"] + ns]
-        knowns = ca.vertcat(x, d)
-        kidx = ix + id_
-        for i, dp in zip(iu, _rows_deps(uc, knowns, kidx), strict=True):
-            outputs.append(Unknown(i, dp))
-        for i, dp in zip(q_idx, _rows_deps(q, knowns, kidx), strict=True):
-            outputs.append(Unknown(i, dp))
-        derivs = [Unknown(i, dp) for i, dp in zip(dx_idx, _rows_deps(f, knowns, kidx), strict=True)]
-        kinit = ca.vertcat(x, d, p, sv)
-        iinit = ix + id_ + ip + iss
-        initial += [
-            Unknown(i, dp) for i, dp in zip(dx_idx, _rows_deps(fc, kinit, iinit), strict=True)
-        ]
-        initial += [Unknown(i, dp) for i, dp in zip(iu, _rows_deps(uc, kinit, iinit), strict=True)]
-        initial += [
-            Unknown(i, dp) for i, dp in zip(q_idx, _rows_deps(q, kinit, iinit), strict=True)
-        ]
+        knowns, kidx = ca.vertcat(x, d), ix + id_
+        outputs += unknowns(iu, uc, knowns, kidx) + unknowns(q_idx, q, knowns, kidx)
+        derivs = unknowns(dx_idx, f, knowns, kidx)
+        kinit, iinit = ca.vertcat(x, d, p, sv), ix + id_ + ip + iss
+        initial += (
+            unknowns(dx_idx, fc, kinit, iinit)
+            + unknowns(iu, uc, kinit, iinit)
+            + unknowns(q_idx, q, kinit, iinit)
+        )
     outputs.sort(key=lambda un: un.index)
     initial.sort(key=lambda un: un.index)
     return outputs, derivs, initial
