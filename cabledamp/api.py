@@ -85,8 +85,8 @@ def linear_models(params: Params | None = None, which: Sequence[str] = MODELS) -
 
     ``position`` (Eq. (31); inputs phi1, phi2, x, w; output x_n), ``torque`` (Eq. (35); inputs
     i1, i2, x, xd, w; outputs x_n, phi1, phi2), ``controller`` (the embedded discrete
-    controller about its running state ``info["s_op"]``, dt = Ts; inputs x_n, phi1, phi2, x;
-    outputs i1, i2; states named as the design's ``info["s_names"]``) and ``closed-loop``
+    controller about its running state ``s_op``, dt = Ts; inputs x_n, phi1, phi2, x;
+    outputs i1, i2; states named as the design's ``s_names``) and ``closed-loop``
     (plant, ``n_delay`` samples of I/O delay and controller; input w; outputs x_n, i1, i2;
     dt = Ts).  Deviations from the preloaded operating point, SI units;
     the same matrices ``cabledamp export-linear`` writes.

@@ -17,7 +17,8 @@ import scipy.io
 
 from cabledamp import api
 from cabledamp.cli import main
-from cabledamp.control.embedded import design_embedded_controller, linear_loop
+from cabledamp.control.embedded import design_embedded_controller
+from cabledamp.control.loop import linear_loop
 from cabledamp.numerics.controller_functions import controller_function
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -115,7 +116,7 @@ def _delayed_plant(models, nd: int):
 
 def test_closed_loop_is_plant_and_controller_connected(stand, models):
     """Exported loop = python-control's interconnection (plant, I/O delay, controller) = the
-    design's own sampled loop (`embedded.linear_loop`)."""
+    design's own sampled loop (`loop.linear_loop`)."""
     design = design_embedded_controller(stand)
     nd = design.info["n_delay"]
     assert nd == 1
@@ -131,7 +132,7 @@ def test_closed_loop_is_plant_and_controller_connected(stand, models):
     key = lambda p: (round(p.real, 9), round(p.imag, 9))  # noqa: E731
     got = sorted(loop.poles(), key=key)
     np.testing.assert_allclose(got, sorted(joined.poles(), key=key), atol=1e-8)
-    own = linear_loop(design)["A"]
+    own = linear_loop(design).system.A
     want = sorted([*np.linalg.eigvals(own), 0.0], key=key)  # + the previous cart position
     np.testing.assert_allclose(got, want, atol=1e-8)
     assert np.max(np.abs(got)) < 1.0
@@ -161,15 +162,15 @@ def test_closed_loop_follows_the_delay_and_the_lag(stand, extra):
         *design.info["states"],
         *(f"i{i}_way{j}" for j in range(1, nd + 1) for i in (1, 2)),
     ]
-    own = linear_loop(design)
-    got, want = loop.poles(), [*np.linalg.eigvals(own["A"]), 0.0]
+    own = linear_loop(design).system
+    got, want = loop.poles(), [*np.linalg.eigvals(own.A), 0.0]
     # the delay's poles at z = 0 form Jordan blocks (computed to ~eps^(1/k)): count them
     assert sum(abs(z) < 1e-3 for z in got) == sum(abs(z) < 1e-3 for z in want)
     key = lambda p: (round(p.real, 8), round(p.imag, 8))  # noqa: E731
     big = lambda ps: sorted((z for z in ps if abs(z) >= 1e-3), key=key)  # noqa: E731
     np.testing.assert_allclose(big(got), big(want), atol=1e-8)
     z = np.exp(2j * np.pi * np.array([5.0, 20.0]) * design.Ts)
-    H = [own["C"] @ np.linalg.solve(zk * np.eye(len(own["A"])) - own["A"], own["B"]) for zk in z]
+    H = [own.C @ np.linalg.solve(zk * np.eye(len(own.A)) - own.A, own.B) for zk in z]
     np.testing.assert_allclose(loop(z)[0, 0], np.ravel(H), rtol=1e-6)
 
 

@@ -19,7 +19,7 @@ def test_all_designs_place_their_poles(which, params, other_params):
     p = params if which == "default" else other_params
     for name, d in cd.all_designs(p).items():
         wanted = cd.design_poles(d.f_hz, d.zeta)
-        achieved = np.linalg.eigvals(d.model["A"] - d.model["B"] @ d.K)
+        achieved = np.linalg.eigvals(d.model.A - d.model.B @ d.K)
         assert cd.match_error(achieved, wanted) < 1e-6, name
         modes = cd.modal(achieved)
         assert [round(m["f_hz"], 6) for m in modes] == sorted(d.f_hz)
@@ -28,10 +28,10 @@ def test_all_designs_place_their_poles(which, params, other_params):
 
 def test_rank_one_position_mode_is_handled(params):
     d = cd.design(params, "K_place1")
-    B = d.model["B"]
+    B = d.model.B
     assert np.linalg.matrix_rank(B) == 1  # both cables act along the same direction
     with pytest.raises(ValueError):
-        sig.place_poles(d.model["A"], B, d.placement.wanted, method="YT")
+        sig.place_poles(d.model.A, B, d.placement.wanted, method="YT")
     assert d.placement.rank_B == 1
     assert any(t.startswith("rank") for t in d.placement.traps)
     # the mapped-back gain is the minimum-norm one: K has no component in null(B)
@@ -60,7 +60,7 @@ def test_badly_scaled_torque_mode_needs_balancing(params):
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        raw = sig.place_poles(d.model["A"], d.model["B"], d.placement.wanted, method="YT")
+        raw = sig.place_poles(d.model.A, d.model.B, d.placement.wanted, method="YT")
     assert caught or raw.rtol > 1e-3
     assert d.placement.rtol < 1e-3
 

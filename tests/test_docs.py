@@ -140,7 +140,7 @@ def test_current_demand_as_stated(params, designs):
 
 def test_placement_traps_and_observer_as_stated(params, designs):
     control = _text("docs/control.md")
-    B = designs["K_place1"].model["B"]
+    B = designs["K_place1"].model.B
     sv = np.linalg.svd(B, compute_uv=False)
     assert f"singular values {sv[0]:.3g}, " in control
     exps = np.log2(designs["K_place2"].placement.scaling).round().astype(int)

@@ -8,11 +8,8 @@ import sympy as sp
 
 from cabledamp.control import closed_loop as cl
 from cabledamp.control import design as cd
-from cabledamp.control.embedded import (
-    EmbeddedController,
-    design_embedded_controller,
-    linear_loop,
-)
+from cabledamp.control.embedded import EmbeddedController, design_embedded_controller
+from cabledamp.control.loop import linear_loop
 from cabledamp.core.errors import InputError
 from cabledamp.numerics.controller_functions import controller_function
 
@@ -121,7 +118,7 @@ def test_discrete_poles_placed_with_delay(params, nd):
     assert cd.match_error(big, wanted[np.abs(wanted) > 0]) < 1e-6
     assert np.sum(np.abs(poles) <= 1e-3) == 2 * nd
     assert np.max(np.abs(info["observer_poles_z"])) < 1.0
-    assert np.max(np.abs(np.linalg.eigvals(linear_loop(c)["A"]))) < 1.0
+    assert np.max(np.abs(np.linalg.eigvals(linear_loop(c).system.A))) < 1.0
 
 
 def test_default_design_is_lqg_for_the_delayed_loop(ctrl_default):
@@ -130,21 +127,21 @@ def test_default_design_is_lqg_for_the_delayed_loop(ctrl_default):
     info = ctrl_default.info
     assert info["design"] == "lqg" and info["n_delay"] == 1
     assert np.max(np.abs(info["poles_z"])) < 1.0
-    assert np.max(np.abs(np.linalg.eigvals(linear_loop(ctrl_default, 1)["A"]))) < 1.0
+    assert np.max(np.abs(np.linalg.eigvals(linear_loop(ctrl_default, 1).system.A))) < 1.0
     from cabledamp.derivation.parameters import load_params
 
     old = design_embedded_controller(
         dict(load_params(), n_delay=0), design="experiment", noise={"sigma_i": 0.05}
     )
-    assert np.max(np.abs(np.linalg.eigvals(linear_loop(old, 1)["A"]))) > 1.0
+    assert np.max(np.abs(np.linalg.eigvals(linear_loop(old, 1).system.A))) > 1.0
 
 
 def test_current_loop_lag_in_the_design_model(params):
     c = design_embedded_controller(dict(params, T_a1=1e-3, T_a2=2e-3))
     assert c.info["lag"] and c.info["states"][-2:] == ("M_1lag", "M_2lag")
-    assert np.asarray(c.info["Ad"]).shape == (8, 8)
+    assert c.linear.sampled.A.shape == (8, 8)
     assert "zhat_M_1lag" in c.info["s_names"]
-    assert np.max(np.abs(np.linalg.eigvals(linear_loop(c)["A"]))) < 1.0
+    assert np.max(np.abs(np.linalg.eigvals(linear_loop(c).system.A))) < 1.0
 
 
 def test_bad_delay_is_an_input_error(params):
@@ -205,10 +202,11 @@ def test_embedded_close_to_continuous(params):
 
 def test_running_state_linearizes_to_the_linear_controller(ctrl_default):
     """About info["s_op"] (started, at the operating point) the CasADi step's Jacobians are
-    the linear controller of `controller_matrices` (s0 is the not-yet-started state)."""
+    the linear controller of `controller_system` (s0 is the not-yet-started state)."""
     import casadi as ca
 
-    from cabledamp.control.embedded import S_NAMES, controller_matrices
+    from cabledamp.control.embedded import S_NAMES
+    from cabledamp.control.loop import controller_system
 
     c = ctrl_default
     assert tuple(c.info["s_names"]) == S_NAMES
@@ -216,5 +214,5 @@ def test_running_state_linearizes_to_the_linear_controller(ctrl_default):
     y, s = ca.SX.sym("y", 4), ca.SX.sym("s", len(c.s))
     u, _ = f(y, s)
     Du = np.array(ca.Function("j", [y, s], [ca.jacobian(u, y)])(c.info["y_op"], c.info["s_op"]))
-    K = controller_matrices(c)
-    assert np.allclose(Du[:, :3], K["D"], rtol=1e-9, atol=1e-9 * np.abs(K["D"]).max())
+    K = controller_system(c)
+    assert np.allclose(Du[:, :3], K.D, rtol=1e-9, atol=1e-9 * np.abs(K.D).max())

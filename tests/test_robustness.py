@@ -7,6 +7,7 @@ import pytest
 
 from cabledamp.control import closed_loop as cl
 from cabledamp.control import embedded as em
+from cabledamp.control import loop as lp
 from cabledamp.control import robustness as rb
 from cabledamp.core.errors import InputError
 from cabledamp.numerics.controller_functions import controller_function
@@ -21,12 +22,12 @@ def ctrl():
 
 def _loop_with_gain(ctrl, j, g):
     """Closed loop of design plant and controller with the gain g at drive input j."""
-    P = em.plant_matrices(ctrl)
-    K = em.controller_matrices(ctrl)
+    P = lp.delayed_plant(ctrl)
+    K = lp.controller_system(ctrl)
     G = np.eye(2)
     G[j, j] = g
-    Ap, Bp, Cp = P["A"], P["B"] @ G, P["C"]
-    Ac, Bc, Cc, Dc = K["A"], K["B"], K["C"], K["D"]
+    Ap, Bp, Cp = P.A, P.B @ G, P.C
+    Ac, Bc, Cc, Dc = K.A, K.B, K.C, K.D
     return np.vstack([np.hstack([Ap + Bp @ Dc @ Cp, Bp @ Cc]), np.hstack([Bc @ Cp, Ac])])
 
 
@@ -52,8 +53,8 @@ def test_gain_margin_against_eigenvalues(ctrl, j):
 def test_measurement_margins_against_direct_frequency_response(ctrl):
     """Phase margin at x_n from a direct evaluation of the broken loop C (zI - A)^-1 B + D."""
     m = rb.margins(ctrl, "x_n measurement")
-    P = em.plant_matrices(ctrl)
-    K = em.controller_matrices(ctrl)
+    P = lp.delayed_plant(ctrl)
+    K = lp.controller_system(ctrl)
     Ts = ctrl.Ts
     w = np.linspace(1.0, np.pi / Ts, 6000)
 
@@ -63,8 +64,8 @@ def test_measurement_margins_against_direct_frequency_response(ctrl):
     L = []
     for wk in w:
         z = np.exp(1j * wk * Ts)
-        Gp = resp(P["A"], P["B"], P["C"], np.zeros((3, 2)), z)
-        Gk = resp(K["A"], K["B"], K["C"], K["D"], z)
+        Gp = resp(P.A, P.B, P.C, np.zeros((3, 2)), z)
+        Gk = resp(K.A, K.B, K.C, K.D, z)
         G = Gp @ Gk  # measurement in -> measurement out (u = K y: negative feedback inside)
         # the other two measurements closed (positive, as the controller's sign is in K)
         g11, g1o, go1, goo = G[0, 0], G[0, 1:], G[1:, 0], G[1:, 1:]

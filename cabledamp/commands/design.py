@@ -121,18 +121,18 @@ def embedded_design(
             f"{max(cont.f_hz):g} Hz is too fast for Ts = {Ts:g} s (|s| Ts = {fastest:.2f} > 1)",
         )
     keys = dict(zip(DESIGN_KEYS, (*cont.f_hz, cont.zeta), strict=True))
-    info = design_embedded_controller({**params, **keys}).info
-    names = info["s_names"]
-    gain_states = (*info["states"], *(q for q in names if q.startswith("u_way")))  # type: ignore[union-attr]
+    ctrl = design_embedded_controller({**params, **keys})
+    way = (q for q in ctrl.s_names if q.startswith("u_way"))
+    gain_states = (*ctrl.linear.plant.model.states, *way)
     current = fr.cost(params, cont)
     return EmbeddedDesign(
         cont,
-        np.asarray(info["K_d"]),
-        np.asarray(info["poles_z"]),
+        ctrl.linear.K_d,
+        np.asarray(ctrl.info["poles_z"]),
         Ts,
-        int(info["n_delay"]),  # type: ignore[call-overload]
+        ctrl.n_delay,
         tuple(gain_states),
-        str(info["feedback_method"]),
+        str(ctrl.info["feedback_method"]),
         current,
         keys,
     )

@@ -93,14 +93,14 @@ def linear_systems(params: dict[str, float], which: tuple[str, ...] = MODELS) ->
         pos = cd.position_mode(torque)
         out["position"] = Linear(
             "position",
-            pos["A"],
-            np.hstack([pos["B"], pos["E"]]),
-            pos["C"],
+            pos.A,
+            np.hstack([pos.B, pos.E]),
+            pos.C,
             np.zeros((1, 4)),
             0.0,
-            cd.POSITION_STATE_NAMES,
-            ("phi1", "phi2", "x", "w"),
-            ("x_n",),
+            pos.states,
+            (*pos.inputs, *pos.disturbances),
+            pos.outputs,
             point,
             "Eq. (31), drives in position mode, physical coordinates",
         )
@@ -108,28 +108,28 @@ def linear_systems(params: dict[str, float], which: tuple[str, ...] = MODELS) ->
         C = np.eye(6)[:3]
         out["torque"] = Linear(
             "torque",
-            torque["A"],
-            np.hstack([torque["B"], torque["E"]]),
+            torque.A,
+            np.hstack([torque.B, torque.E]),
             C,
             np.zeros((3, 5)),
             0.0,
-            cd.STATE_NAMES,
-            ("i1", "i2", "x", "xd", "w"),
+            torque.states,
+            (*torque.inputs, *torque.disturbances),
             ("x_n", "phi1", "phi2"),
             point,
             "Eq. (35), drives in torque mode, physical coordinates",
         )
     if "controller" in which or "closed-loop" in which:
-        ctrl, info = _controller(params)
+        ctrl, design = _controller(params)
         if "controller" in which:
             out["controller"] = ctrl
         if "closed-loop" in which:
-            out["closed-loop"] = _closed_loop(ctrl, info)
+            out["closed-loop"] = _closed_loop(ctrl, design)
     return out
 
 
 def _controller(params: dict[str, float]) -> tuple[Linear, Any]:
-    """The controller function linearized about its running operating point ``info["s_op"]``.
+    """The controller function linearized about its running operating point ``s_op``.
 
     Kept: the states of the linear controller, the observer (zhat, what), the commands on their
     way and the previous cart position; the fault and start-up bookkeeping after them (previous
@@ -141,12 +141,11 @@ def _controller(params: dict[str, float]) -> tuple[Linear, Any]:
     import casadi as ca
     import numpy as np
 
-    from cabledamp.control.embedded import design_embedded_controller
+    from cabledamp.control.embedded import Y_NAMES, design_embedded_controller
     from cabledamp.numerics.controller_functions import controller_function
 
     design = design_embedded_controller(params)
-    info = design.info
-    names = tuple(info["s_names"])
+    names = design.s_names
     fn = controller_function(design)
     y, s = ca.SX.sym("y", 4), ca.SX.sym("s", len(design.s))
     u, s_next = fn.step(y, s)
@@ -156,8 +155,8 @@ def _controller(params: dict[str, float]) -> tuple[Linear, Any]:
         [ca.jacobian(s_next, s), ca.jacobian(s_next, y)]
         + [ca.jacobian(u, s), ca.jacobian(u, y), u],
     )
-    y_op = np.asarray(info["y_op"], float)
-    s_op = np.asarray(info["s_op"], float)
+    y_op = design.linear.y_op
+    s_op = np.asarray(design.s_op, float)
     A, B, C, D, u_op = (np.array(m) for m in jac(y_op, s_op))
     n_keep = names.index("x_prev") + 1
     keep, held = slice(0, n_keep), slice(n_keep, None)
@@ -178,7 +177,7 @@ def _controller(params: dict[str, float]) -> tuple[Linear, Any]:
         D,
         float(design.Ts),
         names[:n_keep],
-        tuple(info["y_names"]),
+        Y_NAMES,
         ("i1", "i2"),
         {"y": y_op.tolist(), "u": u_op.ravel().tolist(), "s": s_op.tolist(), "s_names": names},
         "the embedded discrete controller (controller.c) about its running operating point",
@@ -187,20 +186,18 @@ def _controller(params: dict[str, float]) -> tuple[Linear, Any]:
 
 
 def _closed_loop(ctrl: Linear, design: Any) -> Linear:
-    """The sampled plant with the I/O delay (`embedded.plant_matrices`) under the controller."""
+    """The sampled plant with the I/O delay (`loop.delayed_plant`) under the controller."""
     import numpy as np
 
-    from cabledamp.control.embedded import plant_matrices
+    from cabledamp.control.loop import delayed_plant
 
-    info = design.info
-    P = plant_matrices(design)
-    Ap, Bp, Ep, Cp = P["A"], P["B"], P["E"], P["C"]
-    nd = int(info["n_delay"])
-    Dy, By = ctrl.D[:, :3], ctrl.B[:, :3]  # the cart input x stays at rest
+    P = delayed_plant(design)
+    Ap, Bp, Cp = P.A, P.B, P.C
+    meas = [ctrl.inputs.index(q) for q in P.outputs]  # the cart input x stays at rest
+    Dy, By = ctrl.D[:, meas], ctrl.B[:, meas]
     A = np.block([[Ap + Bp @ Dy @ Cp, Bp @ ctrl.C], [By @ Cp, ctrl.A]])
-    B = np.vstack([Ep, np.zeros((ctrl.A.shape[0], 1))])
+    B = np.vstack([P.E_w[:, None], np.zeros((ctrl.A.shape[0], 1))])
     C = np.vstack([np.eye(A.shape[0])[:1], np.hstack([Dy @ Cp, ctrl.C])])
-    delay = tuple(f"i{i + 1}_way{j + 1}" for j in range(nd) for i in range(2))
     return Linear(
         "closed-loop",
         A,
@@ -208,11 +205,12 @@ def _closed_loop(ctrl: Linear, design: Any) -> Linear:
         C,
         np.zeros((3, 1)),
         ctrl.dt,
-        (*info["states"], *delay, *(f"s_{q}" for q in ctrl.states)),
+        (*P.states, *(f"s_{q}" for q in ctrl.states)),
         ("w",),
-        ("x_n", "i1", "i2"),
-        {"x": info["x_op"], "u": info["u_pre"]},
-        f"plant (zero-order hold at Ts, {nd} sample(s) of I/O delay) under the embedded controller",
+        ("x_n", *ctrl.outputs),
+        {"x": design.linear.plant.x_op.tolist(), "u": design.u_pre.tolist()},
+        f"plant (zero-order hold at Ts, {design.n_delay} sample(s) of I/O delay) under the "
+        "embedded controller",
     )
 
 

@@ -31,6 +31,7 @@ import numpy as np
 
 from cabledamp.control import design as cd
 from cabledamp.control.embedded import EmbeddedController
+from cabledamp.control.models import PositionModel
 from cabledamp.core.params import Params
 from cabledamp.derivation.effects import build_model, param_values
 from cabledamp.derivation.model import Model
@@ -119,7 +120,7 @@ def simulate_embedded(
     the controller's ``n_delay``).  ``LoopResult.u`` holds the currents the drives receive.
     """
     model = build_model(params) if model is None else model
-    nio = int(ctrl.info.get("n_delay", 0)) if io_delay is None else int(io_delay)
+    nio = ctrl.n_delay if io_delay is None else int(io_delay)
     Ts = ctrl.Ts
     nx, ns = len(model.states), len(ctrl.s)
     tau = float(params[str(model.output_delays["x_n"])]) if "x_n" in model.output_delays else 0.0
@@ -161,7 +162,7 @@ def simulate_embedded(
     sim = F.mapaccum("loop_sim", n_samples - 1)
 
     t = np.arange(n_samples) * Ts
-    u_pre = np.asarray(ctrl.info["u_pre"], float)
+    u_pre = np.asarray(ctrl.u_pre, float)
     x0 = _rest_state(model, params, u_pre)
     X0 = np.concatenate([x0, np.asarray(ctrl.s0, float), np.full(nb, x0[0]), np.tile(u_pre, nio)])
     dgrid = _d_grid(t[:-1], h, substeps, w, x_cart)
@@ -226,8 +227,10 @@ def _position_ode(
     d = ca.SX.sym("d", 3)
     p = ca.SX.sym("p", len(model.params))
     K1, K2 = des.K[:, 0], des.K[:, 1]
-    D_phi = des.model["D_phi"]
-    D_x = float(des.model["D_x"][0])
+    pm = des.model
+    if not isinstance(pm, PositionModel):
+        raise TypeError(f"{des.name}: a position-mode design needs a PositionModel")
+    D_phi, D_x = pm.D_phi, pm.D_x
     S = np.eye(2) - np.outer(K2, D_phi)
     Si = np.linalg.inv(S)
     g_x, g_v, g_c = -Si @ K1, -Si @ K2, Si @ K2 * D_x

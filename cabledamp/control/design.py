@@ -35,10 +35,11 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.signal as sig
 
+from cabledamp.control.models import LinearModel, PositionModel
 from cabledamp.core.errors import InputError
 from cabledamp.core.params import Params, controller_setting
 from cabledamp.derivation.effects import param_values
-from cabledamp.derivation.model import paper_model
+from cabledamp.derivation.model import Model, paper_model
 from cabledamp.derivation.modes import modes_of_eigenvalues
 from cabledamp.numerics.casadi_functions import linearization
 from cabledamp.numerics.simulate import equilibrium, preload_currents
@@ -118,19 +119,34 @@ def operating_point(params: Params, F_pre: float | None = None) -> OperatingPoin
     return OperatingPoint(np.asarray(x, float), u, d, F)
 
 
-def torque_mode(params: Params, op: OperatingPoint | None = None) -> dict[str, np.ndarray]:
-    """Eq. (35) in physical coordinates: A (6x6), B_i (6x2), E = [x, xd, w] columns (6x3)."""
-    op = operating_point(params) if op is None else op
-    model = paper_model()
-    A, B, E = (
-        np.array(M) for M in linearization(model)(op.x, op.u, op.d, param_values(model, params))
-    )
-    C = np.zeros((1, 6))
+def linearized(model: Model, params: Params, x: np.ndarray, u: np.ndarray) -> LinearModel:
+    """The Jacobians of a model value (Eqs. (1)-(6) with its effects) at (x, u, d = 0).
+
+    Inputs the currents, disturbances [x, xd, w], output x_n; names from the model value.
+    """
+    d = np.zeros(len(model.disturbances))
+    A, B, E = (np.array(M) for M in linearization(model)(x, u, d, param_values(model, params)))
+    C = np.zeros((1, A.shape[0]))
     C[0, 0] = 1.0
-    return {"A": A, "B": B, "E": E, "C": C}
+    return LinearModel(
+        A,
+        B,
+        E,
+        C,
+        states=tuple(str(q) for q in model.states),
+        inputs=tuple(str(q) for q in model.inputs),
+        disturbances=tuple(str(q) for q in model.disturbances),
+        outputs=("x_n",),
+    )
 
 
-def position_mode(torque: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+def torque_mode(params: Params, op: OperatingPoint | None = None) -> LinearModel:
+    """Eq. (35) in physical coordinates: A (6x6), B (6x2, [i1, i2]), E (6x3, [x, xd, w])."""
+    op = operating_point(params) if op is None else op
+    return linearized(paper_model(), params, op.x, op.u)
+
+
+def position_mode(torque: LinearModel) -> PositionModel:
     """Eq. (31) in physical coordinates from the torque-mode Jacobians (the x_n row).
 
     xdd_n = a_x x_n + a_v xd_n + K_phi phi + D_phi phid + e_x x + D_x xd + e_w w; with
@@ -138,24 +154,31 @@ def position_mode(torque: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     A1 = [[0, 1], [a_x, a_v]], B_phi = [D_phi; a_v D_phi + K_phi], B_x = [D_x; a_v D_x + e_x],
     B_w = [0; e_w].
     """
-    A, E = torque["A"], torque["E"]
-    a_x, a_v = A[3, 0], A[3, 3]
-    K_phi, D_phi = A[3, 1:3], A[3, 4:6]
-    e_x, D_x, e_w = E[3, 0], E[3, 1], E[3, 2]
+    A = torque.A
+    r = torque.states.index("xd_n")  # the x_n row of the second-order model
+    x_n, xd_n = torque.states.index("x_n"), r
+    phi = [torque.states.index(q) for q in ("phi1", "phi2")]
+    phid = [torque.states.index(q) for q in ("phid1", "phid2")]
+    a_x, a_v = A[r, x_n], A[r, xd_n]
+    K_phi, D_phi = A[r, phi], A[r, phid]
+    e_x, D_x, e_w = (torque.disturbance(q)[r] for q in ("x", "xd", "w"))
     A1 = np.array([[0.0, 1.0], [a_x, a_v]])
     B_phi = np.vstack([D_phi, a_v * D_phi + K_phi])
     B_x = np.array([[D_x], [a_v * D_x + e_x]])
     B_w = np.array([[0.0], [e_w]])
-    return {
-        "A": A1,
-        "B": B_phi,
-        "E": np.hstack([B_x, B_w]),
-        "C": np.array([[1.0, 0.0]]),
-        "D_phi": D_phi,
-        "D_x": np.array([D_x]),
-        "A6": A,
-        "B6": torque["B"],
-    }
+    return PositionModel(
+        A1,
+        B_phi,
+        np.hstack([B_x, B_w]),
+        np.array([[1.0, 0.0]]),
+        states=POSITION_STATE_NAMES,
+        inputs=("phi1", "phi2"),
+        disturbances=("x", "w"),
+        outputs=("x_n",),
+        D_phi=D_phi,
+        D_x=float(D_x),
+        torque=torque,
+    )
 
 
 # --------------------------------------------------------------------------------------
@@ -276,7 +299,7 @@ class Design:
     where: str
     f_hz: tuple[float, ...]
     zeta: float
-    model: dict[str, np.ndarray]
+    model: LinearModel  # torque mode (35), or a PositionModel (31)
     placement: Placement
 
     @property
@@ -287,7 +310,7 @@ class Design:
     @property
     def A_cl(self) -> np.ndarray:
         """A - B K."""
-        return self.model["A"] - self.model["B"] @ self.K
+        return self.model.A - self.model.B @ self.K
 
     @property
     def state_names(self) -> tuple[str, ...]:
@@ -310,7 +333,7 @@ def design(
     z = float(spec["zeta"]) if zeta is None else float(zeta)  # type: ignore[arg-type]
     torque = torque_mode(params, op)
     model = position_mode(torque) if spec["mode"] == "position" else torque
-    placement = place(model["A"], model["B"], design_poles(f, z))
+    placement = place(model.A, model.B, design_poles(f, z))
     if not placement.ok:
         raise RuntimeError(
             f"{name}: placed poles miss the request by {placement.rel_error:.3g} (relative)"

@@ -79,6 +79,7 @@ import scipy.signal as sig
 import sympy as sp
 
 from cabledamp.control import design as cd
+from cabledamp.control.models import LinearModel
 from cabledamp.core.errors import InputError
 from cabledamp.core.params import (
     CONTROLLER_DEFAULTS,
@@ -86,9 +87,8 @@ from cabledamp.core.params import (
     controller_setting,
     placement_request,
 )
-from cabledamp.derivation.effects import param_values, with_effects
+from cabledamp.derivation.effects import with_effects
 from cabledamp.derivation.model import paper_model
-from cabledamp.numerics.casadi_functions import linearization
 
 # noise model of the stand's sensors and drives (1-sigma), used by the Kalman design
 NOISE_DEFAULTS: dict[str, float] = {
@@ -123,7 +123,50 @@ DEFAULT_DESIGN = "lqg"
 DEFAULT_N_DELAY = int(CONTROLLER_DEFAULTS["n_delay"])
 
 
-@dataclass(frozen=True)
+MEASURED: tuple[str, ...] = ("x_n", "phi1", "phi2")  # the states the stand measures
+Y_NAMES: tuple[str, ...] = (*MEASURED, "x")  # the controller's input y (the cart: known)
+
+
+@dataclass(frozen=True, eq=False)
+class DesignPlant:
+    """The design plant: torque mode (35) at the preloaded rest, with the current-loop lag."""
+
+    model: LinearModel  # continuous; inputs [i1, i2], disturbances [x, xd, w]
+    x_op: np.ndarray  # the rest state it is linearized at
+    lag: bool  # the current-loop lag states (effect actuator_lag) are in the model
+
+
+@dataclass(frozen=True, eq=False)
+class LinearDesign:
+    """The linear design the controller's expressions are built from (steps 1-4 above)."""
+
+    plant: DesignPlant
+    sampled: LinearModel  # the plant with ZOH at Ts; outputs the measured [x_n, phi1, phi2]
+    observer: LinearModel  # the sampled plant with the tip force as a state (state "w")
+    n_delay: int  # samples of I/O delay
+    u_pre: np.ndarray  # preload currents [i1, i2]
+    K_d: np.ndarray  # feedback on [plant states, commands on their way]
+    M: np.ndarray  # Kalman gain, current form
+    P: np.ndarray  # the Kalman filter's prior covariance
+
+    @property
+    def K_z(self) -> np.ndarray:
+        """The feedback on the plant-state estimate."""
+        return self.K_d[:, : len(self.plant.model.states)]
+
+    @property
+    def K_u(self) -> np.ndarray:
+        """The feedback on the commands on their way."""
+        return self.K_d[:, len(self.plant.model.states) :]
+
+    @property
+    def y_op(self) -> np.ndarray:
+        """The measurement [x_n, phi1, phi2, x] at the operating point."""
+        idx = [self.plant.model.states.index(q) for q in MEASURED]
+        return np.array([*self.plant.x_op[idx], 0.0])
+
+
+@dataclass(frozen=True, eq=False)
 class EmbeddedController:
     """One sample of the discrete controller as sympy expressions of (y, s), numbers substituted."""
 
@@ -133,8 +176,26 @@ class EmbeddedController:
     u: tuple[sp.Expr, ...]  # commanded [i1, i2], preload, limits and fault handling included
     s_next: tuple[sp.Expr, ...]  # next internal state, same symbols
     s0: tuple[float, ...]  # initial internal state (stand at rest at the operating point)
-    info: dict[str, object]  # gains, poles, observer poles, preload currents, ...
+    s_op: tuple[float, ...]  # running internal state at the operating point (started)
+    linear: LinearDesign  # the models, gains and observer behind the expressions
+    limits: dict[str, float]  # `current_limits`: i_max, F_min, i1_floor, i2_ceiling
+    info: dict[str, object]  # what the reports and the generated files state (JSON-ready)
     fault: tuple[sp.Expr, ...] = ()  # [flag of this sample, faulty samples so far]
+
+    @property
+    def s_names(self) -> tuple[str, ...]:
+        """Names of the internal state."""
+        return tuple(str(q) for q in self.s)
+
+    @property
+    def n_delay(self) -> int:
+        """Samples of I/O delay the controller is designed for."""
+        return self.linear.n_delay
+
+    @property
+    def u_pre(self) -> np.ndarray:
+        """Preload currents [i1, i2], the output at the operating point."""
+        return self.linear.u_pre
 
 
 Y_SYMBOLS: tuple[sp.Symbol, ...] = tuple(
@@ -187,38 +248,36 @@ def current_limits(params: Params) -> dict[str, float]:
     return {"i_max": i_max, "F_min": F_min, "i1_floor": i1_floor, "i2_ceiling": i2_ceiling}
 
 
-def design_model(params: Params, op: cd.OperatingPoint) -> dict[str, object]:
+def design_model(params: Params, op: cd.OperatingPoint) -> DesignPlant:
     """Torque-mode Jacobians at op, with the current-loop lag when T_a1, T_a2 are given."""
     from cabledamp.numerics.simulate import equilibrium
 
     lag = "T_a1" in params and "T_a2" in params
     model = with_effects(paper_model(), ["actuator_lag"] if lag else [])
     x_op = equilibrium(model, params, op.u) if lag else op.x
-    A, B, E = (
-        np.array(M)
-        for M in linearization(model)(x_op, op.u, np.zeros(3), param_values(model, params))
+    return DesignPlant(cd.linearized(model, params, x_op, op.u), np.asarray(x_op, float), lag)
+
+
+def discretize(model: LinearModel, Ts: float) -> LinearModel:
+    """ZOH discretization at Ts, inputs and disturbances held; outputs the measured states."""
+    Bfull = np.hstack([model.B, model.E])
+    Cm = np.zeros((len(MEASURED), len(model.states)))
+    for i, q in enumerate(MEASURED):
+        Cm[i, model.states.index(q)] = 1.0
+    D = np.zeros((len(MEASURED), Bfull.shape[1]))
+    Ad, Bd, _, _, _ = sig.cont2discrete((model.A, Bfull, Cm, D), Ts, method="zoh")
+    nu = len(model.inputs)
+    return LinearModel(
+        Ad,
+        Bd[:, :nu],
+        Bd[:, nu:],
+        Cm,
+        states=model.states,
+        inputs=model.inputs,
+        disturbances=model.disturbances,
+        outputs=MEASURED,
+        dt=Ts,
     )
-    C = np.zeros((1, A.shape[0]))
-    C[0, 0] = 1.0
-    return {
-        "A": A,
-        "B": B,
-        "E": E,
-        "C": C,
-        "x_op": np.asarray(x_op, float),
-        "states": tuple(str(q) for q in model.states),
-        "lag": lag,
-    }
-
-
-def discretize(model: dict[str, np.ndarray], Ts: float) -> dict[str, np.ndarray]:
-    """ZOH discretization of the torque-mode model with inputs [i1, i2, x, xd, w]."""
-    A, B, E = model["A"], model["B"], model["E"]
-    Bfull = np.hstack([B, E])
-    Cm = np.zeros((3, A.shape[0]))
-    Cm[0, 0] = Cm[1, 1] = Cm[2, 2] = 1.0
-    Ad, Bd, _, _, _ = sig.cont2discrete((A, Bfull, Cm, np.zeros((3, 5))), Ts, method="zoh")
-    return {"Ad": Ad, "Bd": Bd[:, :2], "Ed": Bd[:, 2:], "Cm": Cm}
 
 
 def delay_augmented(Ad: np.ndarray, Bd: np.ndarray, nd: int) -> tuple[np.ndarray, np.ndarray]:
@@ -237,34 +296,44 @@ def delay_augmented(Ad: np.ndarray, Bd: np.ndarray, nd: int) -> tuple[np.ndarray
     return A, B
 
 
-def observer_model(disc: dict[str, np.ndarray], leak: float = 1.0) -> dict[str, np.ndarray]:
-    """The discretized plant with the tip force as a state: [z, w], w+ = leak w + noise.
+def observer_model(disc: LinearModel, leak: float = 1.0) -> LinearModel:
+    """The sampled plant with the tip force as a state "w": [z, w], w+ = leak w + noise.
 
     leak = 1: a random walk (integrating); leak = exp(-T_s / T_w) < 1: a first-order
-    Gauss-Markov force of correlation time T_w (a leaky estimate).
+    Gauss-Markov force of correlation time T_w (a leaky estimate).  The cart's position and
+    velocity stay disturbances (known inputs).
     """
-    Ad, Bd, Ed, Cm = disc["Ad"], disc["Bd"], disc["Ed"], disc["Cm"]
-    n = Ad.shape[0]
-    Aa = np.block([[Ad, Ed[:, 2:3]], [np.zeros((1, n)), np.full((1, 1), leak)]])
-    Ba = np.vstack([Bd, np.zeros((1, 2))])
-    Ea = np.vstack([Ed[:, :2], np.zeros((1, 2))])
-    Ca = np.hstack([Cm, np.zeros((Cm.shape[0], 1))])
-    return {"Aa": Aa, "Ba": Ba, "Ea": Ea, "Ca": Ca}
+    n = len(disc.states)
+    cart = ("x", "xd")
+    Aa = np.block(
+        [[disc.A, disc.disturbance_columns("w")], [np.zeros((1, n)), np.full((1, 1), leak)]]
+    )
+    Ba = np.vstack([disc.B, np.zeros((1, len(disc.inputs)))])
+    Ea = np.vstack([disc.disturbance_columns(*cart), np.zeros((1, len(cart)))])
+    Ca = np.hstack([disc.C, np.zeros((len(disc.outputs), 1))])
+    return LinearModel(
+        Aa,
+        Ba,
+        Ea,
+        Ca,
+        states=(*disc.states, "w"),
+        inputs=disc.inputs,
+        disturbances=cart,
+        outputs=disc.outputs,
+        dt=disc.dt,
+    )
 
 
-def kalman_gain(
-    obs: dict[str, np.ndarray], noise: dict[str, float]
-) -> tuple[np.ndarray, np.ndarray]:
-    """Steady-state Kalman filter (current form) on the augmented model: gain M and prior P."""
-    Aa, Ba, Ca = obs["Aa"], obs["Ba"], obs["Ca"]
-    n = Aa.shape[0]
-    G = np.hstack([Ba, np.eye(n)[:, -1:]])  # two current errors, then the tip-force change
+def kalman_gain(obs: LinearModel, noise: dict[str, float]) -> tuple[np.ndarray, np.ndarray]:
+    """Steady-state Kalman filter (current form) on the observer model: gain M and prior P."""
+    n = len(obs.states)
+    G = np.hstack([obs.B, np.eye(n)[:, [obs.states.index("w")]]])  # current errors, dw
     Qn = np.diag([noise["sigma_i"] ** 2, noise["sigma_i"] ** 2, noise["sigma_dw"] ** 2])
     Qd = G @ Qn @ G.T
     Rn = np.diag([noise["sigma_xn"] ** 2, noise["sigma_phi"] ** 2, noise["sigma_phi"] ** 2])
-    P = sla.solve_discrete_are(Aa.T, Ca.T, Qd, Rn)
+    P = sla.solve_discrete_are(obs.A.T, obs.C.T, Qd, Rn)
     P = 0.5 * (P + P.T)
-    M = P @ Ca.T @ np.linalg.inv(Ca @ P @ Ca.T + Rn)
+    M = P @ obs.C.T @ np.linalg.inv(obs.C @ P @ obs.C.T + Rn)
     return M, P
 
 
@@ -282,9 +351,7 @@ def _z_to_modes(z: np.ndarray, Ts: float) -> list[dict[str, float]]:
     return sorted(out + real, key=lambda m: m["f_hz"])
 
 
-def discrete_feedback(
-    cont: cd.Design, disc: dict[str, np.ndarray], Ts: float
-) -> tuple[np.ndarray, str]:
+def discrete_feedback(cont: cd.Design, disc: LinearModel, Ts: float) -> tuple[np.ndarray, str]:
     """The discrete-equivalent gain: poles exp(s_j Ts), eigenvectors nearest the continuous ones.
 
     The sampled continuous closed loop expm((A - B K) Ts) has exactly these poles and
@@ -294,13 +361,13 @@ def discrete_feedback(
     """
     lam, V = np.linalg.eig(cont.A_cl)
     z = np.exp(lam * Ts)
-    K, err, cond = cd.place_matching(disc["Ad"], disc["Bd"], z, V)
+    K, err, cond = cd.place_matching(disc.A, disc.B, z, V)
     if err <= cd.POLE_TOL and cond < 1e8:
         return K, (
             f"eigenstructure matched to the continuous design: poles exp(s Ts) within "
             f"{err:.2g}, cond(V) = {cond:.3g}"
         )
-    placed = cd.place(disc["Ad"], disc["Bd"], z)
+    placed = cd.place(disc.A, disc.B, z)
     if not placed.ok:
         raise RuntimeError(f"discrete placement missed the poles by {placed.rel_error:.3g}")
     return placed.K, f"robust YT placement of exp(s Ts) (matching: cond(V) = {cond:.3g})"
@@ -390,17 +457,17 @@ def design_embedded_controller(
     nd = n_delay(params)
     limits = current_limits(params)
     op = cd.operating_point(params)
-    model = design_model(params, op)
-    n = model["A"].shape[0]  # type: ignore[union-attr]
-    disc = discretize(model, Ts)  # type: ignore[arg-type]
-    Ad, Bd = disc["Ad"], disc["Bd"]
+    plant = design_model(params, op)
+    n = len(plant.model.states)
+    disc = discretize(plant.model, Ts)
+    Ad, Bd = disc.A, disc.B
     Aaug, Baug = delay_augmented(Ad, Bd, nd)
     cont = None
     if design == "lqg":
         Kaug = lqr_gain(Aaug, Baug, n, weights)
         how = (
             f"discrete LQR of the model with {nd} sample(s) of I/O delay"
-            + (" and the current-loop lag" if model["lag"] else "")
+            + (" and the current-loop lag" if plant.lag else "")
             + f" (q_x = {weights['q_x']:g} 1/m^2, q_v = {weights['q_v']:g} s^2/m^2, "
             f"r = {weights['r']:g} 1/A^2)"
         )
@@ -421,7 +488,7 @@ def design_embedded_controller(
     leak = 1.0 if not force_leak_s else float(np.exp(-Ts / force_leak_s))
     obs = observer_model(disc, leak)
     M, P = kalman_gain(obs, noise)
-    Aa, Ba, Ea, Ca = obs["Aa"], obs["Ba"], obs["Ea"], obs["Ca"]
+    Aa, Ba, Ca = obs.A, obs.B, obs.C
     na = n + 1
     obs_poles = np.linalg.eigvals(Aa @ (np.eye(na) - M @ Ca))
     if np.max(np.abs(obs_poles)) >= 1.0:
@@ -430,7 +497,7 @@ def design_embedded_controller(
     if np.max(np.abs(cl_d)) >= 1.0:
         raise RuntimeError("the state feedback does not stabilize the design model")
 
-    names = state_names(model["states"], nd)  # type: ignore[arg-type]
+    names = state_names(plant.model.states, nd)
     S = tuple(sp.Symbol(q, real=True) for q in names)
     zhat = S[:na]
     uway = S[na : na + 2 * nd]
@@ -440,7 +507,7 @@ def design_embedded_controller(
     # measurements relative to the references taken at start-up (placeholders until the end)
     yc0, yc1, yc2 = (sp.Symbol(f"_y{i}_rel", real=True) for i in range(3))
     y3 = (yc0, yc1, yc2)
-    x_op = np.asarray(model["x_op"], float)
+    x_op = plant.x_op
     y_op = x_op[:3]
     u_pre = op.u
     F = FAULT_LIMITS
@@ -514,8 +581,9 @@ def design_embedded_controller(
     du = [u[0] - sp.Float(u_pre[0]), u[1] - sp.Float(u_pre[1])]
 
     # observer: zhat+ = Aa zf + Ba u_applied + Ea_x x + Ea_xd (x - x_prev)/Ts
-    ex = Ea[:, 0] + Ea[:, 1] / Ts
-    exp_ = -Ea[:, 1] / Ts
+    e_cart, e_speed = obs.disturbance("x"), obs.disturbance("xd")
+    ex = e_cart + e_speed / Ts
+    exp_ = -e_speed / Ts
     Hok = Aa @ Gzf
     hok = Aa @ gzf
     Hbad = Aa @ np.hstack([np.eye(na), np.zeros((na, 3 + 2 * nd))])
@@ -525,7 +593,7 @@ def design_embedded_controller(
     s_next: list[sp.Expr] = []
     for i in range(na):
         ok_i = _lin(np.concatenate([Hok[i], [ex[i], exp_[i]]]), v + (y_x, x_prev), float(hok[i]))
-        bad_i = _lin(np.concatenate([Hbad[i], [Ea[i, 0]]]), v + (x_prev,))
+        bad_i = _lin(np.concatenate([Hbad[i], [e_cart[i]]]), v + (x_prev,))
         if nd == 0:
             ok_i = ok_i + sp.Float(float(Ba[i, 0])) * du[0] + sp.Float(float(Ba[i, 1])) * du[1]
         s_next.append(pick(ok_i, bad_i))
@@ -568,15 +636,13 @@ def design_embedded_controller(
         "design_zeta": cont.zeta if cont else None,
         "Ts": Ts,
         "n_delay": nd,
-        "lag": bool(model["lag"]),
+        "lag": plant.lag,
         "F_pre": op.F_pre,
         "u_pre": u_pre.tolist(),
         "x_op": x_op.tolist(),
         "y_op": [*y_op.tolist(), 0.0],
         **limits,
         "K_d": Kaug,
-        "K_z": Kz,
-        "K_u": Ku,
         "K_c": cont.K if cont else None,
         "weights": weights if design == "lqg" else None,
         "feedback_method": how,
@@ -586,25 +652,13 @@ def design_embedded_controller(
         "observer": "steady-state Kalman filter (current form) with the tip force as a "
         "random-walk state",
         "noise": noise,
-        "M": M,
-        "P": P,
         "observer_poles_z": obs_poles,
         "observer_modes": _z_to_modes(obs_poles, Ts),
-        "Ad": Ad,
-        "Bd": Bd,
-        "Ed": disc["Ed"],
-        "Cm": disc["Cm"],
-        "Aa": Aa,
-        "Ba": Ba,
-        "Ca": Ca,
-        "A": model["A"],
-        "B": model["B"],
-        "E": model["E"],
-        "states": model["states"],
+        "states": plant.model.states,
         "traps": cont.placement.traps if cont else (),
         "s_names": names,
         "s_op": s_op,
-        "y_names": ("x_n", "phi1", "phi2", "x"),
+        "y_names": Y_NAMES,
         "fault_limits": dict(F),
         "fault_bits": dict(FAULT_BITS),
     }
@@ -615,78 +669,9 @@ def design_embedded_controller(
         u=u,
         s_next=tuple(s_next),
         s0=tuple(s0),
+        s_op=tuple(s_op),
+        linear=LinearDesign(plant, disc, obs, nd, u_pre, Kaug, M, P),
+        limits=limits,
         info=info,
         fault=(flag, n_faults + bad),
     )
-
-
-def controller_matrices(ctrl: EmbeddedController) -> dict[str, np.ndarray]:
-    """The controller without limits and faults as a discrete LTI system y_dev -> u_dev.
-
-    State [zhat, what, commands on their way]; input the measured [x_n, phi1, phi2] deviations
-    (cart at rest); output the commanded current deviations.  Current form, so D != 0.
-    """
-    i = ctrl.info
-    Aa, Ba, Ca, M = (np.asarray(i[k]) for k in ("Aa", "Ba", "Ca", "M"))
-    Kz, Ku = np.asarray(i["K_z"]), np.asarray(i["K_u"])
-    nd = int(i["n_delay"])  # type: ignore[call-overload]
-    na = Aa.shape[0]
-    n = na - 1
-    Fz, Fy = np.eye(na) - M @ Ca, M
-    Kza = np.hstack([Kz, np.zeros((2, 1))])
-    # u = -Kza (Fz zhat + Fy y) - Ku way
-    Cc = np.hstack([-Kza @ Fz, -Ku]) if nd else -Kza @ Fz
-    Dc = -Kza @ Fy
-    N = na + 2 * nd
-    Ac = np.zeros((N, N))
-    Bc = np.zeros((N, 3))
-    Ac[:na, :na] = Aa @ Fz
-    Bc[:na] = Aa @ Fy
-    if nd:
-        Ac[:na, na + 2 * (nd - 1) :] += Ba
-        Ac[na : na + 2] = Cc
-        Bc[na : na + 2] = Dc
-        for j in range(1, nd):
-            Ac[na + 2 * j : na + 2 * j + 2, na + 2 * (j - 1) : na + 2 * j] = np.eye(2)
-    else:
-        Ac[:na] += Ba @ Cc
-        Bc[:na] += Ba @ Dc
-    del n
-    return {"A": Ac, "B": Bc, "C": Cc, "D": Dc}
-
-
-def plant_matrices(ctrl: EmbeddedController, extra_delay: int = 0) -> dict[str, np.ndarray]:
-    """The discretized design plant from the commanded currents (through the I/O delay).
-
-    State [z, commands on their way (n_delay + extra_delay)]; inputs the commanded currents,
-    disturbance w (held), outputs the measured [x_n, phi1, phi2].
-    """
-    i = ctrl.info
-    Ad, Bd, Ed, Cm = (np.asarray(i[k]) for k in ("Ad", "Bd", "Ed", "Cm"))
-    nd = int(i["n_delay"]) + int(extra_delay)  # type: ignore[call-overload]
-    A, B = delay_augmented(Ad, Bd, nd)
-    n = Ad.shape[0]
-    E = np.zeros((A.shape[0], 1))
-    E[:n, 0] = Ed[:, 2]
-    C = np.hstack([Cm, np.zeros((3, A.shape[0] - n))])
-    return {"A": A, "B": B, "E": E, "C": C, "n": np.array(n)}
-
-
-def linear_loop(ctrl: EmbeddedController, extra_delay: int = 0) -> dict[str, np.ndarray]:
-    """The sampled closed loop without limits: state [z, plant-side delay, controller].
-
-    Input w held per sample, output x_n (deviation).  Used for the discrete frequency response
-    (valid well below the Nyquist frequency, where a sampled-and-held w is close to the
-    continuous one).  ``extra_delay``: samples of I/O delay beyond the design's.
-    """
-    P = plant_matrices(ctrl, extra_delay)
-    K = controller_matrices(ctrl)
-    Ap, Bp, Cp, Ep = P["A"], P["B"], P["C"], P["E"]
-    Ac, Bc, Cc, Dc = K["A"], K["B"], K["C"], K["D"]
-    top = np.hstack([Ap + Bp @ Dc @ Cp, Bp @ Cc])
-    bot = np.hstack([Bc @ Cp, Ac])
-    A = np.vstack([top, bot])
-    B = np.vstack([Ep, np.zeros((Ac.shape[0], 1))])
-    C = np.zeros((1, A.shape[0]))
-    C[0, 0] = 1.0
-    return {"A": A, "B": B, "C": C, "Ts": np.array(ctrl.Ts)}

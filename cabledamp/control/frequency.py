@@ -1,6 +1,6 @@
 """Frequency responses x_n/w: beam alone, cables uncontrolled, state feedback (Figs. 13, 14).
 
-Everything is computed from the linear models of `derivation.control_design` (Jacobians of the
+Everything is computed from the linear models of `control.design` (Jacobians of the
 model value at the preloaded operating point) by direct evaluation C (jwI - A)^-1 E, never
 through polynomial coefficients (which lose digits for the badly scaled torque-mode model).
 
@@ -19,7 +19,9 @@ import numpy as np
 import scipy.linalg as sla
 
 from cabledamp.control import design as cd
-from cabledamp.control.embedded import EmbeddedController, linear_loop
+from cabledamp.control.embedded import EmbeddedController
+from cabledamp.control.loop import SampledLoop, linear_loop
+from cabledamp.control.models import PositionModel
 from cabledamp.core.params import Params
 from cabledamp.derivation import statespace
 from cabledamp.numerics.simulate import preload_currents
@@ -35,20 +37,17 @@ def frf(A: np.ndarray, B: np.ndarray, C: np.ndarray, f_hz: np.ndarray) -> np.nda
     return np.atleast_1d(sys(2j * np.pi * np.atleast_1d(np.asarray(f_hz, float))))
 
 
-def sampled_loop_frf(ctrl: EmbeddedController, f_hz: np.ndarray) -> np.ndarray:
-    """x_n/w of the linear discrete loop at the sample instants, w a continuous sinusoid.
+def sinusoid_frf(loop: SampledLoop, f_hz: np.ndarray) -> np.ndarray:
+    """x_n/w of a sampled loop at the sample instants, w = W e^{jwt} a continuous sinusoid.
 
     Over one sample the plant sees w = W e^{jwt}: x_{k+1} = A_d x_k + B_d u_k + G(w) W e^{jwkT}
     with G(w) = (jwI - A)^-1 (e^{jwT} I - e^{AT}) E_w, exact for the held currents; the
-    controller sees only the samples.  This is the linear reference of a simulated sweep
-    sampled at T_s (no hold on w, unlike `linear_loop`).
+    controller sees only the samples.
     """
-    loop = linear_loop(ctrl)
-    A, E = np.asarray(ctrl.info["A"]), np.asarray(ctrl.info["E"])[:, 2]
-    Ad = np.asarray(ctrl.info["Ad"])
+    A, E, Ad = loop.plant.A, loop.plant.E_w, loop.sampled.A
     n = A.shape[0]
-    Acl, C = loop["A"], loop["C"]
-    Ts = ctrl.Ts
+    Acl, C = loop.system.A, loop.system.C
+    Ts = loop.system.dt
     out = np.empty(len(np.atleast_1d(f_hz)), complex)
     for i, f in enumerate(np.atleast_1d(f_hz)):
         jw = 2j * np.pi * f
@@ -57,6 +56,13 @@ def sampled_loop_frf(ctrl: EmbeddedController, f_hz: np.ndarray) -> np.ndarray:
         Bw = np.concatenate([G, np.zeros(Acl.shape[0] - n)])
         out[i] = (C @ np.linalg.solve(z * np.eye(Acl.shape[0]) - Acl, Bw))[0]
     return out
+
+
+def sampled_loop_frf(ctrl: EmbeddedController, f_hz: np.ndarray) -> np.ndarray:
+    """x_n/w of the embedded controller's linear loop at the sample instants, w a continuous
+    sinusoid (`sinusoid_frf`): the linear reference of a simulated sweep sampled at T_s (no
+    hold on w, unlike `loop.linear_loop`'s system)."""
+    return sinusoid_frf(linear_loop(ctrl), f_hz)
 
 
 def beam_frf(params: Params, f_hz: np.ndarray) -> np.ndarray:
@@ -73,10 +79,8 @@ def beam_resonance_hz(params: Params) -> float:
 
 def design_frf(des: cd.Design, f_hz: np.ndarray, controlled: bool = True) -> np.ndarray:
     """x_n/w of a design's linear model, with (A - B K) or without (A) the feedback."""
-    m = des.model
-    A = des.A_cl if controlled else m["A"]
-    Ew = m["E"][:, -1]  # w is the last disturbance column in both modes
-    return frf(A, Ew, m["C"], f_hz)
+    A = des.A_cl if controlled else des.model.A
+    return frf(A, des.model.E_w, des.model.C, f_hz)
 
 
 def reduction(
@@ -153,7 +157,7 @@ def analyse(
 def eigenstructure(des: cd.Design) -> dict[str, object]:
     """Closed-loop poles, modes and the condition number of the eigenvector matrix."""
     lam, V = np.linalg.eig(des.A_cl)
-    T = np.diag(sla.matrix_balance(des.model["A"], permute=False, separate=True)[1][0])
+    T = np.diag(sla.matrix_balance(des.model.A, permute=False, separate=True)[1][0])
     Vb = np.linalg.solve(T, V)
     Vb = Vb / np.linalg.norm(Vb, axis=0)
     return {
@@ -172,21 +176,23 @@ def current_demand(des: cd.Design, f_hz: np.ndarray) -> np.ndarray:
     """
     f = np.atleast_1d(np.asarray(f_hz, float))
     m = des.model
-    Ew = m["E"][:, -1]
     out = np.empty((2, len(f)), complex)
     for i, ff in enumerate(f):
         jw = 2j * np.pi * ff
-        z = np.linalg.solve(jw * np.eye(m["A"].shape[0]) - des.A_cl, Ew)
+        z = np.linalg.solve(jw * np.eye(m.A.shape[0]) - des.A_cl, m.E_w)
         if des.mode == "torque":
             out[:, i] = -des.K @ z
             continue
         # position mode: rebuild the six states from [x_n, q] and phi = -K z
+        if not isinstance(m, PositionModel):
+            raise TypeError(f"{des.name}: a position-mode design needs a PositionModel")
         phi = -des.K @ z
         xn, q = z
-        xdn = q + m["D_phi"] @ phi
+        xdn = q + m.D_phi @ phi
         z6 = np.array([xn, phi[0], phi[1], xdn, jw * phi[0], jw * phi[1]])
-        A6, B6 = m["A6"], m["B6"]
-        for j, row in ((0, 4), (1, 5)):
+        A6, B6 = m.torque.A, m.torque.B
+        for j in range(2):
+            row = m.torque.states.index(f"phid{j + 1}")  # rotor j's acceleration
             out[j, i] = ((jw**2) * phi[j] - A6[row] @ z6) / B6[row, j]
     return out
 

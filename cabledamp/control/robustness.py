@@ -1,6 +1,6 @@
 """Robustness of the embedded controller: loop margins and the uncertainty box.
 
-Margins.  The loop of `embedded.linear_loop` (design plant, controller without limits) is
+Margins.  The loop of `loop.linear_loop` (design plant, controller without limits) is
 broken at each drive input (the current a drive receives, after the I/O delay) and at the
 tracker's measurement x_n, the other channels closed.  The loop gain L (negative-feedback
 convention, closed loop 1/(1 + L)) is a python-control `StateSpace` (discrete, T_s); its gain,
@@ -25,30 +25,22 @@ import control as ct
 import numpy as np
 
 from cabledamp.control import closed_loop as cl
+from cabledamp.control import design as cd
 from cabledamp.control import embedded as em
 from cabledamp.control import frequency as fr
+from cabledamp.control import loop as lp
 from cabledamp.core.errors import InputError
 from cabledamp.core.params import Params
-from cabledamp.derivation.effects import param_values, with_effects
+from cabledamp.derivation.effects import with_effects
 from cabledamp.derivation.model import paper_model
-from cabledamp.numerics.casadi_functions import linearization
 
 
 # --------------------------------------------------------------------------------------
 # margins
 # --------------------------------------------------------------------------------------
-def _ss(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, Ts: float) -> ct.StateSpace:
-    return ct.ss(A, B, C, D, Ts)
-
-
 def loop_systems(ctrl: em.EmbeddedController) -> tuple[ct.StateSpace, ct.StateSpace]:
     """Plant (commanded currents -> [x_n, phi1, phi2], with the I/O delay) and controller."""
-    P = em.plant_matrices(ctrl)
-    K = em.controller_matrices(ctrl)
-    Ts = ctrl.Ts
-    plant = _ss(P["A"], P["B"], P["C"], np.zeros((3, 2)), Ts)
-    contr = _ss(K["A"], K["B"], K["C"], K["D"], Ts)
-    return plant, contr
+    return lp.delayed_plant(ctrl).statespace(), lp.controller_system(ctrl)
 
 
 BREAKS: tuple[str, ...] = ("drive 1 input", "drive 2 input", "x_n measurement")
@@ -241,62 +233,32 @@ def draws(box: Box, n: int, seed: int = 0) -> list[Case]:
     return out
 
 
-def perturbed_plant(ctrl: em.EmbeddedController, stand: Params) -> dict[str, np.ndarray]:
+def perturbed_plant(ctrl: em.EmbeddedController, stand: Params) -> em.DesignPlant:
     """Linearized stand (actuator lag if given, no friction) at its rest under the preload."""
     from cabledamp.numerics.simulate import equilibrium
 
-    effects = ["actuator_lag"] if "T_a1" in stand else []
-    model = with_effects(paper_model(), effects)
-    u0 = np.asarray(ctrl.info["u_pre"], float)
+    lag = "T_a1" in stand
+    model = with_effects(paper_model(), ["actuator_lag"] if lag else [])
+    u0 = np.asarray(ctrl.u_pre, float)
     x0 = equilibrium(model, stand, u0)
-    A, B, E = (
-        np.array(M) for M in linearization(model)(x0, u0, np.zeros(3), param_values(model, stand))
-    )
-    disc = em.discretize({"A": A, "B": B, "E": E}, ctrl.Ts)
-    return {**disc, "A": A, "E": E, "x0": x0}
+    return em.DesignPlant(cd.linearized(model, stand, x0, u0), np.asarray(x0, float), lag)
 
 
-def perturbed_loop(
-    ctrl: em.EmbeddedController, stand: Params, extra_delay: int
-) -> dict[str, np.ndarray]:
-    """Closed loop of the controller with the linearized stand: A, input w, output x_n."""
-    pl = perturbed_plant(ctrl, stand)
-    nd = int(ctrl.info["n_delay"]) + int(extra_delay)  # type: ignore[call-overload]
-    Ap, Bp = em.delay_augmented(pl["Ad"], pl["Bd"], nd)
-    n = pl["Ad"].shape[0]
-    Cp = np.hstack([pl["Cm"], np.zeros((3, Ap.shape[0] - n))])
-    Ep = np.zeros((Ap.shape[0], 1))
-    Ep[:n, 0] = pl["Ed"][:, 2]
-    K = em.controller_matrices(ctrl)
-    Ac, Bc, Cc, Dc = K["A"], K["B"], K["C"], K["D"]
-    A = np.vstack([np.hstack([Ap + Bp @ Dc @ Cp, Bp @ Cc]), np.hstack([Bc @ Cp, Ac])])
-    B = np.vstack([Ep, np.zeros((Ac.shape[0], 1))])
-    C = np.zeros((1, A.shape[0]))
-    C[0, 0] = 1.0
-    return {"A": A, "B": B, "C": C, "n": np.array(n), "Ac": pl["A"], "Ec": pl["E"], "Ad": pl["Ad"]}
+def perturbed_loop(ctrl: em.EmbeddedController, stand: Params, extra_delay: int) -> lp.SampledLoop:
+    """Closed loop of the controller with the linearized stand: input w, output x_n."""
+    plant = perturbed_plant(ctrl, stand).model
+    sampled = em.discretize(plant, ctrl.Ts)
+    delayed = lp.with_io_delay(sampled, ctrl.n_delay + int(extra_delay))
+    return lp.SampledLoop(lp.close(delayed, lp.controller_system(ctrl)), plant, sampled)
 
 
 def linear_check(ctrl: em.EmbeddedController, params: Params, case: Case) -> dict[str, float]:
     """Spectral radius and linear reductions (resonance, worst over 2-15 Hz) of one case."""
     loop = perturbed_loop(ctrl, case.stand(params), case.extra_delay)
-    rho = float(np.max(np.abs(np.linalg.eigvals(loop["A"]))))
+    rho = float(np.max(np.abs(np.linalg.eigvals(loop.system.A))))
     out = {"rho": rho}
     if rho < 1.0:
-        Ts = ctrl.Ts
-        A, Ec, Ad, n = loop["Ac"], loop["Ec"][:, 2], loop["Ad"], int(loop["n"])
-        Acl, C = loop["A"], loop["C"]
-
-        def H(f: np.ndarray) -> np.ndarray:
-            res = np.empty(len(f), complex)
-            for i, fk in enumerate(f):
-                jw = 2j * np.pi * fk
-                z = np.exp(jw * Ts)
-                G = np.linalg.solve(jw * np.eye(n) - A, (z * np.eye(n) - Ad) @ Ec)
-                Bw = np.concatenate([G, np.zeros(Acl.shape[0] - n)])
-                res[i] = (C @ np.linalg.solve(z * np.eye(Acl.shape[0]) - Acl, Bw))[0]
-            return res
-
-        red = fr.reduction(params, H, BAND)
+        red = fr.reduction(params, lambda f: fr.sinusoid_frf(loop, f), BAND)
         out.update(at_resonance_db=red["at_resonance_db"], worst_band_db=red["worst_db"])
     return out
 
@@ -375,8 +337,8 @@ def nonlinear_check(
     """
     stand = case.stand(params)
     Ts = ctrl.Ts
-    i_max = float(ctrl.info["i_max"])  # type: ignore[arg-type]
-    x_op = float(ctrl.info["x_op"][0])  # type: ignore[index]
+    i_max = ctrl.limits["i_max"]
+    x_op = float(ctrl.linear.plant.x_op[0])
     n = int(round((0.02 + t_rest) / Ts))
     # RK4 substeps no longer than the current-loop lag (explicit RK4 on a fast lag state)
     sub = max(4, int(np.ceil(Ts / case.T_a))) if case.T_a > 0 else 4
@@ -385,7 +347,7 @@ def nonlinear_check(
         ctrl,
         n,
         lambda t: np.where((t >= 0.01) & (t < 0.02), pulse_n, 0.0),
-        io_delay=int(ctrl.info["n_delay"]) + case.extra_delay,  # type: ignore[call-overload]
+        io_delay=ctrl.n_delay + case.extra_delay,
         substeps=sub,
     )
     x = res.x_n
@@ -397,7 +359,7 @@ def nonlinear_check(
     i_peak = float(np.max(np.abs(res.u))) if finite else float("inf")
     reds = {}
     i_sine = 0.0
-    k_f = list(ctrl.info["s_names"]).index("n_faults")  # type: ignore[call-overload]
+    k_f = ctrl.s_names.index("n_faults")
     faults = int(res.s[-1, k_f]) if finite else -1
     traces = (
         {"t": res.t, "x_n": x - x_op, "i1": res.u[:, 0], "i2": res.u[:, 1]} if keep_traces else {}
@@ -410,7 +372,7 @@ def nonlinear_check(
             ctrl,
             m,
             lambda t, f=f: sine_amp * np.sin(2 * np.pi * f * t),
-            io_delay=int(ctrl.info["n_delay"]) + case.extra_delay,  # type: ignore[call-overload]
+            io_delay=ctrl.n_delay + case.extra_delay,
             substeps=sub,
         )
         if not np.all(np.isfinite(r.x_n)):

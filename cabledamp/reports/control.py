@@ -51,7 +51,7 @@ def control_section(params: Params, outdir: Path) -> str:
     fa = fr.analyse(params, op=op)
     designs = fa.designs
     ctrl = design_embedded_controller(params)
-    info = ctrl.info
+    info, lim = ctrl.info, ctrl.limits
 
     # simulated sweeps (the dotted lines), then the figures with them overlaid
     sweeps = {
@@ -116,10 +116,10 @@ def control_section(params: Params, outdir: Path) -> str:
     for label, lin in (("preloaded", lin_pre), ("unloaded (origin)", lin_0)):
         pm = cd.position_mode(lin)
         L.append(
-            f"| {label} | {_fmt_modes(cd.modal(np.linalg.eigvals(pm['A'])))} | "
-            f"{_fmt_modes(cd.modal(np.linalg.eigvals(lin['A'])))} |"
+            f"| {label} | {_fmt_modes(cd.modal(np.linalg.eigvals(pm.A)))} | "
+            f"{_fmt_modes(cd.modal(np.linalg.eigvals(lin.A)))} |"
         )
-    dA = np.abs(lin_pre["A"] - lin_0["A"]).max() / np.abs(lin_0["A"]).max()
+    dA = np.abs(lin_pre.A - lin_0.A).max() / np.abs(lin_0.A).max()
     L += ["", f"Largest change of an A entry by the preload: {dA:.2g} of max |A|.", ""]
 
     L += [
@@ -190,15 +190,15 @@ def control_section(params: Params, outdir: Path) -> str:
         "",
         f"Discrete at Ts = {ctrl.Ts * 1e3:g} ms, measuring y = [x_n, phi1, phi2, x]; "
         f"{info['observer']}; state feedback from the {info['design']} design, "
-        f"{info['feedback_method']}. Internal state: {', '.join(info['s_names'])}.",  # type: ignore[arg-type]
+        f"{info['feedback_method']}. Internal state: {', '.join(ctrl.s_names)}.",
         "",
         f"- feedback poles (continuous equivalent): {_fmt_modes(info['feedback_modes'])}",  # type: ignore[arg-type]
         f"- observer poles (continuous equivalent): {_fmt_modes(info['observer_modes'])}",  # type: ignore[arg-type]
         f"- noise model: {', '.join(f'{k} = {v:g}' for k, v in info['noise'].items())}",  # type: ignore[union-attr]
-        f"- K_d = {_matrix(info['K_d'])}",  # type: ignore[arg-type]
-        f"- limits: commanded tension >= F_min = {info['F_min']:g} N (i1 >= "
-        f"{info['i1_floor']:.3g} A, i2 <= {info['i2_ceiling']:.3g} A), |i| <= i_max = "
-        f"{info['i_max']:g} A",
+        f"- K_d = {_matrix(ctrl.linear.K_d)}",
+        f"- limits: commanded tension >= F_min = {lim['F_min']:g} N (i1 >= "
+        f"{lim['i1_floor']:.3g} A, i2 <= {lim['i2_ceiling']:.3g} A), |i| <= i_max = "
+        f"{lim['i_max']:g} A",
         "",
         "![discrete vs continuous](discrete_vs_continuous.png)",
         "",

@@ -24,7 +24,7 @@ def markdown(run: rb.BoxRun, ctrl: em.EmbeddedController, figure: str | None) ->
     L = [
         *(head if figure else []),
         f"Embedded controller: design {info['design']}, {info['feedback_method']}; "
-        f"I/O delay {info['n_delay']} sample(s) at Ts = {ctrl.Ts * 1e3:g} ms.",
+        f"I/O delay {ctrl.n_delay} sample(s) at Ts = {ctrl.Ts * 1e3:g} ms.",
         "",
         "Margins (loop broken at each drive input and at the tracker; python-control "
         "`stability_margins` on the frequency response, `disk_margins` with skew 0):",
