@@ -1,9 +1,10 @@
-"""Typed linear models and the sampled loop of the embedded controller."""
+"""Typed linear models, the sampled loop and its response to a continuous sinusoid."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+import scipy.linalg as sla
 
 from cabledamp.control import design as cd
 from cabledamp.control import embedded as em
@@ -50,6 +51,58 @@ def test_a_model_checks_its_shapes_against_its_names(params):
     np.testing.assert_allclose(
         sys(2j * np.pi * f)[0, 4], fr.frf(tor.A, tor.E_w, tor.C, f)[0], rtol=1e-12
     )
+
+
+def _simulated_response(ctrl: em.EmbeddedController, f_hz: float, seconds: float) -> complex:
+    """x_n/w of the loop from a time simulation: the continuous plant under w = cos(wt) (an
+    oscillator in the state, sampled exactly with expm) with the currents held over each
+    sample, the commands delayed by n_delay samples, the controller run on the samples."""
+    plant = ctrl.linear.plant.model
+    n = len(plant.states)
+    w = 2 * np.pi * f_hz
+    F = np.zeros((n + 4, n + 4))
+    F[:n, :n], F[:n, n], F[:n, n + 2 :] = plant.A, plant.E_w, plant.B
+    F[n, n + 1], F[n + 1, n] = -w, w  # c' = -w s, s' = w c: c = cos(wt)
+    Phi = sla.expm(F * ctrl.Ts)
+    contr = lp.controller_system(ctrl)
+    meas = [plant.states.index(q) for q in em.MEASURED]
+    xi = np.zeros(n + 4)
+    xi[n] = 1.0
+    xc = np.zeros(contr.nstates)
+    way = [np.zeros(2)] * ctrl.n_delay
+    steps = int(round(seconds / ctrl.Ts))
+    t, x_n = np.arange(steps) * ctrl.Ts, np.empty(steps)
+    for k in range(steps):
+        y = xi[meas]
+        x_n[k] = xi[plant.states.index("x_n")]
+        u = contr.C @ xc + contr.D @ y
+        xc = contr.A @ xc + contr.B @ y
+        way.append(u)
+        xi[n + 2 :] = way.pop(0)
+        xi = Phi @ xi
+    keep = t >= seconds / 2  # the transient has decayed
+    G = np.column_stack([np.cos(w * t[keep]), np.sin(w * t[keep])])
+    a, b = np.linalg.lstsq(G, x_n[keep], rcond=None)[0]
+    return complex(a, -b)
+
+
+@pytest.mark.parametrize(
+    "extra", [{}, {"T_a1": 1e-3, "T_a2": 2e-3, "n_delay": 2.0}], ids=["default", "lag+delay2"]
+)
+def test_sampled_loop_frf_against_a_time_simulation(params, extra):
+    """The sinusoid-input response agrees with the simulated steady state at the samples,
+    and differs from the held-w loop by far more than the tolerance."""
+    ctrl = em.design_embedded_controller({**params, **extra})
+    loop = lp.linear_loop(ctrl)
+    rho = np.max(np.abs(np.linalg.eigvals(loop.system.A)))
+    seconds = 2 * np.log(1e-15) / np.log(rho) * ctrl.Ts
+    f = np.array([2.0, fr.beam_resonance_hz(params), 40.0, 230.0])
+    H = fr.sampled_loop_frf(ctrl, f)
+    held = loop.system(np.exp(2j * np.pi * f * ctrl.Ts))
+    for fk, Hk, Hh in zip(f, H, held, strict=True):
+        sim = _simulated_response(ctrl, fk, max(seconds, 1.0))
+        assert abs(sim - Hk) <= 1e-11 * abs(Hk)
+        assert abs(Hh - Hk) > 1e-4 * abs(Hk)
 
 
 def test_linear_check_of_the_nominal_stand_is_the_design_loop(params):

@@ -40,22 +40,25 @@ def frf(A: np.ndarray, B: np.ndarray, C: np.ndarray, f_hz: np.ndarray) -> np.nda
 def sinusoid_frf(loop: SampledLoop, f_hz: np.ndarray) -> np.ndarray:
     """x_n/w of a sampled loop at the sample instants, w = W e^{jwt} a continuous sinusoid.
 
-    Over one sample the plant sees w = W e^{jwt}: x_{k+1} = A_d x_k + B_d u_k + G(w) W e^{jwkT}
-    with G(w) = (jwI - A)^-1 (e^{jwT} I - e^{AT}) E_w, exact for the held currents; the
-    controller sees only the samples.
+    Over one sample the plant sees the sinusoid: x_{k+1} = A_d x_k + B_d u_k + G(w) W e^{jwkT}
+    with G(w) = (jwI - A)^-1 (e^{jwT} I - e^{AT}) E_w = (zI - A_d) X(jw), exact for the held
+    currents; X(jw) = (jwI - A)^-1 E_w is the continuous plant's state response and A_d =
+    e^{AT} commutes with A.  The loop sees G(w) as an input to the plant states: its discrete
+    response at z = e^{jwT} to that input, times G(w), is x_n/w.  Both responses are
+    python-control evaluations of `StateSpace` systems.
     """
-    A, E, Ad = loop.plant.A, loop.plant.E_w, loop.sampled.A
-    n = A.shape[0]
-    Acl, C = loop.system.A, loop.system.C
-    Ts = loop.system.dt
-    out = np.empty(len(np.atleast_1d(f_hz)), complex)
-    for i, f in enumerate(np.atleast_1d(f_hz)):
-        jw = 2j * np.pi * f
-        z = np.exp(jw * Ts)
-        G = np.linalg.solve(jw * np.eye(n) - A, (z * np.eye(n) - Ad) @ E)
-        Bw = np.concatenate([G, np.zeros(Acl.shape[0] - n)])
-        out[i] = (C @ np.linalg.solve(z * np.eye(Acl.shape[0]) - Acl, Bw))[0]
-    return out
+    f = np.atleast_1d(np.asarray(f_hz, float))
+    jw = 2j * np.pi * f
+    z = np.exp(jw * loop.system.dt)
+    plant = loop.plant
+    n = len(plant.states)
+    X = control.ss(plant.A, plant.E_w[:, None], np.eye(n), np.zeros((n, 1)))(jw, squeeze=False)
+    X = X[:, 0, :]  # states x frequencies
+    G = z * X - loop.sampled.A @ X
+    sysl = loop.system
+    forcing = np.vstack([np.eye(n), np.zeros((sysl.nstates - n, n))])
+    to_x_n = control.ss(sysl.A, forcing, sysl.C, np.zeros((1, n)), sysl.dt)(z, squeeze=False)
+    return np.einsum("if,if->f", to_x_n[0], G)
 
 
 def sampled_loop_frf(ctrl: EmbeddedController, f_hz: np.ndarray) -> np.ndarray:
