@@ -1,4 +1,4 @@
-"""Typed linear models, the sampled loop and its response to a continuous sinusoid."""
+"""Typed linear models, the sampled loop, its response to a continuous sinusoid, the Kalman gain."""
 
 from __future__ import annotations
 
@@ -121,6 +121,25 @@ def test_linear_check_of_the_nominal_stand_is_the_design_loop(params):
     assert abs(stiffer["at_resonance_db"] - out["at_resonance_db"]) > 0.5
     late = rb.linear_check(ctrl, params, rb.Case("d+4", 4, 0.0, zero, 0.0, zero, zero))
     assert late["rho"] > 1.0 and "at_resonance_db" not in late
+
+
+def test_kalman_prior_solves_the_riccati_equation(params):
+    """P = A (P - P C^T (C P C^T + R)^-1 C P) A^T + Q and M = P C^T (C P C^T + R)^-1, on a stand
+    (current-loop lag, stronger drives) where python-control's dlqe refuses G Q G^T."""
+    p = {**params, "T_a1": 1e-3, "T_a2": 2e-3, "k_t1": 3 * params["k_t1"]}
+    p["k_t2"] = 3 * params["k_t2"]
+    ctrl = em.design_embedded_controller(p)
+    obs, M, P = ctrl.linear.observer, ctrl.linear.M, ctrl.linear.P
+    noise = em.NOISE_DEFAULTS
+    G = np.hstack([obs.B, np.eye(len(obs.states))[:, [obs.states.index("w")]]])
+    Q = G @ np.diag([noise["sigma_i"] ** 2] * 2 + [noise["sigma_dw"] ** 2]) @ G.T
+    R = np.diag([noise["sigma_xn"] ** 2] + [noise["sigma_phi"] ** 2] * 2)
+    S = obs.C @ P @ obs.C.T + R
+    np.testing.assert_allclose(M @ S, P @ obs.C.T, rtol=1e-9, atol=1e-12 * np.abs(P).max())
+    post = P - P @ obs.C.T @ np.linalg.solve(S, obs.C @ P)
+    resid = obs.A @ post @ obs.A.T + Q - P
+    assert np.abs(resid).max() <= 1e-9 * np.abs(P).max()
+    assert np.max(np.abs(np.linalg.eigvals(obs.A @ (np.eye(len(obs.states)) - M @ obs.C)))) < 1
 
 
 def test_typed_design_matches_what_info_states(params):

@@ -325,7 +325,11 @@ def observer_model(disc: LinearModel, leak: float = 1.0) -> LinearModel:
 
 
 def kalman_gain(obs: LinearModel, noise: dict[str, float]) -> tuple[np.ndarray, np.ndarray]:
-    """Steady-state Kalman filter (current form) on the observer model: gain M and prior P."""
+    """Steady-state Kalman filter (current form) on the observer model: gain M and prior P.
+
+    scipy's `solve_discrete_are`: python-control's dlqe refuses valid stands (its symmetry test
+    of G Q G^T allows one eps absolute, less than the product's rounding on some stands).
+    """
     n = len(obs.states)
     G = np.hstack([obs.B, np.eye(n)[:, [obs.states.index("w")]]])  # current errors, dw
     Qn = np.diag([noise["sigma_i"] ** 2, noise["sigma_i"] ** 2, noise["sigma_dw"] ** 2])
@@ -381,7 +385,10 @@ def predictor_gain(Kd: np.ndarray, Ad: np.ndarray, Bd: np.ndarray, nd: int) -> n
 
 
 def lqr_gain(Aaug: np.ndarray, Baug: np.ndarray, n: int, weights: dict[str, float]) -> np.ndarray:
-    """Discrete LQR of the delay-augmented model (tip position, tip speed and current weights)."""
+    """Discrete LQR of the delay-augmented model (tip position, tip speed and current weights).
+
+    scipy, not python-control's dlqr: dlqr's gain (scipy.linalg.solve) differs in the last digit.
+    """
     Q = np.zeros_like(Aaug)
     Q[0, 0] = weights["q_x"]
     Q[3, 3] = weights["q_v"]
