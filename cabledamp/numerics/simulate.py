@@ -3,7 +3,10 @@
 Used wherever the nonlinear Eqs. (1)-(6) (with any effects) must be run against time series:
 the simulated sweep of Sec. 3, the record simulator, the identification checks of Figs. 6-11
 and the discrepancy workflow.  Inputs are taken at the sample instants and held at the mean of
-two neighbouring samples over each step, with ``substeps`` RK4 steps per sample.
+two neighbouring samples over each step (`staged`), with ``substeps`` RK4 steps per sample.
+The steps run as a CasADi ``mapaccum`` of `CHUNK` steps called in a loop (a mapaccum as long
+as a record is slow to build); `simulate_sensitivities` steps the forward sensitivities of the
+discrete map along with the states, for the output-error fits of the discrepancy workflow.
 """
 
 from __future__ import annotations
@@ -21,8 +24,18 @@ from cabledamp.core.params import Params, controller_setting
 from cabledamp.derivation import symbols as s
 from cabledamp.derivation.effects import build_model, param_values, with_effects
 from cabledamp.derivation.model import Model, paper_model
-from cabledamp.numerics.casadi_functions import plant_ode, quantities, rk4_step
+from cabledamp.numerics.casadi_functions import (
+    model_symbols,
+    plant_ode,
+    quantities,
+    rk4,
+    rk4_step,
+)
 from cabledamp.numerics.signals import delayed
+
+CHUNK = 1000  # steps per CasADi call
+
+Groups = tuple[tuple[str, ...], ...]  # parameters to differentiate by: tied keys per group
 
 
 @dataclass(frozen=True)
@@ -37,16 +50,133 @@ class Trajectory:
         return self.states[:, self.names.index(name)]
 
 
+def staged(samples: np.ndarray) -> np.ndarray:
+    """Inputs over each step, (N - 1) x k: the mean of the two neighbouring samples."""
+    v = np.asarray(samples, float)
+    return 0.5 * (v[:-1] + v[1:])
+
+
 @functools.lru_cache(maxsize=32)
-def _step_map(model: Model, n: int, substeps: int) -> ca.Function:
-    """n RK4 steps of the model's ODE (CasADi mapaccum), built once per model value."""
-    return rk4_step(plant_ode(model), substeps).mapaccum("sim", n)
+def _ode(model: Model) -> ca.Function:
+    return plant_ode(model)
+
+
+@functools.lru_cache(maxsize=32)
+def sensitivity_step(model: Model, groups: Groups = (), substeps: int = 1) -> ca.Function:
+    """One RK4 step over h of the states and their sensitivities: (z, u, d, p, h) -> z_next.
+
+    z stacks x and S = dx/dtheta column by column (one column per group; a group ties its
+    keys to one value).  RK4 is applied to x together with the variational equations
+    S' = f_x S + f_p T (T: which parameters each group moves), so S_next is exactly the
+    Jacobian of the RK4 map x -> x_next, and the fastest form measured (the paper's model, 10
+    groups, 40000 steps: 3373 SX instructions per step and 0.34 s, against 5514 and 1.0 s for
+    ``ca.jacobian`` of the step, 7576 and 0.78 s for ``ca.jtimes``).  Without groups it is
+    `rk4_step` of the model's right-hand side.
+    """
+    ode = _ode(model)
+    if not groups:
+        return rk4_step(ode, substeps, "sensitivity_step")
+    names = [str(q) for q in model.params]
+    tie = np.zeros((len(names), len(groups)))
+    for j, keys in enumerate(groups):
+        for k in keys:
+            tie[names.index(k), j] = 1.0
+    x, u, d, p = model_symbols(model)
+    nx, ng = len(model.states), len(groups)
+    f = ode(x, u, d, p)
+    f_x, f_p = ca.jacobian(f, x), ca.jacobian(f, p) @ ca.DM(tie)
+
+    def rate(z: ca.SX) -> ca.SX:
+        fz, ax, bx = ca.substitute([f, f_x, f_p], [x], [z[:nx]])
+        return ca.vertcat(fz, ca.vec(ax @ ca.reshape(z[nx:], nx, ng) + bx))
+
+    z = ca.SX.sym("z", nx * (1 + ng))
+    h = ca.SX.sym("h")
+    z_next = rk4(rate, z, h, substeps)
+    return ca.Function(
+        "sensitivity_step", [z, u, d, p, h], [z_next], ["z", "u", "d", "p", "h"], ["z_next"]
+    )
+
+
+def _chunk(step: ca.Function, rows: tuple[int, ...]) -> ca.Function:
+    """`CHUNK` steps: (z0, u, d, p, h) -> (z after the last, rows of z after each step)."""
+    acc = step.mapaccum("steps", CHUNK)
+    z0 = ca.MX.sym("z0", step.size1_in(0))
+    u = ca.MX.sym("u", step.size1_in(1), CHUNK)
+    d = ca.MX.sym("d", step.size1_in(2), CHUNK)
+    p = ca.MX.sym("p", step.size1_in(3))
+    h = ca.MX.sym("h")
+    traj = acc(z0, u, d, p, h)
+    return ca.Function("chunk", [z0, u, d, p, h], [traj[:, CHUNK - 1], traj[list(rows), :]])
+
+
+@functools.lru_cache(maxsize=32)
+def _sensitivity_chunk(
+    model: Model, groups: Groups, substeps: int, rows: tuple[int, ...]
+) -> ca.Function:
+    return _chunk(sensitivity_step(model, groups, substeps), rows)
+
+
+def _run(
+    chunk: ca.Function,
+    z0: np.ndarray,
+    rows: tuple[int, ...],
+    u: np.ndarray,
+    d: np.ndarray,
+    pv: np.ndarray,
+    h: float,
+) -> np.ndarray:
+    """The rows of z at the start and after each step ((steps + 1) x rows); u, d are staged
+    (one row per step), the last chunk padded with the last inputs."""
+    steps = len(u)
+    pad = (-steps) % CHUNK
+    if pad:
+        u = np.vstack([u, np.repeat(u[-1:], pad, axis=0)])
+        d = np.vstack([d, np.repeat(d[-1:], pad, axis=0)])
+    out = [np.asarray(z0, float)[list(rows)][None, :]]
+    z = ca.DM(z0)
+    pdm = ca.DM(pv)
+    for c in range(0, steps + pad, CHUNK):
+        z, sel = chunk(z, u[c : c + CHUNK].T, d[c : c + CHUNK].T, pdm, h)
+        out.append(np.array(sel).T)
+    return np.vstack(out)[: steps + 1]
+
+
+def simulate_sensitivities(
+    model: Model,
+    params: Params,
+    x0: np.ndarray,
+    u: np.ndarray,
+    d: np.ndarray,
+    h: float,
+    groups: Groups = (),
+    rows: tuple[int, ...] | None = None,
+    sens_rows: tuple[int, ...] = (),
+    substeps: int = 1,
+) -> tuple[np.ndarray, np.ndarray]:
+    """States and their sensitivities to the grouped parameters on a sample grid.
+
+    ``u``, ``d`` are the samples (N x 2, N x 3), staged like `simulate`; the sensitivities
+    start at zero (x0 does not depend on the parameters).  Returns the states ``rows``
+    (N x len(rows), all by default) and dx[sens_rows]/dtheta (N x len(sens_rows) x groups).
+    """
+    nx = len(model.states)
+    rows = tuple(range(nx)) if rows is None else tuple(rows)
+    sens_rows = tuple(sens_rows) if groups else ()
+    picked = rows + tuple(nx + j * nx + i for j in range(len(groups)) for i in sens_rows)
+    z0 = np.concatenate([np.asarray(x0, float), np.zeros(nx * len(groups))])
+    chunk = _sensitivity_chunk(model, tuple(groups), substeps, picked)
+    pv = np.array(param_values(model, params))
+    z = _run(chunk, z0, picked, staged(u), staged(d), pv, h)
+    n = len(z)
+    sens = z[:, len(rows) :].reshape(n, len(groups), len(sens_rows)).transpose(0, 2, 1)
+    return z[:, : len(rows)], sens
 
 
 @functools.lru_cache(maxsize=16)
-def _prescribed_step_map(model: Model, free: tuple[int, ...], n: int) -> ca.Function:
-    """n RK4 steps of the states ``free`` with every other state an input (held like u, d)."""
-    ode = plant_ode(model)
+def _prescribed_chunk(model: Model, free: tuple[int, ...]) -> ca.Function:
+    """`CHUNK` RK4 steps of the states ``free`` with every other state an input (held like u, d)."""
+    ode = _ode(model)
     nx = len(model.states)
     z = ca.SX.sym("z", len(free))
     md = ca.SX.sym("md", nx + len(model.disturbances))  # the other states, then d
@@ -55,7 +185,7 @@ def _prescribed_step_map(model: Model, free: tuple[int, ...], n: int) -> ca.Func
     x = ca.vertcat(*[z[free.index(i)] if i in free else md[i] for i in range(nx)])
     zdot = ode(x, u, md[nx:], p)[list(free)]
     sub = ca.Function("prescribed_ode", [z, u, md, p], [zdot])
-    return rk4_step(sub, 1, "prescribed_step").mapaccum("prescribed", n)
+    return _chunk(rk4_step(sub, 1, "prescribed_step"), tuple(range(len(free))))
 
 
 def _solve_rest(
@@ -121,13 +251,9 @@ def simulate(
     d = np.zeros((n, len(model.disturbances))) if d is None else np.asarray(d, float)
     if x0 is None:
         x0 = equilibrium(model, params, u[0], d[0])
-    h = float(t[1] - t[0])
-    u_mid = 0.5 * (u[:-1] + u[1:])
-    d_mid = 0.5 * (d[:-1] + d[1:])
-    pv = np.array(param_values(model, params))
-    sim = _step_map(model, n - 1, substeps)
-    out = sim(x0, u_mid.T, d_mid.T, np.tile(pv[:, None], (1, n - 1)), np.full((1, n - 1), h))
-    states = np.vstack([np.asarray(x0, float)[None, :], np.array(out).T])
+    states, _ = simulate_sensitivities(
+        model, params, x0, u, d, float(t[1] - t[0]), substeps=substeps
+    )
     return Trajectory(t, states, tuple(str(z) for z in model.states))
 
 
@@ -148,19 +274,14 @@ def simulate_prescribed(
     """
     model = build_model(params) if model is None else model
     t = np.asarray(t, float)
-    n = len(t)
     md = np.column_stack([np.asarray(states, float), np.asarray(d, float)])
     u = np.asarray(u, float)
-    sim = _prescribed_step_map(model, tuple(free), n - 1)
+    free = tuple(free)
+    chunk = _prescribed_chunk(model, free)
     pv = np.array(param_values(model, params))
-    out = sim(
-        md[0, list(free)],
-        (0.5 * (u[:-1] + u[1:])).T,
-        (0.5 * (md[:-1] + md[1:])).T,
-        np.tile(pv[:, None], (1, n - 1)),
-        np.full((1, n - 1), float(t[1] - t[0])),
-    )
-    return np.vstack([md[0, list(free)][None, :], np.array(out).T])
+    h = float(t[1] - t[0])
+    rows = tuple(range(len(free)))
+    return _run(chunk, md[0, list(free)], rows, staged(u), staged(md), pv, h)
 
 
 def cable_forces(params: Params, traj: Trajectory, model: Model | None = None) -> np.ndarray:

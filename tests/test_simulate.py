@@ -1,0 +1,76 @@
+"""The simulator on a sample grid: chunked steps, staged inputs, forward sensitivities."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cabledamp.derivation.effects import build_model, param_values
+from cabledamp.numerics.casadi_functions import plant_ode, rk4_step
+from cabledamp.numerics.simulate import (
+    CHUNK,
+    equilibrium,
+    preload_currents,
+    simulate,
+    simulate_sensitivities,
+    staged,
+)
+
+
+def _inputs(params, n: int, fs: float = 1000.0):
+    t = np.arange(n) / fs
+    i0 = preload_currents(params)
+    u = i0[None, :] + 0.3 * np.column_stack(
+        [np.sin(2 * np.pi * 7 * t), np.sin(2 * np.pi * 13 * t + 1.0)]
+    )
+    d = np.column_stack(
+        [1e-3 * np.sin(2 * np.pi * 3 * t), 6e-3 * np.pi * np.cos(2 * np.pi * 3 * t), 0.2 * t]
+    )
+    return t, u, d
+
+
+@pytest.mark.parametrize("n", [2, CHUNK, CHUNK + 1, 2 * CHUNK + 345])
+def test_chunks_give_the_bits_of_one_long_map(params, n) -> None:
+    """Stepping in chunks of CHUNK (the last one padded) is the one mapaccum over the record,
+    bit for bit, with effects and two RK4 substeps."""
+    params.update({"tau_c1": 0.02, "tau_c2": 0.01, "T_a1": 2e-3, "T_a2": 3e-3})
+    model = build_model(params)
+    t, u, d = _inputs(params, n)
+    x0 = equilibrium(model, params, u[0], d[0])
+    traj = simulate(params, t, u, d, x0=x0, model=model)
+    pv = np.array(param_values(model, params))
+    one = rk4_step(plant_ode(model), 2).mapaccum("sim", n - 1)
+    out = one(x0, staged(u).T, staged(d).T, np.tile(pv[:, None], (1, n - 1)), t[1] - t[0])
+    expected = np.vstack([x0[None, :], np.array(out).T])
+    assert traj.states.shape == expected.shape
+    assert np.array_equal(traj.states, expected)
+
+
+def test_sensitivities_are_the_derivatives_of_the_discrete_map(params) -> None:
+    """dx/dtheta for tied and single groups, two substeps, only the rows asked for: central
+    differences of the same simulation agree, and the states are those of `simulate`."""
+    params.update({"T_a1": 2e-3, "T_a2": 2e-3})
+    model = build_model(params)
+    t, u, d = _inputs(params, 1500)
+    x0 = equilibrium(model, params, u[0], d[0])
+    groups = (("k_L",), ("T_a1", "T_a2"), ("b_M2",))
+    rows, sens_rows = (0, 1, 2), (0, 2)
+    h = t[1] - t[0]
+    states, sens = simulate_sensitivities(
+        model, params, x0, u, d, h, groups, rows, sens_rows, substeps=2
+    )
+    assert states.shape == (len(t), 3) and sens.shape == (len(t), 2, 3)
+    assert np.array_equal(states, simulate(params, t, u, d, x0=x0, model=model).states[:, :3])
+    for j, keys in enumerate(groups):
+        step = 1e-5 * params[keys[0]]
+        up, dn = dict(params), dict(params)
+        for k in keys:
+            up[k] += step
+            dn[k] -= step
+        fd = (
+            simulate_sensitivities(model, up, x0, u, d, h, rows=sens_rows, substeps=2)[0]
+            - simulate_sensitivities(model, dn, x0, u, d, h, rows=sens_rows, substeps=2)[0]
+        ) / (2 * step)
+        scale = np.abs(fd).max(axis=0)
+        assert np.all(scale > 0), keys
+        assert np.all(np.abs(sens[:, :, j] - fd).max(axis=0) <= 1e-4 * scale), keys
