@@ -18,7 +18,7 @@ from cabledamp.cli import main
 from cabledamp.core.records import write_record
 from cabledamp.derivation.effects import EFFECT_NAMES, active_effects, build_model
 from cabledamp.derivation.parameters import load_params, to_toml, validate
-from cabledamp.diagnosis import fit
+from cabledamp.diagnosis import outputs, record
 from cabledamp.diagnosis.workflow import diagnose
 from cabledamp.numerics.experiments import preload_currents, sweep_experiment
 
@@ -91,7 +91,7 @@ def test_filtered_derivatives_keep_the_acceleration() -> None:
     t = np.arange(4000) / fs
     for f in (5.0, 40.0, 100.0):
         y = np.sin(2 * np.pi * f * t)
-        _, yd, ydd = fit.filtered_derivatives(y, fs, cutoff)
+        _, yd, ydd = record.filtered_derivatives(y, fs, cutoff)
         h = 1.0 / (1.0 + (f / cutoff) ** 8)
         w = 2 * np.pi * f
         mid = slice(500, 3500)
@@ -105,12 +105,12 @@ def test_sensitivities_match_finite_differences() -> None:
     params.update({"k_L": 0.9 * params["k_L"], "tau_c1": 0.01, "tau_c2": 0.02})
     i_pre = preload_currents(params)
     cols = sweep_experiment(params, 2, duration=3.0, amplitude=0.5 * abs(i_pre[1]), seed=11)
-    data = fit.prepare(cols, n_blocks=4)
+    data = record.prepare(cols, n_blocks=4)
     groups = (("k_L",), ("I_2",), ("T_a1", "T_a2"))
     start = dict(params)
     start.update({"T_a1": 2e-3, "T_a2": 2e-3})
     effects = ("actuator_lag", "coulomb_friction")
-    sim = fit.simulate_outputs(effects, start, data, groups)
+    sim = outputs.simulate_outputs(effects, start, data, groups)
     for j, keys in enumerate(groups):
         h = 1e-5 * start[keys[0]]
         up, dn = dict(start), dict(start)
@@ -118,7 +118,8 @@ def test_sensitivities_match_finite_differences() -> None:
             up[k] += h
             dn[k] -= h
         fd = (
-            fit.simulate_outputs(effects, up, data).y - fit.simulate_outputs(effects, dn, data).y
+            outputs.simulate_outputs(effects, up, data).y
+            - outputs.simulate_outputs(effects, dn, data).y
         ) / (2 * h)
         scale = np.abs(fd).max(axis=0)
         assert np.all(np.abs(sim.dy[:, :, j] - fd).max(axis=0) <= 2e-3 * scale + 1e-15), keys
@@ -130,17 +131,18 @@ def test_delay_sensitivity_and_modal_parameters() -> None:
     params.update({"tau_d": 3e-3, "m_2": 0.15, "f_2": 60.0, "zeta_2": 0.03})
     i_pre = preload_currents(params)
     cols = sweep_experiment(load_params(), 1, duration=3.0, amplitude=abs(i_pre[0]), seed=5)
-    data = fit.prepare(cols, n_blocks=4)
+    data = record.prepare(cols, n_blocks=4)
     groups = (("tau_d",), ("m_2",), ("f_2",), ("zeta_2",), ("b_L",))
     effects = ("measurement_delay", "second_beam_mode")
-    sim = fit.simulate_outputs(effects, params, data, groups)
+    sim = outputs.simulate_outputs(effects, params, data, groups)
     for j, (key,) in enumerate(groups):
         h = 1e-4 * params[key]
         up, dn = dict(params), dict(params)
         up[key] += h
         dn[key] -= h
         fd = (
-            fit.simulate_outputs(effects, up, data).y - fit.simulate_outputs(effects, dn, data).y
+            outputs.simulate_outputs(effects, up, data).y
+            - outputs.simulate_outputs(effects, dn, data).y
         ) / (2 * h)
         scale = np.abs(fd).max()
         assert np.abs(sim.dy[:, :, j] - fd).max() <= 1e-2 * scale, key
@@ -293,7 +295,7 @@ def test_effects_indistinguishable_from_absent_are_not_named() -> None:
     whatever the gap did; clearly non-zero parameters pass."""
     from cabledamp.diagnosis.workflow import absent_reason
 
-    data = fit.Data(
+    data = record.Data(
         t=np.arange(10) / 1000.0,
         fs=1000.0,
         u=np.zeros((10, 2)),

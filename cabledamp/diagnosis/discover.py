@@ -26,7 +26,7 @@ import numpy as np
 
 from cabledamp.core.params import Params
 from cabledamp.derivation.effects import term_basis
-from cabledamp.diagnosis import fit
+from cabledamp.diagnosis import record, refit
 from cabledamp.diagnosis.locate import equation_residuals
 
 MIN_HELD_OUT_GAIN = 0.03  # a library group must lower the held-out residual by this fraction
@@ -42,11 +42,11 @@ _VARS_OF = {
 }
 
 
-def _signals(data: fit.Data) -> dict[str, np.ndarray]:
+def _signals(data: record.Data) -> dict[str, np.ndarray]:
     f = data.filt
     cut = min(60.0, 0.3 * data.fs)
-    i1 = fit.filtered_derivatives(data.u[:, 0], data.fs, cut, nder=0)[0]
-    i2 = fit.filtered_derivatives(data.u[:, 1], data.fs, cut, nder=0)[0]
+    i1 = record.filtered_derivatives(data.u[:, 0], data.fs, cut, nder=0)[0]
+    i2 = record.filtered_derivatives(data.u[:, 1], data.fs, cut, nder=0)[0]
     return {
         "x_n": f["x_n"][0],
         "xd_n": f["x_n"][1],
@@ -132,7 +132,7 @@ def _pursuit(
     return chosen, coefs, 1.0 - current / max(sse0, 1e-300)
 
 
-def propose(data: fit.Data, final: Any) -> tuple[list[str], dict[str, float]] | None:
+def propose(data: record.Data, final: Any) -> tuple[list[str], dict[str, float]] | None:
     """The equations and the sparse sets of library terms that explain their residuals on
     held-out samples: the best equation, and any other whose terms remove at least
     `SECOND_EQUATION_GAIN` of its held-out residual (None when no group passes)."""
@@ -142,7 +142,7 @@ def propose(data: fit.Data, final: Any) -> tuple[list[str], dict[str, float]] | 
     force = {"beam": res["beam"], "drive1": -p["r_1"] * res["drive1"]}
     force["drive2"] = p["r_2"] * res["drive2"]
     keep = np.zeros(len(data), bool)
-    keep[int(fit.BURN_IN_S * data.fs) :] = True
+    keep[int(record.BURN_IN_S * data.fs) :] = True
     train, test = data.train & keep, data.test & keep
     found: list[tuple[float, str, dict[str, float]]] = []
     for eq, target in force.items():
@@ -183,7 +183,7 @@ def _groups_of(keys: tuple[str, ...]) -> dict[str, list[str]]:
 
 
 def confirm(
-    data: fit.Data,
+    data: record.Data,
     final: Any,
     weights: np.ndarray,
     eqs: list[str],
@@ -196,14 +196,14 @@ def confirm(
     from cabledamp.diagnosis.workflow import _model_groups, held_out_gap
 
     keys = tuple(sorted(coefs))
-    f: fit.Fit | None = None
+    f: refit.Fit | None = None
     std: dict[str, float] = {}
     for _ in range(2):
         effects = tuple(final.effects) + keys
         start: Params = dict(final.params)
         start.update({k: coefs[k] for k in keys})
         groups = _model_groups(tuple(final.effects), data) + tuple((k,) for k in keys)
-        f = fit.output_error_fit(effects, start, data, groups, weights, max_iter=8)
+        f = refit.output_error_fit(effects, start, data, groups, weights, max_iter=8)
         std = {k: float(f.std.get(k, np.nan)) for k in keys}
         keep = [
             g
@@ -238,7 +238,7 @@ def confirm(
     }
 
 
-def measurement_term(data: fit.Data, final: Any) -> dict[str, object]:
+def measurement_term(data: record.Data, final: Any) -> dict[str, object]:
     """A gain, a quadratic nonlinearity and an offset of the recorded x_n, fitted to the
     output residual on the training blocks, scored on the held-out blocks."""
     from cabledamp.diagnosis.workflow import held_out_gap
@@ -264,7 +264,7 @@ def measurement_term(data: fit.Data, final: Any) -> dict[str, object]:
     }
 
 
-def discover(data: fit.Data, final: Any, weights: np.ndarray) -> list[dict[str, object]]:
+def discover(data: record.Data, final: Any, weights: np.ndarray) -> list[dict[str, object]]:
     """Terms beyond the named effects that pass the held-out test, best first (each with
     the refit model's gap); the equation term's refit is returned under ``"fit"``."""
     out = []

@@ -20,15 +20,15 @@ import numpy as np
 from scipy.signal import coherence, csd, welch
 
 from cabledamp.core.params import PARAMETER_NAMES
-from cabledamp.diagnosis import fit
+from cabledamp.diagnosis import equation_error, outputs, record
 from cabledamp.numerics.simulate import Trajectory, cable_forces
 
 
-def _nper(data: fit.Data) -> int:
+def _nper(data: record.Data) -> int:
     return int(min(len(data) // 4, 4 * data.fs))
 
 
-def spectra(data: fit.Data, y_sim: np.ndarray) -> dict[str, np.ndarray]:
+def spectra(data: record.Data, y_sim: np.ndarray) -> dict[str, np.ndarray]:
     """Welch spectra of the x_n residual and of the varied current, their coherence, and the
     phase and magnitude of measured over simulated x_n."""
     j = 0 if data.excited[0] else 1
@@ -51,21 +51,21 @@ def spectra(data: fit.Data, y_sim: np.ndarray) -> dict[str, np.ndarray]:
     }
 
 
-def windows(data: fit.Data, y_sim: np.ndarray, seconds: float = 1.0) -> dict[str, np.ndarray]:
+def windows(data: record.Data, y_sim: np.ndarray, seconds: float = 1.0) -> dict[str, np.ndarray]:
     """RMS of the x_n residual and of the measured x_n in consecutive windows."""
     n = int(round(seconds * data.fs))
     res = data.y[:, 0] - y_sim[:, 0]
-    starts = np.arange(int(fit.BURN_IN_S * data.fs), len(data) - n + 1, n)
+    starts = np.arange(int(record.BURN_IN_S * data.fs), len(data) - n + 1, n)
     rms_res = np.array([np.sqrt(np.mean(res[a : a + n] ** 2)) for a in starts])
     rms_meas = np.array([np.std(data.y[a : a + n, 0]) for a in starts])
     return {"t": data.t[starts] + seconds / 2, "residual_rms": rms_res, "signal_rms": rms_meas}
 
 
-def instantaneous_frequency(data: fit.Data) -> np.ndarray:
+def instantaneous_frequency(data: record.Data) -> np.ndarray:
     """Frequency of the varied current from its zero crossings (Hz, per sample)."""
     j = 0 if data.excited[0] else 1
     u = data.u[:, j] - np.median(data.u[:, j])
-    u = fit.filtered_derivatives(u, data.fs, min(60.0, 0.3 * data.fs), nder=0)[0]
+    u = record.filtered_derivatives(u, data.fs, min(60.0, 0.3 * data.fs), nder=0)[0]
     cross = np.nonzero(np.diff(np.signbit(u)))[0]
     if len(cross) < 3:
         return np.zeros(len(data))
@@ -81,11 +81,13 @@ def _ratio(res: np.ndarray, sel: np.ndarray) -> float:
     return float(np.sqrt(np.mean(res[sel] ** 2)) / max(np.sqrt(np.mean(res[~sel] ** 2)), 1e-300))
 
 
-def conditions(data: fit.Data, params: dict[str, float], sim: fit.SimOut) -> dict[str, float]:
+def conditions(
+    data: record.Data, params: dict[str, float], sim: outputs.SimOut
+) -> dict[str, float]:
     """Residual RMS ratios in operating conditions (condition vs the rest of the record)."""
     res = data.y[:, 0] - sim.y[:, 0]
     keep = np.zeros(len(data), bool)
-    keep[int(fit.BURN_IN_S * data.fs) :] = True
+    keep[int(record.BURN_IN_S * data.fs) :] = True
     out: dict[str, float] = {}
     for i, name in ((1, "phi1"), (2, "phi2")):
         v = data.filt[name][1]
@@ -104,7 +106,7 @@ def conditions(data: fit.Data, params: dict[str, float], sim: fit.SimOut) -> dic
 
 
 def locate(
-    data: fit.Data,
+    data: record.Data,
     base: Any,
     chosen: Any,
     ee_residuals: dict[str, np.ndarray],
@@ -137,14 +139,14 @@ def locate(
     k = int(np.argmax(ratio_t)) if len(ratio_t) else 0
     finst = instantaneous_frequency(data)
     t_peak = float(win["t"][k]) if len(ratio_t) else float("nan")
-    keep = slice(int(fit.BURN_IN_S * data.fs), None)
+    keep = slice(int(record.BURN_IN_S * data.fs), None)
     eq_rms = {}
     for e, r in ee_residuals.items():
         eq_rms[e] = float(np.sqrt(np.mean(r[keep] ** 2)))
     # the equation residuals relative to the varying force in each equation (beam: its
     # known side; drives: the cable force)
     beam_scale = np.std(params_force(data, base.params))
-    ee = fit.equation_error_system(data, base.params)
+    ee = equation_error.equation_error_system(data, base.params)
     ct = ee.cable_terms
     drive_scale = {
         f"drive{i}": np.std(
@@ -176,7 +178,7 @@ def locate(
     }
 
 
-def params_force(data: fit.Data, params: dict[str, float]) -> np.ndarray:
+def params_force(data: record.Data, params: dict[str, float]) -> np.ndarray:
     """The beam equation's known side m x_n'' + b (x_n' - x') + k (x_n - x) (its scale)."""
     f = data.filt
     return (
@@ -205,7 +207,7 @@ def _white_level(signal: np.ndarray, fs: float) -> float:
     return float(np.median(p[sel]) * fs / 2.0) if sel.any() else 0.0
 
 
-def noise_floor(data: fit.Data, final: Any, band: tuple[float, float]) -> dict[str, object]:
+def noise_floor(data: record.Data, final: Any, band: tuple[float, float]) -> dict[str, object]:
     """The held-out gap measurement noise alone would leave, from the record itself.
 
     Two parts: the tracker's white noise on x_n (its spectrum well above the excited band,
@@ -222,10 +224,10 @@ def noise_floor(data: fit.Data, final: Any, band: tuple[float, float]) -> dict[s
     var_resp = 0.0
     if final.fit is not None and max(sig_u) > 0:
         rng = np.random.default_rng(20221)
-        noisy = fit.Data(**{**data.__dict__})
+        noisy = record.Data(**{**data.__dict__})
         noisy.u = data.u + rng.standard_normal(data.u.shape) * np.array(sig_u)[None, :]
         try:
-            sim = fit.simulate_outputs(final.effects, final.params, noisy)
+            sim = outputs.simulate_outputs(final.effects, final.params, noisy)
             d = sim.y[data.test, 0] - final.fit.sim.y[data.test, 0]
             var_resp = float(np.mean(d**2)) if np.all(np.isfinite(d)) else 0.0
         except (RuntimeError, ValueError, FloatingPointError):
@@ -243,12 +245,12 @@ def noise_floor(data: fit.Data, final: Any, band: tuple[float, float]) -> dict[s
     }
 
 
-def equation_residuals(data: fit.Data, final: Any) -> dict[str, np.ndarray]:
+def equation_residuals(data: record.Data, final: Any) -> dict[str, np.ndarray]:
     """Equation-error residuals of Eq. (1) (beam, drive 1, drive 2) at the final model's
     parameters, from the measured, filtered states; dry friction and a current lag (to first
     order, M = k_t (i - T_a di/dt)) enter where the final model holds them."""
     p = final.params
-    ee = fit.equation_error_system(data, p)
+    ee = equation_error.equation_error_system(data, p)
     theta = np.array([p[k] for k in ee.names])
     out = {e: ee.target[e] - ee.rows[e] @ theta for e in ee.rows}
     ct = ee.cable_terms
@@ -261,7 +263,7 @@ def equation_residuals(data: fit.Data, final: Any) -> dict[str, np.ndarray]:
     return out
 
 
-def _coherent_rms(res: np.ndarray, data: fit.Data, band: tuple[float, float]) -> float:
+def _coherent_rms(res: np.ndarray, data: record.Data, band: tuple[float, float]) -> float:
     """RMS of the part of a residual coherent with the varied currents inside the band."""
     nper = _nper(data)
     f, p_res = welch(res, fs=data.fs, nperseg=nper)
@@ -276,13 +278,13 @@ def _coherent_rms(res: np.ndarray, data: fit.Data, band: tuple[float, float]) ->
 
 
 def unexplained_rest(
-    data: fit.Data, final: Any, band: tuple[float, float], noise: dict[str, object]
+    data: record.Data, final: Any, band: tuple[float, float], noise: dict[str, object]
 ) -> dict[str, object]:
     """Where the final model's rest lives: which equation (beam, drive 1, drive 2, or the
     x_n measurement), which frequencies, which operating condition."""
-    keep = slice(int(fit.BURN_IN_S * data.fs), None)
+    keep = slice(int(record.BURN_IN_S * data.fs), None)
     res_eq = equation_residuals(data, final)
-    ee = fit.equation_error_system(data, final.params)
+    ee = equation_error.equation_error_system(data, final.params)
     ct = ee.cable_terms
     p = final.params
     scale = {"beam": float(np.std(params_force(data, p)[keep]))}

@@ -40,7 +40,7 @@ import numpy as np
 from cabledamp.core.errors import InputError
 from cabledamp.core.params import PARAMETER_NAMES, TERM_KEY, Params
 from cabledamp.derivation.effects import EFFECT_KEYS, EFFECT_NAMES
-from cabledamp.diagnosis import fit
+from cabledamp.diagnosis import equation_error, outputs, record, refit
 from cabledamp.numerics.signals import delayed
 
 # Penalty per added parameter on the held-out gap (score = gap * (1 + PENALTY * n_added)).
@@ -97,7 +97,7 @@ class CandidateResult:
     threshold: float
     n_added: int
     nominal_shift: dict[str, float]
-    fit: fit.Fit | None = None
+    fit: refit.Fit | None = None
     effects: tuple[str, ...] = ()
     status: str = "ok"  # "ok", "failed" (numerically) or "absent" (parameters ~ zero)
     note: str = ""
@@ -154,7 +154,7 @@ class Diagnosis:
     baseline: CandidateResult
     final: CandidateResult
     steps: list[Step]
-    data: fit.Data
+    data: record.Data
     start: Params
     channel_gaps: dict[str, dict[str, float]] = field(default_factory=dict)
     location: dict[str, object] = field(default_factory=dict)
@@ -215,9 +215,9 @@ class Diagnosis:
             "parameters": self.parameters,
             "effect_parameters": final.effect_params,
             "effect_std_errors": {k: v for k, v in final.std.items() if k in final.effect_params},
-            "nominal_parameters_before": {k: self.baseline.params[k] for k in fit.NOMINAL_FREE},
+            "nominal_parameters_before": {k: self.baseline.params[k] for k in refit.NOMINAL_FREE},
             "nominal_std_errors_before": {
-                k: v for k, v in self.baseline.std.items() if k in fit.NOMINAL_FREE
+                k: v for k, v in self.baseline.std.items() if k in refit.NOMINAL_FREE
             },
             "nominal_shift_relative": _shift(self.baseline, final),
             "ranking": [c.summary() for c in self.ranking],
@@ -246,7 +246,7 @@ class Diagnosis:
                     }
                     for a, b, k in self.data.blocks
                 ],
-                "drift_cutoff_hz": fit.DRIFT_CUTOFF_HZ,
+                "drift_cutoff_hz": record.DRIFT_CUTOFF_HZ,
             },
         }
 
@@ -266,7 +266,7 @@ def _finite(obj: object) -> object:
 def _shift(base: CandidateResult, other: CandidateResult) -> dict[str, float]:
     return {
         k: (other.params[k] - base.params[k]) / base.params[k]
-        for k in fit.NOMINAL_FREE
+        for k in refit.NOMINAL_FREE
         if base.params[k] != 0
     }
 
@@ -274,14 +274,14 @@ def _shift(base: CandidateResult, other: CandidateResult) -> dict[str, float]:
 # --------------------------------------------------------------------------------------
 
 
-def held_out_gap(y_sim: np.ndarray, data: fit.Data, channel: int = 0) -> float:
+def held_out_gap(y_sim: np.ndarray, data: record.Data, channel: int = 0) -> float:
     """RMS(sim - meas) / RMS(meas about its mean) on the held-out samples of one channel."""
     m = data.y[data.test, channel]
     r = y_sim[data.test, channel] - m
     return float(np.sqrt(np.mean(r**2)) / max(np.std(m), 1e-30))
 
 
-def channel_gaps(y_sim: np.ndarray, data: fit.Data) -> dict[str, float]:
+def channel_gaps(y_sim: np.ndarray, data: record.Data) -> dict[str, float]:
     """The held-out gap of every simulated channel."""
     return {name: held_out_gap(y_sim, data, j) for j, name in enumerate(("x_n", "phi1", "phi2"))}
 
@@ -291,7 +291,7 @@ def check_record(columns: dict[str, np.ndarray], source: str) -> None:
     t = columns["t"]
     fs = 1.0 / float(t[1] - t[0])
     duration = float(t[-1] - t[0])
-    if duration < 8 * 0.5 + fit.BURN_IN_S + 1.0:
+    if duration < 8 * 0.5 + record.BURN_IN_S + 1.0:
         raise InputError(source, "t", "record too short for held-out blocks; record >= 6 s")
     if fs < 200.0:
         raise InputError(source, "t", f"sampling {fs:g} Hz is too slow; record at >= 200 Hz")
@@ -303,28 +303,28 @@ def check_record(columns: dict[str, np.ndarray], source: str) -> None:
 
 
 def _nominal_groups() -> tuple[tuple[str, ...], ...]:
-    return tuple((k,) for k in fit.NOMINAL_FREE)
+    return tuple((k,) for k in refit.NOMINAL_FREE)
 
 
-def _model_groups(effects: tuple[str, ...], data: fit.Data) -> tuple[tuple[str, ...], ...]:
+def _model_groups(effects: tuple[str, ...], data: record.Data) -> tuple[tuple[str, ...], ...]:
     groups = _nominal_groups()
     for e in effects:
         groups += _effect_groups(e, data)
     return groups
 
 
-def _cost(effects: tuple[str, ...], p: Params, data: fit.Data, weights: np.ndarray) -> float:
+def _cost(effects: tuple[str, ...], p: Params, data: record.Data, weights: np.ndarray) -> float:
     """Weighted training cost of a model at a parameter set (inf when it does not simulate)."""
     try:
-        sim = fit.simulate_outputs(effects, p, data)
+        sim = outputs.simulate_outputs(effects, p, data)
     except (RuntimeError, ValueError, FloatingPointError, np.linalg.LinAlgError):
         return float("inf")
-    r = fit.weighted_residual(sim.y, data, weights, data.train)
+    r = outputs.weighted_residual(sim.y, data, weights, data.train)
     return float(r @ r) if np.all(np.isfinite(r)) else float("inf")
 
 
 def _best_of(
-    effects: tuple[str, ...], starts: list[Params], data: fit.Data, weights: np.ndarray
+    effects: tuple[str, ...], starts: list[Params], data: record.Data, weights: np.ndarray
 ) -> Params:
     """The starting point with the lowest training cost."""
     scored = [(_cost(effects, p0, data, weights), j) for j, p0 in enumerate(starts)]
@@ -334,8 +334,8 @@ def _best_of(
 def _model_result(
     name: str,
     effects: tuple[str, ...],
-    f: fit.Fit,
-    data: fit.Data,
+    f: refit.Fit,
+    data: record.Data,
     reference: CandidateResult | None,
     n_added: int,
 ) -> CandidateResult:
@@ -344,18 +344,18 @@ def _model_result(
     improvement = 0.0
     if reference is not None:
         improvement = 1.0 - score / reference.gap if reference.gap > 0 else 0.0
-    f.params = fit.modal_to_physical(f.params)
+    f.params = outputs.modal_to_physical(f.params)
     eff: dict[str, float] = {}
     for e in effects:
         eff.update({k: f.params[k] for k in EFFECT_KEYS.get(e, (e,))})
         if e == "second_beam_mode":
             eff.update({k: f.params[k] for k in ("f_2", "zeta_2")})
-    std = {k: v for k, v in f.std.items() if k in eff or k in fit.NOMINAL_FREE}
+    std = {k: v for k, v in f.std.items() if k in eff or k in refit.NOMINAL_FREE}
     shift = {}
     if reference is not None:
         shift = {
             k: (f.params[k] - reference.params[k]) / reference.params[k]
-            for k in fit.NOMINAL_FREE
+            for k in refit.NOMINAL_FREE
             if reference.params[k] != 0
         }
     return CandidateResult(
@@ -377,29 +377,29 @@ def _model_result(
 def fit_model(
     effects: tuple[str, ...],
     starts: list[Params],
-    data: fit.Data,
+    data: record.Data,
     weights: np.ndarray,
     max_iter: int = MAX_ITER,
-) -> fit.Fit:
+) -> refit.Fit:
     """Output-error fit of a model (nominal and effect parameters) from its best start."""
     p0 = _best_of(effects, starts, data, weights) if len(starts) > 1 else starts[0]
-    return fit.output_error_fit(
+    return refit.output_error_fit(
         effects, p0, data, _model_groups(effects, data), weights, max_iter=max_iter
     )
 
 
 def baseline(
-    data: fit.Data, start: Params, progress: Progress = _quiet
+    data: record.Data, start: Params, progress: Progress = _quiet
 ) -> tuple[CandidateResult, np.ndarray, dict[str, np.ndarray]]:
     """Step 1: the paper's model identified on the training blocks; its held-out gap.
 
     The same effort as a candidate: starts from the equation-error fit of Eqs. (14)-(23) and
     from the parameter file's values, the better one refined with `MAX_ITER` iterations."""
     progress("baseline: equation-error start (Eqs. 14-23)")
-    ee, residuals, _ = fit.equation_error_fit(data, start)
+    ee, residuals, _ = equation_error.equation_error_fit(data, start)
     weights = 1.0 / np.maximum(np.std(data.y[data.train], axis=0), 1e-30)
     progress("baseline: output-error refinement")
-    first = fit.output_error_fit((), ee, data, _nominal_groups(), weights, max_iter=1)
+    first = refit.output_error_fit((), ee, data, _nominal_groups(), weights, max_iter=1)
     res = data.y[data.train] - first.sim.y[data.train]
     weights = 1.0 / np.maximum(np.sqrt(np.mean(res**2, axis=0)), 1e-30)
     f = fit_model((), [first.params, dict(start)], data, weights)
@@ -408,11 +408,11 @@ def baseline(
 
 
 def _refit_from(
-    current: CandidateResult, nominal: Params, data: fit.Data, weights: np.ndarray
+    current: CandidateResult, nominal: Params, data: record.Data, weights: np.ndarray
 ) -> CandidateResult | None:
     """The current model refit from another nominal parameter set, when that fits it better."""
     q = dict(current.params)
-    q.update({k: nominal[k] for k in fit.NOMINAL_FREE})
+    q.update({k: nominal[k] for k in refit.NOMINAL_FREE})
     assert current.fit is not None
     if not _cost(current.effects, q, data, weights) < current.fit.cost * (1 - 1e-6):
         return None
@@ -441,7 +441,7 @@ def phase_slope_delay(
     return tau
 
 
-def excited_band(data: fit.Data) -> tuple[float, float]:
+def excited_band(data: record.Data) -> tuple[float, float]:
     """Frequency band holding 98 % of the varied currents' power above 0.2 Hz."""
     from scipy.signal import welch
 
@@ -460,19 +460,19 @@ def excited_band(data: fit.Data) -> tuple[float, float]:
     return lo, hi
 
 
-def _effect_groups(name: str, data: fit.Data) -> tuple[tuple[str, ...], ...]:
+def _effect_groups(name: str, data: record.Data) -> tuple[tuple[str, ...], ...]:
     if name == "actuator_lag":
         if data.excited[0] and data.excited[1]:
             return (("T_a1",), ("T_a2",))
         return (("T_a1", "T_a2"),)
     if name == "second_beam_mode":
-        return tuple((k,) for k in fit.MODAL_KEYS)
+        return tuple((k,) for k in outputs.MODAL_KEYS)
     return tuple((k,) for k in EFFECT_KEYS[name] if k != "cable_slack")
 
 
 def _start_values(
     name: str,
-    data: fit.Data,
+    data: record.Data,
     base: CandidateResult,
     band: tuple[float, float],
     start: Params,
@@ -487,17 +487,17 @@ def _start_values(
 
     def with_(nominal: Params, eff: dict[str, float]) -> Params:
         q = dict(p)
-        q.update({k: nominal[k] for k in fit.NOMINAL_FREE})
+        q.update({k: nominal[k] for k in refit.NOMINAL_FREE})
         q.update(eff)
         return q
 
     if name == "coulomb_friction":
-        ee = fit.equation_error_system(data, start)
+        ee = equation_error.equation_error_system(data, start)
         extra = {
             "drive1": [("tau_c1", ee.cable_terms["sign1"] / p["r_1"])],
             "drive2": [("tau_c2", -ee.cable_terms["sign2"] / p["r_2"])],
         }
-        nominal, _, c = fit.equation_error_fit(data, start, extra)
+        nominal, _, c = equation_error.equation_error_fit(data, start, extra)
         t1, t2 = (max(c[k], 1e-4) for k in ("tau_c1", "tau_c2"))
         eff = {"tau_c1": t1, "tau_c2": t2}
         one = [{"tau_c1": t1, "tau_c2": 0.0}, {"tau_c1": 0.0, "tau_c2": t2}]
@@ -506,16 +506,16 @@ def _start_values(
         cands = [with_(p, eff), with_(nominal, eff)] + [with_(p, e) for e in one + scan]
         return [_best_of(effects, cands, data, weights)]
     if name == "cable_slack":
-        nominal, _, _ = fit.equation_error_fit(data, start, slack=True)
+        nominal, _, _ = equation_error.equation_error_fit(data, start, slack=True)
         cands = [with_(p, {"cable_slack": 1.0}), with_(nominal, {"cable_slack": 1.0})]
         return [_best_of(effects, cands, data, weights)]
     if name == "actuator_lag":
-        ee = fit.equation_error_system(data, start)
+        ee = equation_error.equation_error_system(data, start)
         extra = {
             "drive1": [("c1", ee.cable_terms["di1"] / p["r_1"])],
             "drive2": [("c2", -ee.cable_terms["di2"] / p["r_2"])],
         }
-        nominal, _, c = fit.equation_error_fit(data, start, extra)
+        nominal, _, c = equation_error.equation_error_fit(data, start, extra)
         lo, hi = 1.0 / data.fs, SCAN_MS[1] * 1e-3
         t1 = c["c1"] / nominal["k_t1"] if data.excited[0] else np.nan
         t2 = c["c2"] / nominal["k_t2"] if data.excited[1] else np.nan
@@ -539,7 +539,7 @@ def _start_values(
 
 
 def _delay_scan(
-    data: fit.Data, base: CandidateResult, band: tuple[float, float], weights: np.ndarray
+    data: record.Data, base: CandidateResult, band: tuple[float, float], weights: np.ndarray
 ) -> float:
     """The delay of the recorded x_n with the lowest training cost on a 0.25 ms grid over
     0-20 ms (and the cross-spectrum's phase slope): a delay only shifts the current model's
@@ -553,7 +553,7 @@ def _delay_scan(
         grid.append(tau)
     best = (np.inf, 2e-4)
     for v in grid:
-        y = fit.remove_drift(delayed(xn, v, data.fs), data.fs)
+        y = record.remove_drift(delayed(xn, v, data.fs), data.fs)
         r = (data.y[mask, 0] - y[mask]) * weights[0]
         c = float(r @ r)
         if c < best[0]:
@@ -562,7 +562,7 @@ def _delay_scan(
 
 
 def mode_frequencies(
-    data: fit.Data, base: CandidateResult, start: Params, n_grid: int = 7
+    data: record.Data, base: CandidateResult, start: Params, n_grid: int = 7
 ) -> list[float]:
     """Second-mode frequencies to try: a log grid from above the first mode to 0.4 fs and
     the peaks of the current model's x_n residual spectrum (absolute, and relative to the
@@ -570,7 +570,7 @@ def mode_frequencies(
     from scipy.signal import welch
 
     assert base.fit is not None
-    lo, hi = fit.bounds("f_2", start, data.fs)
+    lo, hi = refit.bounds("f_2", start, data.fs)
     grid = list(np.geomspace(1.05 * lo, 0.95 * hi, n_grid))
     res = data.y[:, 0] - base.fit.sim.y[:, 0]
     nper = int(min(len(data) // 4, 2 * data.fs))
@@ -595,7 +595,7 @@ def mode_frequencies(
 
 
 def _mode_start(
-    data: fit.Data,
+    data: record.Data,
     base: CandidateResult,
     band: tuple[float, float],
     weights: np.ndarray,
@@ -613,10 +613,10 @@ def _mode_start(
         q = dict(p)
         q.update({"m_2": 0.02 * p["m"], "f_2": float(f2), "zeta_2": 0.03})
         try:
-            sim = fit.simulate_outputs(effects, q, data, groups)
+            sim = outputs.simulate_outputs(effects, q, data, groups)
         except (RuntimeError, ValueError, np.linalg.LinAlgError):
             continue
-        r = fit.weighted_residual(sim.y, data, weights, data.train)
+        r = outputs.weighted_residual(sim.y, data, weights, data.train)
         jac = np.column_stack(
             [
                 (sim.dy[data.train, :, j] * weights[None, :]).ravel(order="F")
@@ -642,7 +642,7 @@ def _mode_start(
     return best[1]
 
 
-def absent_reason(c: CandidateResult, data: fit.Data) -> str:
+def absent_reason(c: CandidateResult, data: record.Data) -> str:
     """Why a refit effect is indistinguishable from absent ("" when it is not): parameters
     within two standard errors of zero, a delay or lag below one sample, a cable that never
     slackens in the fitted model."""
@@ -684,7 +684,7 @@ def absent_reason(c: CandidateResult, data: fit.Data) -> str:
 
 def refit_candidate(
     name: str,
-    data: fit.Data,
+    data: record.Data,
     base: CandidateResult,
     weights: np.ndarray,
     band: tuple[float, float],
@@ -695,9 +695,9 @@ def refit_candidate(
     effects = tuple(e for e in EFFECT_NAMES if e in base.effects or e == name)
     groups = _model_groups(effects, data)
     starts = _start_values(name, data, base, band, start, weights)
-    best: fit.Fit | None = None
+    best: refit.Fit | None = None
     for p0 in starts:
-        f = fit.output_error_fit(
+        f = refit.output_error_fit(
             effects,
             p0,
             data,
@@ -766,7 +766,7 @@ def _sort_key(c: CandidateResult) -> tuple[int, float]:
 
 
 def rank_candidates(
-    data: fit.Data,
+    data: record.Data,
     base: CandidateResult,
     weights: np.ndarray,
     start: Params,
@@ -810,7 +810,7 @@ def _line(c: CandidateResult) -> str:
 def _polish(
     current: CandidateResult,
     ranking: list[CandidateResult],
-    data: fit.Data,
+    data: record.Data,
     weights: np.ndarray,
 ) -> tuple[CandidateResult, list[CandidateResult]]:
     """Fair comparison: the current model refit from each candidate's nominal parameters
@@ -847,7 +847,7 @@ def extended_parameters(start: Params, final: CandidateResult) -> Params:
 
 
 def select_effects(
-    data: fit.Data,
+    data: record.Data,
     base: CandidateResult,
     weights: np.ndarray,
     start: Params,
@@ -891,7 +891,7 @@ def diagnose(
     check_record(columns, source)
     start = {k: v for k, v in start.items() if not any(k in ks for ks in EFFECT_KEYS.values())}
     progress("preparing the record: filtered derivatives, drift removal, blocks")
-    data = fit.prepare(columns, n_blocks=n_blocks)
+    data = record.prepare(columns, n_blocks=n_blocks)
     try:
         base, weights, ee_res = baseline(data, start, progress)
     except (RuntimeError, ValueError, FloatingPointError, np.linalg.LinAlgError) as err:
@@ -959,7 +959,7 @@ def diagnose(
 
 
 def _discover(
-    data: fit.Data, final: CandidateResult, weights: np.ndarray
+    data: record.Data, final: CandidateResult, weights: np.ndarray
 ) -> tuple[list[dict[str, object]], CandidateResult]:
     """Discovered terms that pass the held-out test; the final model with the best equation
     term added (the model the parameter file describes)."""
@@ -971,7 +971,7 @@ def _discover(
         return [{"equation": "", "expression": "", "failed": f"{type(err).__name__}: {err}"}], final
     for t in terms:
         f = t.get("fit")
-        if t["in_parameter_file"] and isinstance(f, fit.Fit):
+        if t["in_parameter_file"] and isinstance(f, refit.Fit):
             keys = tuple(sorted(t["coefficients"]))  # type: ignore[arg-type]
             model = _model_result("discovered_terms", f.effects, f, data, final, len(keys))
             model.effects = tuple(final.effects) + keys

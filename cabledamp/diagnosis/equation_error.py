@@ -1,0 +1,147 @@
+"""The equation-error start of the discrepancy workflow (Eqs. (14)-(23), all three equations).
+
+The paper's linear least squares on all three equations of Eq. (1) at once, on the training
+samples, with every column filtered by one zero-phase low-pass and the derivatives taken under
+that same filter (`cabledamp.diagnosis.record.filtered_derivatives`, so the acceleration is
+never filtered twice).  Effects whose parameters enter linearly add columns (dry friction:
+-sign(phid_i); a short current lag: -di_i/dt).  It gives the starting values of the
+output-error refit and the per-equation residuals.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from cabledamp.core.params import Params
+from cabledamp.derivation import symbols as s
+from cabledamp.derivation.model import paper_model
+from cabledamp.diagnosis.record import Data, filtered_derivatives
+from cabledamp.diagnosis.refit import LOWER
+from cabledamp.numerics.casadi_functions import quantities
+
+
+@functools.lru_cache(maxsize=1)
+def _geometry() -> ca.Function:
+    syms = [s.L1, s.L2, s.alpha1, s.alpha2, s.xi1, s.xi2, s.xid1, s.xid2]
+    return quantities(paper_model(), syms, "geometry")
+
+
+@dataclass
+class EquationError:
+    """The per-equation regression: targets, columns and the training/test masks."""
+
+    rows: dict[str, np.ndarray]  # equation -> N x ncol matrix of columns
+    target: dict[str, np.ndarray]  # equation -> N target
+    names: list[str]
+    cable_terms: dict[str, np.ndarray]  # xi_i / L_i, xid_i / L_i, cos(alpha_i)
+
+
+def equation_error_system(data: Data, params: Params) -> EquationError:
+    """Columns of the three equations of Eq. (1), each filtered by the same low-pass."""
+    f = data.filt
+    n = len(data)
+    states = np.vstack(
+        [f["x_n"][0], f["phi1"][0], f["phi2"][0], f["x_n"][1], f["phi1"][1], f["phi2"][1]]
+    )
+    geo = _geometry().map(n)
+    pv = np.tile(np.array([params[k] for k in (str(p) for p in paper_model().params)])[:, None], n)
+    q = np.array(geo(states, np.zeros((2, n)), np.zeros((3, n)), pv)).T
+    L1, L2, a1, a2, xi1, xi2, xid1, xid2 = q.T
+    c1, c2 = np.cos(a1), np.cos(a2)
+    i1f = filtered_derivatives(data.u[:, 0], data.fs, _cutoff(data), nder=1)
+    i2f = filtered_derivatives(data.u[:, 1], data.fs, _cutoff(data), nder=1)
+    wf = filtered_derivatives(data.d[:, 2], data.fs, _cutoff(data), nder=0)[0]
+    m, k, b = params["m"], params["k"], params["b"]
+    r1, r2 = params["r_1"], params["r_2"]
+    names = ["k_L", "b_L", "k_t1", "I_1", "b_M1", "k_t2", "I_2", "b_M2"]
+    z = np.zeros(n)
+    beam_t = m * f["x_n"][2] + b * (f["x_n"][1] - f["x"][1]) + k * (f["x_n"][0] - f["x"][0]) - wf
+    beam = np.column_stack(
+        [c2 * xi2 / L2 - c1 * xi1 / L1, c2 * xid2 / L2 - c1 * xid1 / L1, z, z, z, z, z, z]
+    )
+    d1 = np.column_stack(
+        [xi1 / L1, xid1 / L1, -i1f[0] / r1, f["phi1"][2] / r1, f["phi1"][1] / r1, z, z, z]
+    )
+    d2 = np.column_stack(
+        [xi2 / L2, xid2 / L2, z, z, z, i2f[0] / r2, -f["phi2"][2] / r2, -f["phi2"][1] / r2]
+    )
+    return EquationError(
+        rows={"beam": beam, "drive1": d1, "drive2": d2},
+        target={"beam": beam_t, "drive1": z.copy(), "drive2": z.copy()},
+        names=names,
+        cable_terms={
+            "xi1/L1": xi1 / L1,
+            "xi2/L2": xi2 / L2,
+            "xid1/L1": xid1 / L1,
+            "xid2/L2": xid2 / L2,
+            "cos1": c1,
+            "cos2": c2,
+            "di1": i1f[1],
+            "di2": i2f[1],
+            "sign1": np.sign(f["phi1"][1]),
+            "sign2": np.sign(f["phi2"][1]),
+        },
+    )
+
+
+def _cutoff(data: Data) -> float:
+    return min(60.0, 0.3 * data.fs)
+
+
+def equation_error_fit(
+    data: Data,
+    params: Params,
+    extra: dict[str, list[tuple[str, np.ndarray]]] | None = None,
+    slack: bool = False,
+) -> tuple[Params, dict[str, np.ndarray], dict[str, float]]:
+    """k_L, b_L and the drive parameters by weighted linear LS on the training samples.
+
+    Drive rows are divided by the pulley radius (units of force, like the beam row); rows
+    are reweighted once by each equation's residual RMS.  Returns the parameter set and the
+    per-equation residuals over the whole record, and the coefficients of the ``extra``
+    columns (equation -> [(name, column)]) fitted together with the nominal ones.  With
+    ``slack`` a cable's force columns are zero where its computed tension is negative (the
+    cable_slack effect; the active set is iterated from ``params``).
+    """
+    ee = equation_error_system(data, params)
+    extra = extra or {}
+    extra_names = [name for cols in extra.values() for name, _ in cols]
+    for e in ee.rows:
+        add = np.zeros((len(data), len(extra_names)))
+        for name, col in extra.get(e, []):
+            add[:, extra_names.index(name)] = col
+        ee.rows[e] = np.hstack([ee.rows[e], add])
+    mask = data.train
+    wts = {"beam": 1.0, "drive1": 1.0, "drive2": 1.0}
+    theta = None
+    ct = ee.cable_terms
+    k_l, b_l = params["k_L"], params["b_L"]
+    for _ in range(5 if slack else 2):
+        if slack:
+            taut = [k_l * ct[f"xi{i}/L{i}"] + b_l * ct[f"xid{i}/L{i}"] > 0 for i in (1, 2)]
+            a1, a2 = taut[0].astype(float), taut[1].astype(float)
+            c1, c2 = ct["cos1"], ct["cos2"]
+            for j, (q1, q2) in enumerate((("xi1/L1", "xi2/L2"), ("xid1/L1", "xid2/L2"))):
+                ee.rows["beam"][:, j] = c2 * a2 * ct[q2] - c1 * a1 * ct[q1]
+                ee.rows["drive1"][:, j] = a1 * ct[q1]
+                ee.rows["drive2"][:, j] = a2 * ct[q2]
+        a = np.vstack([ee.rows[e][mask] * wts[e] for e in wts])
+        y = np.concatenate([ee.target[e][mask] * wts[e] for e in wts])
+        theta, *_ = np.linalg.lstsq(a, y, rcond=None)
+        for e in wts:
+            res = ee.target[e][mask] - ee.rows[e][mask] @ theta
+            rms = float(np.sqrt(np.mean(res**2)))
+            wts[e] = 1.0 / max(rms, 1e-12)
+        k_l, b_l = float(theta[0]), float(theta[1])
+    assert theta is not None
+    out = dict(params)
+    for name, v in zip(ee.names, theta[: len(ee.names)], strict=True):
+        lo = LOWER.get(name, 1e-6 * abs(params[name]))
+        out[name] = float(v) if v > lo else float(max(lo, 0.05 * abs(params[name])))
+    residuals = {e: ee.target[e] - ee.rows[e] @ theta for e in wts}
+    coeffs = {name: float(v) for name, v in zip(extra_names, theta[len(ee.names) :], strict=True)}
+    return out, residuals, coeffs
