@@ -1,9 +1,10 @@
 """The output-error refit of a candidate: least squares on the simulated record.
 
 The nominal parameters and the effect parameters are fitted together on the training samples
-by Levenberg-Marquardt (steps clipped into the ranges of `bounds`), its Jacobian the forward
-sensitivities of the simulated outputs (`cabledamp.diagnosis.outputs.simulate_outputs`).
-Standard errors come from the final Jacobian, inflated by the residual's correlation length.
+by ``scipy.optimize.least_squares`` (trust-region reflective, within the ranges of `bounds`),
+its Jacobian the forward sensitivities of the simulated outputs
+(`cabledamp.diagnosis.outputs.simulate_outputs`).  Standard errors come from the final
+Jacobian, inflated by the residual's correlation length.
 """
 
 from __future__ import annotations
@@ -11,6 +12,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.optimize import OptimizeResult, least_squares
+from threadpoolctl import threadpool_limits
 
 from cabledamp.core.params import Params
 from cabledamp.diagnosis.outputs import SimOut, simulate_outputs, weighted_residual
@@ -32,6 +35,7 @@ LOWER: dict[str, float] = {
     "m_2": 1e-3,
 }
 UPPER: dict[str, float] = {"tau_d": 0.05}
+TRIALS = 5  # trial points (plain simulations) budgeted per iteration
 
 
 def bounds(key: str, start: Params, fs: float) -> tuple[float, float]:
@@ -55,7 +59,7 @@ def bounds(key: str, start: Params, fs: float) -> tuple[float, float]:
 
 
 def _scale(key: str, value: float) -> float:
-    """A parameter's size: steps and standard errors are formed in parameters divided by it."""
+    """A parameter's size: the standard errors are formed in parameters divided by it."""
     typical = {
         "tau_c1": 1e-2,
         "tau_c2": 1e-2,
@@ -68,9 +72,23 @@ def _scale(key: str, value: float) -> float:
     return max(abs(value), typical.get(key, 1e-12 + abs(value)))
 
 
+def _inside(x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """x clipped into the bounds and kept off them by the relative margin at which
+    least_squares' trust-region reflective method starts (1e-10)."""
+    margin = 1e-10 * np.maximum(1.0, np.abs(np.where(np.isfinite(lo), lo, 0.0)))
+    lo_in = lo + margin
+    margin = 1e-10 * np.maximum(1.0, np.abs(np.where(np.isfinite(hi), hi, 0.0)))
+    hi_in = hi - margin
+    return np.minimum(np.maximum(x, lo_in), hi_in)
+
+
 @dataclass
 class Fit:
-    """A fitted candidate: its parameter set, cost, residual scales and standard errors."""
+    """A fitted candidate: its parameter set, cost, standard errors and outputs.
+
+    ``iterations`` counts the Jacobians formed; ``converged`` says the fit ended on a step that
+    gained less than its tolerance, or found no lower cost within its budget of trial points.
+    """
 
     effects: tuple[str, ...]
     params: Params
@@ -80,6 +98,143 @@ class Fit:
     iterations: int
     sim: SimOut
     converged: bool
+
+
+@dataclass
+class _Point:
+    """A simulated parameter vector: outputs (with sensitivities or not), residual, cost."""
+
+    x: np.ndarray
+    sim: SimOut
+    r: np.ndarray
+    cost: float
+
+
+@dataclass(frozen=True)
+class _Stops:
+    """When the fit ends: after ``max_iter`` Jacobians, after a step that lowers the cost by
+    less than the fraction ``tol``, or when it cannot beat a ``reference`` cost."""
+
+    max_iter: int
+    tol: float
+    early_stop: float
+    reference: float | None
+
+    def small(self, cost: float, before: float) -> bool:
+        return bool(before - cost < self.tol * before)
+
+    def ends(self, it: int, cost: float, before: float) -> bool:
+        """After the step of iteration ``it`` from cost ``before`` to ``cost``."""
+        rel = (before - cost) / before
+        # a candidate that is not closing in on the reference fast, or does not beat it
+        # clearly after two steps while its steps have become small, cannot help
+        ref = self.reference
+        hopeless = ref is not None and (
+            (it == 1 and cost > ref and rel < 0.3)
+            or (it >= 2 and cost > (1 - self.early_stop) * ref and rel < 0.1)
+        )
+        return self.small(cost, before) or it >= self.max_iter or hopeless
+
+
+class _Refit:
+    """Residuals, Jacobian and stops of one output-error fit, for least_squares.
+
+    Every point is simulated once: plainly as a trial point, with sensitivities where a
+    Jacobian is formed (the start, and each point least_squares steps to).  The stops are
+    decided where least_squares asks for the Jacobian of the point it stepped to: the step's
+    cost decrease and the iteration count are known there, and a point the fit ends at needs
+    no sensitivity simulation (the Jacobian before stands for its own, also for the standard
+    errors); the callback then ends least_squares.
+    """
+
+    def __init__(
+        self,
+        effects: tuple[str, ...],
+        start: Params,
+        data: Data,
+        groups: tuple[tuple[str, ...], ...],
+        weights: np.ndarray,
+        stops: _Stops,
+    ) -> None:
+        self.effects, self.start, self.data = effects, start, data
+        self.groups, self.weights, self.stops = groups, weights, stops
+        self.last: _Point | None = None  # the point simulated last
+        self.current: _Point | None = None  # the point least_squares is at (lowest cost)
+        self.before = np.inf  # the cost before the last step
+        self.jac = np.zeros((0, len(groups)))  # the last finite Jacobian
+        self.jac_at: np.ndarray | None = None  # where the last Jacobian was formed
+        self.final_jac = self.jac  # the last Jacobian formed
+        self.jacobians = 0
+        self.stopped = False  # by the stops or a non-finite Jacobian
+        self.small_step = False
+
+    def params(self, x: np.ndarray) -> Params:
+        p = dict(self.start)
+        for keys, v in zip(self.groups, x, strict=True):
+            for k in keys:
+                p[k] = float(v)
+        return p
+
+    def _simulate(self, x: np.ndarray, sensitivities: bool) -> _Point:
+        groups = self.groups if sensitivities else ()
+        sim = simulate_outputs(self.effects, self.params(x), self.data, groups)
+        r = weighted_residual(sim.y, self.data, self.weights, self.data.train)
+        cost = float(r @ r) if np.all(np.isfinite(r)) else np.inf
+        self.last = _Point(np.array(x, float), sim, r, cost)
+        return self.last
+
+    def begin(self, x0: np.ndarray) -> None:
+        """The start, simulated with sensitivities, and its Jacobian."""
+        self.current = self._simulate(x0, sensitivities=True)
+        if np.isfinite(self.current.cost):
+            self._form(self.current)
+
+    def _form(self, point: _Point) -> np.ndarray:
+        if point.sim.dy.shape[2] != len(self.groups):
+            point = self.current = self._simulate(point.x, sensitivities=True)
+        w = self.weights[None, :]
+        mask = self.data.train
+        jac = -np.column_stack(
+            [(point.sim.dy[mask, :, j] * w).ravel(order="F") for j in range(len(self.groups))]
+        )
+        self.jacobians += 1
+        self.jac_at = point.x
+        self.final_jac = jac
+        if not np.all(np.isfinite(jac)):
+            self.stopped = True
+            return self.jac
+        self.jac = jac
+        return jac
+
+    def residuals(self, x: np.ndarray) -> np.ndarray:
+        """least_squares' ``fun``: the weighted residual (a plain simulation of a new point)."""
+        last = self.last
+        point = last if last is not None and np.array_equal(x, last.x) else None
+        if point is None:
+            point = self._simulate(x, sensitivities=False)
+        assert self.current is not None
+        if point.cost < self.current.cost:
+            # the trust-region reflective method steps to a trial point exactly when its cost
+            # is below the current one
+            self.before, self.current = self.current.cost, point
+        return point.r
+
+    def jacobian(self, x: np.ndarray) -> np.ndarray:
+        """least_squares' ``jac`` at the point it is at."""
+        if self.jac_at is not None and np.array_equal(x, self.jac_at):
+            return self.jac
+        point = self.current
+        assert point is not None and np.array_equal(x, point.x)
+        if self.stops.ends(self.jacobians, point.cost, self.before):
+            self.stopped = True
+            self.small_step = self.stops.small(point.cost, self.before)
+            return self.jac
+        return self._form(point)
+
+    def callback(self, intermediate_result: OptimizeResult) -> None:
+        """Ends least_squares once `jacobian` has decided so."""
+        if self.stopped:
+            raise StopIteration
 
 
 def output_error_fit(
@@ -93,85 +248,54 @@ def output_error_fit(
     early_stop: float = 0.0,
     reference: float | None = None,
 ) -> Fit:
-    """Levenberg-Marquardt on the training samples: nominal and effect parameters together.
+    """Least squares on the training samples: nominal and effect parameters together.
 
-    The Jacobian comes from one sensitivity simulation per accepted step; trial steps are
-    checked with a plain simulation.  With a ``reference`` cost (the baseline's), the fit
-    ends early when it stays above it while its steps gain little, or does not beat it by the
-    fraction ``early_stop`` once its steps have become small: such a candidate cannot help.
+    ``scipy.optimize.least_squares`` (trust-region reflective) within `bounds`, the variables
+    scaled by the norms of the Jacobian's columns (Marquardt's scaling, ``x_scale="jac"``),
+    with at most ``max_iter`` Jacobians (iterations; one sensitivity simulation each) and a
+    plain simulation per trial point.  It stops after a step that lowers the cost by less
+    than the fraction ``tol``.  With a ``reference`` cost
+    (the baseline's), the fit ends early when it stays above it while its steps gain little,
+    or does not beat it by the fraction ``early_stop`` once its steps have become small: such
+    a candidate cannot help.  A start outside the bounds is clipped into them.
     """
-    params = dict(start)
-    mask = data.train
-    lam = 1e-3
-
-    def cost_of(p: Params) -> float:
-        sim = simulate_outputs(effects, p, data)
-        r = weighted_residual(sim.y, data, weights, mask)
-        return float(r @ r) if np.all(np.isfinite(r)) else np.inf
-
-    sim = simulate_outputs(effects, params, data, groups)
-    r = weighted_residual(sim.y, data, weights, mask)
-    cost = float(r @ r) if np.all(np.isfinite(r)) else np.inf
-    it = 0
-    converged = False
-    scales = np.array([_scale(g[0], params[g[0]]) for g in groups])
-    jac = np.zeros((len(r), len(groups)))
-    stale = False  # sim holds outputs, not sensitivities, at the current parameters
-    for it in range(1, max_iter + 1):
-        jac = -np.column_stack(
-            [(sim.dy[mask, :, j] * weights[None, :]).ravel(order="F") for j in range(len(groups))]
-        )
-        if not np.all(np.isfinite(jac)):
-            break
-        js = jac * scales[None, :]
-        jtj = js.T @ js
-        g = js.T @ r
-        accepted = False
-        rel = 0.0
-        for _ in range(5):
-            a = jtj + lam * np.diag(np.diag(jtj) + 1e-12 * np.trace(jtj))
-            try:
-                step = -np.linalg.solve(a, g) * scales
-            except np.linalg.LinAlgError:
-                lam *= 8
-                continue
-            if not np.all(np.isfinite(step)):
-                lam *= 8
-                continue
-            trial = dict(params)
-            for keys, dv in zip(groups, step, strict=True):
-                v = params[keys[0]] + dv
-                lo, hi = bounds(keys[0], start, data.fs)
-                v = min(max(v, lo), hi)
-                for k in keys:
-                    trial[k] = float(v)
-            cost_t = cost_of(trial)
-            if cost_t < cost:
-                rel = (cost - cost_t) / cost
-                params, cost = trial, cost_t
-                lam = max(lam / 4, 1e-7)
-                accepted = True
-                break
-            lam *= 8
-        # a candidate that is not closing in on the reference fast, or does not beat it
-        # clearly after two steps while its steps have become small, cannot help
-        hopeless = reference is not None and (
-            (it == 1 and cost > reference and rel < 0.3)
-            or (it >= 2 and cost > (1 - early_stop) * reference and rel < 0.1)
-        )
-        if not accepted or rel < tol or it == max_iter or hopeless:
-            converged = not accepted or rel < tol
-            stale = accepted
-            break
-        sim = simulate_outputs(effects, params, data, groups)
-        r = weighted_residual(sim.y, data, weights, mask)
-    if stale:
-        # outputs at the final parameters; the Jacobian of the step before stands for theirs
-        sim = simulate_outputs(effects, params, data, groups=())
-        sim.dy = np.zeros((len(data), 3, 0))
-        r = weighted_residual(sim.y, data, weights, mask)
-    std = standard_errors(jac, scales, r, cost, groups)
-    return Fit(effects, params, groups, cost, std, it, sim, converged)
+    lo = np.array([bounds(g[0], start, data.fs)[0] for g in groups], float)
+    hi = np.array([bounds(g[0], start, data.fs)[1] for g in groups], float)
+    scales = np.array([_scale(g[0], start[g[0]]) for g in groups])
+    x0 = _inside(np.array([start[g[0]] for g in groups], float), lo, hi)
+    refit = _Refit(
+        effects, start, data, groups, weights, _Stops(max_iter, tol, early_stop, reference)
+    )
+    refit.begin(x0)
+    status = None
+    assert refit.current is not None
+    if groups and np.isfinite(refit.current.cost) and not refit.stopped:
+        # least_squares' xtol and gtol are measured in the unscaled parameters (k_L ~ 1e4
+        # beside I_i ~ 1e-3): off, the trial points are budgeted instead.  Scaled by the
+        # parameters' sizes instead of the Jacobian, a start far below a parameter's scale
+        # (b_M2 ~ 5e-6 N m s) lets the trust region grow over many iterations.  Its SVD of the
+        # tall Jacobian runs on one BLAS thread: threads gain nothing on (3 N) x 11 and, with
+        # the cores busy (the workflow's two processes on two cores), make it 25 times slower
+        with threadpool_limits(limits=1, user_api="blas"):
+            result = least_squares(
+                refit.residuals,
+                x0,
+                jac=refit.jacobian,
+                bounds=(lo, hi),
+                method="trf",
+                x_scale="jac",
+                ftol=max(tol, float(np.finfo(float).eps)),  # least_squares needs one > 0
+                xtol=None,
+                gtol=None,
+                max_nfev=1 + TRIALS * max_iter,
+                callback=refit.callback,
+            )
+        status = int(result.status)
+    point = refit.current
+    std = standard_errors(refit.final_jac, scales, point.r, point.cost, groups)
+    converged = refit.small_step or (status is not None and status >= 0)
+    params = refit.params(point.x)
+    return Fit(effects, params, groups, point.cost, std, refit.jacobians, point.sim, converged)
 
 
 def standard_errors(
