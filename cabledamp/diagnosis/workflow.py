@@ -3,7 +3,7 @@
 Steps, each a function of its own:
 
 1. `baseline`: identify the paper's model (Eqs. (1)-(6)) on the training blocks of the record
-   (equation-error start, then output-error refinement, `cabledamp.diagnosis.fit`), simulate it
+   (equation-error start, then output-error refinement, `cabledamp.diagnosis.refit`), simulate it
    from the measured currents, cart position and tip force, and compute the gap on the held-out
    blocks: RMS(simulated - measured x_n) / RMS(measured x_n about its mean), both with the
    record's drift below 0.3 Hz removed (as the paper does, Sec. 2.1.2).  The baseline gets the
