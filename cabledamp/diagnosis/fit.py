@@ -424,8 +424,8 @@ def output_error_fit(
 
     The Jacobian comes from one sensitivity simulation per accepted step; trial steps are
     checked with a plain simulation.  With a ``reference`` cost (the baseline's), the fit
-    ends early when it stays above it while its steps gain little, or does not beat it by the
-    fraction ``early_stop`` once its steps have become small: such a candidate cannot help.
+    ends early when it does not beat it by the fraction ``early_stop`` after two steps while
+    its steps have become small: such a candidate cannot help.
     """
     params = dict(start)
     mask = data.train
@@ -480,11 +480,11 @@ def output_error_fit(
                 accepted = True
                 break
             lam *= 8
-        # a candidate that is not closing in on the reference fast, or does not beat it
-        # clearly after two steps while its steps have become small, cannot help
-        hopeless = reference is not None and (
-            (it == 1 and cost > reference and rel < 0.3)
-            or (it >= 2 and cost > (1 - early_stop) * reference and rel < 0.1)
+        # a candidate that does not beat the reference clearly after two steps while its
+        # steps have become small cannot help (a first step may still be above it: the
+        # nominal parameters were fitted without the effect)
+        hopeless = (
+            reference is not None and it >= 2 and cost > (1 - early_stop) * reference and rel < 0.1
         )
         if not accepted or rel < tol or it == max_iter or hopeless:
             converged = not accepted or rel < tol

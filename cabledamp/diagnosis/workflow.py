@@ -466,7 +466,9 @@ def _effect_groups(name: str, data: fit.Data) -> tuple[tuple[str, ...], ...]:
             return (("T_a1",), ("T_a2",))
         return (("T_a1", "T_a2"),)
     if name == "second_beam_mode":
-        return tuple((k,) for k in fit.MODAL_KEYS)
+        # the beam's m of Eq. (10) assumes one mode; with a second one the tip's mass is
+        # refit, the static stiffness k (Eq. (11)) and the damping b stay
+        return tuple((k,) for k in fit.MODAL_KEYS) + (("m",),)
     return tuple((k,) for k in EFFECT_KEYS[name] if k != "cable_slack")
 
 
@@ -594,6 +596,35 @@ def mode_frequencies(
     return out
 
 
+def coupled_mode_start(p: Params, f_seen: float, share: float, zeta: float = 0.03) -> Params:
+    """The coupled-mass form of a second mode seen at ``f_seen`` that takes the fraction
+    ``share`` of the beam's static compliance, with the first mode and the static stiffness
+    of the parameter file (Eqs. (10), (11)) kept.
+
+    The two modes as a sum (modal superposition: k_1 = k/(1-share), k_2 = k/share, both
+    modal masses from their frequencies) and the coupled-mass chain are two realizations of one
+    compliance; the chain's tip mass is the high-frequency mass 1/(1/m_1 + 1/m_2), its internal
+    frequency the antiresonance, its coupling stiffness from the sum of the squared poles.
+    """
+    k = p["k"]
+    w1 = np.sqrt(p["k"] / p["m"])
+    w2 = 2 * np.pi * f_seen
+    k1, k2 = k / (1.0 - share), k / share
+    m1, m2 = k1 / w1**2, k2 / w2**2
+    m = m1 * m2 / (m1 + m2)
+    wz2 = (k1 + k2) / (m1 + m2)
+    kc = max(m * (w1**2 + w2**2 - wz2) - k, 1e-6 * k)
+    return {
+        "m": float(m),
+        "m_2": float(kc / wz2),
+        "f_2": float(np.sqrt(wz2) / (2 * np.pi)),
+        "zeta_2": zeta,
+    }
+
+
+MODE_SHARES = (0.03, 0.1, 0.25)  # fractions of the static compliance a second mode may take
+
+
 def _mode_start(
     data: fit.Data,
     base: CandidateResult,
@@ -601,45 +632,23 @@ def _mode_start(
     weights: np.ndarray,
     start: Params,
 ) -> Params:
-    """The second mode's start: a scan over its frequency (`mode_frequencies`).  At each
-    member one sensitivity simulation at a small modal mass, and the Gauss-Newton step of the
-    modal mass together with k_L and b_L (the mass enters nearly linearly); the member whose
-    linearized training cost after that step is lowest is kept."""
+    """The second mode's start: a scan over the frequency at which it is seen
+    (`mode_frequencies`) and the share of the static compliance it takes (`MODE_SHARES`),
+    each member realized by `coupled_mode_start` on the current model's parameters and
+    simulated once; the member of lowest training cost is kept."""
     p = base.params
     effects = tuple(base.effects) + ("second_beam_mode",)
-    groups = (("k_L",), ("b_L",), ("m_2",))
-    best: tuple[float, Params] | None = None
-    for f2 in mode_frequencies(data, base, start):
+    cands = []
+    for f_seen in mode_frequencies(data, base, start):
+        for share in MODE_SHARES:
+            q = dict(p)
+            q.update(coupled_mode_start(p, float(f_seen), share))
+            cands.append(q)
+    if not cands:
         q = dict(p)
-        q.update({"m_2": 0.02 * p["m"], "f_2": float(f2), "zeta_2": 0.03})
-        try:
-            sim = fit.simulate_outputs(effects, q, data, groups)
-        except (RuntimeError, ValueError, np.linalg.LinAlgError):
-            continue
-        r = fit.weighted_residual(sim.y, data, weights, data.train)
-        jac = np.column_stack(
-            [
-                (sim.dy[data.train, :, j] * weights[None, :]).ravel(order="F")
-                for j in range(len(groups))
-            ]
-        )
-        if not (np.all(np.isfinite(r)) and np.all(np.isfinite(jac))):
-            continue
-        scale = np.array([q["k_L"], q["b_L"], q["m_2"]])
-        step, *_ = np.linalg.lstsq(jac * scale[None, :], r, rcond=None)
-        step = step * scale
-        m2 = max(q["m_2"] + step[2], 1e-3)
-        step[2] = m2 - q["m_2"]
-        rest = r - jac @ step
-        cost = float(rest @ rest)
-        if best is None or cost < best[0]:
-            q.update({"k_L": q["k_L"] + step[0], "b_L": max(q["b_L"] + step[1], 0.0), "m_2": m2})
-            best = (cost, q)
-    if best is None:
-        q = dict(p)
-        q.update({"m_2": 0.02 * p["m"], "f_2": 2.5 * band[1], "zeta_2": 0.05})
+        q.update(coupled_mode_start(p, 2.5 * band[1], MODE_SHARES[0]))
         return q
-    return best[1]
+    return _best_of(effects, cands, data, weights)
 
 
 def absent_reason(c: CandidateResult, data: fit.Data) -> str:
