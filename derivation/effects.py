@@ -87,8 +87,38 @@ def second_beam_mode(model: Model) -> Model:
 
 
 @dataclass(frozen=True)
+class FitSpec:
+    """How `cabledamp diagnose` refits an effect against a record.
+
+    ``fitted``: the keys as fitted, one group each (the second mode as modal mass, frequency and
+    damping ratio); ``per_drive``: a pair of them that share one value when only one drive is
+    excited; ``also_free``: parameters of Eqs. (1)-(6) refit with the effect.  ``lower``/
+    ``upper`` are ranges in the keys' units, ``lower_samples`` a lower bound in sample periods,
+    ``frequency_span`` a frequency between (lo times the beam's sqrt(k/m), hi times fs),
+    ``scale`` typical magnitudes (the fit's variable scaling).  ``start`` and ``absent`` name the
+    workflow's start strategy and its test of "indistinguishable from absent"; ``threshold`` is
+    the least relative held-out improvement that names it (calibrated on effect-free records),
+    ``family`` says how many members its search has.
+    """
+
+    fitted: tuple[str, ...]
+    start: str
+    absent: str
+    threshold: float
+    family: str
+    per_drive: tuple[str, str] | None = None
+    also_free: tuple[str, ...] = ()
+    lower: dict[str, float] = field(default_factory=dict)
+    upper: dict[str, float] = field(default_factory=dict)
+    lower_samples: dict[str, float] = field(default_factory=dict)
+    frequency_span: dict[str, tuple[float, float]] = field(default_factory=dict)
+    scale: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
 class Effect:
-    """One named effect: its parameter-file keys, how it changes the model value, its states.
+    """One named effect: its parameter-file keys, how it changes the model value, its states,
+    and how the discrepancy workflow fits it.
 
     ``switch`` names a boolean key that turns the effect on by itself (``cable_slack``);
     otherwise the effect is on when all its keys are present.  ``states`` gives each state the
@@ -98,6 +128,7 @@ class Effect:
     name: str
     keys: tuple[Key, ...]
     apply: Callable[[Model], Model]
+    fit: FitSpec
     states: dict[str, tuple[str, str]] = field(default_factory=dict)
     switch: str | None = None
 
@@ -115,6 +146,15 @@ EFFECTS: tuple[Effect, ...] = (
             Key("tau_c2", "N m", "coulomb_friction: dry-friction torque of drive 2", "nonnegative"),
         ),
         coulomb_friction,
+        FitSpec(
+            ("tau_c1", "tau_c2"),
+            start="friction_columns",
+            absent="any_significant",
+            threshold=0.06,
+            family="one structure, 2 linear parameters (either drive or both)",
+            lower={"tau_c1": 0.0, "tau_c2": 0.0},
+            scale={"tau_c1": 1e-2, "tau_c2": 1e-2},
+        ),
     ),
     Effect(
         "cable_slack",
@@ -127,6 +167,13 @@ EFFECTS: tuple[Effect, ...] = (
             ),
         ),
         cable_slack,
+        FitSpec(
+            (),
+            start="active_set",
+            absent="slackens",
+            threshold=0.06,
+            family="one structure, no parameter",
+        ),
         switch="cable_slack",
     ),
     Effect(
@@ -136,6 +183,17 @@ EFFECTS: tuple[Effect, ...] = (
             Key("T_a2", "s", "actuator_lag: current-loop time constant of drive 2", "positive"),
         ),
         actuator_lag,
+        FitSpec(
+            ("T_a1", "T_a2"),
+            start="lag_scan",
+            absent="time_constant",
+            threshold=0.06,
+            family="a time constant per drive (scan 0-20 ms)",
+            per_drive=("T_a1", "T_a2"),
+            upper={"T_a1": 0.05, "T_a2": 0.05},
+            lower_samples={"T_a1": 0.6, "T_a2": 0.6},
+            scale={"T_a1": 1e-3, "T_a2": 1e-3},
+        ),
         states={
             "M_1lag": ("N m", "actuator_lag: torque of drive 1 behind the current-loop lag"),
             "M_2lag": ("N m", "actuator_lag: torque of drive 2 behind the current-loop lag"),
@@ -145,6 +203,16 @@ EFFECTS: tuple[Effect, ...] = (
         "measurement_delay",
         (Key("tau_d", "s", "measurement_delay: delay of the recorded x_n", "nonnegative"),),
         measurement_delay,
+        FitSpec(
+            ("tau_d",),
+            start="delay_scan",
+            absent="delay",
+            threshold=0.08,
+            family="a continuum of delays (scan 0-20 ms)",
+            lower={"tau_d": 0.0},
+            upper={"tau_d": 0.05},
+            scale={"tau_d": 1e-3},
+        ),
     ),
     Effect(
         "second_beam_mode",
@@ -156,6 +224,20 @@ EFFECTS: tuple[Effect, ...] = (
             ),
         ),
         second_beam_mode,
+        FitSpec(
+            ("m_2", "f_2", "zeta_2"),
+            start="mode_scan",
+            absent="significant_mass",
+            threshold=0.08,
+            family="a continuum of mode frequencies (scan to 0.4 fs), 3 parameters",
+            # Eq. (10)'s m assumes one mode: with a second one the tip's mass is refit, the
+            # static stiffness k (Eq. (11)) and the damping b stay
+            also_free=("m",),
+            lower={"m_2": 1e-3, "zeta_2": 2e-3},
+            upper={"zeta_2": 0.7},
+            frequency_span={"f_2": (1.5, 0.4)},
+            scale={"m_2": 0.1, "zeta_2": 0.05},
+        ),
         states={
             "q_2": ("m", "second_beam_mode: coordinate of the second modal mass"),
             "qd_2": ("m/s", "second_beam_mode: velocity of the second modal mass"),
@@ -167,6 +249,7 @@ EFFECT_NAMES: tuple[str, ...] = tuple(e.name for e in EFFECTS)
 EFFECT_KEYS: dict[str, tuple[str, ...]] = {e.name: e.key_names for e in EFFECTS}
 EFFECT_PARAMETER_KEYS: tuple[Key, ...] = tuple(k for e in EFFECTS for k in e.keys)
 APPLY: dict[str, Callable[[Model], Model]] = {e.name: e.apply for e in EFFECTS}
+FIT: dict[str, FitSpec] = {e.name: e.fit for e in EFFECTS}
 STATE_INFO: dict[str, tuple[str, str]] = {n: info for e in EFFECTS for n, info in e.states.items()}
 
 
