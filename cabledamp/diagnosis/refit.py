@@ -126,13 +126,11 @@ class _Stops:
     def ends(self, it: int, cost: float, before: float) -> bool:
         """After the step of iteration ``it`` from cost ``before`` to ``cost``."""
         rel = (before - cost) / before
-        # a candidate that is not closing in on the reference fast, or does not beat it
-        # clearly after two steps while its steps have become small, cannot help
+        # a candidate that does not beat the reference clearly after two steps while its
+        # steps have become small cannot help (a first step may still be above it: the
+        # nominal parameters were fitted without the effect)
         ref = self.reference
-        hopeless = ref is not None and (
-            (it == 1 and cost > ref and rel < 0.3)
-            or (it >= 2 and cost > (1 - self.early_stop) * ref and rel < 0.1)
-        )
+        hopeless = ref is not None and it >= 2 and cost > (1 - self.early_stop) * ref and rel < 0.1
         return self.small(cost, before) or it >= self.max_iter or hopeless
 
 
@@ -254,10 +252,10 @@ def output_error_fit(
     scaled by the norms of the Jacobian's columns (Marquardt's scaling, ``x_scale="jac"``),
     with at most ``max_iter`` Jacobians (iterations; one sensitivity simulation each) and a
     plain simulation per trial point.  It stops after a step that lowers the cost by less
-    than the fraction ``tol``.  With a ``reference`` cost
-    (the baseline's), the fit ends early when it stays above it while its steps gain little,
-    or does not beat it by the fraction ``early_stop`` once its steps have become small: such
-    a candidate cannot help.  A start outside the bounds is clipped into them.
+    than the fraction ``tol``.  With a ``reference`` cost (the baseline's), the fit ends early
+    when it does not beat it by the fraction ``early_stop`` after two steps while its steps
+    have become small: such a candidate cannot help.  A start outside the bounds is clipped
+    into them.
     """
     lo = np.array([bounds(g[0], start, data.fs)[0] for g in groups], float)
     hi = np.array([bounds(g[0], start, data.fs)[1] for g in groups], float)
