@@ -73,10 +73,10 @@ def timing(repeat: int) -> None:
 def calibrate(n: int, seed: int) -> None:
     """Thresholds and the unexplained ratio from records of the calibration family
     (`cabledamp.diagnosis.cases`): n effect-free records and n per named effect."""
-    from cabledamp.derivation.effects import EFFECT_NAMES
+    from cabledamp.derivation.effects import EFFECT_NAMES, FIT
     from cabledamp.diagnosis.cases import make_case
     from cabledamp.diagnosis.locate import UNEXPLAINED_RATIO
-    from cabledamp.diagnosis.workflow import THRESHOLD, diagnose
+    from cabledamp.diagnosis.workflow import diagnose
 
     rng = np.random.default_rng(seed)
     best: dict[str, list[tuple[float, float]]] = {}
@@ -106,7 +106,7 @@ def calibrate(n: int, seed: int) -> None:
     for name, vals in best.items():
         raw = max(v[0] for v in vals if np.isfinite(v[0]))
         pen = max(v[1] for v in vals if np.isfinite(v[1]))
-        print(f"| `{name}` | {raw:+.4f} | {pen:+.4f} | {THRESHOLD[name]:.2f} |")
+        print(f"| `{name}` | {raw:+.4f} | {pen:+.4f} | {FIT[name].threshold:.2f} |")
     print(
         "\n| hidden (named right) | records | final gap / noise floor: median | largest | "
         "limit (UNEXPLAINED_RATIO) |\n| --- | ---: | ---: | ---: | ---: |"

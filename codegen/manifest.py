@@ -55,7 +55,7 @@ INPUT_SOURCES: tuple[tuple[str, tuple[str, ...] | None], ...] = (
     ("cabledamp.core", ("errors.py", "params.py")),
     ("cabledamp.numerics", ("casadi_functions.py", "controller_functions.py", "simulate.py")),
     ("cabledamp.codegen", tuple(n for pkg, n in GENERATOR_MODULES if pkg == "cabledamp.codegen")),
-    ("cabledamp.control", ("design.py", "embedded.py")),
+    ("cabledamp.control", ("design.py", "embedded.py", "models.py")),
     ("cabledamp.derivation", None),  # every module of the derivation package
 )
 

@@ -98,7 +98,8 @@ class FitSpec:
     ``scale`` typical magnitudes (the fit's variable scaling).  ``start`` and ``absent`` name the
     workflow's start strategy and its test of "indistinguishable from absent"; ``threshold`` is
     the least relative held-out improvement that names it (calibrated on effect-free records),
-    ``family`` says how many members its search has.
+    ``family`` says how many members its search has, ``quantity`` names what the absence
+    test speaks of.
     """
 
     fitted: tuple[str, ...]
@@ -106,6 +107,7 @@ class FitSpec:
     absent: str
     threshold: float
     family: str
+    quantity: str = ""
     per_drive: tuple[str, str] | None = None
     also_free: tuple[str, ...] = ()
     lower: dict[str, float] = field(default_factory=dict)
@@ -152,6 +154,7 @@ EFFECTS: tuple[Effect, ...] = (
             absent="any_significant",
             threshold=0.06,
             family="one structure, 2 linear parameters (either drive or both)",
+            quantity="both friction torques",
             lower={"tau_c1": 0.0, "tau_c2": 0.0},
             scale={"tau_c1": 1e-2, "tau_c2": 1e-2},
         ),
@@ -173,6 +176,7 @@ EFFECTS: tuple[Effect, ...] = (
             absent="slackens",
             threshold=0.06,
             family="one structure, no parameter",
+            quantity="cable",
         ),
         switch="cable_slack",
     ),
@@ -189,6 +193,7 @@ EFFECTS: tuple[Effect, ...] = (
             absent="time_constant",
             threshold=0.06,
             family="a time constant per drive (scan 0-20 ms)",
+            quantity="current-loop lag",
             per_drive=("T_a1", "T_a2"),
             upper={"T_a1": 0.05, "T_a2": 0.05},
             lower_samples={"T_a1": 0.6, "T_a2": 0.6},
@@ -209,6 +214,7 @@ EFFECTS: tuple[Effect, ...] = (
             absent="delay",
             threshold=0.08,
             family="a continuum of delays (scan 0-20 ms)",
+            quantity="delay",
             lower={"tau_d": 0.0},
             upper={"tau_d": 0.05},
             scale={"tau_d": 1e-3},
@@ -230,6 +236,7 @@ EFFECTS: tuple[Effect, ...] = (
             absent="significant_mass",
             threshold=0.08,
             family="a continuum of mode frequencies (scan to 0.4 fs), 3 parameters",
+            quantity="modal mass",
             # Eq. (10)'s m assumes one mode: with a second one the tip's mass is refit, the
             # static stiffness k (Eq. (11)) and the damping b stay
             also_free=("m",),

@@ -285,15 +285,16 @@ def test_bad_input_in_a_child_process_is_one_line(tmp_path) -> None:
 
 
 def _candidate(name: str, eff: dict[str, float], std: dict[str, float]):
-    from cabledamp.diagnosis.workflow import THRESHOLD, CandidateResult
+    from cabledamp.derivation.effects import FIT
+    from cabledamp.diagnosis.result import CandidateResult
 
-    return CandidateResult(name, {}, eff, std, 0.01, 0.01, 0.5, THRESHOLD[name], 1, {})
+    return CandidateResult(name, {}, eff, std, 0.01, 0.01, 0.5, FIT[name].threshold, 1, {})
 
 
 def test_effects_indistinguishable_from_absent_are_not_named() -> None:
     """Torques within two standard errors of zero, a delay or lag below one sample: absent,
     whatever the gap did; clearly non-zero parameters pass."""
-    from cabledamp.diagnosis.workflow import absent_reason
+    from cabledamp.diagnosis.absence import absent_reason
 
     data = record.Data(
         t=np.arange(10) / 1000.0,

@@ -33,7 +33,7 @@ from cabledamp.core.records import read_record
 from cabledamp.derivation.parameters import to_toml
 
 if TYPE_CHECKING:
-    from cabledamp.diagnosis.workflow import Diagnosis
+    from cabledamp.diagnosis.result import Diagnosis
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -193,7 +193,8 @@ def confirm(
     blocks; groups whose coefficients stay within two standard errors of zero are dropped and
     the model refit once more.  Its held-out gap, coefficients, standard errors, and whether
     it passes."""
-    from cabledamp.diagnosis.workflow import _model_groups, held_out_gap
+    from cabledamp.diagnosis.refit import model_groups
+    from cabledamp.diagnosis.scores import held_out_gap
 
     keys = tuple(sorted(coefs))
     f: refit.Fit | None = None
@@ -202,7 +203,7 @@ def confirm(
         effects = tuple(final.effects) + keys
         start: Params = dict(final.params)
         start.update({k: coefs[k] for k in keys})
-        groups = _model_groups(tuple(final.effects), data) + tuple((k,) for k in keys)
+        groups = model_groups(tuple(final.effects), data) + tuple((k,) for k in keys)
         f = refit.output_error_fit(effects, start, data, groups, weights, max_iter=8)
         std = {k: float(f.std.get(k, np.nan)) for k in keys}
         keep = [
@@ -241,7 +242,7 @@ def confirm(
 def measurement_term(data: record.Data, final: Any) -> dict[str, object]:
     """A gain, a quadratic nonlinearity and an offset of the recorded x_n, fitted to the
     output residual on the training blocks, scored on the held-out blocks."""
-    from cabledamp.diagnosis.workflow import held_out_gap
+    from cabledamp.diagnosis.scores import held_out_gap
 
     y = final.fit.sim.y[:, 0]
     sq = y**2 - np.mean(y**2)

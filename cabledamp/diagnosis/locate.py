@@ -216,7 +216,7 @@ def noise_floor(data: record.Data, final: Any, band: tuple[float, float]) -> dic
     high-frequency part of their spectra): the final model simulated with that much extra
     noise on the currents.  The gap is compared with UNEXPLAINED_RATIO times the floor.
     """
-    from cabledamp.diagnosis.workflow import held_out_gap
+    from cabledamp.diagnosis.scores import held_out_gap
 
     sig = float(np.std(data.y[data.test, 0]))
     var_x = _white_level(data.raw["x_n"], data.fs)

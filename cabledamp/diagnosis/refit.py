@@ -16,60 +16,52 @@ from scipy.optimize import OptimizeResult, least_squares
 from threadpoolctl import threadpool_limits
 
 from cabledamp.core.params import Params
+from cabledamp.derivation.effects import FIT, FitSpec
 from cabledamp.diagnosis.outputs import SimOut, simulate_outputs, weighted_residual
 from cabledamp.diagnosis.record import Data
 
 # parameters identified from the record (geometry and beam are known from the parameter file)
 NOMINAL_FREE: tuple[str, ...] = ("k_L", "b_L", "I_1", "I_2", "b_M1", "b_M2", "k_t1", "k_t2")
 
-# lower and upper bounds of the fitted parameters (more in `bounds`)
-LOWER: dict[str, float] = {
-    "b_L": 0.0,
-    "b_M1": 0.0,
-    "b_M2": 0.0,
-    "tau_c1": 0.0,
-    "tau_c2": 0.0,
-    "T_a1": 2e-5,
-    "T_a2": 2e-5,
-    "tau_d": 0.0,
-    "m_2": 1e-3,
-}
-UPPER: dict[str, float] = {"tau_d": 0.05}
+# lower bounds of the nominal parameters fitted (the effects' ranges are in their records)
+LOWER: dict[str, float] = {"b_L": 0.0, "b_M1": 0.0, "b_M2": 0.0}
 TRIALS = 5  # trial points (plain simulations) budgeted per iteration
 
 
-def bounds(key: str, start: Params, fs: float) -> tuple[float, float]:
-    """Range a fitted parameter may take.
+def _spec_of(key: str) -> FitSpec | None:
+    return next((spec for spec in FIT.values() if key in spec.fitted), None)
 
-    A current-loop time constant is kept above 0.6 sample periods: the lag state is stepped
-    by RK4 with the sample period, stable for h/T_a < 2.78, and a shorter lag is invisible at
-    this sampling rate anyway.  A second bending mode lies above 1.5 times the first (the
-    beam alone, sqrt(k/m)) and below 0.4 fs.
+
+def bounds(key: str, start: Params, fs: float) -> tuple[float, float]:
+    """Range a fitted parameter may take: an effect's from its record
+    (`cabledamp.derivation.effects.FitSpec`), else at least 1e-3 of its start.
+
+    A current-loop time constant is kept above 0.6 sample periods (its record): the lag state
+    is stepped by RK4 with the sample period, stable for h/T_a < 2.78, and a shorter lag is
+    invisible at this sampling rate anyway.  A second bending mode lies above 1.5 times the
+    first (the beam alone, sqrt(k/m)) and below 0.4 fs.
     """
-    if key in ("T_a1", "T_a2"):
-        return 0.6 / fs, 0.05
-    if key == "f_2":
-        f_beam = np.sqrt(start["k"] / start["m"]) / (2 * np.pi)
-        return 1.5 * f_beam, 0.4 * fs
-    if key == "zeta_2":
-        return 2e-3, 0.7
     if key.startswith("term_"):
         return -np.inf, np.inf
-    return LOWER.get(key, 1e-3 * abs(start[key])), UPPER.get(key, np.inf)
+    spec = _spec_of(key)
+    if spec is None:
+        return LOWER.get(key, 1e-3 * abs(start[key])), np.inf
+    if key in spec.frequency_span:
+        lo_beam, hi_fs = spec.frequency_span[key]
+        f_beam = np.sqrt(start["k"] / start["m"]) / (2 * np.pi)
+        return lo_beam * f_beam, hi_fs * fs
+    lo = spec.lower.get(key, 1e-3 * abs(start[key]))
+    if key in spec.lower_samples:
+        lo = spec.lower_samples[key] / fs
+    return lo, spec.upper.get(key, np.inf)
 
 
 def _scale(key: str, value: float) -> float:
-    """A parameter's size: the standard errors are formed in parameters divided by it."""
-    typical = {
-        "tau_c1": 1e-2,
-        "tau_c2": 1e-2,
-        "T_a1": 1e-3,
-        "T_a2": 1e-3,
-        "tau_d": 1e-3,
-        "m_2": 0.1,
-        "zeta_2": 0.05,
-    }
-    return max(abs(value), typical.get(key, 1e-12 + abs(value)))
+    """A parameter's size (its record's typical magnitude where larger): the standard errors
+    are formed in parameters divided by it."""
+    spec = _spec_of(key)
+    typical = spec.scale.get(key, 0.0) if spec is not None else 0.0
+    return max(abs(value), typical or 1e-12 + abs(value))
 
 
 def _inside(x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -336,3 +328,30 @@ def _correlation_length(r: np.ndarray, max_lag: int = 400) -> float:
     below = np.nonzero(rho < 0.05)[0]
     stop = int(below[0]) if len(below) else len(rho)
     return float(1.0 + 2.0 * np.sum(rho[1:stop]))
+
+
+def nominal_groups() -> tuple[tuple[str, ...], ...]:
+    """The nominal parameters identified from the record, one group each."""
+    return tuple((k,) for k in NOMINAL_FREE)
+
+
+def effect_groups(name: str, data: Data) -> tuple[tuple[str, ...], ...]:
+    """An effect's fitted keys as its record gives them, one group each; a per-drive pair
+    shares one value when only one drive is excited; then the base parameters it frees."""
+    spec = FIT[name]
+    pair = spec.per_drive
+    tied = pair is not None and not (data.excited[0] and data.excited[1])
+    groups: tuple[tuple[str, ...], ...] = tuple(
+        (k,) for k in spec.fitted if not (tied and pair is not None and k in pair)
+    )
+    if tied and pair is not None:
+        groups = (pair,) + groups
+    return groups + tuple((k,) for k in spec.also_free)
+
+
+def model_groups(effects: tuple[str, ...], data: Data) -> tuple[tuple[str, ...], ...]:
+    """The groups of a model's fit: the nominal parameters, then each effect's."""
+    groups = nominal_groups()
+    for e in effects:
+        groups += effect_groups(e, data)
+    return groups

@@ -32,49 +32,33 @@ from __future__ import annotations
 import os
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, field
 from multiprocessing import get_context
 
 import numpy as np
 
 from cabledamp.core.errors import InputError
 from cabledamp.core.params import PARAMETER_NAMES, TERM_KEY, Params
-from cabledamp.derivation.effects import EFFECT_KEYS, EFFECT_NAMES
+from cabledamp.derivation.effects import EFFECT_KEYS, EFFECT_NAMES, FIT
 from cabledamp.diagnosis import equation_error, outputs, record, refit
-from cabledamp.numerics.signals import delayed
+from cabledamp.diagnosis.absence import absent_reason
+from cabledamp.diagnosis.result import CandidateResult, Diagnosis, Step
+from cabledamp.diagnosis.scores import best_start, channel_gaps, held_out_gap, training_cost
+from cabledamp.diagnosis.starts import excited_band, start_values
 
 # Penalty per added parameter on the held-out gap (score = gap * (1 + PENALTY * n_added)).
 PENALTY = 0.01
-# A candidate is named only when its penalized held-out gap is below (1 - THRESHOLD) times
-# the current model's.  Set from effect-free runs (benchmarks/bench_diagnose.py --calibrate):
-# the largest relative improvement any candidate reached on an effect-free record, times a
-# safety factor, and larger for families with many members (a delay or a mode frequency is a
-# scan over a continuum and fits noise more readily than a fixed-structure term).
-# With the fair baseline no candidate improved an effect-free record by more than +0.001
-# (benchmarks/bench_diagnose.py --calibrate, docs/diagnose.md); the thresholds keep a wide
-# margin above that, wider for the scanned families.
-THRESHOLD: dict[str, float] = {
-    "coulomb_friction": 0.06,
-    "cable_slack": 0.06,
-    "actuator_lag": 0.06,
-    "measurement_delay": 0.08,
-    "second_beam_mode": 0.08,
-}
-FAMILY_MEMBERS: dict[str, str] = {
-    "coulomb_friction": "one structure, 2 linear parameters (either drive or both)",
-    "cable_slack": "one structure, no parameter",
-    "actuator_lag": "a time constant per drive (scan 0-20 ms)",
-    "measurement_delay": "a continuum of delays (scan 0-20 ms)",
-    "second_beam_mode": "a continuum of mode frequencies (scan to 0.4 fs), 3 parameters",
-}
+# A candidate is named only when its penalized held-out gap is below (1 - threshold) times
+# the current model's, the threshold its record gives (`FitSpec.threshold`).  Set from
+# effect-free runs (benchmarks/bench_diagnose.py --calibrate): with the fair baseline no
+# candidate improved an effect-free record by more than +0.001 (docs/diagnose.md); the
+# thresholds keep a wide margin above that, wider for the scanned families (a delay or a mode
+# frequency is a scan over a continuum and fits noise more readily than a fixed structure).
 
-MAX_ITER = 8  # Levenberg-Marquardt iterations of every model, the baseline included
+MAX_ITER = 8  # Jacobians (iterations) of every model's refit, the baseline included
 MAX_EFFECTS = 3  # forward selection adds at most this many named effects
 # a candidate whose first refit step lowers the training cost by less than this fraction is
 # not refined further (its held-out gap could not beat any threshold above)
 EARLY_STOP = 0.02
-SCAN_MS = (0.0, 20.0)  # delays and lags scanned over this range
-MIN_SLACK_SAMPLES = 5  # a cable slackens when its computed tension is negative this often
 
 Progress = Callable[[str], None]
 
@@ -83,207 +67,7 @@ def _quiet(_: str) -> None:
     return None
 
 
-@dataclass
-class CandidateResult:
-    """One model's refit and score: the baseline, a candidate, or a model of the selection."""
-
-    name: str
-    params: Params
-    effect_params: dict[str, float]
-    std: dict[str, float]
-    gap: float
-    score: float
-    improvement: float
-    threshold: float
-    n_added: int
-    nominal_shift: dict[str, float]
-    fit: refit.Fit | None = None
-    effects: tuple[str, ...] = ()
-    status: str = "ok"  # "ok", "failed" (numerically) or "absent" (parameters ~ zero)
-    note: str = ""
-    own: tuple[str, ...] = ()  # the candidate's own effect keys (its ranking line)
-
-    def own_params(self) -> tuple[dict[str, float], dict[str, float]]:
-        """The candidate's own effect parameters and their standard errors."""
-        keys = self.own or tuple(self.effect_params)
-        vals = {k: v for k, v in self.effect_params.items() if k in keys}
-        return vals, {k: v for k, v in self.std.items() if k in vals}
-
-    @property
-    def passes(self) -> bool:
-        """Beats its family's threshold with parameters distinguishable from absent."""
-        return self.status == "ok" and bool(self.improvement > self.threshold)
-
-    def summary(self) -> dict[str, object]:
-        """JSON-ready summary (no arrays)."""
-        return {
-            "name": self.name,
-            "status": self.status,
-            "note": self.note,
-            "gap": self.gap,
-            "score": self.score,
-            "improvement": self.improvement,
-            "threshold": self.threshold,
-            "passes": self.passes,
-            "n_added_parameters": self.n_added,
-            "effect_parameters": self.own_params()[0],
-            "std_errors": self.own_params()[1],
-            "nominal_shift_relative": self.nominal_shift,
-            "family": FAMILY_MEMBERS.get(self.name, ""),
-        }
-
-
-@dataclass
-class Step:
-    """One round of the forward selection: the model it started from and its ranking."""
-
-    effects: tuple[str, ...]
-    gap: float
-    ranking: list[CandidateResult]
-    added: str | None
-
-
-@dataclass
-class Diagnosis:
-    """The result of the workflow."""
-
-    missing_effects: list[str]
-    gap_before: float
-    gap_after: float
-    parameters: Params
-    baseline: CandidateResult
-    final: CandidateResult
-    steps: list[Step]
-    data: record.Data
-    start: Params
-    channel_gaps: dict[str, dict[str, float]] = field(default_factory=dict)
-    location: dict[str, object] = field(default_factory=dict)
-    noise: dict[str, object] = field(default_factory=dict)
-    rest: dict[str, object] = field(default_factory=dict)
-    discovered: list[dict[str, object]] = field(default_factory=list)
-    unexplained_gap: float = float("nan")  # the named effects' gap, before discovered terms
-    source: str = ""
-
-    @property
-    def missing_effect(self) -> str:
-        """The first missing effect, or "none"."""
-        return self.missing_effects[0] if self.missing_effects else "none"
-
-    @property
-    def named(self) -> list[str]:
-        """The named effects added to the model (without "unexplained")."""
-        return [e for e in self.missing_effects if e != "unexplained"]
-
-    @property
-    def ranking(self) -> list[CandidateResult]:
-        """The first round's ranking (every candidate against the paper model)."""
-        return self.steps[0].ranking if self.steps else []
-
-    @property
-    def chosen(self) -> CandidateResult:
-        """The final model (the baseline when no effect is named)."""
-        return self.final
-
-    def gap_sequence(self) -> list[dict[str, object]]:
-        """Gap before, after each addition, and of the final model."""
-        out: list[dict[str, object]] = [{"model": "paper model", "gap": self.gap_before}]
-        effects: list[str] = []
-        for k, st in enumerate(self.steps):
-            if st.added is None:
-                continue
-            effects.append(st.added)
-            # the model with the addition, as refit fairly in the next round (or the final)
-            gap = self.steps[k + 1].gap if k + 1 < len(self.steps) else self.final.gap
-            out.append({"model": "+ " + " + ".join(effects), "added": st.added, "gap": gap})
-        out.append({"model": "final", "gap": self.gap_after})
-        return out
-
-    def as_json(self) -> dict[str, object]:
-        """The base keys and the rest of the evidence (non-finite numbers as null)."""
-        out = _finite(self._json())
-        assert isinstance(out, dict)
-        return out
-
-    def _json(self) -> dict[str, object]:
-        final = self.final
-        return {
-            "missing_effect": self.missing_effect,
-            "missing_effects": list(self.missing_effects),
-            "gap_before": self.gap_before,
-            "gap_after": self.gap_after,
-            "gaps": self.gap_sequence(),
-            "parameters": self.parameters,
-            "effect_parameters": final.effect_params,
-            "effect_std_errors": {k: v for k, v in final.std.items() if k in final.effect_params},
-            "nominal_parameters_before": {k: self.baseline.params[k] for k in refit.NOMINAL_FREE},
-            "nominal_std_errors_before": {
-                k: v for k, v in self.baseline.std.items() if k in refit.NOMINAL_FREE
-            },
-            "nominal_shift_relative": _shift(self.baseline, final),
-            "ranking": [c.summary() for c in self.ranking],
-            "selection": [
-                {
-                    "model_effects": list(st.effects),
-                    "model_gap": st.gap,
-                    "added": st.added,
-                    "ranking": [c.summary() for c in st.ranking],
-                }
-                for st in self.steps
-            ],
-            "noise_floor": self.noise,
-            "unexplained_rest": self.rest,
-            "discovered_terms": [
-                {k: v for k, v in t.items() if k != "fit"} for t in self.discovered
-            ],
-            "channel_gaps": self.channel_gaps,
-            "location": self.location,
-            "split": {
-                "blocks": [
-                    {
-                        "start_s": float(self.data.t[a]),
-                        "stop_s": float(self.data.t[b - 1]),
-                        "use": k,
-                    }
-                    for a, b, k in self.data.blocks
-                ],
-                "drift_cutoff_hz": record.DRIFT_CUTOFF_HZ,
-            },
-        }
-
-
-def _finite(obj: object) -> object:
-    if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_finite(v) for v in obj]
-    if isinstance(obj, float | np.floating):
-        return float(obj) if np.isfinite(obj) else None
-    if isinstance(obj, np.bool_):
-        return bool(obj)
-    return obj
-
-
-def _shift(base: CandidateResult, other: CandidateResult) -> dict[str, float]:
-    return {
-        k: (other.params[k] - base.params[k]) / base.params[k]
-        for k in refit.NOMINAL_FREE
-        if base.params[k] != 0
-    }
-
-
 # --------------------------------------------------------------------------------------
-
-
-def held_out_gap(y_sim: np.ndarray, data: record.Data, channel: int = 0) -> float:
-    """RMS(sim - meas) / RMS(meas about its mean) on the held-out samples of one channel."""
-    m = data.y[data.test, channel]
-    r = y_sim[data.test, channel] - m
-    return float(np.sqrt(np.mean(r**2)) / max(np.std(m), 1e-30))
-
-
-def channel_gaps(y_sim: np.ndarray, data: record.Data) -> dict[str, float]:
-    """The held-out gap of every simulated channel."""
-    return {name: held_out_gap(y_sim, data, j) for j, name in enumerate(("x_n", "phi1", "phi2"))}
 
 
 def check_record(columns: dict[str, np.ndarray], source: str) -> None:
@@ -300,35 +84,6 @@ def check_record(columns: dict[str, np.ndarray], source: str) -> None:
         raise InputError(source, "i1", "neither current varies; excite a drive (a sweep)")
     if float(np.std(columns["x_n"])) <= 0.0:
         raise InputError(source, "x_n", "the tip position is constant; check the channel")
-
-
-def _nominal_groups() -> tuple[tuple[str, ...], ...]:
-    return tuple((k,) for k in refit.NOMINAL_FREE)
-
-
-def _model_groups(effects: tuple[str, ...], data: record.Data) -> tuple[tuple[str, ...], ...]:
-    groups = _nominal_groups()
-    for e in effects:
-        groups += _effect_groups(e, data)
-    return groups
-
-
-def _cost(effects: tuple[str, ...], p: Params, data: record.Data, weights: np.ndarray) -> float:
-    """Weighted training cost of a model at a parameter set (inf when it does not simulate)."""
-    try:
-        sim = outputs.simulate_outputs(effects, p, data)
-    except (RuntimeError, ValueError, FloatingPointError, np.linalg.LinAlgError):
-        return float("inf")
-    r = outputs.weighted_residual(sim.y, data, weights, data.train)
-    return float(r @ r) if np.all(np.isfinite(r)) else float("inf")
-
-
-def _best_of(
-    effects: tuple[str, ...], starts: list[Params], data: record.Data, weights: np.ndarray
-) -> Params:
-    """The starting point with the lowest training cost."""
-    scored = [(_cost(effects, p0, data, weights), j) for j, p0 in enumerate(starts)]
-    return starts[min(scored)[1]]
 
 
 def _model_result(
@@ -348,8 +103,8 @@ def _model_result(
     eff: dict[str, float] = {}
     for e in effects:
         eff.update({k: f.params[k] for k in EFFECT_KEYS.get(e, (e,))})
-        if e == "second_beam_mode":
-            eff.update({k: f.params[k] for k in ("f_2", "zeta_2")})
+        if e in FIT:
+            eff.update({k: f.params[k] for k in FIT[e].fitted})
     std = {k: v for k, v in f.std.items() if k in eff or k in refit.NOMINAL_FREE}
     shift = {}
     if reference is not None:
@@ -366,7 +121,7 @@ def _model_result(
         gap,
         score,
         improvement,
-        THRESHOLD.get(name, 0.0),
+        FIT[name].threshold if name in FIT else 0.0,
         n_added,
         shift,
         f,
@@ -382,9 +137,9 @@ def fit_model(
     max_iter: int = MAX_ITER,
 ) -> refit.Fit:
     """Output-error fit of a model (nominal and effect parameters) from its best start."""
-    p0 = _best_of(effects, starts, data, weights) if len(starts) > 1 else starts[0]
+    p0 = best_start(effects, starts, data, weights) if len(starts) > 1 else starts[0]
     return refit.output_error_fit(
-        effects, p0, data, _model_groups(effects, data), weights, max_iter=max_iter
+        effects, p0, data, refit.model_groups(effects, data), weights, max_iter=max_iter
     )
 
 
@@ -399,7 +154,7 @@ def baseline(
     ee, residuals, _ = equation_error.equation_error_fit(data, start)
     weights = 1.0 / np.maximum(np.std(data.y[data.train], axis=0), 1e-30)
     progress("baseline: output-error refinement")
-    first = refit.output_error_fit((), ee, data, _nominal_groups(), weights, max_iter=1)
+    first = refit.output_error_fit((), ee, data, refit.nominal_groups(), weights, max_iter=1)
     res = data.y[data.train] - first.sim.y[data.train]
     weights = 1.0 / np.maximum(np.sqrt(np.mean(res**2, axis=0)), 1e-30)
     f = fit_model((), [first.params, dict(start)], data, weights)
@@ -414,281 +169,12 @@ def _refit_from(
     q = dict(current.params)
     q.update({k: nominal[k] for k in refit.NOMINAL_FREE})
     assert current.fit is not None
-    if not _cost(current.effects, q, data, weights) < current.fit.cost * (1 - 1e-6):
+    if not training_cost(current.effects, q, data, weights) < current.fit.cost * (1 - 1e-6):
         return None
     f = fit_model(current.effects, [q], data, weights)
     if not f.cost < current.fit.cost:
         return None
     return _model_result(current.name, current.effects, f, data, None, 0)
-
-
-def phase_slope_delay(
-    y_meas: np.ndarray, y_sim: np.ndarray, fs: float, band: tuple[float, float]
-) -> float:
-    """Delay of measured against simulated x_n from the slope of the cross-spectrum phase."""
-    from scipy.signal import csd, welch
-
-    nper = int(min(len(y_meas) // 4, 4 * fs))
-    f, pxy = csd(y_sim, y_meas, fs=fs, nperseg=nper)
-    _, pxx = welch(y_sim, fs=fs, nperseg=nper)
-    sel = (f >= band[0]) & (f <= band[1]) & (pxx > 1e-6 * pxx.max())
-    if sel.sum() < 3:
-        return 0.0
-    phase = np.unwrap(np.angle(pxy[sel]))
-    w = np.abs(pxy[sel])
-    om = 2 * np.pi * f[sel]
-    tau = -float(np.sum(w * om * phase) / np.sum(w * om * om))
-    return tau
-
-
-def excited_band(data: record.Data) -> tuple[float, float]:
-    """Frequency band holding 98 % of the varied currents' power above 0.2 Hz."""
-    from scipy.signal import welch
-
-    f, p = welch(
-        data.u - data.u.mean(axis=0),
-        fs=data.fs,
-        nperseg=int(min(len(data) // 4, 4 * data.fs)),
-        axis=0,
-    )
-    p = p.sum(axis=1)
-    keep = f > 0.2
-    f, p = f[keep], p[keep]
-    c = np.cumsum(p) / np.sum(p)
-    lo = float(f[np.searchsorted(c, 0.01)])
-    hi = float(f[min(np.searchsorted(c, 0.99), len(f) - 1)])
-    return lo, hi
-
-
-def _effect_groups(name: str, data: record.Data) -> tuple[tuple[str, ...], ...]:
-    if name == "actuator_lag":
-        if data.excited[0] and data.excited[1]:
-            return (("T_a1",), ("T_a2",))
-        return (("T_a1", "T_a2"),)
-    if name == "second_beam_mode":
-        # the beam's m of Eq. (10) assumes one mode; with a second one the tip's mass is
-        # refit, the static stiffness k (Eq. (11)) and the damping b stay
-        return tuple((k,) for k in outputs.MODAL_KEYS) + (("m",),)
-    return tuple((k,) for k in EFFECT_KEYS[name] if k != "cable_slack")
-
-
-def _start_values(
-    name: str,
-    data: record.Data,
-    base: CandidateResult,
-    band: tuple[float, float],
-    start: Params,
-    weights: np.ndarray,
-) -> list[Params]:
-    """Starting points of a candidate, from the data: the current model's parameters with
-    the effect's parameters from a scan over its physical range and, where the effect's
-    parameters enter linearly, the equation-error fit of Eqs. (14)-(23) with the effect's
-    columns."""
-    p = base.params
-    effects = tuple(base.effects) + (name,)
-
-    def with_(nominal: Params, eff: dict[str, float]) -> Params:
-        q = dict(p)
-        q.update({k: nominal[k] for k in refit.NOMINAL_FREE})
-        q.update(eff)
-        return q
-
-    if name == "coulomb_friction":
-        ee = equation_error.equation_error_system(data, start)
-        extra = {
-            "drive1": [("tau_c1", ee.cable_terms["sign1"] / p["r_1"])],
-            "drive2": [("tau_c2", -ee.cable_terms["sign2"] / p["r_2"])],
-        }
-        nominal, _, c = equation_error.equation_error_fit(data, start, extra)
-        t1, t2 = (max(c[k], 1e-4) for k in ("tau_c1", "tau_c2"))
-        eff = {"tau_c1": t1, "tau_c2": t2}
-        one = [{"tau_c1": t1, "tau_c2": 0.0}, {"tau_c1": 0.0, "tau_c2": t2}]
-        scan = [{"tau_c1": 0.02, "tau_c2": 0.02}]
-        scan += [{"tau_c1": 0.02, "tau_c2": 0.0}, {"tau_c1": 0.0, "tau_c2": 0.02}]
-        cands = [with_(p, eff), with_(nominal, eff)] + [with_(p, e) for e in one + scan]
-        return [_best_of(effects, cands, data, weights)]
-    if name == "cable_slack":
-        nominal, _, _ = equation_error.equation_error_fit(data, start, slack=True)
-        cands = [with_(p, {"cable_slack": 1.0}), with_(nominal, {"cable_slack": 1.0})]
-        return [_best_of(effects, cands, data, weights)]
-    if name == "actuator_lag":
-        ee = equation_error.equation_error_system(data, start)
-        extra = {
-            "drive1": [("c1", ee.cable_terms["di1"] / p["r_1"])],
-            "drive2": [("c2", -ee.cable_terms["di2"] / p["r_2"])],
-        }
-        nominal, _, c = equation_error.equation_error_fit(data, start, extra)
-        lo, hi = 1.0 / data.fs, SCAN_MS[1] * 1e-3
-        t1 = c["c1"] / nominal["k_t1"] if data.excited[0] else np.nan
-        t2 = c["c2"] / nominal["k_t2"] if data.excited[1] else np.nan
-
-        def clip(v: float) -> float:
-            return min(max(v, lo), hi) if np.isfinite(v) else 2 * lo
-
-        guess = clip(float(np.nanmean([t1, t2])))
-        cands = [with_(p, {"T_a1": guess, "T_a2": guess})]
-        cands.append(with_(nominal, {"T_a1": guess, "T_a2": guess}))
-        if data.excited[0] and data.excited[1]:
-            cands.append(with_(p, {"T_a1": clip(t1), "T_a2": clip(t2)}))
-        for v in np.geomspace(lo, hi, 5):
-            cands.append(with_(p, {"T_a1": float(v), "T_a2": float(v)}))
-        return [_best_of(effects, cands, data, weights)]
-    if name == "measurement_delay":
-        return [with_(p, {"tau_d": _delay_scan(data, base, band, weights)})]
-    if name == "second_beam_mode":
-        return [_mode_start(data, base, band, weights, start)]
-    raise ValueError(name)
-
-
-def _delay_scan(
-    data: record.Data, base: CandidateResult, band: tuple[float, float], weights: np.ndarray
-) -> float:
-    """The delay of the recorded x_n with the lowest training cost on a 0.25 ms grid over
-    0-20 ms (and the cross-spectrum's phase slope): a delay only shifts the current model's
-    simulated x_n, so the scan needs no further simulation."""
-    assert base.fit is not None
-    xn = base.fit.sim.states[:, 0]
-    mask = data.train
-    grid = list(np.arange(SCAN_MS[0], SCAN_MS[1] + 1e-9, 0.25) * 1e-3)
-    tau = phase_slope_delay(data.y[:, 0], base.fit.sim.y[:, 0], data.fs, band)
-    if np.isfinite(tau) and 0 < tau < SCAN_MS[1] * 1e-3:
-        grid.append(tau)
-    best = (np.inf, 2e-4)
-    for v in grid:
-        y = record.remove_drift(delayed(xn, v, data.fs), data.fs)
-        r = (data.y[mask, 0] - y[mask]) * weights[0]
-        c = float(r @ r)
-        if c < best[0]:
-            best = (c, float(v))
-    return max(best[1], 2e-4)
-
-
-def mode_frequencies(
-    data: record.Data, base: CandidateResult, start: Params, n_grid: int = 7
-) -> list[float]:
-    """Second-mode frequencies to try: a log grid from above the first mode to 0.4 fs and
-    the peaks of the current model's x_n residual spectrum (absolute, and relative to the
-    measured spectrum) in that range -- inside or above the excited band."""
-    from scipy.signal import welch
-
-    assert base.fit is not None
-    lo, hi = refit.bounds("f_2", start, data.fs)
-    grid = list(np.geomspace(1.05 * lo, 0.95 * hi, n_grid))
-    res = data.y[:, 0] - base.fit.sim.y[:, 0]
-    nper = int(min(len(data) // 4, 2 * data.fs))
-    f, p_res = welch(res, fs=data.fs, nperseg=nper)
-    _, p_meas = welch(data.y[:, 0], fs=data.fs, nperseg=nper)
-    sel = (f > 1.05 * lo) & (f < 0.95 * hi)
-    peaks: list[float] = []
-    for spec in (p_res, p_res / np.maximum(p_meas, 1e-300)):
-        s = np.convolve(spec, np.ones(3) / 3, mode="same")
-        idx = np.nonzero(sel)[0]
-        order = idx[np.argsort(s[idx])[::-1]]
-        taken = 0
-        for k in order:
-            fk = float(f[k])
-            if all(abs(fk - q) > 0.08 * q for q in peaks):
-                peaks.append(fk)
-                taken += 1
-            if taken == 2:
-                break
-    out = peaks + [g for g in grid if all(abs(g - q) > 0.1 * q for q in peaks)]
-    return out
-
-
-def coupled_mode_start(p: Params, f_seen: float, share: float, zeta: float = 0.03) -> Params:
-    """The coupled-mass form of a second mode seen at ``f_seen`` that takes the fraction
-    ``share`` of the beam's static compliance, with the first mode and the static stiffness
-    of the parameter file (Eqs. (10), (11)) kept.
-
-    The two modes as a sum (modal superposition: k_1 = k/(1-share), k_2 = k/share, both
-    modal masses from their frequencies) and the coupled-mass chain are two realizations of one
-    compliance; the chain's tip mass is the high-frequency mass 1/(1/m_1 + 1/m_2), its internal
-    frequency the antiresonance, its coupling stiffness from the sum of the squared poles.
-    """
-    k = p["k"]
-    w1 = np.sqrt(p["k"] / p["m"])
-    w2 = 2 * np.pi * f_seen
-    k1, k2 = k / (1.0 - share), k / share
-    m1, m2 = k1 / w1**2, k2 / w2**2
-    m = m1 * m2 / (m1 + m2)
-    wz2 = (k1 + k2) / (m1 + m2)
-    kc = max(m * (w1**2 + w2**2 - wz2) - k, 1e-6 * k)
-    return {
-        "m": float(m),
-        "m_2": float(kc / wz2),
-        "f_2": float(np.sqrt(wz2) / (2 * np.pi)),
-        "zeta_2": zeta,
-    }
-
-
-MODE_SHARES = (0.03, 0.1, 0.25)  # fractions of the static compliance a second mode may take
-
-
-def _mode_start(
-    data: record.Data,
-    base: CandidateResult,
-    band: tuple[float, float],
-    weights: np.ndarray,
-    start: Params,
-) -> Params:
-    """The second mode's start: a scan over the frequency at which it is seen
-    (`mode_frequencies`) and the share of the static compliance it takes (`MODE_SHARES`),
-    each member realized by `coupled_mode_start` on the current model's parameters and
-    simulated once; the member of lowest training cost is kept."""
-    p = base.params
-    effects = tuple(base.effects) + ("second_beam_mode",)
-    cands = []
-    for f_seen in mode_frequencies(data, base, start):
-        for share in MODE_SHARES:
-            q = dict(p)
-            q.update(coupled_mode_start(p, float(f_seen), share))
-            cands.append(q)
-    if not cands:
-        q = dict(p)
-        q.update(coupled_mode_start(p, 2.5 * band[1], MODE_SHARES[0]))
-        return q
-    return _best_of(effects, cands, data, weights)
-
-
-def absent_reason(c: CandidateResult, data: record.Data) -> str:
-    """Why a refit effect is indistinguishable from absent ("" when it is not): parameters
-    within two standard errors of zero, a delay or lag below one sample, a cable that never
-    slackens in the fitted model."""
-    p, sd = c.effect_params, c.std
-    sample = 1.0 / data.fs
-
-    def significant(k: str) -> bool:
-        e = sd.get(k, np.nan)
-        return bool(np.isfinite(e) and p[k] > 2.0 * e)
-
-    if c.name == "coulomb_friction":
-        if not any(significant(k) for k in ("tau_c1", "tau_c2")):
-            return "both friction torques within two standard errors of zero"
-    elif c.name == "actuator_lag":
-        keys = [f"T_a{i + 1}" for i in (0, 1) if data.excited[i]] or ["T_a1", "T_a2"]
-        if all(p[k] < sample for k in keys):
-            return "current-loop lag below one sample"
-        if not any(significant(k) for k in keys):
-            return "lag within two standard errors of zero"
-    elif c.name == "measurement_delay":
-        if p["tau_d"] < sample:
-            return "delay below one sample"
-        if not significant("tau_d"):
-            return "delay within two standard errors of zero"
-    elif c.name == "second_beam_mode":
-        if not significant("m_2"):
-            return "modal mass within two standard errors of zero"
-    elif c.name == "cable_slack":
-        from cabledamp.numerics.simulate import Trajectory, cable_forces
-
-        assert c.fit is not None
-        sim = c.fit.sim
-        traj = Trajectory(data.t, sim.states[:, :6], sim.names[:6])
-        forces = cable_forces({k: c.params[k] for k in PARAMETER_NAMES}, traj)
-        if int(np.sum(np.any(forces < 0.0, axis=1))) < MIN_SLACK_SAMPLES:
-            return "no cable slackens in the fitted model"
-    return ""
 
 
 def refit_candidate(
@@ -702,8 +188,8 @@ def refit_candidate(
 ) -> CandidateResult:
     """Step 3 for one effect: refit it with the current model's parameters; score it."""
     effects = tuple(e for e in EFFECT_NAMES if e in base.effects or e == name)
-    groups = _model_groups(effects, data)
-    starts = _start_values(name, data, base, band, start, weights)
+    groups = refit.model_groups(effects, data)
+    starts = start_values(name, data, base, band, start, weights)
     best: refit.Fit | None = None
     for p0 in starts:
         f = refit.output_error_fit(
@@ -721,9 +207,9 @@ def refit_candidate(
     assert best is not None
     if not np.isfinite(best.cost):
         raise FloatingPointError("the refit model does not simulate the record")
-    out = _model_result(name, effects, best, data, base, len(_effect_groups(name, data)))
+    out = _model_result(name, effects, best, data, base, len(refit.effect_groups(name, data)))
     # the candidate's own parameters only, for its ranking line
-    own = set(EFFECT_KEYS[name]) | ({"f_2", "zeta_2"} if name == "second_beam_mode" else set())
+    own = set(EFFECT_KEYS[name]) | set(FIT[name].fitted)
     out.own = tuple(k for k in out.effect_params if k in own)
     if not np.isfinite(out.gap):
         raise FloatingPointError("non-finite held-out gap")
@@ -744,7 +230,7 @@ def failed_candidate(name: str, base: CandidateResult, err: BaseException) -> Ca
         nan,
         nan,
         nan,
-        THRESHOLD.get(name, 0.0),
+        FIT[name].threshold if name in FIT else 0.0,
         0,
         {},
         None,

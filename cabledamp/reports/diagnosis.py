@@ -14,7 +14,7 @@ import numpy as np  # noqa: E402
 from cabledamp.core.fileio import write_atomic  # noqa: E402
 from cabledamp.derivation.parameters import to_toml  # noqa: E402
 from cabledamp.diagnosis.locate import spectra  # noqa: E402
-from cabledamp.diagnosis.workflow import Diagnosis  # noqa: E402
+from cabledamp.diagnosis.result import Diagnosis  # noqa: E402
 
 
 def _shade_test(ax: plt.Axes, diag: Diagnosis) -> None:

@@ -1,0 +1,200 @@
+"""What the discrepancy workflow finds: each model's refit and score, the rounds of the
+forward selection, the diagnosis with its JSON form."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from cabledamp.core.params import Params
+from cabledamp.derivation.effects import FIT
+from cabledamp.diagnosis import record, refit
+
+
+@dataclass
+class CandidateResult:
+    """One model's refit and score: the baseline, a candidate, or a model of the selection."""
+
+    name: str
+    params: Params
+    effect_params: dict[str, float]
+    std: dict[str, float]
+    gap: float
+    score: float
+    improvement: float
+    threshold: float
+    n_added: int
+    nominal_shift: dict[str, float]
+    fit: refit.Fit | None = None
+    effects: tuple[str, ...] = ()
+    status: str = "ok"  # "ok", "failed" (numerically) or "absent" (parameters ~ zero)
+    note: str = ""
+    own: tuple[str, ...] = ()  # the candidate's own effect keys (its ranking line)
+
+    def own_params(self) -> tuple[dict[str, float], dict[str, float]]:
+        """The candidate's own effect parameters and their standard errors."""
+        keys = self.own or tuple(self.effect_params)
+        vals = {k: v for k, v in self.effect_params.items() if k in keys}
+        return vals, {k: v for k, v in self.std.items() if k in vals}
+
+    @property
+    def passes(self) -> bool:
+        """Beats its family's threshold with parameters distinguishable from absent."""
+        return self.status == "ok" and bool(self.improvement > self.threshold)
+
+    def summary(self) -> dict[str, object]:
+        """JSON-ready summary (no arrays)."""
+        return {
+            "name": self.name,
+            "status": self.status,
+            "note": self.note,
+            "gap": self.gap,
+            "score": self.score,
+            "improvement": self.improvement,
+            "threshold": self.threshold,
+            "passes": self.passes,
+            "n_added_parameters": self.n_added,
+            "effect_parameters": self.own_params()[0],
+            "std_errors": self.own_params()[1],
+            "nominal_shift_relative": self.nominal_shift,
+            "family": FIT[self.name].family if self.name in FIT else "",
+        }
+
+
+@dataclass
+class Step:
+    """One round of the forward selection: the model it started from and its ranking."""
+
+    effects: tuple[str, ...]
+    gap: float
+    ranking: list[CandidateResult]
+    added: str | None
+
+
+@dataclass
+class Diagnosis:
+    """The result of the workflow."""
+
+    missing_effects: list[str]
+    gap_before: float
+    gap_after: float
+    parameters: Params
+    baseline: CandidateResult
+    final: CandidateResult
+    steps: list[Step]
+    data: record.Data
+    start: Params
+    channel_gaps: dict[str, dict[str, float]] = field(default_factory=dict)
+    location: dict[str, object] = field(default_factory=dict)
+    noise: dict[str, object] = field(default_factory=dict)
+    rest: dict[str, object] = field(default_factory=dict)
+    discovered: list[dict[str, object]] = field(default_factory=list)
+    unexplained_gap: float = float("nan")  # the named effects' gap, before discovered terms
+    source: str = ""
+
+    @property
+    def missing_effect(self) -> str:
+        """The first missing effect, or "none"."""
+        return self.missing_effects[0] if self.missing_effects else "none"
+
+    @property
+    def named(self) -> list[str]:
+        """The named effects added to the model (without "unexplained")."""
+        return [e for e in self.missing_effects if e != "unexplained"]
+
+    @property
+    def ranking(self) -> list[CandidateResult]:
+        """The first round's ranking (every candidate against the paper model)."""
+        return self.steps[0].ranking if self.steps else []
+
+    @property
+    def chosen(self) -> CandidateResult:
+        """The final model (the baseline when no effect is named)."""
+        return self.final
+
+    def gap_sequence(self) -> list[dict[str, object]]:
+        """Gap before, after each addition, and of the final model."""
+        out: list[dict[str, object]] = [{"model": "paper model", "gap": self.gap_before}]
+        effects: list[str] = []
+        for k, st in enumerate(self.steps):
+            if st.added is None:
+                continue
+            effects.append(st.added)
+            # the model with the addition, as refit fairly in the next round (or the final)
+            gap = self.steps[k + 1].gap if k + 1 < len(self.steps) else self.final.gap
+            out.append({"model": "+ " + " + ".join(effects), "added": st.added, "gap": gap})
+        out.append({"model": "final", "gap": self.gap_after})
+        return out
+
+    def as_json(self) -> dict[str, object]:
+        """The base keys and the rest of the evidence (non-finite numbers as null)."""
+        out = _finite(self._json())
+        assert isinstance(out, dict)
+        return out
+
+    def _json(self) -> dict[str, object]:
+        final = self.final
+        return {
+            "missing_effect": self.missing_effect,
+            "missing_effects": list(self.missing_effects),
+            "gap_before": self.gap_before,
+            "gap_after": self.gap_after,
+            "gaps": self.gap_sequence(),
+            "parameters": self.parameters,
+            "effect_parameters": final.effect_params,
+            "effect_std_errors": {k: v for k, v in final.std.items() if k in final.effect_params},
+            "nominal_parameters_before": {k: self.baseline.params[k] for k in refit.NOMINAL_FREE},
+            "nominal_std_errors_before": {
+                k: v for k, v in self.baseline.std.items() if k in refit.NOMINAL_FREE
+            },
+            "nominal_shift_relative": _shift(self.baseline, final),
+            "ranking": [c.summary() for c in self.ranking],
+            "selection": [
+                {
+                    "model_effects": list(st.effects),
+                    "model_gap": st.gap,
+                    "added": st.added,
+                    "ranking": [c.summary() for c in st.ranking],
+                }
+                for st in self.steps
+            ],
+            "noise_floor": self.noise,
+            "unexplained_rest": self.rest,
+            "discovered_terms": [
+                {k: v for k, v in t.items() if k != "fit"} for t in self.discovered
+            ],
+            "channel_gaps": self.channel_gaps,
+            "location": self.location,
+            "split": {
+                "blocks": [
+                    {
+                        "start_s": float(self.data.t[a]),
+                        "stop_s": float(self.data.t[b - 1]),
+                        "use": k,
+                    }
+                    for a, b, k in self.data.blocks
+                ],
+                "drift_cutoff_hz": record.DRIFT_CUTOFF_HZ,
+            },
+        }
+
+
+def _finite(obj: object) -> object:
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_finite(v) for v in obj]
+    if isinstance(obj, float | np.floating):
+        return float(obj) if np.isfinite(obj) else None
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    return obj
+
+
+def _shift(base: CandidateResult, other: CandidateResult) -> dict[str, float]:
+    return {
+        k: (other.params[k] - base.params[k]) / base.params[k]
+        for k in refit.NOMINAL_FREE
+        if base.params[k] != 0
+    }

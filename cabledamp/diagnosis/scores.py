@@ -1,0 +1,41 @@
+"""Scores of a refit model against a record: the weighted training cost (Eqs. (1)-(6) with
+effects, simulated from the measured inputs) and the held-out gap of the recorded x_n."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from cabledamp.core.params import Params
+from cabledamp.diagnosis import outputs, record
+
+
+def held_out_gap(y_sim: np.ndarray, data: record.Data, channel: int = 0) -> float:
+    """RMS(sim - meas) / RMS(meas about its mean) on the held-out samples of one channel."""
+    m = data.y[data.test, channel]
+    r = y_sim[data.test, channel] - m
+    return float(np.sqrt(np.mean(r**2)) / max(np.std(m), 1e-30))
+
+
+def channel_gaps(y_sim: np.ndarray, data: record.Data) -> dict[str, float]:
+    """The held-out gap of every simulated channel."""
+    return {name: held_out_gap(y_sim, data, j) for j, name in enumerate(("x_n", "phi1", "phi2"))}
+
+
+def training_cost(
+    effects: tuple[str, ...], p: Params, data: record.Data, weights: np.ndarray
+) -> float:
+    """Weighted training cost of a model at a parameter set (inf when it does not simulate)."""
+    try:
+        sim = outputs.simulate_outputs(effects, p, data)
+    except (RuntimeError, ValueError, FloatingPointError, np.linalg.LinAlgError):
+        return float("inf")
+    r = outputs.weighted_residual(sim.y, data, weights, data.train)
+    return float(r @ r) if np.all(np.isfinite(r)) else float("inf")
+
+
+def best_start(
+    effects: tuple[str, ...], starts: list[Params], data: record.Data, weights: np.ndarray
+) -> Params:
+    """The starting point with the lowest training cost."""
+    scored = [(training_cost(effects, p0, data, weights), j) for j, p0 in enumerate(starts)]
+    return starts[min(scored)[1]]
