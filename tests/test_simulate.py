@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import casadi
 import numpy as np
 import pytest
 
-from cabledamp.derivation.effects import build_model, param_values
+from cabledamp.derivation.effects import build_model, param_values, with_effects
+from cabledamp.derivation.model import paper_model
+from cabledamp.derivation.parameters import load_params
 from cabledamp.numerics.casadi_functions import plant_ode, rk4_step
 from cabledamp.numerics.simulate import (
     CHUNK,
@@ -74,3 +77,39 @@ def test_sensitivities_are_the_derivatives_of_the_discrete_map(params) -> None:
         scale = np.abs(fd).max(axis=0)
         assert np.all(scale > 0), keys
         assert np.all(np.abs(sens[:, :, j] - fd).max(axis=0) <= 1e-4 * scale), keys
+
+
+def test_compiled_steps_agree_with_casadi_and_fall_back_without_a_compiler(
+    tmp_path, monkeypatch
+) -> None:
+    """The compiled chunk of steps gives the virtual machine's states and sensitivities to
+    rounding, is built once into the cache folder, and without a compiler the function is used
+    as it is."""
+    from cabledamp.numerics import compiled as native
+
+    monkeypatch.setenv("CABLEDAMP_CACHE", str(tmp_path))
+    model = with_effects(paper_model(), ["coulomb_friction"])
+    params = load_params()
+    params.update(tau_c1=0.01, tau_c2=0.02)
+    n = 2500
+    t = np.arange(n) * 1e-3
+    u = preload_currents(params)[None, :] + 0.3 * np.column_stack(
+        [np.sin(2 * np.pi * 7 * t), np.sin(9 * t)]
+    )
+    d = np.zeros((n, 3))
+    x0 = equilibrium(model, params, u[0])
+    groups = (("k_L",), ("tau_c1",), ("b_M1", "b_M2"))
+    args = (model, params, x0, u, d, 1e-3, groups)
+    ref = simulate_sensitivities(*args, sens_rows=(0, 1, 2))
+    fast = simulate_sensitivities(*args, sens_rows=(0, 1, 2), native=True)
+    for a, b in zip(ref, fast, strict=True):
+        assert np.allclose(a, b, rtol=1e-10, atol=1e-14 * np.max(np.abs(a)))
+    assert np.max(np.abs(ref[1])) > 0
+    assert len(list(tmp_path.glob("*.so"))) == 1
+    fn = casadi.Function("square", [x := casadi.SX.sym("x")], [x * x])
+    monkeypatch.setenv("CC", str(tmp_path / "no-such-compiler"))
+    native._compiler.cache_clear()
+    try:
+        assert native.compiled(fn) is fn
+    finally:
+        native._compiler.cache_clear()

@@ -115,6 +115,7 @@ def simulate_outputs(
         ode_groups,
         rows=tuple(range(BASE_STATES)),
         sens_rows=tuple(range(OUTPUTS)),
+        native=True,
     )
     y = states[:, :OUTPUTS].copy()
     col = {g[0]: sens[:, :, j] for j, g in enumerate(ode_groups)}

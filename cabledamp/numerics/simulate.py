@@ -31,6 +31,7 @@ from cabledamp.numerics.casadi_functions import (
     rk4,
     rk4_step,
 )
+from cabledamp.numerics.compiled import compiled
 from cabledamp.numerics.signals import delayed
 
 CHUNK = 1000  # steps per CasADi call
@@ -112,9 +113,10 @@ def _chunk(step: ca.Function, rows: tuple[int, ...]) -> ca.Function:
 
 @functools.lru_cache(maxsize=32)
 def _sensitivity_chunk(
-    model: Model, groups: Groups, substeps: int, rows: tuple[int, ...]
+    model: Model, groups: Groups, substeps: int, rows: tuple[int, ...], native: bool = False
 ) -> ca.Function:
-    return _chunk(sensitivity_step(model, groups, substeps), rows)
+    chunk = _chunk(sensitivity_step(model, groups, substeps), rows)
+    return compiled(chunk) if native else chunk
 
 
 def _run(
@@ -153,19 +155,22 @@ def simulate_sensitivities(
     rows: tuple[int, ...] | None = None,
     sens_rows: tuple[int, ...] = (),
     substeps: int = 1,
+    native: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
     """States and their sensitivities to the grouped parameters on a sample grid.
 
     ``u``, ``d`` are the samples (N x 2, N x 3), staged like `simulate`; the sensitivities
     start at zero (x0 does not depend on the parameters).  Returns the states ``rows``
     (N x len(rows), all by default) and dx[sens_rows]/dtheta (N x len(sens_rows) x groups).
+    With ``native`` the steps run as compiled C (`cabledamp.numerics.compiled`), equal to
+    rounding.
     """
     nx = len(model.states)
     rows = tuple(range(nx)) if rows is None else tuple(rows)
     sens_rows = tuple(sens_rows) if groups else ()
     picked = rows + tuple(nx + j * nx + i for j in range(len(groups)) for i in sens_rows)
     z0 = np.concatenate([np.asarray(x0, float), np.zeros(nx * len(groups))])
-    chunk = _sensitivity_chunk(model, tuple(groups), substeps, picked)
+    chunk = _sensitivity_chunk(model, tuple(groups), substeps, picked, native)
     pv = np.array(param_values(model, params))
     z = _run(chunk, z0, picked, staged(u), staged(d), pv, h)
     n = len(z)
