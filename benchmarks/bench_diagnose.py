@@ -4,6 +4,7 @@ Run:
   .venv/bin/python benchmarks/bench_diagnose.py                 # wall time, 40 s record at 1 kHz
   .venv/bin/python benchmarks/bench_diagnose.py --calibrate 4   # thresholds, unexplained ratio
   .venv/bin/python benchmarks/bench_diagnose.py --confusion 4   # 4 records per hidden effect
+  .venv/bin/python benchmarks/bench_diagnose.py --simulation    # the fits' simulation: VM, C
 
 Timing: `cabledamp diagnose` in a fresh process (Python start, imports, CSV read, the whole
 workflow; --report adds the plots) on records written by `cabledamp simulate-experiment`.
@@ -140,14 +141,54 @@ def confusion(n: int, seed: int) -> None:
     print(format_confusion(*confusion_matrix(pairs)))
 
 
+def simulation_speed(repeat: int) -> None:
+    """One 40 s record's simulation as the fits run it: CasADi's virtual machine against the
+    compiled chunks, without and with the sensitivities of a friction candidate's groups."""
+    from cabledamp.derivation.parameters import load_params
+    from cabledamp.diagnosis import outputs, record, refit
+    from cabledamp.numerics import simulate as sim
+    from cabledamp.numerics.experiments import sweep_experiment
+
+    params = load_params()
+    cols = sweep_experiment(params, 1, duration=40.0, seed=1)
+    data = record.prepare(cols)
+    p = dict(params)
+    p.update(tau_c1=0.01, tau_c2=0.01)
+    effects = ("coulomb_friction",)
+    groups = refit.model_groups(effects, data)
+    original = sim.simulate_sensitivities
+    print("| simulation of a 40 s record | virtual machine [s] | compiled [s] |")
+    print("| --- | ---: | ---: |")
+    for label, g in (("outputs", ()), (f"outputs and {len(groups)} sensitivity groups", groups)):
+        row = []
+        for native in (False, True):
+
+            def run(*a: object, _native: bool = native, **k: object):  # type: ignore[no-untyped-def]
+                k["native"] = _native
+                return original(*a, **k)  # type: ignore[arg-type]
+
+            outputs.simulate_sensitivities = run  # type: ignore[assignment]
+            outputs.simulate_outputs(effects, p, data, g)  # builds (and compiles) once
+            t0 = time.perf_counter()
+            for _ in range(repeat):
+                outputs.simulate_outputs(effects, p, data, g)
+            row.append((time.perf_counter() - t0) / repeat)
+        outputs.simulate_sensitivities = original
+        print(f"| {label} | {row[0]:.3f} | {row[1]:.3f} |")
+    print(f"\nload average {os.getloadavg()[0]:.1f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeat", type=int, default=2)
     ap.add_argument("--calibrate", type=int, metavar="N", help="N clean records")
     ap.add_argument("--confusion", type=int, metavar="N", help="N records per hidden effect")
     ap.add_argument("--seed", type=int, default=777)
+    ap.add_argument("--simulation", action="store_true", help="time the fits' simulation")
     args = ap.parse_args()
-    if args.calibrate:
+    if args.simulation:
+        simulation_speed(max(args.repeat, 3))
+    elif args.calibrate:
         calibrate(args.calibrate, args.seed)
     elif args.confusion:
         confusion(args.confusion, args.seed)
