@@ -1,9 +1,9 @@
 """CasADi functions as machine code: generated C compiled once per machine and reused.
 
 The fits of the discrepancy workflow step the same few functions (a model's RK4 step with its
-sensitivities, `CHUNK` steps per call) hundreds of times per record; compiled they run about
-2.5 times (plain) and 1.6 times (with sensitivities) faster than in CasADi's virtual machine
-(`benchmarks/bench_diagnose.py`).  The C source is CasADi's own code generator's; a shared
+sensitivities, `CHUNK` steps per call) hundreds of times per record; compiled they run two to
+three times faster than in CasADi's virtual machine (`benchmarks/bench_diagnose.py
+--simulation`).  The C source is CasADi's own code generator's; a shared
 library is built with the system C compiler (``$CC``, else ``cc``) into a cache folder
 (``$CABLEDAMP_CACHE``, else ``$XDG_CACHE_HOME/cabledamp`` or ``~/.cache/cabledamp``), named by
 the hash of the source and the flags, so a changed model builds a new one and a cached one is
