@@ -9,6 +9,8 @@ were calibrated on; the seed (default 90210) was never used for calibration.  Sc
 
 * single effect: right when the named effects (without "unexplained") are exactly the hidden one;
 * pair: right when both are named and nothing else listed;
+* a hidden cable_slack whose cables never slacken in the record is not hidden: the record is
+  scored by the effects that act;
 * unlisted effect: right when the answer is "unexplained" and no listed effect is named;
 * effect-free: right when nothing is named (``missing_effects == []``).
 """
@@ -54,7 +56,7 @@ def run_one(labels: tuple[str, ...], rng: np.random.Generator, duration: float) 
         traceback.print_exc()
         out = {"named": ["crash"], "gaps": [], "floor": float("nan"), "rest": str(err)}
     out["seconds"] = time.perf_counter() - t0
-    out["labels"] = list(labels)
+    out["labels"] = list(rec.labels)  # the effects that act (a cable that never slackens: not)
     out["description"] = rec.description
     return out
 
@@ -92,6 +94,8 @@ def main() -> None:
     t0 = time.perf_counter()
     for kind, labels in plan:
         r = run_one(labels, rng, args.duration)
+        if len(r["labels"]) < len(labels):  # an effect that never acted: scored as what is left
+            kind = {0: "clean", 1: "single"}[len(r["labels"])]
         results.append((kind, r))
         gaps = " -> ".join(f"{g:.4f}" for g in r["gaps"])
         print(

@@ -113,21 +113,29 @@ class Stand:
         s = float(sat["i_sat"])
         return p["k_t1"] * s * math.tanh(i1 / s), p["k_t2"] * s * math.tanh(i2 / s)
 
+    def tensions(self, z: np.ndarray) -> tuple[float, float, float, float]:
+        """The cables' forces as springs that could push (Eq. (2)), and their angles."""
+        p = self.p
+        mode = self.effects.get("second_beam_mode")
+        series = mode is not None and mode["form"] == "series"
+        xn_tip = z[0] + z[6] if series else z[0]
+        vn_tip = z[3] + z[7] if series else z[3]
+        l1, l2, a1, a2, g1, g2 = self.geometry(xn_tip)
+        xi1 = l1 + (p["r_1"] - p["r"]) * a1 - self._lam0[0] + p["r_1"] * z[1]
+        xi2 = l2 + (p["r_2"] - p["r"]) * a2 - self._lam0[1] - p["r_2"] * z[2]
+        xid1 = g1 * vn_tip + p["r_1"] * z[4]
+        xid2 = g2 * vn_tip - p["r_2"] * z[5]
+        f1 = p["k_L"] / l1 * xi1 + p["b_L"] / l1 * xid1
+        f2 = p["k_L"] / l2 * xi2 + p["b_L"] / l2 * xid2
+        return f1, f2, a1, a2
+
     def rhs(self, z: np.ndarray, i1: float, i2: float, w: float) -> list[float]:
         """d/dt of the state for currents i1, i2 and tip force w (cart at rest)."""
         p, eff = self.p, self.effects
         mode = eff.get("second_beam_mode")
         series = mode is not None and mode["form"] == "series"
-        xn_tip = z[0] + z[6] if series else z[0]
-        vn_tip = z[3] + z[7] if series else z[3]
         phi1, phi2, w1, w2 = z[1], z[2], z[4], z[5]
-        l1, l2, a1, a2, g1, g2 = self.geometry(xn_tip)
-        xi1 = l1 + (p["r_1"] - p["r"]) * a1 - self._lam0[0] + p["r_1"] * phi1
-        xi2 = l2 + (p["r_2"] - p["r"]) * a2 - self._lam0[1] - p["r_2"] * phi2
-        xid1 = g1 * vn_tip + p["r_1"] * w1
-        xid2 = g2 * vn_tip - p["r_2"] * w2
-        f1 = p["k_L"] / l1 * xi1 + p["b_L"] / l1 * xid1
-        f2 = p["k_L"] / l2 * xi2 + p["b_L"] / l2 * xid2
+        f1, f2, a1, a2 = self.tensions(z)
         if "cable_slack" in eff:
             f1, f2 = max(0.0, f1), max(0.0, f2)
         tip = f2 * math.cos(a2) - f1 * math.cos(a1) + w
@@ -372,6 +380,12 @@ def make_record(
         raise RuntimeError(f"independent stand: {sol.message}")
     names = stand.layout()
     z = sol.sol(t)
+    if "cable_slack" in effects:
+        # a cable that never slackens leaves nothing to find: the effect is not hidden then
+        pushing = sum(min(stand.tensions(z[:, j])[:2]) < 0.0 for j in range(len(t)))
+        if pushing == 0:
+            labels = tuple(name for name in labels if name != "cable_slack")
+            effects["cable_slack"] = {"form": "never slackens"}
     xn = (
         z[0] + z[names.index("q2")]
         if effects.get("second_beam_mode", {}).get("form") == "series"

@@ -241,7 +241,7 @@ EFFECTS: tuple[Effect, ...] = (
             # static stiffness k (Eq. (11)) and the damping b stay
             also_free=("m",),
             lower={"m_2": 1e-3, "zeta_2": 2e-3},
-            upper={"zeta_2": 0.7},
+            upper={"zeta_2": 0.25},
             frequency_span={"f_2": (1.5, 0.4)},
             scale={"m_2": 0.1, "zeta_2": 0.05},
         ),

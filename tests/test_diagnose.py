@@ -41,6 +41,20 @@ def _independent_stand():
     return independent_stand
 
 
+def test_a_second_mode_in_series_is_named() -> None:
+    """A second mode of the independent stand in series (modal superposition, the beam's m
+    and k as a decay test and Eq. (11) would give them) is found in the coupled-mass form:
+    named, with the tip mass refit below the one-mode value, the gap down by a third."""
+    stand = _independent_stand()
+    rec = stand.make_record(("second_beam_mode",), np.random.default_rng(3), duration=16.0)
+    assert rec.effects["second_beam_mode"]["form"] == "series"
+    diag = diagnose(rec.columns, rec.start, source="independent")
+    assert diag.named == ["second_beam_mode"], (diag.missing_effects, rec.description)
+    assert diag.parameters["m"] < 0.8 * rec.start["m"]
+    assert diag.parameters["k"] == rec.start["k"]
+    assert diag.gap_after < 0.7 * diag.gap_before
+
+
 def test_independent_records_slice(capsys: pytest.CaptureFixture[str]) -> None:
     """On records cabledamp did not make: nothing named on an effect-free stand, both effects
     of a pair in the order of their size, an effect outside the list answered "unexplained"

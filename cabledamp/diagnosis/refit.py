@@ -297,15 +297,25 @@ def standard_errors(
 ) -> dict[str, float]:
     """Standard errors from the Gauss-Newton covariance, inflated by the residual's
     correlation length; NaN where the covariance cannot be formed (a singular or non-finite
-    Jacobian, an SVD that does not converge)."""
+    Jacobian, an SVD that does not converge).
+
+    The base parameters an effect frees (`FitSpec.also_free`: the tip mass with a second
+    mode) change the realization of the model, not what the record shows of the effect: the
+    other parameters' errors are formed with them held, theirs with all free."""
     std: dict[str, float] = {k: float("nan") for keys in groups for k in keys}
     if not (groups and jac.size and np.all(np.isfinite(jac)) and np.isfinite(cost)):
         return std
     dof = max(len(r) - len(groups), 1)
     sigma2 = cost / dof
     js = jac * scales[None, :]
+    freed = {k for spec in FIT.values() for k in spec.also_free}
+    held = [j for j, g in enumerate(groups) if g[0] in freed]
+    rest = [j for j in range(len(groups)) if j not in held]
     try:
         cov = np.linalg.pinv(js.T @ js) * sigma2
+        if held and rest:
+            part = np.linalg.pinv(js[:, rest].T @ js[:, rest]) * sigma2
+            cov[np.ix_(rest, rest)] = part
     except (np.linalg.LinAlgError, ValueError):
         return std
     # residuals are coloured: inflate by their correlation length

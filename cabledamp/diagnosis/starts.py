@@ -62,7 +62,8 @@ def excited_band(data: record.Data) -> tuple[float, float]:
 
 
 Strategy = Callable[
-    [str, record.Data, CandidateResult, tuple[float, float], Params, np.ndarray], Params
+    [str, record.Data, CandidateResult, tuple[float, float], Params, np.ndarray, tuple[str, ...]],
+    Params,
 ]
 
 
@@ -81,6 +82,7 @@ def friction_columns(
     band: tuple[float, float],
     start: Params,
     weights: np.ndarray,
+    free: tuple[str, ...] = (),
 ) -> Params:
     """Dry friction: -sign(phid_i) columns in the equation-error fit, and friction of either
     drive alone or both."""
@@ -107,6 +109,7 @@ def active_set(
     band: tuple[float, float],
     start: Params,
     weights: np.ndarray,
+    free: tuple[str, ...] = (),
 ) -> Params:
     """Slack cables: the equation-error fit with each cable's force columns zero where its
     tension is negative (the active set iterated)."""
@@ -123,6 +126,7 @@ def lag_scan(
     band: tuple[float, float],
     start: Params,
     weights: np.ndarray,
+    free: tuple[str, ...] = (),
 ) -> Params:
     """A current lag: -di_i/dt columns in the equation-error fit (the lag's first-order
     effect) and a scan of the time constant from one sample to 20 ms."""
@@ -157,6 +161,7 @@ def output_delay(
     band: tuple[float, float],
     start: Params,
     weights: np.ndarray,
+    free: tuple[str, ...] = (),
 ) -> Params:
     """A delay of the recorded x_n: `delay_scan` on the current model's simulation."""
     return _with(base.params, base.params, {"tau_d": delay_scan(data, base, band, weights)})
@@ -173,11 +178,13 @@ def start_values(
     band: tuple[float, float],
     start: Params,
     weights: np.ndarray,
+    free: tuple[str, ...] = (),
 ) -> list[Params]:
     """Starting points of a candidate, from the data, by the strategy its record names: the
     current model's parameters with the effect's from a scan over its physical range and,
-    where they enter linearly, the equation-error fit of Eqs. (14)-(23) with its columns."""
-    return [STARTS[FIT[name].start](name, data, base, band, start, weights)]
+    where they enter linearly, the equation-error fit of Eqs. (14)-(23) with its columns.
+    ``free``: the base parameters refit with the effect (`FitSpec.also_free`, or none)."""
+    return [STARTS[FIT[name].start](name, data, base, band, start, weights, free)]
 
 
 def delay_scan(
@@ -263,6 +270,7 @@ def coupled_mode_start(p: Params, f_seen: float, share: float, zeta: float = 0.0
 
 
 MODE_SHARES = (0.03, 0.1, 0.25)  # fractions of the static compliance a second mode may take
+MODE_MASS_RATIOS = (0.03, 0.15)  # modal masses of a mode added at the tip, relative to m
 
 
 def mode_start(
@@ -272,19 +280,27 @@ def mode_start(
     band: tuple[float, float],
     start: Params,
     weights: np.ndarray,
+    free: tuple[str, ...] = (),
 ) -> Params:
     """The second mode's start: a scan over the frequency at which it is seen
-    (`mode_frequencies`) and the share of the static compliance it takes (`MODE_SHARES`),
-    each member realized by `coupled_mode_start` on the current model's parameters and
-    simulated once; the member of lowest training cost is kept."""
+    (`mode_frequencies`) and, with the tip mass ``m`` free, the share of the static compliance
+    it takes (`MODE_SHARES`, realized by `coupled_mode_start`), else its mass added at the tip
+    with the parameter file's m kept (`MODE_MASS_RATIOS`); each member simulated once on the
+    current model's parameters, the member of lowest training cost kept."""
     p = base.params
     effects = tuple(base.effects) + ("second_beam_mode",)
     cands = []
     for f_seen in mode_frequencies(data, base, start):
-        for share in MODE_SHARES:
-            q = dict(p)
-            q.update(coupled_mode_start(p, float(f_seen), share))
-            cands.append(q)
+        if "m" in free:
+            for share in MODE_SHARES:
+                q = dict(p)
+                q.update(coupled_mode_start(p, float(f_seen), share))
+                cands.append(q)
+        else:
+            for ratio in MODE_MASS_RATIOS:
+                q = dict(p)
+                q.update({"m_2": ratio * p["m"], "f_2": float(f_seen), "zeta_2": 0.03})
+                cands.append(q)
     if not cands:
         q = dict(p)
         q.update(coupled_mode_start(p, 2.5 * band[1], MODE_SHARES[0]))

@@ -186,10 +186,34 @@ def refit_candidate(
     start: Params,
     max_iter: int = MAX_ITER,
 ) -> CandidateResult:
-    """Step 3 for one effect: refit it with the current model's parameters; score it."""
+    """Step 3 for one effect: refit it with the current model's parameters; score it.
+
+    An effect that frees base parameters (`FitSpec.also_free`) is refit with and without
+    them; of the two, the better-scoring one whose parameters are distinguishable from absent
+    is kept (with them free the effect may become indistinguishable where the record shows
+    only what the freed parameters do)."""
+    spec = FIT[name]
+    variants = [tuple(spec.also_free)] + ([()] if spec.also_free else [])
+    outs = [_refit_variant(name, data, base, weights, band, start, max_iter, v) for v in variants]
+    ok = [c for c in outs if c.status == "ok"]
+    return min(ok or outs, key=lambda c: c.score)
+
+
+def _refit_variant(
+    name: str,
+    data: record.Data,
+    base: CandidateResult,
+    weights: np.ndarray,
+    band: tuple[float, float],
+    start: Params,
+    max_iter: int,
+    free: tuple[str, ...],
+) -> CandidateResult:
     effects = tuple(e for e in EFFECT_NAMES if e in base.effects or e == name)
-    groups = refit.model_groups(effects, data)
-    starts = start_values(name, data, base, band, start, weights)
+    dropped = set(FIT[name].also_free) - set(free)
+    groups = tuple(g for g in refit.model_groups(effects, data) if g[0] not in dropped)
+    own_groups = [g for g in refit.effect_groups(name, data) if g[0] not in dropped]
+    starts = start_values(name, data, base, band, start, weights, free)
     best: refit.Fit | None = None
     for p0 in starts:
         f = refit.output_error_fit(
@@ -207,7 +231,7 @@ def refit_candidate(
     assert best is not None
     if not np.isfinite(best.cost):
         raise FloatingPointError("the refit model does not simulate the record")
-    out = _model_result(name, effects, best, data, base, len(refit.effect_groups(name, data)))
+    out = _model_result(name, effects, best, data, base, len(own_groups))
     # the candidate's own parameters only, for its ranking line
     own = set(EFFECT_KEYS[name]) | set(FIT[name].fitted)
     out.own = tuple(k for k in out.effect_params if k in own)
