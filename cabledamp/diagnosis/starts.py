@@ -10,6 +10,7 @@ effect's physical range (delays and lags over 0-20 ms, a second mode from above 
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -61,10 +62,27 @@ def excited_band(data: record.Data) -> tuple[float, float]:
     return lo, hi
 
 
-Strategy = Callable[
-    [str, record.Data, CandidateResult, tuple[float, float], Params, np.ndarray, tuple[str, ...]],
-    Params,
-]
+@dataclass(frozen=True)
+class StartContext:
+    """What a start strategy sees: the record, the current model, the excited band, the
+    parameter file's values, the fit's channel weights and the base parameters refit with the
+    effect (`FitSpec.also_free`, or none)."""
+
+    name: str
+    data: record.Data
+    base: CandidateResult
+    band: tuple[float, float]
+    start: Params
+    weights: np.ndarray
+    free: tuple[str, ...] = ()
+
+    @property
+    def effects(self) -> tuple[str, ...]:
+        """The current model's effects and the candidate."""
+        return tuple(self.base.effects) + (self.name,)
+
+
+Strategy = Callable[[StartContext], Params]
 
 
 def _with(p: Params, nominal: Params, eff: dict[str, float]) -> Params:
@@ -75,68 +93,44 @@ def _with(p: Params, nominal: Params, eff: dict[str, float]) -> Params:
     return q
 
 
-def friction_columns(
-    name: str,
-    data: record.Data,
-    base: CandidateResult,
-    band: tuple[float, float],
-    start: Params,
-    weights: np.ndarray,
-    free: tuple[str, ...] = (),
-) -> Params:
+def friction_columns(ctx: StartContext) -> Params:
     """Dry friction: -sign(phid_i) columns in the equation-error fit, and friction of either
     drive alone or both."""
-    p = base.params
-    ee = equation_error.equation_error_system(data, start)
+    p = ctx.base.params
+    ee = equation_error.equation_error_system(ctx.data, ctx.start)
     extra = {
         "drive1": [("tau_c1", ee.cable_terms["sign1"] / p["r_1"])],
         "drive2": [("tau_c2", -ee.cable_terms["sign2"] / p["r_2"])],
     }
-    nominal, _, c = equation_error.equation_error_fit(data, start, extra)
+    nominal, _, c = equation_error.equation_error_fit(ctx.data, ctx.start, extra)
     t1, t2 = (max(c[k], 1e-4) for k in ("tau_c1", "tau_c2"))
     eff = {"tau_c1": t1, "tau_c2": t2}
     one = [{"tau_c1": t1, "tau_c2": 0.0}, {"tau_c1": 0.0, "tau_c2": t2}]
     scan = [{"tau_c1": 0.02, "tau_c2": 0.02}]
     scan += [{"tau_c1": 0.02, "tau_c2": 0.0}, {"tau_c1": 0.0, "tau_c2": 0.02}]
     cands = [_with(p, p, eff), _with(p, nominal, eff)] + [_with(p, p, e) for e in one + scan]
-    return best_start(_effects(base, name), cands, data, weights)
+    return best_start(ctx.effects, cands, ctx.data, ctx.weights)
 
 
-def active_set(
-    name: str,
-    data: record.Data,
-    base: CandidateResult,
-    band: tuple[float, float],
-    start: Params,
-    weights: np.ndarray,
-    free: tuple[str, ...] = (),
-) -> Params:
+def active_set(ctx: StartContext) -> Params:
     """Slack cables: the equation-error fit with each cable's force columns zero where its
     tension is negative (the active set iterated)."""
-    p = base.params
-    nominal, _, _ = equation_error.equation_error_fit(data, start, slack=True)
+    p = ctx.base.params
+    nominal, _, _ = equation_error.equation_error_fit(ctx.data, ctx.start, slack=True)
     cands = [_with(p, p, {"cable_slack": 1.0}), _with(p, nominal, {"cable_slack": 1.0})]
-    return best_start(_effects(base, name), cands, data, weights)
+    return best_start(ctx.effects, cands, ctx.data, ctx.weights)
 
 
-def lag_scan(
-    name: str,
-    data: record.Data,
-    base: CandidateResult,
-    band: tuple[float, float],
-    start: Params,
-    weights: np.ndarray,
-    free: tuple[str, ...] = (),
-) -> Params:
+def lag_scan(ctx: StartContext) -> Params:
     """A current lag: -di_i/dt columns in the equation-error fit (the lag's first-order
     effect) and a scan of the time constant from one sample to 20 ms."""
-    p = base.params
-    ee = equation_error.equation_error_system(data, start)
+    p, data = ctx.base.params, ctx.data
+    ee = equation_error.equation_error_system(data, ctx.start)
     extra = {
         "drive1": [("c1", ee.cable_terms["di1"] / p["r_1"])],
         "drive2": [("c2", -ee.cable_terms["di2"] / p["r_2"])],
     }
-    nominal, _, c = equation_error.equation_error_fit(data, start, extra)
+    nominal, _, c = equation_error.equation_error_fit(data, ctx.start, extra)
     lo, hi = 1.0 / data.fs, SCAN_MS[1] * 1e-3
     t1 = c["c1"] / nominal["k_t1"] if data.excited[0] else np.nan
     t2 = c["c2"] / nominal["k_t2"] if data.excited[1] else np.nan
@@ -151,24 +145,13 @@ def lag_scan(
         cands.append(_with(p, p, {"T_a1": clip(t1), "T_a2": clip(t2)}))
     for v in np.geomspace(lo, hi, 5):
         cands.append(_with(p, p, {"T_a1": float(v), "T_a2": float(v)}))
-    return best_start(_effects(base, name), cands, data, weights)
+    return best_start(ctx.effects, cands, data, ctx.weights)
 
 
-def output_delay(
-    name: str,
-    data: record.Data,
-    base: CandidateResult,
-    band: tuple[float, float],
-    start: Params,
-    weights: np.ndarray,
-    free: tuple[str, ...] = (),
-) -> Params:
+def output_delay(ctx: StartContext) -> Params:
     """A delay of the recorded x_n: `delay_scan` on the current model's simulation."""
-    return _with(base.params, base.params, {"tau_d": delay_scan(data, base, band, weights)})
-
-
-def _effects(base: CandidateResult, name: str) -> tuple[str, ...]:
-    return tuple(base.effects) + (name,)
+    tau = delay_scan(ctx.data, ctx.base, ctx.band, ctx.weights)
+    return _with(ctx.base.params, ctx.base.params, {"tau_d": tau})
 
 
 def start_values(
@@ -184,7 +167,8 @@ def start_values(
     current model's parameters with the effect's from a scan over its physical range and,
     where they enter linearly, the equation-error fit of Eqs. (14)-(23) with its columns.
     ``free``: the base parameters refit with the effect (`FitSpec.also_free`, or none)."""
-    return [STARTS[FIT[name].start](name, data, base, band, start, weights, free)]
+    c = StartContext(name, data, base, band, start, weights, free)
+    return [STARTS[FIT[name].start](c)]
 
 
 def delay_scan(
@@ -273,39 +257,26 @@ MODE_SHARES = (0.03, 0.1, 0.25)  # fractions of the static compliance a second m
 MODE_MASS_RATIOS = (0.03, 0.15)  # modal masses of a mode added at the tip, relative to m
 
 
-def mode_start(
-    name: str,
-    data: record.Data,
-    base: CandidateResult,
-    band: tuple[float, float],
-    start: Params,
-    weights: np.ndarray,
-    free: tuple[str, ...] = (),
-) -> Params:
+def mode_start(ctx: StartContext) -> Params:
     """The second mode's start: a scan over the frequency at which it is seen
     (`mode_frequencies`) and, with the tip mass ``m`` free, the share of the static compliance
     it takes (`MODE_SHARES`, realized by `coupled_mode_start`), else its mass added at the tip
     with the parameter file's m kept (`MODE_MASS_RATIOS`); each member simulated once on the
     current model's parameters, the member of lowest training cost kept."""
-    p = base.params
-    effects = tuple(base.effects) + ("second_beam_mode",)
+    p = ctx.base.params
     cands = []
-    for f_seen in mode_frequencies(data, base, start):
-        if "m" in free:
-            for share in MODE_SHARES:
-                q = dict(p)
-                q.update(coupled_mode_start(p, float(f_seen), share))
-                cands.append(q)
+    for f_seen in mode_frequencies(ctx.data, ctx.base, ctx.start):
+        if "m" in ctx.free:
+            members = [coupled_mode_start(p, float(f_seen), share) for share in MODE_SHARES]
         else:
-            for ratio in MODE_MASS_RATIOS:
-                q = dict(p)
-                q.update({"m_2": ratio * p["m"], "f_2": float(f_seen), "zeta_2": 0.03})
-                cands.append(q)
+            members = [
+                {"m_2": ratio * p["m"], "f_2": float(f_seen), "zeta_2": 0.03}
+                for ratio in MODE_MASS_RATIOS
+            ]
+        cands += [{**p, **member} for member in members]
     if not cands:
-        q = dict(p)
-        q.update(coupled_mode_start(p, 2.5 * band[1], MODE_SHARES[0]))
-        return q
-    return best_start(effects, cands, data, weights)
+        return {**p, **coupled_mode_start(p, 2.5 * ctx.band[1], MODE_SHARES[0])}
+    return best_start(ctx.effects, cands, ctx.data, ctx.weights)
 
 
 STARTS: dict[str, Strategy] = {
