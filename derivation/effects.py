@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import sympy as sp
 
 from cabledamp.core.errors import InputError
-from cabledamp.core.params import TERM_KEY, Key
+from cabledamp.core.params import EQUATION_TERM_KEY, MEASUREMENT_TERM_KEY, TERM_KEY, Key
 from cabledamp.derivation import symbols as s
 from cabledamp.derivation.model import Model, Term, paper_model
 
@@ -291,9 +291,14 @@ _TERM_VARS = {
 _TERM_COORD = {"beam": s.x_n, "drive1": s.phi1, "drive2": s.phi2}
 
 
-def term_basis(key: str) -> tuple[sp.Symbol, sp.Expr]:
-    """The coordinate and the basis function a discovered-term key names (`TERM_KEY`)."""
-    m = TERM_KEY.match(key)
+def term_basis(key: str) -> tuple[sp.Symbol | None, sp.Expr]:
+    """The coordinate and the basis function a discovered-term key names (`TERM_KEY`); the
+    coordinate is None for a term of the x_n measurement (``term_measurement__...``)."""
+    m = MEASUREMENT_TERM_KEY.match(key)
+    if m is not None:
+        basis = {"x_n": s.x_n, "pow2_x_n": s.x_n**2, "pow3_x_n": s.x_n**3}
+        return None, basis.get(m.group(1), sp.Integer(1))
+    m = EQUATION_TERM_KEY.match(key)
     if m is None:
         raise InputError("<parameters>", key, "not a discovered-term key (term_<eq>__<basis>)")
     eq, unary, periodic, n, var = m.groups()
@@ -315,15 +320,22 @@ def term_basis(key: str) -> tuple[sp.Symbol, sp.Expr]:
 
 def discovered_terms(model: Model, keys: tuple[str, ...] | list[str]) -> Model:
     """Generic terms found by `cabledamp diagnose`: coefficient (the key's value) times a basis
-    function of a state or input, added to the generalized force of one equation of Eq. (1)."""
+    function of a state or input, added to the generalized force of one equation of Eq. (1),
+    or times a basis function of x_n (or 1), added to the recorded x_n (the output map)."""
     terms, params, names = list(model.terms), list(model.params), list(model.effects)
+    recorded = model.recorded_x_n
     for key in sorted(keys):
         coord, f = term_basis(key)
         c = sp.Symbol(key, real=True)
-        terms.append(Term(f"discovered_{key}", coord, c * f))
+        if coord is None:
+            recorded = recorded + c * f
+        else:
+            terms.append(Term(f"discovered_{key}", coord, c * f))
         params.append(c)
         names.append(key)
-    return model.with_changes(terms=tuple(terms), params=tuple(params), effects=tuple(names))
+    return model.with_changes(
+        terms=tuple(terms), params=tuple(params), effects=tuple(names), recorded_x_n=recorded
+    )
 
 
 def with_effects(model: Model, names: tuple[str, ...] | list[str]) -> Model:

@@ -10,6 +10,11 @@ beam force F, drive torques M_i, cable angles alpha_i), whose definitions the mo
 separately.  A named effect (`cabledamp.derivation.effects`) extends the value by adding terms,
 coordinates, first-order states, parameters, or by wrapping a definition - never by editing this
 module.  The value holds no numbers: parameters stay symbols until a stage substitutes them.
+
+Besides the equations the value holds the output map of the measurement: the recorded x_n as an
+expression of the state x_n and parameters (`Model.recorded_x_n`, x_n itself by default; a
+tracker's gain error, nonlinearity and offset add to it), and the delays of recorded outputs
+(`Model.output_delays`: the map acts on the delayed x_n).
 """
 
 from __future__ import annotations
@@ -52,6 +57,21 @@ class Model:
     extra_rates: tuple[sp.Expr, ...] = ()
     output_delays: dict[str, sp.Symbol] = field(default_factory=dict)
     effects: tuple[str, ...] = ()
+    recorded_x_n: sp.Expr = s.x_n
+
+    # --- the measurement --------------------------------------------------------------
+    def outputs(self) -> sp.Matrix:
+        """y = [x_n as recorded, phi1, phi2]: the output map of the measured states (before
+        the delays of `output_delays`, which act on the state x_n)."""
+        return sp.Matrix([self.recorded_x_n, s.phi1, s.phi2])
+
+    def check_output_map(self) -> None:
+        """The recorded x_n depends on the state x_n and the parameters only."""
+        allowed = {s.x_n, *self.params}
+        extra = self.recorded_x_n.free_symbols - allowed
+        if extra:
+            names = ", ".join(sorted(str(z) for z in extra))
+            raise ValueError(f"the recorded x_n may depend on x_n and parameters only, not {names}")
 
     # --- the state vector -------------------------------------------------------------
     @property

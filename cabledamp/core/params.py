@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 import re
 import tomllib
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -83,14 +83,41 @@ CONTROLLER_DEFAULTS: dict[str, float] = {
     "n_delay": 1.0,
 }
 
-# A discovered term (`cabledamp diagnose`): ``term_<equation>__<basis>`` holds the coefficient
-# of a function of one state or input added to the generalized force of one equation of Eq. (1)
-# (beam: N, drives: N m); the basis is ``<var>``, ``abs_<var>`` (var |var|), ``pow2_<var>``,
-# ``pow3_<var>``, ``sign_<var>``, ``sin<N>_<var>``, ``cos<N>_<var>`` or ``tanh<N>_<var>``.
-TERM_KEY = re.compile(
+# A discovered term (`cabledamp diagnose`).  Equation side: ``term_<equation>__<basis>`` holds
+# the coefficient of a function of one state or input added to the generalized force of one
+# equation of Eq. (1) (beam: N, drives: N m); the basis is ``<var>``, ``abs_<var>`` (var |var|),
+# ``pow2_<var>``, ``pow3_<var>``, ``sign_<var>``, ``sin<N>_<var>``, ``cos<N>_<var>`` or
+# ``tanh<N>_<var>``.  Measurement side: ``term_measurement__<basis>`` adds the coefficient times
+# ``x_n``, ``x_n^2``, ``x_n^3`` (bases ``x_n``, ``pow2_x_n``, ``pow3_x_n``) or 1 (``offset``) to
+# the recorded x_n (a gain error, a nonlinearity, an offset of the tracker).
+EQUATION_TERM_KEY = re.compile(
     r"^term_(beam|drive1|drive2)__(?:(abs|pow2|pow3|sign)_|(sin|cos|tanh)(\d+)_)?"
     r"(x_n|xd_n|phi1|phi2|phid1|phid2|i1|i2)$"
 )
+MEASUREMENT_TERM_KEY = re.compile(r"^term_measurement__(x_n|pow2_x_n|pow3_x_n|offset)$")
+TERM_KEY = re.compile(f"{EQUATION_TERM_KEY.pattern}|{MEASUREMENT_TERM_KEY.pattern}")
+
+_MEASUREMENT_TERMS: dict[str, tuple[str, str]] = {
+    "x_n": ("-", "gain error: recorded x_n += c x_n"),
+    "pow2_x_n": ("m^-1", "quadratic: recorded x_n += c x_n^2"),
+    "pow3_x_n": ("m^-2", "cubic: recorded x_n += c x_n^3"),
+    "offset": ("m", "offset: recorded x_n += c"),
+}
+
+
+def term_key(name: str) -> Key | None:
+    """The `Key` (unit, meaning) of a discovered-term key, or None when ``name`` is not one."""
+    m = EQUATION_TERM_KEY.match(name)
+    if m is not None:
+        eq = m.group(1)
+        unit = "N" if eq == "beam" else "N m"
+        return Key(name, unit, f"discovered term, {eq}", "finite")
+    m = MEASUREMENT_TERM_KEY.match(name)
+    if m is not None:
+        unit, meaning = _MEASUREMENT_TERMS[m.group(1)]
+        return Key(name, unit, f"discovered term, x_n measurement: {meaning}", "finite")
+    return None
+
 
 Params = dict[str, float]
 
@@ -126,15 +153,15 @@ def check_table(
     """Check a parsed table against the base and the ``optional`` keys; return it as floats."""
     known = {k.name: k for k in PARAMETER_KEYS + optional}
     for name in table:
-        if name not in known and not TERM_KEY.match(name):
+        if name not in known and term_key(name) is None:
             raise InputError(
                 source, name, "unknown key; run 'cabledamp params' to see the valid keys"
             )
-    term = Key("term", "-", "discovered term coefficient", "finite")
-    out = {
-        name: _check_value(known.get(name, replace(term, name=name)), source, table[name])
-        for name in table
-    }
+    out = {}
+    for name in table:
+        key = known.get(name) or term_key(name)
+        assert key is not None
+        out[name] = _check_value(key, source, table[name])
     missing = [name for name in PARAMETER_NAMES if name not in table]
     if missing:
         keys = ", ".join(missing)
@@ -211,12 +238,10 @@ def render_toml(params: Params, optional: tuple[Key, ...], header: str = "") -> 
             else:
                 text = repr(float(value))
             lines.append(f"{key.name} = {text}  # [{key.unit}] {key.meaning}")
-    for name in sorted(k for k in params if TERM_KEY.match(k)):
-        m = TERM_KEY.match(name)
-        if m is None:
-            continue
-        unit = "N" if m.group(1) == "beam" else "N m"
-        lines.append(f"{name} = {float(params[name])!r}  # [{unit}] discovered term, {m.group(1)}")
+    for name in sorted(params):
+        term = term_key(name)
+        if term is not None:
+            lines.append(f"{name} = {float(params[name])!r}  # [{term.unit}] {term.meaning}")
     return "\n".join(lines) + "\n"
 
 

@@ -13,9 +13,12 @@ with the term (its coefficients free, `cabledamp.derivation.effects.discovered_t
 error on the training blocks, scored by its held-out gap against the threshold of a
 fixed-structure effect, coefficients more than two standard errors from zero.
 
-On the measurement side a gain, a quadratic nonlinearity and an offset of the recorded x_n are
-fitted to the output residual (training blocks) and scored on the held-out blocks; the
-parameter file has no output map for them, so they are reported but not written into it.
+On the measurement side a gain error and a quadratic nonlinearity of the recorded x_n (the
+output map of the model value, ``term_measurement__x_n``, ``term_measurement__pow2_x_n``) start
+from the least-squares fit of the output residual and are confirmed the same way: the whole
+model refit with them free, kept when more than two standard errors from zero and when the
+held-out gap passes.  An offset of the recorded x_n is not fitted: the drift removal (below
+0.3 Hz) takes the record's level out of every comparison.
 """
 
 from __future__ import annotations
@@ -34,6 +37,9 @@ MAX_GROUPS = 2
 PERIODS = range(1, 151)  # sin/cos(N phi_i) per revolution
 TERM_THRESHOLD = 0.06  # held-out improvement a confirmed term must reach (as a named effect)
 SECOND_EQUATION_GAIN = 0.5  # a further equation's terms must remove this much of its rest
+# the terms of the x_n measurement the search fits (gain error, quadratic)
+MEASUREMENT_KEYS = ("term_measurement__pow2_x_n", "term_measurement__x_n")
+MEASUREMENT = "x_n measurement"  # its label among the equations
 
 _VARS_OF = {
     "beam": ("x_n", "xd_n", "i1", "i2"),
@@ -164,14 +170,25 @@ def propose(data: record.Data, final: Any) -> tuple[list[str], dict[str, float]]
     return eqs, coefs
 
 
+def _equation(key: str) -> str:
+    """The equation a term key belongs to (``beam``, ``drive1``, ``drive2``, `MEASUREMENT`)."""
+    eq = key.split("__")[0][len("term_") :]
+    return MEASUREMENT if eq == "measurement" else eq
+
+
 def expression(coefs: dict[str, float]) -> str:
-    """The discovered generalized force as a readable expression."""
+    """The discovered generalized force (or recorded x_n) as a readable expression."""
     by_eq: dict[str, list[str]] = {}
     for key, c in coefs.items():
         _, f = term_basis(key)
-        eq = key.split("__")[0][len("term_") :]
-        by_eq.setdefault(eq, []).append(f"{c:+.4g}*{f}")
-    return "; ".join(f"{eq}: " + " ".join(p).lstrip("+") for eq, p in by_eq.items())
+        by_eq.setdefault(_equation(key), []).append(f"{c:+.4g}" if f == 1 else f"{c:+.4g}*{f}")
+    parts = []
+    for eq, p in by_eq.items():
+        if eq == MEASUREMENT:
+            parts.append("x_n_recorded = x_n " + " ".join(p))
+        else:
+            parts.append(f"{eq}: " + " ".join(p).lstrip("+"))
+    return "; ".join(parts)
 
 
 def _groups_of(keys: tuple[str, ...]) -> dict[str, list[str]]:
@@ -225,7 +242,7 @@ def confirm(
         for g in _groups_of(keys).values()
     )
     passes = bool(np.isfinite(gap) and improvement > TERM_THRESHOLD and significant)
-    used = sorted({k.split("__")[0][len("term_") :] for k in keys})
+    used = sorted({_equation(k) for k in keys})
     return {
         "equation": " + ".join(e for e in eqs if e in used) or " + ".join(eqs),
         "expression": expression(coef_fit),
@@ -239,46 +256,48 @@ def confirm(
     }
 
 
-def measurement_term(data: record.Data, final: Any) -> dict[str, object]:
-    """A gain, a quadratic nonlinearity and an offset of the recorded x_n, fitted to the
-    output residual on the training blocks, scored on the held-out blocks."""
-    from cabledamp.diagnosis.scores import held_out_gap
+def measurement_start(data: record.Data, final: Any) -> dict[str, float]:
+    """Least-squares coefficients of the x_n measurement's terms (`MEASUREMENT_KEYS`) with the
+    final model's other parameters held: the output residual of x_n regressed, on the training
+    blocks, on the map's sensitivities at zero (the drift-removed simulated x_n and x_n^2)."""
+    from cabledamp.diagnosis.outputs import simulate_outputs
 
-    y = final.fit.sim.y[:, 0]
-    sq = y**2 - np.mean(y**2)
-    a = np.column_stack([y, sq, np.ones_like(y)])
-    res = data.y[:, 0] - y
-    coef, *_ = np.linalg.lstsq(a[data.train], res[data.train], rcond=None)
-    corrected = final.fit.sim.y.copy()
-    corrected[:, 0] = y + a @ coef
-    gap = held_out_gap(corrected, data)
-    improvement = 1.0 - gap * 1.03 / final.gap if final.gap > 0 else 0.0
-    g, q = float(coef[0]), float(coef[1])
-    return {
-        "equation": "x_n measurement",
-        "expression": f"x_n_recorded = (1 {g:+.4g})*x_n {q:+.4g}*x_n**2 + offset",
-        "coefficients": {"gain_error": g, "quadratic": q, "offset": float(coef[2])},
-        "gap_after": gap,
-        "improvement": improvement,
-        "passes": bool(improvement > TERM_THRESHOLD),
-        "in_parameter_file": False,
-    }
+    keys = MEASUREMENT_KEYS
+    params: Params = dict(final.params)
+    params.update({k: 0.0 for k in keys})
+    sim = simulate_outputs(tuple(final.effects) + keys, params, data, tuple((k,) for k in keys))
+    a = sim.dy[:, 0, :]
+    res = data.y[:, 0] - sim.y[:, 0]
+    scale = np.maximum(np.std(a[data.train], axis=0), 1e-300)
+    coef, *_ = np.linalg.lstsq(a[data.train] / scale, res[data.train], rcond=None)
+    return {k: float(c) for k, c in zip(keys, coef / scale, strict=True)}
+
+
+def measurement_term(data: record.Data, final: Any, weights: np.ndarray) -> dict[str, object]:
+    """A gain error and a quadratic nonlinearity of the recorded x_n: started from their
+    least-squares fit to the output residual, confirmed like an equation term (`confirm`)."""
+    return confirm(data, final, weights, [MEASUREMENT], measurement_start(data, final))
 
 
 def discover(data: record.Data, final: Any, weights: np.ndarray) -> list[dict[str, object]]:
     """Terms beyond the named effects that pass the held-out test, best first (each with
-    the refit model's gap); the equation term's refit is returned under ``"fit"``."""
+    the refit model's gap and its refit under ``"fit"``).  The parameter file holds the best
+    one: a further passing term is reported with ``in_parameter_file`` false."""
     out = []
     proposal = propose(data, final)
+    candidates = []
     if proposal is not None:
         eqs, coefs = proposal
+        candidates.append(lambda: confirm(data, final, weights, eqs, coefs))
+    candidates.append(lambda: measurement_term(data, final, weights))
+    for candidate in candidates:
         try:
-            term = confirm(data, final, weights, eqs, coefs)
+            term = candidate()
         except (RuntimeError, ValueError, FloatingPointError, np.linalg.LinAlgError):
-            term = None
-        if term is not None and term["passes"]:
+            continue
+        if term["passes"]:
             out.append(term)
-    meas = measurement_term(data, final)
-    if meas["passes"]:
-        out.append(meas)
-    return sorted(out, key=lambda t: float(t["gap_after"]))  # type: ignore[arg-type]
+    out.sort(key=lambda t: float(t["gap_after"]))  # type: ignore[arg-type]
+    for term in out[1:]:
+        term["in_parameter_file"] = False
+    return out

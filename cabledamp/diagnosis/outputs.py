@@ -6,7 +6,8 @@ the forward sensitivities of the discrete map stepped along) from the measured c
 position and tip force only, so that regressors never carry the target's sensor noise.  The
 measured outputs x_n, phi1, phi2 are compared after the same drift removal applied to
 measurement and simulation alike.  The second mode may be fitted modally (mass, frequency,
-damping), the measurement delay acts on the recorded x_n only.
+damping); the measurement delay and the output map of the model value (`Model.recorded_x_n`:
+discovered gain, nonlinearity and offset of the tracker) act on the recorded x_n only.
 """
 
 from __future__ import annotations
@@ -16,12 +17,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cabledamp.core.params import Params
+from cabledamp.core.params import MEASUREMENT_TERM_KEY, Params
 from cabledamp.derivation.effects import with_effects
 from cabledamp.derivation.model import Model, paper_model
 from cabledamp.diagnosis.record import Data, remove_drift
 from cabledamp.numerics.signals import delayed
-from cabledamp.numerics.simulate import simulate_sensitivities
+from cabledamp.numerics.simulate import has_output_map, recorded_x_n, simulate_sensitivities
 
 MODAL_KEYS = ("m_2", "f_2", "zeta_2")  # the second mode as fitted: mass, frequency, damping
 BASE_STATES = 6  # x_n, phi1, phi2 and their rates: the states of Eq. (1)
@@ -76,11 +77,14 @@ class SimOut:
 
 
 def _model_groups(groups: tuple[tuple[str, ...], ...], modal: bool) -> tuple[tuple[str, ...], ...]:
-    """The groups the model value is differentiated by: the delay acts on the output only,
-    a modal second mode through its physical m_2, k_2, b_2."""
+    """The groups the model value is differentiated by: the delay and the terms of the x_n
+    measurement act on the output only, a modal second mode through its physical m_2, k_2,
+    b_2."""
     out: list[tuple[str, ...]] = []
     for g in groups:
         if g[0] in ("tau_d", "f_2", "zeta_2") or (modal and g[0] == "m_2"):
+            continue
+        if MEASUREMENT_TERM_KEY.match(g[0]):
             continue
         out.append(g)
     if modal and any(g[0] in MODAL_KEYS for g in groups):
@@ -97,8 +101,9 @@ def simulate_outputs(
     """Simulate the candidate on the record's inputs; outputs drift-filtered like the data.
 
     ``groups`` are the parameters (tied keys per group) whose sensitivities are wanted; the
-    second mode may be given modally (``m_2, f_2, zeta_2``), the delay ``tau_d`` acts on the
-    recorded x_n only.
+    second mode may be given modally (``m_2, f_2, zeta_2``).  The recorded x_n is the output
+    map g of the (delayed) state x_n: its sensitivities are g'(x_n) times the state's, and
+    dg/dc for the map's coefficients c (``term_measurement__...``).
     """
     model = candidate_model(tuple(e for e in effects if e != "measurement_delay"))
     modal = "f_2" in params
@@ -127,6 +132,17 @@ def simulate_outputs(
         dtau = np.zeros((n, OUTPUTS))
         dtau[:, 0] = -delayed(states[:, 3], tau, data.fs)
         col["tau_d"] = dtau
+    if has_output_map(model):
+        g, dg_dx, dg_dp = recorded_x_n(model, params, y[:, 0])
+        y[:, 0] = g
+        for c in col.values():
+            c[:, 0] = dg_dx * c[:, 0]
+        names = [str(q) for q in model.params]
+        for keys in groups:
+            if MEASUREMENT_TERM_KEY.match(keys[0]):
+                c = np.zeros((n, OUTPUTS))
+                c[:, 0] = sum(dg_dp[:, names.index(k)] for k in keys)
+                col[keys[0]] = c
     if modal and "k_2" in col:
         w = 2 * np.pi * params["f_2"]
         m2, z2 = params["m_2"], params["zeta_2"]

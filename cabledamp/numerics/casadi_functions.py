@@ -23,6 +23,7 @@ from typing import Any
 import casadi as ca
 import sympy as sp
 
+from cabledamp.derivation import symbols as s
 from cabledamp.derivation.model import Model
 
 _FUNCS = {
@@ -129,6 +130,24 @@ def plant_ode(model: Model, name: str = "cabledamp_plant_ode") -> ca.Function:
     x, u, d, p = model_symbols(model)
     xdot = translate(model, list(model.rhs()), x, u, d, p)
     return ca.Function(name, [x, u, d, p], [xdot], ["x", "u", "d", "p"], ["xdot"])
+
+
+def plant_output(model: Model, name: str = "cabledamp_plant_output") -> ca.Function:
+    """y = h(x, p) = [x_n as recorded, phi1, phi2]: the output map of the model value
+    (`Model.outputs`; a measurement delay is not part of it)."""
+    model.check_output_map()
+    x, _, _, p = model_symbols(model)
+    syms = list(model.states) + list(model.params)
+    vals = ca.vertsplit(x) + ca.vertsplit(p)
+    y = ca.vertcat(*to_casadi(list(model.outputs()), syms, vals))
+    return ca.Function(name, [x, p], [y], ["x", "p"], ["y"])
+
+
+def recorded_map(model: Model, x_n: ca.SX, p: ca.SX) -> ca.SX:
+    """The recorded x_n (`Model.recorded_x_n`) of a tip position ``x_n`` and parameters ``p``."""
+    model.check_output_map()
+    syms = [s.x_n, *model.params]
+    return to_casadi([model.recorded_x_n], syms, [x_n, *ca.vertsplit(p)])[0]
 
 
 def quantities(model: Model, syms: Sequence[sp.Symbol], name: str) -> ca.Function:

@@ -28,6 +28,7 @@ from cabledamp.numerics.casadi_functions import (
     model_symbols,
     plant_ode,
     quantities,
+    recorded_map,
     rk4,
     rk4_step,
 )
@@ -302,10 +303,41 @@ def cable_forces(params: Params, traj: Trajectory, model: Model | None = None) -
     return np.array(q).T
 
 
+@functools.lru_cache(maxsize=32)
+def _recorded_function(model: Model) -> ca.Function:
+    """(x_n, p) -> (recorded x_n, its derivatives by x_n and by p)."""
+    xn = ca.SX.sym("x_n")
+    p = ca.SX.sym("p", len(model.params))
+    g = recorded_map(model, xn, p)
+    jac = [ca.densify(ca.jacobian(g, v)) for v in (xn, p)]
+    return ca.Function("recorded_x_n", [xn, p], [g, *jac])
+
+
+def has_output_map(model: Model) -> bool:
+    """Does the recorded x_n differ from the state x_n (a measurement term in the model)?"""
+    return model.recorded_x_n != s.x_n
+
+
+def recorded_x_n(
+    model: Model, params: Params, x_n: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The output map on a series of tip positions: the recorded x_n (N), its derivative by
+    x_n (N) and by the model's parameters (N x len(model.params))."""
+    x_n = np.asarray(x_n, float)
+    n = len(x_n)
+    if not has_output_map(model):
+        return x_n.copy(), np.ones(n), np.zeros((n, len(model.params)))
+    fn = _recorded_function(model).map(n)
+    pv = np.array(param_values(model, params))
+    g, dx, dp = fn(x_n[None, :], np.tile(pv[:, None], (1, n)))
+    return np.array(g).ravel(), np.array(dx).ravel(), np.array(dp).reshape(n, len(pv))
+
+
 def measured_x_n(model: Model, params: Params, traj: Trajectory) -> np.ndarray:
-    """The recorded tip position: x_n, delayed where the model has a measurement delay."""
+    """The recorded tip position: the output map (`Model.recorded_x_n`) of x_n, delayed where
+    the model has a measurement delay."""
     xn = traj["x_n"]
     delay_sym: sp.Symbol | None = model.output_delays.get("x_n")
-    if delay_sym is None:
-        return xn
-    return delayed(xn, float(params[str(delay_sym)]), 1.0 / float(traj.t[1] - traj.t[0]))
+    if delay_sym is not None:
+        xn = delayed(xn, float(params[str(delay_sym)]), 1.0 / float(traj.t[1] - traj.t[0]))
+    return recorded_x_n(model, params, xn)[0]
