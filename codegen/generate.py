@@ -119,7 +119,7 @@ def render_files(src: Sources) -> dict[str, str]:
         "default_p": [(str(z), c_double(v)) for z, v in zip(model.params, pv, strict=True)],
         "x0": [(n, c_double(v)) for n, v in zip(names, x0, strict=True)],
         "s0_alloc": [c_double(v) for v in src.controller.s0] or ["0.0"],
-        "ix_xn": names.index("x_n"),
+        "recorded_x_n": f"x_n recorded = {model.recorded_x_n}",
         "ix_phi1": names.index("phi1"),
         "ix_phi2": names.index("phi2"),
         "id_w": 2,

@@ -13,6 +13,9 @@
 * ``cabledamp_plant_linearization(x, u, d, p) -> (A, B, E)``: the Jacobians of the right-hand
   side with respect to x, u and d at an operating point (Eq. (26)), densified so that every entry
   is stored (column-major, CasADi's convention).
+* ``cabledamp_plant_output(x, p) -> y``: the measured outputs [x_n as recorded, phi1, phi2],
+  the output map of the model value (`numerics.casadi_functions.plant_output`: the identity
+  unless the parameter set holds terms of the x_n measurement; a measurement delay is not in it).
 
 Sizes: x has ``len(model.states)`` entries (6 for the paper's model, then the states effects add),
 u = [i_1, i_2], d = [x, xd, w], p = ``model.params`` (the parameter file's 19 base
@@ -31,27 +34,30 @@ from cabledamp.numerics.casadi_functions import (
     linearization,
     parametric_split,
     plant_ode,
+    plant_output,
     rk4_step,
 )
 
 ODE_NAME = "cabledamp_plant_ode"
 STEP_NAME = "cabledamp_plant_step"
 LIN_NAME = "cabledamp_plant_linearization"
+OUTPUT_NAME = "cabledamp_plant_output"
 
 
 @dataclass(frozen=True)
 class PlantFunctions:
-    """The three CasADi functions of ``plant.c`` and the step settings they were built with."""
+    """The four CasADi functions of ``plant.c`` and the step settings they were built with."""
 
     ode: ca.Function
     step: ca.Function
     linearization: ca.Function
+    output: ca.Function
     Ts: float
     substeps: int
 
     def as_list(self) -> list[ca.Function]:
         """In the order they are emitted into ``plant.c``."""
-        return [self.ode, self.step, self.linearization]
+        return [self.ode, self.step, self.linearization, self.output]
 
 
 def plant_step(
@@ -71,13 +77,15 @@ def plant_step(
 
 
 def plant_functions(model: Model, Ts: float, substeps: int = 2) -> PlantFunctions:
-    """``cabledamp_plant_ode``, ``cabledamp_plant_step`` and ``cabledamp_plant_linearization``."""
+    """``cabledamp_plant_ode``, ``cabledamp_plant_step``, ``cabledamp_plant_linearization`` and
+    ``cabledamp_plant_output``."""
     ode = plant_ode(model, ODE_NAME)
     split = parametric_split(ode)
     return PlantFunctions(
         ode=ode,
         step=plant_step(ode, Ts, substeps, split=split),
         linearization=linearization(model, LIN_NAME),
+        output=plant_output(model, OUTPUT_NAME),
         Ts=float(Ts),
         substeps=int(substeps),
     )

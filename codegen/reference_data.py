@@ -87,6 +87,7 @@ def plant_cases(src: Sources, rng: np.random.Generator) -> list[dict[str, list[s
             xdot = pf.ode(x, u, d, pv)
             x_next = pf.step(x, u, d, pv)
             A, B, E = pf.linearization(x, u, d, pv)
+            y = pf.output(x, pv)
             cases.append(
                 {
                     "x": c_vector(x),
@@ -98,15 +99,15 @@ def plant_cases(src: Sources, rng: np.random.Generator) -> list[dict[str, list[s
                     "A": c_vector(A),
                     "B": c_vector(B),
                     "E": c_vector(E),
+                    "y": c_vector(y),
                 }
             )
     return cases
 
 
-def measure(model: Model, x: np.ndarray, cart: float = 0.0) -> np.ndarray:
-    """y = [x_n, phi1, phi2, x] of a plant state."""
-    names = [str(z) for z in model.states]
-    return np.array([x[names.index("x_n")], x[names.index("phi1")], x[names.index("phi2")], cart])
+def measure(src: Sources, x: np.ndarray, pv: np.ndarray, cart: float = 0.0) -> np.ndarray:
+    """y = [x_n as recorded, phi1, phi2, x] of a plant state (``cabledamp_plant_output``)."""
+    return np.append(np.array(src.plant.output(x, pv)).ravel(), cart)
 
 
 def operating_currents(src: Sources) -> np.ndarray:
@@ -149,7 +150,7 @@ def closed_loop(src: Sources, x0: np.ndarray, w: np.ndarray) -> np.ndarray:
     way = [operating_currents(src)] * io_delay(src)
     rows = []
     for wk in w:
-        u_dm, s_dm = src.controller.step(measure(src.model, x), s)
+        u_dm, s_dm = src.controller.step(measure(src, x, pv), s)
         u, way = _through_delay(np.array(u_dm).ravel(), way)
         rows.append(np.concatenate([x[cols], u]))
         x = np.array(src.plant.step(x, u, [0.0, 0.0, float(wk)], pv)).ravel()
@@ -202,7 +203,7 @@ def loop_internals(src: Sources, x0: np.ndarray, w: np.ndarray, n: int) -> tuple
     way = [operating_currents(src)] * io_delay(src)
     ys, ss = [], []
     for wk in w[:n]:
-        y = measure(src.model, x)
+        y = measure(src, x, pv)
         ys.append(y)
         ss.append(s)
         u_dm, s_dm = src.controller.step(y, s)

@@ -126,12 +126,18 @@ int cabledamp_plant_linearize(cabledamp_plant_t *pl, const casadi_real u[CABLEDA
     return cabledamp_plant_linearization(pl->arg, pl->res, pl->iw, pl->w, 0);
 }
 
-void cabledamp_plant_measure(const cabledamp_plant_t *pl, const casadi_real d[CABLEDAMP_PLANT_ND],
-                             casadi_real y[CABLEDAMP_CONTROLLER_NY]) {
-    y[0] = pl->x[0]; /* x_n */
-    y[1] = pl->x[1]; /* phi1 */
-    y[2] = pl->x[2]; /* phi2 */
+int cabledamp_plant_measure(const cabledamp_plant_t *pl, const casadi_real d[CABLEDAMP_PLANT_ND],
+                            casadi_real y[CABLEDAMP_CONTROLLER_NY]) {
+    /* the output function's work arrays: on the stack, so that the plant stays const */
+    const casadi_real *arg[CABLEDAMP_ALLOC(cabledamp_plant_output_SZ_ARG)];
+    casadi_real *res[CABLEDAMP_ALLOC(cabledamp_plant_output_SZ_RES)];
+    casadi_int iw[CABLEDAMP_ALLOC(cabledamp_plant_output_SZ_IW)];
+    casadi_real w[CABLEDAMP_ALLOC(cabledamp_plant_output_SZ_W)];
+    arg[0] = pl->x;
+    arg[1] = pl->p;
+    res[0] = y; /* x_n as recorded, phi1, phi2 */
     y[3] = d[0]; /* x, the cart position */
+    return cabledamp_plant_output(arg, res, iw, w, 0);
 }
 
 void cabledamp_loop_init(cabledamp_loop_t *loop, const casadi_real *p, const casadi_real *x0) {
@@ -150,7 +156,8 @@ int cabledamp_loop_step(cabledamp_loop_t *loop, casadi_real w) {
     casadi_real u_cmd[CABLEDAMP_CONTROLLER_NU];
     int flag, i;
     d[2] = w;
-    cabledamp_plant_measure(&loop->plant, d, y);
+    flag = cabledamp_plant_measure(&loop->plant, d, y);
+    if (flag) return flag;
     flag = cabledamp_controller_update(&loop->controller, y, u_cmd);
     if (flag) return flag;
 #if CABLEDAMP_IO_DELAY > 0

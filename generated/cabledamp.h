@@ -102,9 +102,11 @@ int cabledamp_plant_advance(cabledamp_plant_t *pl, const casadi_real u[CABLEDAMP
 int cabledamp_plant_linearize(cabledamp_plant_t *pl, const casadi_real u[CABLEDAMP_PLANT_NU],
                               const casadi_real d[CABLEDAMP_PLANT_ND], casadi_real *A, casadi_real *B,
                               casadi_real *E);
-/* The measurement y = [x_n, phi1, phi2, x] of the plant's state, cart position d[0]. */
-void cabledamp_plant_measure(const cabledamp_plant_t *pl, const casadi_real d[CABLEDAMP_PLANT_ND],
-                             casadi_real y[CABLEDAMP_CONTROLLER_NY]);
+/* The measurement y = [x_n as recorded, phi1, phi2, x] of the plant's state, cart position d[0]:
+   cabledamp_plant_output (the output map of the parameter set: x_n recorded = x_n).
+   0 on success. */
+int cabledamp_plant_measure(const cabledamp_plant_t *pl, const casadi_real d[CABLEDAMP_PLANT_ND],
+                            casadi_real y[CABLEDAMP_CONTROLLER_NY]);
 
 /* Plant and controller in closed loop, sampled at CABLEDAMP_TS. */
 typedef struct {

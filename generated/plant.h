@@ -73,6 +73,24 @@ int cabledamp_plant_linearization_work_bytes(casadi_int *sz_arg, casadi_int* sz_
 #define cabledamp_plant_linearization_SZ_RES 3
 #define cabledamp_plant_linearization_SZ_IW 0
 #define cabledamp_plant_linearization_SZ_W 0
+int cabledamp_plant_output(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int cabledamp_plant_output_checkout(void);
+void cabledamp_plant_output_release(int mem);
+void cabledamp_plant_output_incref(void);
+void cabledamp_plant_output_decref(void);
+casadi_int cabledamp_plant_output_n_in(void);
+casadi_int cabledamp_plant_output_n_out(void);
+casadi_real cabledamp_plant_output_default_in(casadi_int i);
+const char* cabledamp_plant_output_name_in(casadi_int i);
+const char* cabledamp_plant_output_name_out(casadi_int i);
+const casadi_int* cabledamp_plant_output_sparsity_in(casadi_int i);
+const casadi_int* cabledamp_plant_output_sparsity_out(casadi_int i);
+int cabledamp_plant_output_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int cabledamp_plant_output_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define cabledamp_plant_output_SZ_ARG 2
+#define cabledamp_plant_output_SZ_RES 1
+#define cabledamp_plant_output_SZ_IW 0
+#define cabledamp_plant_output_SZ_W 0
 void cabledamp_plant_casadi_version(int* major, int* minor, int* patch);
 int cabledamp_plant_casadi_int_size(void);
 int cabledamp_plant_casadi_real_size(void);

@@ -293,6 +293,32 @@ static const casadi_real ref_E[N_PLANT][NX * ND] = {
     { 0.0, 0.0, 0.0, 4169.478717263406, 0.0, 0.0, 0.0, 0.0, 0.0, 0.5257099219810627, 0.0, 0.0, 0.0, 0.0, 0.0, 0.856731185225156, 0.0, 0.0 },
     { 0.0, 0.0, 0.0, 4169.478717263406, 0.0, 0.0, 0.0, 0.0, 0.0, 0.5257099219810627, 0.0, 0.0, 0.0, 0.0, 0.0, 0.856731185225156, 0.0, 0.0 },
 };
+static const casadi_real ref_yp[N_PLANT][3] = {
+    { -0.0016875131630771304, 0.07904718539077132, 0.034950774100449444 },
+    { 0.0013650612376506271, -0.09463133763971106, 0.019320472302912606 },
+    { 0.0017682647142850411, -0.00528011447195862, -0.023274565911495817 },
+    { 0.0009395350477897049, 0.009802540377843694, -0.027681988473009424 },
+    { 0.001562866035912259, 0.04173742668144847, 0.030817335643558288 },
+    { -0.0010596010945748962, -0.060525523874858746, -0.06611265758050473 },
+    { -0.000933947330230426, -0.08688297791882141, -0.034447733897417177 },
+    { 0.0006925715827001135, -0.070776235203426, 0.09124985226731513 },
+    { 0.0010535266948581271, 0.02850408102407256, -0.06626990425192228 },
+    { -0.0010505368467582188, -0.03011328015968866, 0.0520787096675458 },
+    { 0.000540990361026823, 0.0672951237153367, -0.09615080696849146 },
+    { -0.001466614893193806, 0.01637400935065172, -0.0925295294328624 },
+    { -0.0017751394059797043, 0.059152011103614434, 0.041120600833524625 },
+    { 0.0008336280191068087, 0.017077641984301107, -0.020249023539664512 },
+    { -0.0008916013789056758, 0.006978829514254903, -0.002429434384917495 },
+    { -0.001639920579845713, 0.06464846185830751, -0.08827041565564334 },
+    { -3.3459396510075126e-05, 0.053991081676439005, 0.01752978804849801 },
+    { -0.0008863765115727627, 0.043877552932409025, 0.08874475064032046 },
+    { -0.0019861533182208672, 0.06901536268187172, -0.06551067248219285 },
+    { 0.0006132973908265438, 0.022968542504545365, -0.02623240942059615 },
+    { 4.7982391856270735e-05, -0.04287870191299732, 0.01024651482911816 },
+    { -6.428380187466809e-05, 0.032704917930193436, -0.0003407943859887741 },
+    { 0.0010228097785499038, 0.027510780874966168, 0.05399057207732534 },
+    { 0.0006200534952891581, 0.01847749066611921, 0.024227953672078997 },
+};
 static const casadi_real ref_y[N_CTRL][NY] = {
     { -0.00015352729668019566, 0.04867017946254235, -0.04918092456971796, 0.0 },
     { 0.0018469170675233305, 0.13624543839718592, -0.09432951320889318, 1.785465425486965e-05 },
@@ -594,6 +620,10 @@ static void test_interfaces(tally_t *t) {
     check(t, is_dense(cabledamp_plant_linearization_sparsity_out(0), NX, NX), "A dense", 0, NX);
     check(t, is_dense(cabledamp_plant_linearization_sparsity_out(1), NX, NU), "B dense", 1, NU);
     check(t, is_dense(cabledamp_plant_linearization_sparsity_out(2), NX, ND), "E dense", 2, ND);
+    check(t, cabledamp_plant_output_n_in() == 2 && cabledamp_plant_output_n_out() == 1, "output arity", 0, 0);
+    check(t, is_dense(cabledamp_plant_output_sparsity_in(0), NX, 1), "output x size", 0, NX);
+    check(t, is_dense(cabledamp_plant_output_sparsity_in(1), NP, 1), "output p size", 1, NP);
+    check(t, is_dense(cabledamp_plant_output_sparsity_out(0), 3, 1), "output y size", 0, 3);
     check(t, cabledamp_controller_step_n_in() == 2 && cabledamp_controller_step_n_out() == 3, "controller arity", 0, 0);
     check(t, is_dense(cabledamp_controller_step_sparsity_in(0), NY, 1), "controller y size", 0, NY);
     check(t, cabledamp_controller_step_sparsity_in(1)[0] == NS, "controller s size", 1, NS);
@@ -612,11 +642,14 @@ static void test_interfaces(tally_t *t) {
 
 static void test_plant_vectors(tally_t *t) {
     cabledamp_plant_t pl;
-    casadi_real xdot[NX], A[NX * NX], B[NX * NU], E[NX * ND];
+    casadi_real xdot[NX], A[NX * NX], B[NX * NU], E[NX * ND], y[NY];
     int k;
     for (k = 0; k < N_PLANT; ++k) {
         double dev;
         cabledamp_plant_init(&pl, ref_p[k], ref_x[k]);
+        check(t, cabledamp_plant_measure(&pl, ref_d[k], y) == 0, "measure returns 0", k, 0);
+        dev = deviation(y, ref_yp[k], 3);
+        check(t, dev <= RTOL && y[3] == ref_d[k][0], "cabledamp_plant_output equals Python", k, dev);
         check(t, cabledamp_plant_rhs(&pl, ref_u[k], ref_d[k], xdot) == 0, "ode returns 0", k, 0);
         dev = deviation(xdot, ref_xdot[k], NX);
         check(t, dev <= RTOL, "cabledamp_plant_ode equals Python", k, dev);

@@ -406,3 +406,53 @@ def test_discovered_term_keys_are_checked_and_written() -> None:
     assert sp.simplify(extra - coefficient * sp.sin(37 * sy.phi2) / sy.I_2) == 0
     with pytest.raises(InputError):
         validate({**load_params(), "term_drive3__phi1": 1.0}, "bad")
+
+
+def test_a_tracker_nonlinearity_is_written_as_the_x_n_measurement_map(tmp_path) -> None:
+    """Only the independent stand's tracker gain error, quadratic and offset: no named effect,
+    the x_n measurement's terms confirmed on held-out data and written into the parameter file;
+    the quadratic within 5 % of the stand's; simulating the record with that file (the
+    project's simulator and the map of the recorded x_n) shrinks the held-out gap of the file
+    without the terms at least tenfold; generate and export-fmu take the file."""
+    from cabledamp.diagnosis.scores import held_out_gap
+    from cabledamp.numerics.simulate import measured_x_n, simulate
+
+    stand = _independent_stand()
+    rec = stand.make_record(("tracker_nonlinearity",), np.random.default_rng(100), duration=10.0)
+    diag = diagnose(rec.columns, rec.start, source="independent")
+    assert diag.missing_effects == ["unexplained"], (diag.missing_effects, rec.description)
+    out = diag.as_json()
+    term = out["discovered_terms"][0]
+    assert term["equation"] == "x_n measurement" and term["in_parameter_file"]
+    keys = sorted(k for k in diag.parameters if k.startswith("term_"))
+    assert (
+        keys
+        == sorted(term["coefficients"])
+        == [
+            "term_measurement__pow2_x_n",
+            "term_measurement__x_n",
+        ]
+    )
+    quadratic = rec.effects["tracker_nonlinearity"]["quadratic"]
+    assert diag.parameters["term_measurement__pow2_x_n"] == pytest.approx(quadratic, rel=0.05)
+    assert term["gap_after"] == pytest.approx(diag.gap_after)
+
+    path = tmp_path / "extended.toml"
+    path.write_text(to_toml(diag.parameters))
+    written = validate(tomllib.loads(path.read_text()), str(path))
+    data = record.prepare(rec.columns)
+
+    def gap(params: dict[str, float]) -> float:
+        traj = simulate(params, data.t, data.u, data.d)
+        y = np.column_stack([measured_x_n(build_model(params), params, traj), traj["phi1"]])
+        return held_out_gap(record.remove_drift(y, data.fs), data)
+
+    without = {k: v for k, v in written.items() if k not in keys}
+    assert gap(written) < 0.1 * gap(without), (gap(written), gap(without))
+
+    assert main(["generate", "--params", str(path), "--out", str(tmp_path / "gen")]) == 0
+    header = (tmp_path / "gen" / "plant.h").read_text()
+    assert "cabledamp_plant_output" in header
+    fmu = tmp_path / "tracker.fmu"
+    assert main(["export-fmu", "--params", str(path), "--out", str(fmu)]) == 0
+    assert fmu.stat().st_size > 0

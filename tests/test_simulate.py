@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import tomllib
+
 import casadi
 import numpy as np
 import pytest
 
 from cabledamp.derivation.effects import build_model, param_values, with_effects
 from cabledamp.derivation.model import paper_model
-from cabledamp.derivation.parameters import load_params
+from cabledamp.derivation.parameters import load_params, validate
 from cabledamp.numerics.casadi_functions import plant_ode, rk4_step
 from cabledamp.numerics.simulate import (
     CHUNK,
@@ -113,3 +115,40 @@ def test_compiled_steps_agree_with_casadi_and_fall_back_without_a_compiler(
         assert native.compiled(fn) is fn
     finally:
         native._compiler.cache_clear()
+
+
+def test_a_parameter_file_with_measurement_terms_records_the_map_of_x_n(tmp_path) -> None:
+    """simulate-experiment with a gain error, a quadratic, an offset and a delay of the tracker
+    in the parameter file: the record's x_n is c0 + (1 + c1) x + c2 x^2 of the true tip position
+    x delayed by tau_d (the map on the delayed x_n), the drive angles are the true ones."""
+    from cabledamp.cli import main
+    from cabledamp.core.records import read_record
+    from cabledamp.derivation.parameters import to_toml
+    from cabledamp.numerics.experiments import sweep_currents
+    from cabledamp.numerics.signals import delayed
+
+    params = load_params()
+    terms = {
+        "term_measurement__offset": 4e-4,
+        "term_measurement__x_n": -0.07,
+        "term_measurement__pow2_x_n": 45.0,
+        "tau_d": 2.5e-3,
+    }
+    path = tmp_path / "tracker.toml"
+    path.write_text(to_toml(params | terms))
+    out = tmp_path / "rec.csv"
+    args = ["simulate-experiment", "--params", str(path), "--experiment", "drive1"]
+    assert main([*args, "--duration", "2", "--noise", "0", "--out", str(out)]) == 0
+    rec = read_record(out).columns
+    t = rec["t"]
+    amplitude = 0.4 * abs(preload_currents(params)[0])
+    u = sweep_currents(params, 1, t, 0.5, 30.0, amplitude, None, "logarithmic")
+    traj = simulate(params, t, u)
+    x = delayed(traj["x_n"], terms["tau_d"], 1000.0)
+    expected = terms["term_measurement__offset"] + (1 - 0.07) * x + 45.0 * x**2
+    scale = float(np.max(np.abs(x - x[0])))
+    assert np.max(np.abs(rec["x_n"] - expected)) < 1e-6 * scale
+    assert np.max(np.abs(rec["x_n"] - x)) > 0.05 * scale  # the map is not the identity here
+    assert np.allclose(rec["phi1"], traj["phi1"], rtol=0, atol=1e-9)
+    model = build_model(validate(tomllib.loads(path.read_text()), "tracker"))
+    assert set(terms) - {"tau_d"} <= set(model.effects)
