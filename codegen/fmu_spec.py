@@ -13,7 +13,7 @@ derivatives           der(x_n), ... (local, calculated)
 currents u            i1, i2: inputs (plant) or the controller's held outputs (closed loop)
 disturbances d        x, xd, w (inputs)
 parameters p          the parameter file's 19 base keys, then effect keys (tunable parameters)
-cable forces          F_1, F_2 (outputs, Eq. (2))
+calculated outputs    F_1, F_2 (Eq. (2)), x_n_recorded (the output map of the x_n measurement)
 cs_max_step           largest RK4 substep of fmi2DoStep (fixed parameter)
 controller (closed)   controller.<state> (discrete, local), controller.Ts (constant)
 ====================  ==========================================================================
@@ -31,7 +31,7 @@ import numpy as np
 from cabledamp.codegen.fmu_structure import Unknown, model_structure
 from cabledamp.codegen.fmu_units import parse_unit, per_second
 from cabledamp.control.embedded import design_embedded_controller
-from cabledamp.core.params import PARAMETER_KEYS, Params
+from cabledamp.core.params import PARAMETER_KEYS, Key, Params, term_key
 from cabledamp.derivation import symbols as s
 from cabledamp.derivation.effects import STATE_INFO, build_model, param_values
 from cabledamp.derivation.model import Model
@@ -39,8 +39,10 @@ from cabledamp.derivation.parameters import OPTIONAL_KEYS
 from cabledamp.derivation.switches import Switch, model_switches
 from cabledamp.numerics.casadi_functions import (
     linearization,
+    model_symbols,
     parametric_split,
     plant_ode,
+    plant_output,
     quantities,
     rk4_step,
 )
@@ -73,6 +75,24 @@ _INPUT_INFO: dict[str, tuple[str, str]] = {
     "w": ("N", "external tip force"),
 }
 _KEYS = {k.name: k for k in PARAMETER_KEYS + OPTIONAL_KEYS}
+
+
+def _key(name: str) -> Key:
+    """The parameter-file key of a parameter of the model (discovered terms included)."""
+    key = _KEYS.get(name) or term_key(name)
+    if key is None:
+        raise KeyError(name)
+    return key
+
+
+def calculated_outputs(model: Model, name: str) -> ca.Function:
+    """(x, u, d, p) -> [F_1, F_2, x_n as recorded]: the cable forces of Eq. (2) and the output
+    map of the x_n measurement (`Model.recorded_x_n`)."""
+    x, u, d, p = model_symbols(model)
+    forces = quantities(model, [s.F1, s.F2], f"{name}_forces")(x, u, d, p)
+    recorded = plant_output(model, f"{name}_recorded")(x, p)[0]
+    q = ca.vertcat(forces, recorded)
+    return ca.Function(name, [x, u, d, p], [q], ["x", "u", "d", "p"], ["q"])
 
 
 @dataclass
@@ -263,7 +283,7 @@ def _blocks(
                     unit=key.unit if parse_unit(key.unit) else None,
                     description=key.meaning,
                 )
-                for key in (_KEYS[str(sym)] for sym in model.params)
+                for key in (_key(str(sym)) for sym in model.params)
             ],
         ),
         (
@@ -279,6 +299,18 @@ def _blocks(
                     description=f"tension of cable {j} (Eq. 2)",
                 )
                 for j in (1, 2)
+            ]
+            + [
+                _row(
+                    "x_n_recorded",
+                    "output",
+                    "continuous",
+                    "calculated",
+                    K_CALC,
+                    unit="m",
+                    description="x_n as the tracker records it: the output map of the parameter "
+                    "set (gain error, nonlinearity, offset; no delay)",
+                )
             ],
         ),
         (
@@ -346,14 +378,19 @@ def fmu_spec(
     notes: list[str] = []
     if model.output_delays:
         notes.append(
-            "measurement_delay: the FMU's x_n is the true tip position; the record's delay "
-            "tau_d is an output map of the measurement and is not applied"
+            "measurement_delay: the FMU's x_n is the true tip position and x_n_recorded its "
+            "output map without the record's delay tau_d (not applied)"
+        )
+    if closed_loop and model.recorded_x_n != s.x_n:
+        notes.append(
+            "x_n measurement: the FMU's controller samples the true tip position x_n; the "
+            "output map is in the output x_n_recorded"
         )
 
     ode = plant_ode(model, f"{prefix}_ode")
     # one RK4 substep as calls of the split right-hand side (the same bits as inlined)
     step = rk4_step(ode, 1, f"{prefix}_rk4", split=parametric_split(ode))
-    forces = quantities(model, [s.F1, s.F2], f"{prefix}_cable_forces")
+    forces = calculated_outputs(model, f"{prefix}_outputs")
     functions = [ode, step, forces]
     fn_names = {"ode": ode.name(), "step": step.name(), "forces": forces.name()}
     switches = model_switches(model)

@@ -67,7 +67,7 @@ def model_structure(
     derivs: list[Unknown] = []
     initial: list[Unknown] = []
     dx_idx = idx[off["dx"] : off["dx"] + nx]
-    q_idx = idx[off["q"] : off["q"] + 2]
+    q_idx = idx[off["q"] : off["q"] + q.size1()]
 
     def unknowns(indices: list[int], expr: ca.SX, knowns: ca.SX, kidx: list[int]) -> list[Unknown]:
         return [

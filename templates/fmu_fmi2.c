@@ -191,7 +191,7 @@ static int cd_rk4(cd_instance *c, double h)
     return 0;
 }
 
-/* cable forces [F_1, F_2] at the current state */
+/* calculated outputs [F_1, F_2, x_n_recorded] at the current state */
 static int cd_forces(cd_instance *c)
 {
     c->arg[0] = c->d.r + CD_X;
@@ -238,7 +238,7 @@ static int cd_sample_due(const cd_instance *c, double t)
 }
 #endif
 
-/* derivatives and cable forces (and, before the first sample, the controller's output) */
+/* derivatives and calculated outputs (and, before the first sample, the controller's output) */
 static fmi2Status cd_refresh(cd_instance *c)
 {
 #ifdef CD_CLOSED_LOOP
@@ -250,7 +250,7 @@ static fmi2Status cd_refresh(cd_instance *c)
     }
 #endif
     if (cd_ode(c, c->d.r + CD_X, c->d.r + CD_DX)) return cd_fail(c, "ode evaluation failed");
-    if (cd_forces(c)) return cd_fail(c, "cable force evaluation failed");
+    if (cd_forces(c)) return cd_fail(c, "output evaluation failed");
     return fmi2OK;
 }
 

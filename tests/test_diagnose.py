@@ -413,7 +413,7 @@ def test_a_tracker_nonlinearity_is_written_as_the_x_n_measurement_map(tmp_path) 
     the x_n measurement's terms confirmed on held-out data and written into the parameter file;
     the quadratic within 5 % of the stand's; simulating the record with that file (the
     project's simulator and the map of the recorded x_n) shrinks the held-out gap of the file
-    without the terms at least tenfold; generate and export-fmu take the file."""
+    without the terms at least tenfold; generate takes the file (export-fmu: tests/test_fmu.py)."""
     from cabledamp.diagnosis.scores import held_out_gap
     from cabledamp.numerics.simulate import measured_x_n, simulate
 
@@ -451,8 +451,5 @@ def test_a_tracker_nonlinearity_is_written_as_the_x_n_measurement_map(tmp_path) 
     assert gap(written) < 0.1 * gap(without), (gap(written), gap(without))
 
     assert main(["generate", "--params", str(path), "--out", str(tmp_path / "gen")]) == 0
-    header = (tmp_path / "gen" / "plant.h").read_text()
-    assert "cabledamp_plant_output" in header
-    fmu = tmp_path / "tracker.fmu"
-    assert main(["export-fmu", "--params", str(path), "--out", str(fmu)]) == 0
-    assert fmu.stat().st_size > 0
+    header = (tmp_path / "gen" / "cabledamp.h").read_text()
+    assert "x_n recorded = term_measurement__pow2_x_n*x_n**2 + term_measurement__x_n*x_n" in header

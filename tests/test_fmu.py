@@ -732,3 +732,37 @@ def test_models_without_sign_or_max_have_no_event_indicators(plant_fmu, loop_fmu
             config = zf.read("sources/cabledamp_fmu_config.h").decode()
         assert 'numberOfEventIndicators="0"' in md
         assert "CD_NZ" not in config and "cd_switch" not in config
+
+
+def test_the_recorded_x_n_is_an_output(alt_params, tmp_path):
+    """Terms of the x_n measurement in the parameter file: tunable parameters, and the output
+    x_n_recorded is c0 + (1 + c1) x_n + c2 x_n^2 of the FMU's own x_n (Co-Simulation)."""
+    terms = {
+        "term_measurement__offset": 3e-4,
+        "term_measurement__x_n": 0.06,
+        "term_measurement__pow2_x_n": -40.0,
+    }
+    p = validate({**alt_params, **terms})
+    fmu = export_fmu(p, tmp_path / "tracker.fmu")
+    assert validate_fmu(str(fmu.path)) == []
+    md = read_model_description(str(fmu.path))
+    v = {x.name: x for x in md.modelVariables}
+    assert (v["x_n_recorded"].causality, v["x_n_recorded"].unit) == ("output", "m")
+    for key, value in terms.items():
+        assert (v[key].causality, v[key].variability) == ("parameter", "tunable")
+        assert float(v[key].start) == value
+    assert v["term_measurement__pow2_x_n"].unit == "m^-1"
+    t = np.arange(0.0, 0.1 + H / 2, H)
+    u, d = plant_signals(t)
+    cs = simulate_fmu(
+        str(fmu.path),
+        fmi_type="CoSimulation",
+        stop_time=0.1,
+        input=table(t, [*u.T, *d.T], PLANT_INPUTS),
+        output_interval=H,
+        output=["x_n", "x_n_recorded"],
+    )
+    x = np.asarray(cs["x_n"])
+    expected = 3e-4 + 1.06 * x - 40.0 * x**2
+    assert np.max(np.abs(cs["x_n_recorded"] - expected)) < 1e-12
+    assert np.max(np.abs(cs["x_n_recorded"] - x)) > 1e-4

@@ -154,3 +154,26 @@ def test_typed_design_matches_what_info_states(params):
     assert Kz.shape == (2, 6) and Ku.shape == (2, 2 * ctrl.n_delay)
     plant = lp.delayed_plant(ctrl)
     assert plant.states[6:] == ("i1_way1", "i2_way1") and plant.outputs == em.MEASURED
+
+
+def test_the_embedded_controller_sees_the_recorded_x_n() -> None:
+    """The controller measures x_n through the parameter file's output map: a tracker offset
+    enters exactly where a constant measurement error does; a gain error under a tip force
+    changes the currents."""
+    from cabledamp.control.closed_loop import simulate_embedded
+    from cabledamp.control.embedded import design_embedded_controller
+    from cabledamp.derivation.parameters import load_params
+
+    params = load_params()
+    ctrl = design_embedded_controller(params)
+    n = 300
+    offset = {**params, "term_measurement__offset": 2e-4}
+    noise = np.zeros((n, 3))
+    noise[:, 0] = 2e-4
+    a = simulate_embedded(offset, ctrl, n, lambda t: 0.0 * t)
+    b = simulate_embedded(params, ctrl, n, lambda t: 0.0 * t, meas_noise=noise)
+    assert np.array_equal(a.u, b.u)
+    gain = {**params, "term_measurement__x_n": 0.5}
+    push = simulate_embedded(gain, ctrl, n, lambda t: 1.0 + 0.0 * t)
+    plain = simulate_embedded(params, ctrl, n, lambda t: 1.0 + 0.0 * t)
+    assert np.max(np.abs(push.u - plain.u)) > 1e-2

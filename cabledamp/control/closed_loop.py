@@ -35,7 +35,7 @@ from cabledamp.control.models import PositionModel
 from cabledamp.core.params import Params
 from cabledamp.derivation.effects import build_model, param_values
 from cabledamp.derivation.model import Model
-from cabledamp.numerics.casadi_functions import plant_ode, rk4_step
+from cabledamp.numerics.casadi_functions import plant_ode, recorded_map, rk4_step
 from cabledamp.numerics.controller_functions import controller_function
 from cabledamp.numerics.simulate import Trajectory, cable_forces, equilibrium
 
@@ -112,12 +112,13 @@ def simulate_embedded(
 ) -> LoopResult:
     """The discrete controller at T_s on the nonlinear plant for n_samples samples.
 
-    ``meas_noise`` (n_samples x 3) is added to the measured [x_n, phi1, phi2] the controller
-    sees (sensor noise); the returned states are the true ones.  ``meas_override`` = (values,
-    mask), both n_samples x 4, replaces the measured y where mask is true (sensor faults:
-    NaN, +-inf, jumps, a frozen encoder).  ``io_delay``: samples from the controller's output
-    to the drives (default
-    the controller's ``n_delay``).  ``LoopResult.u`` holds the currents the drives receive.
+    The controller sees x_n as recorded (the model's output map of the tip position, delayed
+    where the model has a measurement delay).  ``meas_noise`` (n_samples x 3) is added to the
+    measured [x_n, phi1, phi2] it sees (sensor noise); the returned states are the true ones.
+    ``meas_override`` = (values, mask), both n_samples x 4, replaces the measured y where mask
+    is true (sensor faults: NaN, +-inf, jumps, a frozen encoder).  ``io_delay``: samples from
+    the controller's output to the drives (default the controller's ``n_delay``).
+    ``LoopResult.u`` holds the currents the drives receive.
     """
     model = build_model(params) if model is None else model
     nio = ctrl.n_delay if io_delay is None else int(io_delay)
@@ -146,6 +147,8 @@ def simulate_embedded(
         xn_meas = (1 - frac) * hist[n0] + frac * hist[n0 + 1]
     else:
         xn_meas = xp[0]
+    # the tracker's reading: the output map of the (delayed) tip position, then its noise
+    xn_meas = recorded_map(model, xn_meas, p)
     y_true = ca.vertcat(xn_meas + nk[0], xp[1] + nk[1], xp[2] + nk[2], xk)
     y = ca.vertcat(*[ca.if_else(om[i] > 0.5, ov[i], y_true[i]) for i in range(4)])
     u_cmd, s_next = ctl(y, s)
