@@ -267,8 +267,9 @@ def report_markdown(diag: Diagnosis, figures: dict[str, str]) -> str:
             "Sparse regression (greedy orthogonal matching pursuit on a library of functions "
             "of the measured states and currents) of each equation's residual, confirmed by "
             "refitting the whole model with the term on the training blocks and scoring it "
-            "on the held-out blocks like a named effect; on the measurement side a gain, a "
-            "quadratic term and an offset of the recorded x_n.",
+            "on the held-out blocks like a named effect; on the measurement side a gain "
+            "error and a quadratic term of the recorded x_n (the output map), confirmed the "
+            "same way.",
             "",
         ]
         terms = [t for t in diag.discovered if "gap_after" in t]
