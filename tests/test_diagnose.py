@@ -162,6 +162,40 @@ def test_delay_sensitivity_and_modal_parameters() -> None:
         assert np.abs(sim.dy[:, :, j] - fd).max() <= 1e-2 * scale, key
 
 
+def test_measurement_map_sensitivities_match_finite_differences() -> None:
+    """The recorded x_n through the output map (gain error, quadratic) of the delayed x_n:
+    its sensitivities to the map's coefficients, to the delay and to a parameter of the
+    dynamics (the map's slope times the state's) agree with finite differences."""
+    params = load_params()
+    params.update(
+        {"tau_d": 3e-3, "term_measurement__x_n": 0.08, "term_measurement__pow2_x_n": -60.0}
+    )
+    i_pre = preload_currents(params)
+    cols = sweep_experiment(load_params(), 1, duration=3.0, amplitude=abs(i_pre[0]), seed=7)
+    data = record.prepare(cols, n_blocks=4)
+    groups = (
+        ("term_measurement__x_n",),
+        ("term_measurement__pow2_x_n",),
+        ("tau_d",),
+        ("k_L",),
+    )
+    effects = ("measurement_delay", "term_measurement__pow2_x_n", "term_measurement__x_n")
+    sim = outputs.simulate_outputs(effects, params, data, groups)
+    plain = outputs.simulate_outputs(("measurement_delay",), params, data)
+    assert np.max(np.abs(sim.y[:, 0] - plain.y[:, 0])) > 0.05 * np.max(np.abs(plain.y[:, 0]))
+    for j, (key,) in enumerate(groups):
+        h = 1e-4 * abs(params[key])
+        up, dn = dict(params), dict(params)
+        up[key] += h
+        dn[key] -= h
+        fd = (
+            outputs.simulate_outputs(effects, up, data).y
+            - outputs.simulate_outputs(effects, dn, data).y
+        ) / (2 * h)
+        scale = np.abs(fd).max()
+        assert scale > 0 and np.abs(sim.dy[:, :, j] - fd).max() <= 1e-2 * scale, key
+
+
 def test_cli_names_the_effect_writes_the_model_and_generates(tmp_path) -> None:
     """simulate-experiment with a hidden lag, diagnose names it, the gap shrinks, generate runs."""
     truth = load_params()
