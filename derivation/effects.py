@@ -151,7 +151,7 @@ EFFECTS: tuple[Effect, ...] = (
         FitSpec(
             ("tau_c1", "tau_c2"),
             start="friction_columns",
-            absent="any_significant",
+            absent="dry_friction",
             threshold=0.06,
             family="one structure, 2 linear parameters (either drive or both)",
             quantity="both friction torques",

@@ -41,6 +41,30 @@ def _independent_stand():
     return independent_stand
 
 
+SLACK_SEED = 12
+
+
+def test_dry_friction_is_confirmed_by_the_drive_equations() -> None:
+    """The equation-error estimate of dry friction beside the output-error refit: near the
+    stand's torque where a drive has friction, near zero where a slack cable leaves a drive
+    free to integrate its current sensor's drift (a friction the output error alone may fit)."""
+    from cabledamp.diagnosis.equation_error import dry_friction_estimate
+
+    stand = _independent_stand()
+    rng = np.random.default_rng(11)
+    rec = stand.make_record(("coulomb_friction",), rng, duration=10.0)
+    data = record.prepare(rec.columns)
+    seen = dry_friction_estimate(data, rec.start, ("coulomb_friction",))
+    true = rec.effects["coulomb_friction"]
+    for j in (1, 2):
+        assert abs(seen[f"tau_c{j}"] - true[f"tau{j}"]) < 0.5 * max(true["tau1"], true["tau2"])
+    rec = stand.make_record(("cable_slack",), np.random.default_rng(SLACK_SEED), duration=10.0)
+    assert rec.labels == ("cable_slack",)  # its cables do slacken
+    data = record.prepare(rec.columns)
+    seen = dry_friction_estimate(data, rec.start, ("cable_slack", "coulomb_friction"))
+    assert max(abs(v) for v in seen.values()) < 0.003  # the stand's torques are 0.012-0.035
+
+
 def test_a_second_mode_in_series_is_named() -> None:
     """A second mode of the independent stand in series (modal superposition, the beam's m
     and k as a decay test and Eq. (11) would give them) is found in the coupled-mass form:
@@ -342,7 +366,7 @@ def _candidate(name: str, eff: dict[str, float], std: dict[str, float]):
 def test_effects_indistinguishable_from_absent_are_not_named() -> None:
     """Torques within two standard errors of zero, a delay or lag below one sample: absent,
     whatever the gap did; clearly non-zero parameters pass."""
-    from cabledamp.diagnosis.absence import absent_reason
+    from cabledamp.diagnosis.absence import absent_reason, any_significant
 
     data = record.Data(
         t=np.arange(10) / 1000.0,
@@ -366,7 +390,7 @@ def test_effects_indistinguishable_from_absent_are_not_named() -> None:
     one_drive = _candidate(
         "coulomb_friction", {"tau_c1": 0.02, "tau_c2": 0.0}, {"tau_c1": 0.002, "tau_c2": 0.004}
     )
-    assert absent_reason(one_drive, data) == ""
+    assert any_significant(one_drive, data) == ""
     delay = _candidate("measurement_delay", {"tau_d": 0.6e-3}, {"tau_d": 1e-6})
     assert "one sample" in absent_reason(delay, data)
     lag = _candidate("actuator_lag", {"T_a1": 0.8e-3, "T_a2": 5e-3}, {"T_a1": 1e-5, "T_a2": 1e-5})

@@ -12,6 +12,9 @@ from cabledamp.diagnosis import record
 from cabledamp.diagnosis.result import CandidateResult
 
 MIN_SLACK_SAMPLES = 5  # a cable slackens when its computed tension is negative this often
+# dry friction is confirmed on a drive when the equation error sees this fraction of the
+# torque the output-error refit gives it
+FRICTION_CONFIRMED = 1.0 / 3.0
 
 
 def _significant(c: CandidateResult, key: str) -> bool:
@@ -23,6 +26,24 @@ def any_significant(c: CandidateResult, data: record.Data) -> str:
     """At least one fitted parameter more than two standard errors from zero."""
     if not any(_significant(c, k) for k in FIT[c.name].fitted):
         return f"{FIT[c.name].quantity} within two standard errors of zero"
+    return ""
+
+
+def dry_friction(c: CandidateResult, data: record.Data) -> str:
+    """A significant friction torque on a drive that the drive's equation error confirms
+    (`cabledamp.diagnosis.equation_error.dry_friction_estimate`: at least `FRICTION_CONFIRMED`
+    of it, with a current sensor's offset drift fitted beside it)."""
+    from cabledamp.diagnosis.equation_error import dry_friction_estimate
+
+    reason = any_significant(c, data)
+    if reason:
+        return reason
+    seen = dry_friction_estimate(data, c.params, c.effects)
+    keys = [k for k in FIT[c.name].fitted if _significant(c, k)]
+    if not any(seen[k] >= FRICTION_CONFIRMED * c.effect_params[k] for k in keys):
+        fitted = ", ".join(f"{k} {c.effect_params[k]:.2g}" for k in keys)
+        found = ", ".join(f"{k} {seen[k]:.2g}" for k in keys)
+        return f"friction not confirmed by the drive equations ({fitted} N m fitted, {found} seen)"
     return ""
 
 
@@ -69,6 +90,7 @@ def slackens(c: CandidateResult, data: record.Data) -> str:
 
 TESTS = {
     "any_significant": any_significant,
+    "dry_friction": dry_friction,
     "time_constant": time_constant,
     "delay": delay,
     "significant_mass": significant_mass,

@@ -10,6 +10,7 @@ output-error refit and the per-equation residuals.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from dataclasses import dataclass
 
@@ -22,6 +23,7 @@ from cabledamp.derivation.model import paper_model
 from cabledamp.diagnosis.record import Data, filtered_derivatives
 from cabledamp.diagnosis.refit import LOWER
 from cabledamp.numerics.casadi_functions import quantities
+from cabledamp.numerics.signals import delayed
 
 
 @functools.lru_cache(maxsize=1)
@@ -145,3 +147,41 @@ def equation_error_fit(
     residuals = {e: ee.target[e] - ee.rows[e] @ theta for e in wts}
     coeffs = {name: float(v) for name, v in zip(extra_names, theta[len(ee.names) :], strict=True)}
     return out, residuals, coeffs
+
+
+OFFSET_DRIFT_TERMS = 8  # Legendre polynomials in time: a current sensor's slowly drifting offset
+
+
+def dry_friction_estimate(data: Data, params: Params, effects: tuple[str, ...]) -> dict[str, float]:
+    """The dry-friction torques tau_c1, tau_c2 seen by the drive equations of Eq. (1).
+
+    A second estimate beside the output-error refit: the -sign(phid_i) columns fitted with the
+    nominal ones, where a cable can slacken (``cable_slack`` among ``effects``) its force
+    columns on the active set, where the current loop lags (``actuator_lag``) the -di_i/dt
+    columns, and per drive a slowly varying torque (`OFFSET_DRIFT_TERMS` Legendre polynomials in
+    time): the offset drift of a current sensor.  A drive whose cable slackens integrates
+    that drift, and a friction fitted only by output error can take it for dry friction.
+    Where the recorded x_n lags (``measurement_delay``), the cable terms use it advanced by
+    ``tau_d``.
+    """
+    if "measurement_delay" in effects and params.get("tau_d", 0.0) > 0.0:
+        filt = dict(data.filt)
+        filt["x_n"] = [delayed(c, -params["tau_d"], data.fs) for c in data.filt["x_n"]]
+        data = dataclasses.replace(data, filt=filt)
+    ee = equation_error_system(data, params)
+    ct = ee.cable_terms
+    r1, r2 = params["r_1"], params["r_2"]
+    extra: dict[str, list[tuple[str, np.ndarray]]] = {
+        "drive1": [("tau_c1", ct["sign1"] / r1)],
+        "drive2": [("tau_c2", -ct["sign2"] / r2)],
+    }
+    if "actuator_lag" in effects:
+        extra["drive1"].append(("lag1", ct["di1"] / r1))
+        extra["drive2"].append(("lag2", -ct["di2"] / r2))
+    tn = 2.0 * (data.t - data.t[0]) / max(float(data.t[-1] - data.t[0]), 1e-12) - 1.0
+    for j in range(OFFSET_DRIFT_TERMS):
+        col = np.polynomial.legendre.legval(tn, [0.0] * j + [1.0])
+        extra["drive1"].append((f"offset1_{j}", col))
+        extra["drive2"].append((f"offset2_{j}", col))
+    _, _, c = equation_error_fit(data, params, extra, slack="cable_slack" in effects)
+    return {"tau_c1": c["tau_c1"], "tau_c2": c["tau_c2"]}

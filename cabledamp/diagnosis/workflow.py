@@ -155,8 +155,14 @@ def baseline(
     weights = 1.0 / np.maximum(np.std(data.y[data.train], axis=0), 1e-30)
     progress("baseline: output-error refinement")
     first = refit.output_error_fit((), ee, data, refit.nominal_groups(), weights, max_iter=1)
+    if not np.isfinite(first.cost):  # e.g. cables slack so often that Eq. (1)'s LS degenerates
+        first = refit.output_error_fit(
+            (), dict(start), data, refit.nominal_groups(), weights, max_iter=1
+        )
     res = data.y[data.train] - first.sim.y[data.train]
-    weights = 1.0 / np.maximum(np.sqrt(np.mean(res**2, axis=0)), 1e-30)
+    rms = np.sqrt(np.mean(res**2, axis=0))
+    if np.all(np.isfinite(rms)):
+        weights = 1.0 / np.maximum(rms, 1e-30)
     f = fit_model((), [first.params, dict(start)], data, weights)
     base = _model_result("none", (), f, data, None, 0)
     return base, weights, residuals
