@@ -4,7 +4,7 @@ The paper's linear least squares on all three equations of Eq. (1) at once, on t
 samples, with every column filtered by one zero-phase low-pass and the derivatives taken under
 that same filter (`cabledamp.diagnosis.record.filtered_derivatives`, so the acceleration is
 never filtered twice).  Effects whose parameters enter linearly add columns (dry friction:
--sign(phid_i); a short current lag: -di_i/dt).  It gives the starting values of the
+the filtered -sign(phid_i); a short current lag: -di_i/dt).  It gives the starting values of the
 output-error refit and the per-equation residuals.
 """
 
@@ -84,14 +84,20 @@ def equation_error_system(data: Data, params: Params) -> EquationError:
             "cos2": c2,
             "di1": i1f[1],
             "di2": i2f[1],
-            "sign1": np.sign(f["phi1"][1]),
-            "sign2": np.sign(f["phi2"][1]),
+            "sign1": _low_pass(np.sign(f["phi1"][1]), data),
+            "sign2": _low_pass(np.sign(f["phi2"][1]), data),
         },
     )
 
 
 def _cutoff(data: Data) -> float:
     return min(60.0, 0.3 * data.fs)
+
+
+def _low_pass(y: np.ndarray, data: Data) -> np.ndarray:
+    """A column computed from filtered signals, under the same low-pass as the others (the
+    sign of a noisy velocity chatters; unfiltered, the chatter biases its coefficient low)."""
+    return filtered_derivatives(y, data.fs, _cutoff(data), nder=0)[0]
 
 
 def equation_error_fit(
@@ -157,10 +163,11 @@ def dry_friction_estimate(data: Data, params: Params, effects: tuple[str, ...]) 
 
     A second estimate beside the output-error refit: the -sign(phid_i) columns fitted with the
     nominal ones, where a cable can slacken (``cable_slack`` among ``effects``) its force
-    columns on the active set, where the current loop lags (``actuator_lag``) the -di_i/dt
-    columns, and per drive a slowly varying torque (`OFFSET_DRIFT_TERMS` Legendre polynomials in
-    time): the offset drift of a current sensor.  A drive whose cable slackens integrates
-    that drift, and a friction fitted only by output error can take it for dry friction.
+    columns on the active set, the -di_i/dt columns (a current loop that lags, modelled or
+    not: its torque error would otherwise load the sign columns), and per drive a slowly
+    varying torque (`OFFSET_DRIFT_TERMS` Legendre polynomials in time): the offset drift of a
+    current sensor.  A drive whose cable slackens integrates that drift, and a friction
+    fitted only by output error can take it for dry friction.
     Where the recorded x_n lags (``measurement_delay``), the cable terms use it advanced by
     ``tau_d``.
     """
@@ -175,9 +182,8 @@ def dry_friction_estimate(data: Data, params: Params, effects: tuple[str, ...]) 
         "drive1": [("tau_c1", ct["sign1"] / r1)],
         "drive2": [("tau_c2", -ct["sign2"] / r2)],
     }
-    if "actuator_lag" in effects:
-        extra["drive1"].append(("lag1", ct["di1"] / r1))
-        extra["drive2"].append(("lag2", -ct["di2"] / r2))
+    extra["drive1"].append(("lag1", ct["di1"] / r1))
+    extra["drive2"].append(("lag2", -ct["di2"] / r2))
     tn = 2.0 * (data.t - data.t[0]) / max(float(data.t[-1] - data.t[0]), 1e-12) - 1.0
     for j in range(OFFSET_DRIFT_TERMS):
         col = np.polynomial.legendre.legval(tn, [0.0] * j + [1.0])
