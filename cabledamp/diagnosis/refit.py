@@ -365,3 +365,12 @@ def model_groups(effects: tuple[str, ...], data: Data) -> tuple[tuple[str, ...],
     for e in effects:
         groups += effect_groups(e, data)
     return groups
+
+
+def variant_groups(
+    name: str, effects: tuple[str, ...], data: Data, free: tuple[str, ...]
+) -> tuple[tuple[str, ...], ...]:
+    """The groups of a candidate's refit with only ``free`` of the base parameters its effect
+    frees (`FitSpec.also_free`) left free."""
+    dropped = set(FIT[name].also_free) - set(free)
+    return tuple(g for g in model_groups(effects, data) if g[0] not in dropped)

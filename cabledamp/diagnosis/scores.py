@@ -33,9 +33,16 @@ def training_cost(
     return float(r @ r) if np.all(np.isfinite(r)) else float("inf")
 
 
+def ranked_starts(
+    effects: tuple[str, ...], starts: list[Params], data: record.Data, weights: np.ndarray
+) -> list[tuple[float, Params]]:
+    """The starting points with their training costs, lowest first."""
+    scored = [(training_cost(effects, p0, data, weights), j) for j, p0 in enumerate(starts)]
+    return [(c, starts[j]) for c, j in sorted(scored)]
+
+
 def best_start(
     effects: tuple[str, ...], starts: list[Params], data: record.Data, weights: np.ndarray
 ) -> Params:
     """The starting point with the lowest training cost."""
-    scored = [(training_cost(effects, p0, data, weights), j) for j, p0 in enumerate(starts)]
-    return starts[min(scored)[1]]
+    return ranked_starts(effects, starts, data, weights)[0][1]

@@ -18,7 +18,7 @@ from cabledamp.core.params import Params
 from cabledamp.derivation.effects import FIT
 from cabledamp.diagnosis import equation_error, record, refit
 from cabledamp.diagnosis.result import CandidateResult
-from cabledamp.diagnosis.scores import best_start
+from cabledamp.diagnosis.scores import best_start, ranked_starts
 from cabledamp.numerics.signals import delayed
 
 SCAN_MS = (0.0, 20.0)  # delays and lags scanned over this range
@@ -255,16 +255,21 @@ def coupled_mode_start(p: Params, f_seen: float, share: float, zeta: float = 0.0
 
 MODE_SHARES = (0.03, 0.1, 0.25)  # fractions of the static compliance a second mode may take
 MODE_MASS_RATIOS = (0.03, 0.15)  # modal masses of a mode added at the tip, relative to m
+# frequencies whose best member is refit by one step before the start is chosen: a mode's
+# start far off in share or damping costs more than one nearer zero before any step, so the
+# raw training cost alone ranks the frequencies poorly
+MODE_PROBES = 5
 
 
 def mode_start(ctx: StartContext) -> Params:
     """The second mode's start: a scan over the frequency at which it is seen
     (`mode_frequencies`) and, with the tip mass ``m`` free, the share of the static compliance
     it takes (`MODE_SHARES`, realized by `coupled_mode_start`), else its mass added at the tip
-    with the parameter file's m kept (`MODE_MASS_RATIOS`); each member simulated once on the
-    current model's parameters, the member of lowest training cost kept."""
+    with the parameter file's m kept (`MODE_MASS_RATIOS`).  Each member is simulated once on
+    the current model's parameters; the best member of the `MODE_PROBES` frequencies of lowest
+    training cost is refit by one step, and the stepped point of lowest cost is the start."""
     p = ctx.base.params
-    cands = []
+    probes: list[tuple[float, Params]] = []
     for f_seen in mode_frequencies(ctx.data, ctx.base, ctx.start):
         if "m" in ctx.free:
             members = [coupled_mode_start(p, float(f_seen), share) for share in MODE_SHARES]
@@ -273,10 +278,20 @@ def mode_start(ctx: StartContext) -> Params:
                 {"m_2": ratio * p["m"], "f_2": float(f_seen), "zeta_2": 0.03}
                 for ratio in MODE_MASS_RATIOS
             ]
-        cands += [{**p, **member} for member in members]
-    if not cands:
+        cands = [{**p, **member} for member in members]
+        probes.append(ranked_starts(ctx.effects, cands, ctx.data, ctx.weights)[0])
+    if not probes:
         return {**p, **coupled_mode_start(p, 2.5 * ctx.band[1], MODE_SHARES[0])}
-    return best_start(ctx.effects, cands, ctx.data, ctx.weights)
+    probes.sort(key=lambda cp: cp[0])
+    groups = refit.variant_groups(ctx.name, ctx.effects, ctx.data, ctx.free)
+    best = probes[0]
+    for cost, p0 in probes[:MODE_PROBES]:
+        if not np.isfinite(cost):
+            continue
+        f = refit.output_error_fit(ctx.effects, p0, ctx.data, groups, ctx.weights, max_iter=1)
+        if f.cost < best[0]:
+            best = (f.cost, f.params)
+    return best[1]
 
 
 STARTS: dict[str, Strategy] = {

@@ -217,7 +217,7 @@ def _refit_variant(
 ) -> CandidateResult:
     effects = tuple(e for e in EFFECT_NAMES if e in base.effects or e == name)
     dropped = set(FIT[name].also_free) - set(free)
-    groups = tuple(g for g in refit.model_groups(effects, data) if g[0] not in dropped)
+    groups = refit.variant_groups(name, effects, data, free)
     own_groups = [g for g in refit.effect_groups(name, data) if g[0] not in dropped]
     starts = start_values(name, data, base, band, start, weights, free)
     best: refit.Fit | None = None
