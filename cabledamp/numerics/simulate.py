@@ -130,19 +130,32 @@ def _run(
     h: float,
 ) -> np.ndarray:
     """The rows of z at the start and after each step ((steps + 1) x rows); u, d are staged
-    (one row per step), the last chunk padded with the last inputs."""
+    (one row per step), the last chunk padded with the last inputs.  The chunks are evaluated
+    on numpy memory (CasADi's ``Function.buffer``): a row-major block of steps is the
+    column-major matrix the chunk takes and gives, so nothing is converted."""
     steps = len(u)
     pad = (-steps) % CHUNK
     if pad:
         u = np.vstack([u, np.repeat(u[-1:], pad, axis=0)])
         d = np.vstack([d, np.repeat(d[-1:], pad, axis=0)])
-    out = [np.asarray(z0, float)[list(rows)][None, :]]
-    z = ca.DM(z0)
-    pdm = ca.DM(pv)
+    u, d = np.ascontiguousarray(u, float), np.ascontiguousarray(d, float)
+    out = np.empty((steps + pad + 1, len(rows)))
+    z = np.array(z0, float)
+    out[0] = z[list(rows)]
+    z_next = np.empty_like(z)
+    pv, hv = np.ascontiguousarray(pv, float), np.array([h], float)
+    buffer, evaluate = chunk.buffer()
+    buffer.set_arg(0, memoryview(z))
+    buffer.set_arg(3, memoryview(pv))
+    buffer.set_arg(4, memoryview(hv))
+    buffer.set_res(0, memoryview(z_next))
     for c in range(0, steps + pad, CHUNK):
-        z, sel = chunk(z, u[c : c + CHUNK].T, d[c : c + CHUNK].T, pdm, h)
-        out.append(np.array(sel).T)
-    return np.vstack(out)[: steps + 1]
+        buffer.set_arg(1, memoryview(u[c : c + CHUNK]))
+        buffer.set_arg(2, memoryview(d[c : c + CHUNK]))
+        buffer.set_res(1, memoryview(out[1 + c : 1 + c + CHUNK]))
+        evaluate()
+        z[:] = z_next
+    return out[: steps + 1]
 
 
 def simulate_sensitivities(
