@@ -421,14 +421,14 @@ def test_a_failing_candidate_is_reported_and_the_run_goes_on(monkeypatch) -> Non
     the others are refit and the diagnosis completes."""
     from cabledamp.diagnosis import workflow
 
-    original = workflow.refit_candidate
+    original = workflow.refit_variant
 
     def flaky(name, *args, **kwargs):
         if name == "measurement_delay":
             raise np.linalg.LinAlgError("SVD did not converge")
         return original(name, *args, **kwargs)
 
-    monkeypatch.setattr(workflow, "refit_candidate", flaky)
+    monkeypatch.setattr(workflow, "refit_variant", flaky)
     params = load_params()
     params["tau_c1"], params["tau_c2"] = 0.03, 0.03
     i_pre = preload_currents(params)

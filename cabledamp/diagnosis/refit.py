@@ -368,9 +368,10 @@ def model_groups(effects: tuple[str, ...], data: Data) -> tuple[tuple[str, ...],
 
 
 def variant_groups(
-    name: str, effects: tuple[str, ...], data: Data, free: tuple[str, ...]
+    name: str, effects: tuple[str, ...], data: Data, free: tuple[str, ...], own: bool = False
 ) -> tuple[tuple[str, ...], ...]:
-    """The groups of a candidate's refit with only ``free`` of the base parameters its effect
-    frees (`FitSpec.also_free`) left free."""
+    """The groups of a candidate's refit (``own``: of its effect only) with only ``free`` of
+    the base parameters its effect frees (`FitSpec.also_free`) left free."""
     dropped = set(FIT[name].also_free) - set(free)
-    return tuple(g for g in model_groups(effects, data) if g[0] not in dropped)
+    groups = effect_groups(name, data) if own else model_groups(effects, data)
+    return tuple(g for g in groups if g[0] not in dropped)

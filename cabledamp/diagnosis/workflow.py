@@ -183,6 +183,22 @@ def _refit_from(
     return _model_result(current.name, current.effects, f, data, None, 0)
 
 
+def variants(name: str) -> list[tuple[str, ...]]:
+    """The refits of one effect: with the base parameters it frees (`FitSpec.also_free`) free,
+    and, where it frees any, with them held."""
+    spec = FIT[name]
+    return [tuple(spec.also_free)] + ([()] if spec.also_free else [])
+
+
+def best_variant(outs: list[CandidateResult]) -> CandidateResult:
+    """Of an effect's refits, the better-scoring one whose parameters are distinguishable from
+    absent (with the freed parameters free the effect may become indistinguishable where the
+    record shows only what they do); a failed refit only when all failed."""
+    ok = [c for c in outs if c.status == "ok"]
+    ran = [c for c in outs if c.status != "failed"]
+    return min(ok or ran or outs, key=lambda c: c.score)
+
+
 def refit_candidate(
     name: str,
     data: record.Data,
@@ -192,33 +208,27 @@ def refit_candidate(
     start: Params,
     max_iter: int = MAX_ITER,
 ) -> CandidateResult:
-    """Step 3 for one effect: refit it with the current model's parameters; score it.
-
-    An effect that frees base parameters (`FitSpec.also_free`) is refit with and without
-    them; of the two, the better-scoring one whose parameters are distinguishable from absent
-    is kept (with them free the effect may become indistinguishable where the record shows
-    only what the freed parameters do)."""
-    spec = FIT[name]
-    variants = [tuple(spec.also_free)] + ([()] if spec.also_free else [])
-    outs = [_refit_variant(name, data, base, weights, band, start, max_iter, v) for v in variants]
-    ok = [c for c in outs if c.status == "ok"]
-    return min(ok or outs, key=lambda c: c.score)
+    """Step 3 for one effect: refit it with the current model's parameters (`variants`);
+    score it; keep the `best_variant`."""
+    return best_variant(
+        [refit_variant(name, data, base, weights, band, start, v, max_iter) for v in variants(name)]
+    )
 
 
-def _refit_variant(
+def refit_variant(
     name: str,
     data: record.Data,
     base: CandidateResult,
     weights: np.ndarray,
     band: tuple[float, float],
     start: Params,
-    max_iter: int,
     free: tuple[str, ...],
+    max_iter: int = MAX_ITER,
 ) -> CandidateResult:
+    """One refit of an effect with ``free`` of the base parameters it frees left free."""
     effects = tuple(e for e in EFFECT_NAMES if e in base.effects or e == name)
-    dropped = set(FIT[name].also_free) - set(free)
     groups = refit.variant_groups(name, effects, data, free)
-    own_groups = [g for g in refit.effect_groups(name, data) if g[0] not in dropped]
+    own_groups = refit.variant_groups(name, effects, data, free, own=True)
     starts = start_values(name, data, base, band, start, weights, free)
     best: refit.Fit | None = None
     for p0 in starts:
@@ -271,9 +281,9 @@ def failed_candidate(name: str, base: CandidateResult, err: BaseException) -> Ca
 
 
 def _refit_safe(args: tuple) -> CandidateResult:
-    name, data, base, weights, band, start = args
+    name, data, base, weights, band, start, free = args
     try:
-        return refit_candidate(name, data, base, weights, band, start)
+        return refit_variant(name, data, base, weights, band, start, free)
     except Exception as err:  # noqa: BLE001 - a failing candidate is reported, the run goes on
         return failed_candidate(name, base, err)
 
@@ -300,23 +310,30 @@ def rank_candidates(
     pool: ProcessPoolExecutor | None = None,
 ) -> list[CandidateResult]:
     """Every effect not yet in the model refit and scored; passing ones first, then by
-    penalized gap.  With a pool, candidates are refit in parallel processes."""
+    penalized gap.  With a pool, the refits (`variants`) are run in parallel processes, the
+    effects with more than one refit first (they take longest)."""
     band = excited_band(data)
-    tasks = [(name, data, base, weights, band, start) for name in names]
+    tasks = [(name, data, base, weights, band, start, v) for name in names for v in variants(name)]
+    tasks.sort(key=lambda t: -len(variants(t[0])))
     out: list[CandidateResult] = []
     if pool is not None and len(tasks) > 1:
-        futures = [pool.submit(_refit_safe, t) for t in tasks]
-        for name, fut in zip(names, futures, strict=True):
-            try:
-                c = fut.result()
-            except Exception as err:  # noqa: BLE001 - a lost worker fails its candidate only
-                c = failed_candidate(name, base, err)
+        futures = [(t, pool.submit(_refit_safe, t)) for t in tasks]
+        for name in names:
+            outs = []
+            for t, fut in futures:
+                if t[0] != name:
+                    continue
+                try:
+                    outs.append(fut.result())
+                except Exception as err:  # noqa: BLE001 - a lost worker fails its refit only
+                    outs.append(failed_candidate(name, base, err))
+            c = best_variant(outs)
             progress(_line(c))
             out.append(c)
     else:
-        for t in tasks:
-            progress(f"candidate {t[0]}: refit with the nominal parameters")
-            c = _refit_safe(t)
+        for name in names:
+            progress(f"candidate {name}: refit with the nominal parameters")
+            c = best_variant([_refit_safe(t) for t in tasks if t[0] == name])
             progress(_line(c))
             out.append(c)
     return sorted(out, key=_sort_key)
