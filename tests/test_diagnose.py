@@ -46,9 +46,9 @@ LAG_FRICTION_SEED = 3  # a record of the pair with a second-order lag and tanh f
 
 
 def test_dry_friction_is_confirmed_by_the_drive_equations() -> None:
-    """The equation-error estimate of dry friction beside the output-error refit: near the
-    stand's torque where a drive has friction (also beside a current lag the model does not
-    hold), near zero where a slack cable leaves a drive
+    """The equation-error estimate of dry friction beside the output-error refit: within 30 %
+    of the stand's torque where a drive has friction (also beside a current lag the model does
+    not hold; sticking samples left out), near zero where a slack cable leaves a drive
     free to integrate its current sensor's drift (a friction the output error alone may fit)."""
     from cabledamp.diagnosis.equation_error import dry_friction_estimate
 
@@ -59,7 +59,7 @@ def test_dry_friction_is_confirmed_by_the_drive_equations() -> None:
     seen = dry_friction_estimate(data, rec.start, ("coulomb_friction",))
     true = rec.effects["coulomb_friction"]
     for j in (1, 2):
-        assert abs(seen[f"tau_c{j}"] - true[f"tau{j}"]) < 0.5 * max(true["tau1"], true["tau2"])
+        assert abs(seen[f"tau_c{j}"] - true[f"tau{j}"]) < 0.3 * max(true["tau1"], true["tau2"])
     # a current lag (second order) the model does not hold yet does not hide tanh friction
     rec = stand.make_record(
         ("actuator_lag", "coulomb_friction"),
@@ -70,7 +70,7 @@ def test_dry_friction_is_confirmed_by_the_drive_equations() -> None:
     seen = dry_friction_estimate(record.prepare(rec.columns), rec.start, ("coulomb_friction",))
     true = rec.effects["coulomb_friction"]
     for j in (1, 2):
-        assert abs(seen[f"tau_c{j}"] - true[f"tau{j}"]) < 0.5 * max(true["tau1"], true["tau2"])
+        assert abs(seen[f"tau_c{j}"] - true[f"tau{j}"]) < 0.3 * max(true["tau1"], true["tau2"])
     rec = stand.make_record(("cable_slack",), np.random.default_rng(SLACK_SEED), duration=10.0)
     assert rec.labels == ("cable_slack",)  # its cables do slacken
     data = record.prepare(rec.columns)

@@ -105,6 +105,7 @@ def equation_error_fit(
     params: Params,
     extra: dict[str, list[tuple[str, np.ndarray]]] | None = None,
     slack: bool = False,
+    samples: dict[str, np.ndarray] | None = None,
 ) -> tuple[Params, dict[str, np.ndarray], dict[str, float]]:
     """k_L, b_L and the drive parameters by weighted linear LS on the training samples.
 
@@ -113,7 +114,8 @@ def equation_error_fit(
     per-equation residuals over the whole record, and the coefficients of the ``extra``
     columns (equation -> [(name, column)]) fitted together with the nominal ones.  With
     ``slack`` a cable's force columns are zero where its computed tension is negative (the
-    cable_slack effect; the active set is iterated from ``params``).
+    cable_slack effect; the active set is iterated from ``params``).  ``samples`` (equation
+    -> boolean mask) keeps only those training samples of an equation.
     """
     ee = equation_error_system(data, params)
     extra = extra or {}
@@ -123,7 +125,8 @@ def equation_error_fit(
         for name, col in extra.get(e, []):
             add[:, extra_names.index(name)] = col
         ee.rows[e] = np.hstack([ee.rows[e], add])
-    mask = data.train
+    samples = samples or {}
+    masks = {e: data.train & samples.get(e, True) for e in ee.rows}
     wts = {"beam": 1.0, "drive1": 1.0, "drive2": 1.0}
     theta = None
     ct = ee.cable_terms
@@ -137,11 +140,11 @@ def equation_error_fit(
                 ee.rows["beam"][:, j] = c2 * a2 * ct[q2] - c1 * a1 * ct[q1]
                 ee.rows["drive1"][:, j] = a1 * ct[q1]
                 ee.rows["drive2"][:, j] = a2 * ct[q2]
-        a = np.vstack([ee.rows[e][mask] * wts[e] for e in wts])
-        y = np.concatenate([ee.target[e][mask] * wts[e] for e in wts])
+        a = np.vstack([ee.rows[e][masks[e]] * wts[e] for e in wts])
+        y = np.concatenate([ee.target[e][masks[e]] * wts[e] for e in wts])
         theta, *_ = np.linalg.lstsq(a, y, rcond=None)
         for e in wts:
-            res = ee.target[e][mask] - ee.rows[e][mask] @ theta
+            res = ee.target[e][masks[e]] - ee.rows[e][masks[e]] @ theta
             rms = float(np.sqrt(np.mean(res**2)))
             wts[e] = 1.0 / max(rms, 1e-12)
         k_l, b_l = float(theta[0]), float(theta[1])
@@ -155,6 +158,10 @@ def equation_error_fit(
     return out, residuals, coeffs
 
 
+# a drive's samples enter the dry-friction check only where it slides: |phid_i| above this
+# share of its RMS.  Where a drive sticks its friction torque is anything up to tau_ci, not
+# tau_ci sign(phid_i) of a noisy velocity, and those samples bias the estimate low
+SLIDING_SHARE = 0.2
 OFFSET_DRIFT_TERMS = 8  # Legendre polynomials in time: a current sensor's slowly drifting offset
 
 
@@ -169,7 +176,7 @@ def dry_friction_estimate(data: Data, params: Params, effects: tuple[str, ...]) 
     current sensor.  A drive whose cable slackens integrates that drift, and a friction
     fitted only by output error can take it for dry friction.
     Where the recorded x_n lags (``measurement_delay``), the cable terms use it advanced by
-    ``tau_d``.
+    ``tau_d``.  A drive's equation is fitted on its sliding samples only (`SLIDING_SHARE`).
     """
     if "measurement_delay" in effects and params.get("tau_d", 0.0) > 0.0:
         filt = dict(data.filt)
@@ -189,5 +196,11 @@ def dry_friction_estimate(data: Data, params: Params, effects: tuple[str, ...]) 
         col = np.polynomial.legendre.legval(tn, [0.0] * j + [1.0])
         extra["drive1"].append((f"offset1_{j}", col))
         extra["drive2"].append((f"offset2_{j}", col))
-    _, _, c = equation_error_fit(data, params, extra, slack="cable_slack" in effects)
+    samples = {}
+    for i in (1, 2):
+        v = np.abs(data.filt[f"phi{i}"][1])
+        samples[f"drive{i}"] = v > SLIDING_SHARE * np.sqrt(np.mean(v[data.train] ** 2))
+    _, _, c = equation_error_fit(
+        data, params, extra, slack="cable_slack" in effects, samples=samples
+    )
     return {"tau_c1": c["tau_c1"], "tau_c2": c["tau_c2"]}
