@@ -56,10 +56,13 @@ def test_dry_friction_is_confirmed_by_the_drive_equations() -> None:
     rng = np.random.default_rng(11)
     rec = stand.make_record(("coulomb_friction",), rng, duration=10.0)
     data = record.prepare(rec.columns)
-    seen = dry_friction_estimate(data, rec.start, ("coulomb_friction",))
+    se: dict[str, float] = {}
+    seen = dry_friction_estimate(data, rec.start, ("coulomb_friction",), se)
     true = rec.effects["coulomb_friction"]
     for j in (1, 2):
         assert abs(seen[f"tau_c{j}"] - true[f"tau{j}"]) < 0.3 * max(true["tau1"], true["tau2"])
+        if true[f"tau{j}"] > 0:  # distinguishable from zero where the drive has friction
+            assert seen[f"tau_c{j}"] > 2.0 * se[f"tau_c{j}"] > 0.0
     # a current lag (second order) the model does not hold yet does not hide tanh friction
     rec = stand.make_record(
         ("actuator_lag", "coulomb_friction"),

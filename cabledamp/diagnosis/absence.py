@@ -32,17 +32,21 @@ def any_significant(c: CandidateResult, data: record.Data) -> str:
 def dry_friction(c: CandidateResult, data: record.Data) -> str:
     """A significant friction torque on a drive that the drive's equation error confirms
     (`cabledamp.diagnosis.equation_error.dry_friction_estimate`: at least `FRICTION_CONFIRMED`
-    of it, with a current sensor's offset drift fitted beside it)."""
+    of it and more than two of its own standard errors, with a current sensor's offset drift
+    fitted beside it)."""
     from cabledamp.diagnosis.equation_error import dry_friction_estimate
 
     reason = any_significant(c, data)
     if reason:
         return reason
-    seen = dry_friction_estimate(data, c.params, c.effects)
+    se: dict[str, float] = {}
+    seen = dry_friction_estimate(data, c.params, c.effects, se)
     keys = [k for k in FIT[c.name].fitted if _significant(c, k)]
-    if not any(seen[k] >= FRICTION_CONFIRMED * c.effect_params[k] for k in keys):
+    if not any(
+        seen[k] >= FRICTION_CONFIRMED * c.effect_params[k] and seen[k] > 2.0 * se[k] for k in keys
+    ):
         fitted = ", ".join(f"{k} {c.effect_params[k]:.2g}" for k in keys)
-        found = ", ".join(f"{k} {seen[k]:.2g}" for k in keys)
+        found = ", ".join(f"{k} {seen[k]:.2g} ± {se[k]:.1g}" for k in keys)
         return f"friction not confirmed by the drive equations ({fitted} N m fitted, {found} seen)"
     return ""
 

@@ -22,6 +22,7 @@ from cabledamp.derivation import symbols as s
 from cabledamp.derivation.model import paper_model
 from cabledamp.diagnosis.record import Data, filtered_derivatives
 from cabledamp.diagnosis.refit import LOWER
+from cabledamp.identification.cable_drive import newey_west
 from cabledamp.numerics.casadi_functions import quantities
 from cabledamp.numerics.signals import delayed
 
@@ -106,6 +107,7 @@ def equation_error_fit(
     extra: dict[str, list[tuple[str, np.ndarray]]] | None = None,
     slack: bool = False,
     samples: dict[str, np.ndarray] | None = None,
+    errors: dict[str, float] | None = None,
 ) -> tuple[Params, dict[str, np.ndarray], dict[str, float]]:
     """k_L, b_L and the drive parameters by weighted linear LS on the training samples.
 
@@ -115,7 +117,9 @@ def equation_error_fit(
     columns (equation -> [(name, column)]) fitted together with the nominal ones.  With
     ``slack`` a cable's force columns are zero where its computed tension is negative (the
     cable_slack effect; the active set is iterated from ``params``).  ``samples`` (equation
-    -> boolean mask) keeps only those training samples of an equation.
+    -> boolean mask) keeps only those training samples of an equation.  A dict passed as
+    ``errors`` receives the HAC standard errors of the ``extra`` coefficients (Newey-West over
+    `HAC_LAG_S`, as in the identification of Sec. 2.1).
     """
     ee = equation_error_system(data, params)
     extra = extra or {}
@@ -149,6 +153,11 @@ def equation_error_fit(
             wts[e] = 1.0 / max(rms, 1e-12)
         k_l, b_l = float(theta[0]), float(theta[1])
     assert theta is not None
+    if errors is not None and extra_names:
+        res = y - a @ theta
+        cov = newey_west(a, res, max(1, int(HAC_LAG_S * data.fs)))
+        se = np.sqrt(np.maximum(np.diag(cov), 0.0))[len(ee.names) :]
+        errors.update({name: float(v) for name, v in zip(extra_names, se, strict=True)})
     out = dict(params)
     for name, v in zip(ee.names, theta[: len(ee.names)], strict=True):
         lo = LOWER.get(name, 1e-6 * abs(params[name]))
@@ -158,6 +167,7 @@ def equation_error_fit(
     return out, residuals, coeffs
 
 
+HAC_LAG_S = 0.05  # the span of residual correlation the standard errors allow for [s]
 # a drive's samples enter the dry-friction check only where it slides: |phid_i| above this
 # share of its RMS.  Where a drive sticks its friction torque is anything up to tau_ci, not
 # tau_ci sign(phid_i) of a noisy velocity, and those samples bias the estimate low
@@ -165,7 +175,9 @@ SLIDING_SHARE = 0.2
 OFFSET_DRIFT_TERMS = 8  # Legendre polynomials in time: a current sensor's slowly drifting offset
 
 
-def dry_friction_estimate(data: Data, params: Params, effects: tuple[str, ...]) -> dict[str, float]:
+def dry_friction_estimate(
+    data: Data, params: Params, effects: tuple[str, ...], errors: dict[str, float] | None = None
+) -> dict[str, float]:
     """The dry-friction torques tau_c1, tau_c2 seen by the drive equations of Eq. (1).
 
     A second estimate beside the output-error refit: the -sign(phid_i) columns fitted with the
@@ -177,6 +189,7 @@ def dry_friction_estimate(data: Data, params: Params, effects: tuple[str, ...]) 
     fitted only by output error can take it for dry friction.
     Where the recorded x_n lags (``measurement_delay``), the cable terms use it advanced by
     ``tau_d``.  A drive's equation is fitted on its sliding samples only (`SLIDING_SHARE`).
+    A dict passed as ``errors`` receives the torques' standard errors.
     """
     if "measurement_delay" in effects and params.get("tau_d", 0.0) > 0.0:
         filt = dict(data.filt)
@@ -196,11 +209,13 @@ def dry_friction_estimate(data: Data, params: Params, effects: tuple[str, ...]) 
         col = np.polynomial.legendre.legval(tn, [0.0] * j + [1.0])
         extra["drive1"].append((f"offset1_{j}", col))
         extra["drive2"].append((f"offset2_{j}", col))
-    samples = {}
+    samples, se = {}, {}
     for i in (1, 2):
         v = np.abs(data.filt[f"phi{i}"][1])
         samples[f"drive{i}"] = v > SLIDING_SHARE * np.sqrt(np.mean(v[data.train] ** 2))
     _, _, c = equation_error_fit(
-        data, params, extra, slack="cable_slack" in effects, samples=samples
+        data, params, extra, slack="cable_slack" in effects, samples=samples, errors=se
     )
+    if errors is not None:
+        errors.update({k: se[k] for k in ("tau_c1", "tau_c2")})
     return {"tau_c1": c["tau_c1"], "tau_c2": c["tau_c2"]}
