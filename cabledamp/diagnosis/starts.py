@@ -267,8 +267,7 @@ def mode_start(ctx: StartContext) -> Params:
     it takes (`MODE_SHARES`, realized by `coupled_mode_start`), else its mass added at the tip
     with the parameter file's m kept (`MODE_MASS_RATIOS`).  Each member is simulated once on
     the current model's parameters; the best member of the `MODE_PROBES` frequencies of lowest
-    training cost is refit by one step,
-    and the stepped point of lowest cost is the start."""
+    training cost is refit by one step, and the stepped point of lowest cost is the start."""
     p = ctx.base.params
     probes: list[tuple[float, Params]] = []
     for f_seen in mode_frequencies(ctx.data, ctx.base, ctx.start):

@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import Future, ProcessPoolExecutor
 from multiprocessing import get_context
 
 import numpy as np
@@ -288,6 +288,13 @@ def _refit_safe(args: tuple) -> CandidateResult:
         return failed_candidate(name, base, err)
 
 
+def _collected(fut: Future, name: str, base: CandidateResult) -> CandidateResult:
+    try:
+        return fut.result()
+    except Exception as err:  # noqa: BLE001 - a lost worker fails its refit only
+        return failed_candidate(name, base, err)
+
+
 def _workers() -> int:
     env = os.environ.get("CABLEDAMP_WORKERS", "")
     if env.isdigit() and int(env) > 0:
@@ -315,27 +322,21 @@ def rank_candidates(
     band = excited_band(data)
     tasks = [(name, data, base, weights, band, start, v) for name in names for v in variants(name)]
     tasks.sort(key=lambda t: -len(variants(t[0])))
+    futures = (
+        None if pool is None or len(tasks) < 2 else [pool.submit(_refit_safe, t) for t in tasks]
+    )
     out: list[CandidateResult] = []
-    if pool is not None and len(tasks) > 1:
-        futures = [(t, pool.submit(_refit_safe, t)) for t in tasks]
-        for name in names:
-            outs = []
-            for t, fut in futures:
-                if t[0] != name:
-                    continue
-                try:
-                    outs.append(fut.result())
-                except Exception as err:  # noqa: BLE001 - a lost worker fails its refit only
-                    outs.append(failed_candidate(name, base, err))
-            c = best_variant(outs)
-            progress(_line(c))
-            out.append(c)
-    else:
-        for name in names:
+    for name in names:
+        if futures is None:
             progress(f"candidate {name}: refit with the nominal parameters")
-            c = best_variant([_refit_safe(t) for t in tasks if t[0] == name])
-            progress(_line(c))
-            out.append(c)
+        outs = [
+            _refit_safe(t) if futures is None else _collected(futures[j], name, base)
+            for j, t in enumerate(tasks)
+            if t[0] == name
+        ]
+        c = best_variant(outs)
+        progress(_line(c))
+        out.append(c)
     return sorted(out, key=_sort_key)
 
 
