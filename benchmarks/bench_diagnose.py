@@ -75,12 +75,16 @@ def calibrate(n: int, seed: int) -> None:
     """Thresholds and the unexplained ratio from records of the calibration family
     (`cabledamp.diagnosis.cases`): n effect-free records and n per named effect."""
     from cabledamp.derivation.effects import EFFECT_NAMES, FIT
+    from cabledamp.diagnosis import workflow
     from cabledamp.diagnosis.cases import make_case
     from cabledamp.diagnosis.locate import UNEXPLAINED_RATIO
     from cabledamp.diagnosis.workflow import diagnose
 
+    threshold = workflow.ENCODER_THRESHOLD
+    workflow.ENCODER_THRESHOLD = float("inf")  # the encoders' improvements on x_n's selection
     rng = np.random.default_rng(seed)
     best: dict[str, list[tuple[float, float]]] = {}
+    encoders: dict[str, list[float]] = {}
     ratios: dict[str, list[float]] = {}
     for effect in ("none", *EFFECT_NAMES):
         for _ in range(n):
@@ -90,6 +94,13 @@ def calibrate(n: int, seed: int) -> None:
                 for c in diag.ranking:
                     raw = 1.0 - c.gap / diag.gap_before
                     best.setdefault(c.name, []).append((raw, c.improvement))
+            for st in diag.steps:  # wrong candidates against a model that lacks nothing
+                if set(st.effects) != ({effect} - {"none"}):
+                    continue
+                for c in st.ranking:
+                    c.encoder_threshold = -np.inf
+                    if c.name != effect and c.status == "ok" and c.passes_encoders:
+                        encoders.setdefault(c.name, []).append(c.encoder_improvement)
             ratio = float(diag.noise["final_gap_over_floor"])
             right = diag.named == ([] if effect == "none" else [effect])
             if right:
@@ -108,6 +119,12 @@ def calibrate(n: int, seed: int) -> None:
         raw = max(v[0] for v in vals if np.isfinite(v[0]))
         pen = max(v[1] for v in vals if np.isfinite(v[1]))
         print(f"| `{name}` | {raw:+.4f} | {pen:+.4f} | {FIT[name].threshold:.2f} |")
+    print(
+        "\n| candidate (not hidden, the model lacking nothing) | refits with x_n not worse | "
+        "largest encoder improvement | ENCODER_THRESHOLD |\n| --- | ---: | ---: | ---: |"
+    )
+    for name, vals in sorted(encoders.items()):
+        print(f"| `{name}` | {len(vals)} | {max(vals):+.4f} | {threshold:.2f} |")
     print(
         "\n| hidden (named right) | records | final gap / noise floor: median | largest | "
         "limit (UNEXPLAINED_RATIO) |\n| --- | ---: | ---: | ---: | ---: |"

@@ -95,6 +95,25 @@ def test_a_second_mode_in_series_is_named() -> None:
     assert diag.gap_after < 0.7 * diag.gap_before
 
 
+WEAK_MODE_SEED = 117  # a coupled second mode at 37 Hz that x_n alone shows too faintly
+
+
+def test_a_mode_seen_mostly_in_the_drive_encoders_is_named() -> None:
+    """A coupled second mode of the independent stand whose x_n gap improvement stays under
+    the family's threshold is named on the drive encoders' held-out gaps (x_n's not worse)."""
+    stand = _independent_stand()
+    rng = np.random.default_rng(WEAK_MODE_SEED)
+    rec = stand.make_record(("second_beam_mode",), rng, duration=10.0)
+    assert rec.effects["second_beam_mode"]["form"] == "coupled"
+    diag = diagnose(rec.columns, rec.start, source="independent")
+    assert diag.named == ["second_beam_mode"], (diag.missing_effects, rec.description)
+    mode = next(c for c in diag.steps[0].ranking if c.name == "second_beam_mode")
+    assert mode.passes_encoders and not mode.passes_x_n
+    before, after = diag.channel_gaps["none"], diag.channel_gaps["final"]
+    assert after["phi1"] + after["phi2"] < 0.8 * (before["phi1"] + before["phi2"])
+    assert after["x_n"] <= before["x_n"]
+
+
 def test_independent_records_slice(capsys: pytest.CaptureFixture[str]) -> None:
     """On records cabledamp did not make: nothing named on an effect-free stand, both effects
     of a pair in the order of their size, an effect outside the list answered "unexplained"
@@ -417,6 +436,36 @@ def test_effects_indistinguishable_from_absent_are_not_named() -> None:
         {"m_2": float("nan")},
     )
     assert "two standard errors" in absent_reason(mode, data)
+
+
+def test_a_candidate_passes_on_x_n_or_on_the_encoders() -> None:
+    """The held-out test reads x_n and the drive encoders: an effect that leaves x_n's gap
+    as it was but halves the encoders' passes; one that improves the encoders while x_n's gap
+    grows does not; x_n's improvement alone passes as before."""
+    from cabledamp.diagnosis.workflow import ENCODER_THRESHOLD, PENALTY, score_against
+
+    current = _candidate("second_beam_mode", {}, {})
+    current.gap, current.encoder_gaps = 0.0200, (0.0100, 0.0120)
+
+    def scored(gap: float, enc: tuple[float, float]):
+        c = _candidate("second_beam_mode", {"m_2": 0.1}, {})
+        c.n_added, c.gap, c.encoder_gaps = 3, gap, enc
+        c.encoder_threshold = ENCODER_THRESHOLD
+        c.score = gap * (1 + PENALTY * 3)
+        score_against(c, current)
+        return c
+
+    halved = scored(0.0199, (0.0050, 0.0060))
+    assert halved.encoder_improvement == pytest.approx(1 - 1.03 * 0.5)
+    assert halved.passes and halved.passes_encoders and not halved.passes_x_n
+    worse = scored(0.0205, (0.0050, 0.0060))
+    assert not worse.passes
+    same = scored(0.0199, (0.0099, 0.0119))
+    assert same.encoder_improvement < ENCODER_THRESHOLD and not same.passes
+    x_n = scored(0.0150, (0.0100, 0.0120))
+    assert x_n.passes and x_n.passes_x_n and not x_n.passes_encoders
+    x_n.status = "absent"
+    assert not x_n.passes
 
 
 def test_a_failing_candidate_is_reported_and_the_run_goes_on(monkeypatch) -> None:

@@ -31,6 +31,11 @@ class CandidateResult:
     status: str = "ok"  # "ok", "failed" (numerically) or "absent" (parameters ~ zero)
     note: str = ""
     own: tuple[str, ...] = ()  # the candidate's own effect keys (its ranking line)
+    # the held-out gaps of the drive encoders phi1, phi2 and their penalized improvement
+    # against the current model's (1 - mean of the two ratios times the penalty factor)
+    encoder_gaps: tuple[float, float] = (float("nan"), float("nan"))
+    encoder_improvement: float = float("nan")
+    encoder_threshold: float = float("inf")
 
     def own_params(self) -> tuple[dict[str, float], dict[str, float]]:
         """The candidate's own effect parameters and their standard errors."""
@@ -39,9 +44,23 @@ class CandidateResult:
         return vals, {k: v for k, v in self.std.items() if k in vals}
 
     @property
+    def passes_x_n(self) -> bool:
+        """The recorded x_n's held-out gap beats the family's threshold."""
+        return bool(self.improvement > self.threshold)
+
+    @property
+    def passes_encoders(self) -> bool:
+        """The drive encoders' held-out gaps beat the encoder threshold while x_n's gap is
+        not worse (an effect seen mostly in the drives, e.g. a mode coupled by the cables)."""
+        # 1 - improvement = score / reference gap: the raw gap is not above the reference's
+        x_n_not_worse = (1.0 - self.improvement) * self.gap <= self.score
+        return bool(self.encoder_improvement > self.encoder_threshold and x_n_not_worse)
+
+    @property
     def passes(self) -> bool:
-        """Beats its family's threshold with parameters distinguishable from absent."""
-        return self.status == "ok" and bool(self.improvement > self.threshold)
+        """Beats its threshold on x_n or on the encoders with parameters distinguishable from
+        absent."""
+        return self.status == "ok" and (self.passes_x_n or self.passes_encoders)
 
     def summary(self) -> dict[str, object]:
         """JSON-ready summary (no arrays)."""
@@ -53,6 +72,9 @@ class CandidateResult:
             "score": self.score,
             "improvement": self.improvement,
             "threshold": self.threshold,
+            "encoder_gaps": list(self.encoder_gaps),
+            "encoder_improvement": self.encoder_improvement,
+            "encoder_threshold": self.encoder_threshold,
             "passes": self.passes,
             "n_added_parameters": self.n_added,
             "effect_parameters": self.own_params()[0],

@@ -54,6 +54,12 @@ PENALTY = 0.01
 # thresholds keep a wide margin above that, wider for the scanned families (a delay or a mode
 # frequency is a scan over a continuum and fits noise more readily than a fixed structure).
 
+# A candidate whose x_n gap is not worse passes too when the drive encoders' held-out gaps
+# improve by more than this (mean of the two ratios, penalized as the score): an effect seen
+# mostly in the drives.  Set from the calibration records (benchmarks/bench_diagnose.py
+# --calibrate, docs/diagnose.md).
+ENCODER_THRESHOLD = 0.10
+
 MAX_ITER = 8  # Jacobians (iterations) of every model's refit, the baseline included
 MAX_EFFECTS = 3  # forward selection adds at most this many named effects
 # a candidate whose first refit step lowers the training cost by less than this fraction is
@@ -96,9 +102,6 @@ def _model_result(
 ) -> CandidateResult:
     gap = held_out_gap(f.sim.y, data)
     score = gap * (1.0 + PENALTY * n_added)
-    improvement = 0.0
-    if reference is not None:
-        improvement = 1.0 - score / reference.gap if reference.gap > 0 else 0.0
     f.params = outputs.modal_to_physical(f.params)
     eff: dict[str, float] = {}
     for e in effects:
@@ -113,20 +116,34 @@ def _model_result(
             for k in refit.NOMINAL_FREE
             if reference.params[k] != 0
         }
-    return CandidateResult(
+    out = CandidateResult(
         name,
         f.params,
         eff,
         std,
         gap,
         score,
-        improvement,
+        0.0,
         FIT[name].threshold if name in FIT else 0.0,
         n_added,
         shift,
         f,
         effects,
+        encoder_gaps=(held_out_gap(f.sim.y, data, 1), held_out_gap(f.sim.y, data, 2)),
+        encoder_threshold=ENCODER_THRESHOLD,
     )
+    if reference is not None:
+        score_against(out, reference)
+    return out
+
+
+def score_against(c: CandidateResult, reference: CandidateResult) -> None:
+    """A candidate's penalized held-out improvements against the current model: on x_n and
+    on the two drive encoders."""
+    factor = 1.0 + PENALTY * c.n_added
+    c.improvement = 1.0 - c.score / reference.gap if reference.gap > 0 else 0.0
+    ratios = [g / r for g, r in zip(c.encoder_gaps, reference.encoder_gaps, strict=True) if r > 0]
+    c.encoder_improvement = 1.0 - factor * float(np.mean(ratios)) if ratios else float("nan")
 
 
 def fit_model(
@@ -344,9 +361,12 @@ def _line(c: CandidateResult) -> str:
     if c.status == "failed":
         return f"result: candidate {c.name:<18} failed ({c.note})"
     tail = "passes" if c.passes else (c.note or "below threshold")
+    if c.passes and not c.passes_x_n:
+        tail = "passes on the encoders"
     return (
         f"result: candidate {c.name:<18} gap {c.gap:.4f} improvement {c.improvement:+.3f} "
-        f"(threshold {c.threshold:.2f}): {tail}"
+        f"(threshold {c.threshold:.2f}), encoders {c.encoder_improvement:+.3f} "
+        f"({c.encoder_threshold:.2f}): {tail}"
     )
 
 
@@ -364,12 +384,13 @@ def _polish(
         better = _refit_from(current, c.params, data, weights)
         if better is not None:
             better.improvement, better.threshold = current.improvement, current.threshold
+            better.encoder_improvement = current.encoder_improvement
             better.n_added, better.nominal_shift = current.n_added, current.nominal_shift
             better.name = current.name
             current = better
     for c in ranking:
-        if c.status != "failed" and current.gap > 0:
-            c.improvement = 1.0 - c.score / current.gap
+        if c.status != "failed":
+            score_against(c, current)
     return current, sorted(ranking, key=_sort_key)
 
 

@@ -212,7 +212,9 @@ def report_markdown(diag: Diagnosis, figures: dict[str, str]) -> str:
         "Forward selection: each candidate refit together with the nominal parameters and the "
         "effects already added; score = held-out gap x (1 + penalty x added parameters); it "
         "passes when 1 - score/(current gap) exceeds the family's threshold (set from "
-        "effect-free records) and its parameters are distinguishable from absent. The best "
+        "effect-free records), or when x_n's gap is not worse and the drive encoders' gaps "
+        "improve by more than the encoder threshold, and its parameters are distinguishable "
+        "from absent. The best "
         "passing one is added, the rest tested again.",
         "",
     ]
@@ -221,8 +223,9 @@ def report_markdown(diag: Diagnosis, figures: dict[str, str]) -> str:
         lines += [
             f"Round {k}, against {label} (gap {st.gap:.4f}): added `{st.added or 'nothing'}`.",
             "",
-            "| candidate | held-out gap | improvement | threshold | verdict | parameters |",
-            "| --- | ---: | ---: | ---: | --- | --- |",
+            "| candidate | held-out gap | improvement | threshold | encoders: improvement "
+            "(threshold) | verdict | parameters |",
+            "| --- | ---: | ---: | ---: | ---: | --- | --- |",
         ]
         for c in st.ranking:
             own, own_std = c.own_params()
@@ -231,9 +234,11 @@ def report_markdown(diag: Diagnosis, figures: dict[str, str]) -> str:
                 for a, v in own.items()
             )
             verdict = "passes" if c.passes else (c.note or "below threshold")
+            if c.passes and not c.passes_x_n:
+                verdict = "passes on the encoders"
             lines.append(
                 f"| `{c.name}` | {c.gap:.4f} | {c.improvement:+.3f} | {c.threshold:.2f} | "
-                f"{verdict} | {eff} |"
+                f"{c.encoder_improvement:+.3f} ({c.encoder_threshold:.2f}) | {verdict} | {eff} |"
             )
         lines.append("")
     lines += [f"![ranking]({figures['ranking']})", "", "## 4. What is left", ""]
