@@ -82,7 +82,7 @@ class StartContext:
         return tuple(self.base.effects) + (self.name,)
 
 
-Strategy = Callable[[StartContext], Params]
+Strategy = Callable[[StartContext], Params | list[Params]]
 
 
 def _with(p: Params, nominal: Params, eff: dict[str, float]) -> Params:
@@ -168,7 +168,8 @@ def start_values(
     where they enter linearly, the equation-error fit of Eqs. (14)-(23) with its columns.
     ``free``: the base parameters refit with the effect (`FitSpec.also_free`, or none)."""
     c = StartContext(name, data, base, band, start, weights, free)
-    return [STARTS[FIT[name].start](c)]
+    out = STARTS[FIT[name].start](c)
+    return out if isinstance(out, list) else [out]
 
 
 def delay_scan(
@@ -259,17 +260,24 @@ MODE_MASS_RATIOS = (0.03, 0.15)  # modal masses of a mode added at the tip, rela
 # start far off in share or damping costs more than one nearer zero before any step, so the
 # raw training cost alone ranks the frequencies poorly
 MODE_PROBES = 3
+# a scanned frequency this far above the excited band's top gives the second start
+ABOVE_BAND = 1.1
 
 
-def mode_start(ctx: StartContext) -> Params:
+def mode_start(ctx: StartContext) -> list[Params]:
     """The second mode's start: a scan over the frequency at which it is seen
     (`mode_frequencies`) and, with the tip mass ``m`` free, the share of the static compliance
     it takes (`MODE_SHARES`, realized by `coupled_mode_start`), else its mass added at the tip
     with the parameter file's m kept (`MODE_MASS_RATIOS`).  Each member is simulated once on
     the current model's parameters; the best member of the `MODE_PROBES` frequencies of lowest
-    training cost is refit by one step, and the stepped point of lowest cost is the start."""
+    training cost is refit by one step, and the stepped point of lowest cost is the start.
+
+    With m free, the best member above the excited band is a second start: inside the band
+    such a mode acts as a share of the static compliance, which a mode in the band mimics
+    after one step, so the probes rank it low though the full refit from it ends lower."""
     p = ctx.base.params
     probes: list[tuple[float, Params]] = []
+    above: list[tuple[float, Params]] = []
     for f_seen in mode_frequencies(ctx.data, ctx.base, ctx.start):
         if "m" in ctx.free:
             members = [coupled_mode_start(p, float(f_seen), share) for share in MODE_SHARES]
@@ -280,18 +288,26 @@ def mode_start(ctx: StartContext) -> Params:
             ]
         cands = [{**p, **member} for member in members]
         probes.append(ranked_starts(ctx.effects, cands, ctx.data, ctx.weights)[0])
+        if "m" in ctx.free and f_seen > ABOVE_BAND * ctx.band[1]:
+            above.append(probes[-1])
     if not probes:
-        return {**p, **coupled_mode_start(p, 2.5 * ctx.band[1], MODE_SHARES[0])}
+        return [{**p, **coupled_mode_start(p, 2.5 * ctx.band[1], MODE_SHARES[0])}]
     probes.sort(key=lambda cp: cp[0])
     groups = refit.variant_groups(ctx.name, ctx.effects, ctx.data, ctx.free)
-    best = probes[0]
+    best, origin = probes[0], probes[0][1]
     for cost, p0 in probes[:MODE_PROBES]:
         if not np.isfinite(cost):
             continue
         f = refit.output_error_fit(ctx.effects, p0, ctx.data, groups, ctx.weights, max_iter=1)
         if f.cost < best[0]:
-            best = (f.cost, f.params)
-    return best[1]
+            best, origin = (f.cost, f.params), p0
+    out = [best[1]]
+    finite = [cp for cp in above if np.isfinite(cp[0])]
+    if finite:
+        second = min(finite, key=lambda cp: cp[0])[1]
+        if second is not origin:
+            out.append(second)
+    return out
 
 
 STARTS: dict[str, Strategy] = {
