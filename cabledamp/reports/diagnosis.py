@@ -93,15 +93,23 @@ def plot_frequency(diag: Diagnosis, path: Path) -> None:
 
 
 def plot_ranking(diag: Diagnosis, path: Path) -> None:
-    """Candidates' held-out improvement against their thresholds; channel gaps before/after."""
+    """Candidates' held-out improvements (x_n, encoders) against their thresholds; channel
+    gaps before/after."""
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     names = [c.name for c in diag.ranking]
-    imp = [c.improvement if np.isfinite(c.improvement) else -0.5 for c in diag.ranking]
-    thr = [c.threshold for c in diag.ranking]
+
+    def clipped(vals: list[float]) -> np.ndarray:
+        return np.clip([v if np.isfinite(v) else -0.5 for v in vals], -0.5, 1.0)
+
+    imp = clipped([c.improvement for c in diag.ranking])
+    enc = clipped([c.encoder_improvement for c in diag.ranking])
     y = np.arange(len(names))
     colors = ["C2" if c.passes else ("0.6" if c.status != "ok" else "C0") for c in diag.ranking]
-    axes[0].barh(y, np.clip(imp, -0.5, 1.0), color=colors)
-    axes[0].scatter(thr, y, marker="|", s=300, color="k", label="threshold")
+    axes[0].barh(y - 0.2, imp, 0.4, color=colors, label="x_n")
+    axes[0].barh(y + 0.2, enc, 0.4, color=colors, alpha=0.45, hatch="//", label="encoders")
+    axes[0].scatter([c.threshold for c in diag.ranking], y - 0.2, marker="|", s=150, color="k")
+    thr = [min(c.encoder_threshold, 1.0) for c in diag.ranking]
+    axes[0].scatter(thr, y + 0.2, marker="|", s=150, color="k", label="thresholds")
     axes[0].set_yticks(y, names)
     axes[0].invert_yaxis()
     axes[0].set_xlabel("held-out improvement 1 - score/gap_before (clipped at -0.5)")
