@@ -46,10 +46,11 @@ LAG_FRICTION_SEED = 3  # a record of the pair with a second-order lag and tanh f
 
 
 def test_dry_friction_is_confirmed_by_the_drive_equations() -> None:
-    """The equation-error estimate of dry friction beside the output-error refit: within 30 %
-    of the stand's torque where a drive has friction (also beside a current lag the model does
-    not hold; sticking samples left out), near zero where a slack cable leaves a drive
-    free to integrate its current sensor's drift (a friction the output error alone may fit)."""
+    """The equation-error estimate of dry friction beside the output-error refit: within 20 %
+    of the stand's torque where a drive has friction, on the torque scale of the k_ti given
+    (also beside a current lag the model does not hold; sticking samples left out), near zero
+    where a slack cable leaves a drive free to integrate its current sensor's drift (a
+    friction the output error alone may fit)."""
     from cabledamp.diagnosis.equation_error import dry_friction_estimate
 
     stand = _independent_stand()
@@ -57,12 +58,18 @@ def test_dry_friction_is_confirmed_by_the_drive_equations() -> None:
     rec = stand.make_record(("coulomb_friction",), rng, duration=10.0)
     data = record.prepare(rec.columns)
     se: dict[str, float] = {}
-    seen = dry_friction_estimate(data, rec.start, ("coulomb_friction",), se)
+    kt = {k: rec.truth[k] for k in ("k_t1", "k_t2")}
+    seen = dry_friction_estimate(data, {**rec.start, **kt}, ("coulomb_friction",), se)
     true = rec.effects["coulomb_friction"]
     for j in (1, 2):
-        assert abs(seen[f"tau_c{j}"] - true[f"tau{j}"]) < 0.3 * max(true["tau1"], true["tau2"])
+        assert abs(seen[f"tau_c{j}"] - true[f"tau{j}"]) < 0.2 * max(true["tau1"], true["tau2"])
         if true[f"tau{j}"] > 0:  # distinguishable from zero where the drive has friction
             assert seen[f"tau_c{j}"] > 2.0 * se[f"tau_c{j}"] > 0.0
+    # the drive equations fix no scale of their own: the torque is an equivalent current
+    # times the k_ti given
+    doubled = {k: 2.0 * v for k, v in kt.items()}
+    twice = dry_friction_estimate(data, {**rec.start, **doubled}, ("coulomb_friction",))
+    assert twice == pytest.approx({k: 2.0 * v for k, v in seen.items()}, rel=1e-9, abs=1e-12)
     # a current lag (second order) the model does not hold yet does not hide tanh friction
     rec = stand.make_record(
         ("actuator_lag", "coulomb_friction"),
@@ -70,10 +77,12 @@ def test_dry_friction_is_confirmed_by_the_drive_equations() -> None:
         duration=10.0,
     )
     assert rec.effects["coulomb_friction"]["form"] == "tanh"
-    seen = dry_friction_estimate(record.prepare(rec.columns), rec.start, ("coulomb_friction",))
+    kt = {k: rec.truth[k] for k in ("k_t1", "k_t2")}
+    data = record.prepare(rec.columns)
+    seen = dry_friction_estimate(data, {**rec.start, **kt}, ("coulomb_friction",))
     true = rec.effects["coulomb_friction"]
     for j in (1, 2):
-        assert abs(seen[f"tau_c{j}"] - true[f"tau{j}"]) < 0.3 * max(true["tau1"], true["tau2"])
+        assert abs(seen[f"tau_c{j}"] - true[f"tau{j}"]) < 0.2 * max(true["tau1"], true["tau2"])
     rec = stand.make_record(("cable_slack",), np.random.default_rng(SLACK_SEED), duration=10.0)
     assert rec.labels == ("cable_slack",)  # its cables do slacken
     data = record.prepare(rec.columns)

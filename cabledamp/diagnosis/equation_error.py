@@ -173,6 +173,7 @@ HAC_LAG_S = 0.05  # the span of residual correlation the standard errors allow f
 # tau_ci sign(phid_i) of a noisy velocity, and those samples bias the estimate low
 SLIDING_SHARE = 0.2
 OFFSET_DRIFT_TERMS = 8  # Legendre polynomials in time: a current sensor's slowly drifting offset
+COLLAPSED_SCALE = 0.05  # a drive equation whose k_ti falls below this share sees no friction
 
 
 def dry_friction_estimate(
@@ -189,6 +190,11 @@ def dry_friction_estimate(
     fitted only by output error can take it for dry friction.
     Where the recorded x_n lags (``measurement_delay``), the cable terms use it advanced by
     ``tau_d``.  A drive's equation is fitted on its sliding samples only (`SLIDING_SHARE`).
+    The torques are on the scale of ``params``: a drive equation has no term of its own that
+    fixes its scale (only the cable forces, through k_L shared with the beam equation), so an
+    attenuated k_L scales its every coefficient alike; its torque is taken as tau_ci / k_ti
+    of the fit (an equivalent current) times ``params``' k_ti, and is zero where the fit's
+    k_ti collapses (below 5 % of ``params``').
     A dict passed as ``errors`` receives the torques' standard errors.
     """
     if "measurement_delay" in effects and params.get("tau_d", 0.0) > 0.0:
@@ -213,9 +219,13 @@ def dry_friction_estimate(
     for i in (1, 2):
         v = np.abs(data.filt[f"phi{i}"][1])
         samples[f"drive{i}"] = v > SLIDING_SHARE * np.sqrt(np.mean(v[data.train] ** 2))
-    _, _, c = equation_error_fit(
+    fit, _, c = equation_error_fit(
         data, params, extra, slack="cable_slack" in effects, samples=samples, errors=se
     )
+    scale = {}
+    for i in (1, 2):
+        kt, kt_fit = params[f"k_t{i}"], fit[f"k_t{i}"]
+        scale[f"tau_c{i}"] = kt / kt_fit if kt_fit > COLLAPSED_SCALE * kt else 0.0
     if errors is not None:
-        errors.update({k: se[k] for k in ("tau_c1", "tau_c2")})
-    return {"tau_c1": c["tau_c1"], "tau_c2": c["tau_c2"]}
+        errors.update({k: se[k] * scale[k] for k in scale})
+    return {k: c[k] * scale[k] for k in scale}
