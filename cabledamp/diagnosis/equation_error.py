@@ -190,11 +190,13 @@ def dry_friction_estimate(
     fitted only by output error can take it for dry friction.
     Where the recorded x_n lags (``measurement_delay``), the cable terms use it advanced by
     ``tau_d``.  A drive's equation is fitted on its sliding samples only (`SLIDING_SHARE`).
-    The torques are on the scale of ``params``: a drive equation has no term of its own that
-    fixes its scale (only the cable forces, through k_L shared with the beam equation), so an
-    attenuated k_L scales its every coefficient alike; its torque is taken as tau_ci / k_ti
-    of the fit (an equivalent current) times ``params``' k_ti, and is zero where the fit's
-    k_ti collapses (below 5 % of ``params``').
+    The torques of an excited drive are on the scale of ``params``: a drive equation has no
+    term of its own that fixes its scale (only the cable forces, through k_L shared with the
+    beam equation), so an attenuated k_L scales its every coefficient alike; its torque is
+    taken as tau_ci / k_ti of the fit (an equivalent current) times ``params``' k_ti, and is
+    zero where the fit's k_ti collapses (below 5 % of ``params``').  A drive held at its
+    preload has no k_ti of its own in the fit (its current is constant, like the offset's
+    first polynomial): its torque is the fit's coefficient.
     A dict passed as ``errors`` receives the torques' standard errors.
     """
     if "measurement_delay" in effects and params.get("tau_d", 0.0) > 0.0:
@@ -223,9 +225,11 @@ def dry_friction_estimate(
         data, params, extra, slack="cable_slack" in effects, samples=samples, errors=se
     )
     scale = {}
-    for i in (1, 2):
+    for i, excited in zip((1, 2), data.excited, strict=True):
         kt, kt_fit = params[f"k_t{i}"], fit[f"k_t{i}"]
-        scale[f"tau_c{i}"] = kt / kt_fit if kt_fit > COLLAPSED_SCALE * kt else 0.0
+        scale[f"tau_c{i}"] = 1.0
+        if excited:
+            scale[f"tau_c{i}"] = kt / kt_fit if kt_fit > COLLAPSED_SCALE * kt else 0.0
     if errors is not None:
         errors.update({k: se[k] * scale[k] for k in scale})
     return {k: c[k] * scale[k] for k in scale}

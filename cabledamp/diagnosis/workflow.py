@@ -57,7 +57,9 @@ PENALTY = 0.01
 # A candidate whose x_n gap is not worse passes too when the drive encoders' held-out gaps
 # improve by more than this (mean of the two ratios, penalized as the score): an effect seen
 # mostly in the drives.  Set from the calibration records (benchmarks/bench_diagnose.py
-# --calibrate, docs/diagnose.md).
+# --calibrate, docs/diagnose.md).  Only while the current model leaves x_n within
+# UNEXPLAINED_RATIO times the record's noise floor (`encoders_open`): where x_n still shows a
+# large discrepancy, the effect that explains it must show there.
 ENCODER_THRESHOLD = 0.10
 
 MAX_ITER = 8  # Jacobians (iterations) of every model's refit, the baseline included
@@ -394,6 +396,16 @@ def _polish(
     return current, sorted(ranking, key=_sort_key)
 
 
+def encoders_open(data: record.Data, current: CandidateResult) -> bool:
+    """The encoders' held-out test applies: the current model's x_n gap is within
+    `UNEXPLAINED_RATIO` times the floor the record's noise leaves
+    (`cabledamp.diagnosis.locate.noise_floor`)."""
+    from cabledamp.diagnosis.locate import noise_floor
+
+    floor = noise_floor(data, current, excited_band(data))
+    return bool(current.gap <= float(floor["unexplained_above"]))  # type: ignore[arg-type]
+
+
 def extended_parameters(start: Params, final: CandidateResult) -> Params:
     """The parameter file of the extended model: base keys, then the effects' keys."""
     out = {k: float(final.params[k]) for k in PARAMETER_NAMES}
@@ -430,6 +442,10 @@ def select_effects(
         progress(f"selection round {len(steps) + 1}: candidates against {label}")
         ranking = rank_candidates(data, current, weights, start, progress, names, pool)
         current, ranking = _polish(current, ranking, data, weights)
+        if not encoders_open(data, current):
+            for c in ranking:
+                c.encoder_threshold = float("inf")
+            ranking = sorted(ranking, key=_sort_key)
         if first:
             base, first = current, False
         passing = [c for c in ranking if c.passes]

@@ -92,6 +92,11 @@ def plot_frequency(diag: Diagnosis, path: Path) -> None:
     plt.close(fig)
 
 
+def _threshold(value: float) -> str:
+    """A threshold, or "off" where the test does not apply."""
+    return f"{value:.2f}" if np.isfinite(value) else "off"
+
+
 def plot_ranking(diag: Diagnosis, path: Path) -> None:
     """Candidates' held-out improvements (x_n, encoders) against their thresholds; channel
     gaps before/after."""
@@ -108,7 +113,7 @@ def plot_ranking(diag: Diagnosis, path: Path) -> None:
     axes[0].barh(y - 0.2, imp, 0.4, color=colors, label="x_n")
     axes[0].barh(y + 0.2, enc, 0.4, color=colors, alpha=0.45, hatch="//", label="encoders")
     axes[0].scatter([c.threshold for c in diag.ranking], y - 0.2, marker="|", s=150, color="k")
-    thr = [min(c.encoder_threshold, 1.0) for c in diag.ranking]
+    thr = [v if np.isfinite(v) else np.nan for v in (c.encoder_threshold for c in diag.ranking)]
     axes[0].scatter(thr, y + 0.2, marker="|", s=150, color="k", label="thresholds")
     axes[0].set_yticks(y, names)
     axes[0].invert_yaxis()
@@ -220,9 +225,10 @@ def report_markdown(diag: Diagnosis, figures: dict[str, str]) -> str:
         "Forward selection: each candidate refit together with the nominal parameters and the "
         "effects already added; score = held-out gap x (1 + penalty x added parameters); it "
         "passes when 1 - score/(current gap) exceeds the family's threshold (set from "
-        "effect-free records), or when x_n's gap is not worse and the drive encoders' gaps "
-        "improve by more than the encoder threshold, and its parameters are distinguishable "
-        "from absent. The best "
+        "effect-free records), or, while the current model leaves x_n within the "
+        "unexplained limit of the noise floor, when x_n's gap is not worse and the drive "
+        'encoders\' gaps improve by more than the encoder threshold ("off" otherwise), and '
+        "its parameters are distinguishable from absent. The best "
         "passing one is added, the rest tested again.",
         "",
     ]
@@ -246,7 +252,8 @@ def report_markdown(diag: Diagnosis, figures: dict[str, str]) -> str:
                 verdict = "passes on the encoders"
             lines.append(
                 f"| `{c.name}` | {c.gap:.4f} | {c.improvement:+.3f} | {c.threshold:.2f} | "
-                f"{c.encoder_improvement:+.3f} ({c.encoder_threshold:.2f}) | {verdict} | {eff} |"
+                f"{c.encoder_improvement:+.3f} ({_threshold(c.encoder_threshold)}) | {verdict} | "
+                f"{eff} |"
             )
         lines.append("")
     lines += [f"![ranking]({figures['ranking']})", "", "## 4. What is left", ""]
