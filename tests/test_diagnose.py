@@ -110,6 +110,8 @@ WEAK_MODE_SEED = 117  # a coupled second mode at 37 Hz that x_n alone shows too 
 def test_a_mode_seen_mostly_in_the_drive_encoders_is_named() -> None:
     """A coupled second mode of the independent stand whose x_n gap improvement stays under
     the family's threshold is named on the drive encoders' held-out gaps (x_n's not worse)."""
+    from cabledamp.diagnosis.workflow import encoders_open
+
     stand = _independent_stand()
     rng = np.random.default_rng(WEAK_MODE_SEED)
     rec = stand.make_record(("second_beam_mode",), rng, duration=10.0)
@@ -118,6 +120,7 @@ def test_a_mode_seen_mostly_in_the_drive_encoders_is_named() -> None:
     assert diag.named == ["second_beam_mode"], (diag.missing_effects, rec.description)
     mode = next(c for c in diag.steps[0].ranking if c.name == "second_beam_mode")
     assert mode.passes_encoders and not mode.passes_x_n
+    assert encoders_open(diag.data, diag.baseline)  # x_n leaves little above its floor
     before, after = diag.channel_gaps["none"], diag.channel_gaps["final"]
     assert after["phi1"] + after["phi2"] < 0.8 * (before["phi1"] + before["phi2"])
     assert after["x_n"] <= before["x_n"]
@@ -128,6 +131,8 @@ def test_independent_records_slice(capsys: pytest.CaptureFixture[str]) -> None:
     of a pair in the order of their size, an effect outside the list answered "unexplained"
     (never a listed name); the fitted delay within 15 %; the gap ends near the noise floor
     when the named effects explain the record."""
+    from cabledamp.diagnosis.workflow import encoders_open
+
     stand = _independent_stand()
     rows = []
     for labels, expected in SLICE:
@@ -158,6 +163,8 @@ def test_independent_records_slice(capsys: pytest.CaptureFixture[str]) -> None:
         else:
             assert diag.gap_after < 2.0 * out["noise_floor"]["gap_floor"]
         if "measurement_delay" in expected:
+            # a gap many times the floor: the effect must show in x_n, not only the encoders
+            assert not encoders_open(diag.data, diag.baseline)
             tau = rec.effects["measurement_delay"]["tau"]
             assert diag.parameters["tau_d"] == pytest.approx(tau, rel=0.15)
             assert all(g1 < g0 for g0, g1 in zip(gaps[:-1], gaps[1:-1], strict=False))
