@@ -98,8 +98,8 @@ def calibrate(n: int, seed: int) -> None:
                 if set(st.effects) != ({effect} - {"none"}):
                     continue
                 for c in st.ranking:
-                    c.encoder_threshold = -np.inf
-                    if c.name != effect and c.status == "ok" and c.passes_encoders:
+                    finite = np.isfinite(c.encoder_improvement)
+                    if c.name != effect and c.status == "ok" and c.x_n_not_worse and finite:
                         encoders.setdefault(c.name, []).append(c.encoder_improvement)
             ratio = float(diag.noise["final_gap_over_floor"])
             right = diag.named == ([] if effect == "none" else [effect])

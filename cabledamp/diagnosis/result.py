@@ -49,18 +49,29 @@ class CandidateResult:
         return bool(self.improvement > self.threshold)
 
     @property
+    def x_n_not_worse(self) -> bool:
+        """The raw x_n held-out gap is not above the current model's."""
+        # 1 - improvement = score / reference gap
+        return bool((1.0 - self.improvement) * self.gap <= self.score)
+
+    @property
     def passes_encoders(self) -> bool:
         """The drive encoders' held-out gaps beat the encoder threshold while x_n's gap is
         not worse (an effect seen mostly in the drives, e.g. a mode coupled by the cables)."""
-        # 1 - improvement = score / reference gap: the raw gap is not above the reference's
-        x_n_not_worse = (1.0 - self.improvement) * self.gap <= self.score
-        return bool(self.encoder_improvement > self.encoder_threshold and x_n_not_worse)
+        return bool(self.encoder_improvement > self.encoder_threshold and self.x_n_not_worse)
 
     @property
     def passes(self) -> bool:
         """Beats its threshold on x_n or on the encoders with parameters distinguishable from
         absent."""
         return self.status == "ok" and (self.passes_x_n or self.passes_encoders)
+
+    @property
+    def verdict(self) -> str:
+        """The ranking's word on it: which test it passes, else why not."""
+        if self.passes:
+            return "passes" if self.passes_x_n else "passes on the encoders"
+        return self.note or "below threshold"
 
     def summary(self) -> dict[str, object]:
         """JSON-ready summary (no arrays)."""

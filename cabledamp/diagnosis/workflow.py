@@ -362,13 +362,10 @@ def rank_candidates(
 def _line(c: CandidateResult) -> str:
     if c.status == "failed":
         return f"result: candidate {c.name:<18} failed ({c.note})"
-    tail = "passes" if c.passes else (c.note or "below threshold")
-    if c.passes and not c.passes_x_n:
-        tail = "passes on the encoders"
     return (
         f"result: candidate {c.name:<18} gap {c.gap:.4f} improvement {c.improvement:+.3f} "
         f"(threshold {c.threshold:.2f}), encoders {c.encoder_improvement:+.3f} "
-        f"({c.encoder_threshold:.2f}): {tail}"
+        f"({c.encoder_threshold:.2f}): {c.verdict}"
     )
 
 

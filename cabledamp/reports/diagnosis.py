@@ -247,12 +247,9 @@ def report_markdown(diag: Diagnosis, figures: dict[str, str]) -> str:
                 f"{a}={v:.4g}" + (f" +/- {own_std[a]:.2g}" if a in own_std else "")
                 for a, v in own.items()
             )
-            verdict = "passes" if c.passes else (c.note or "below threshold")
-            if c.passes and not c.passes_x_n:
-                verdict = "passes on the encoders"
             lines.append(
                 f"| `{c.name}` | {c.gap:.4f} | {c.improvement:+.3f} | {c.threshold:.2f} | "
-                f"{c.encoder_improvement:+.3f} ({_threshold(c.encoder_threshold)}) | {verdict} | "
+                f"{c.encoder_improvement:+.3f} ({_threshold(c.encoder_threshold)}) | {c.verdict} | "
                 f"{eff} |"
             )
         lines.append("")
