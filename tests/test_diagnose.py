@@ -16,7 +16,7 @@ import sympy as sp
 
 from cabledamp.cli import main
 from cabledamp.core.records import write_record
-from cabledamp.derivation.effects import EFFECT_NAMES, active_effects, build_model
+from cabledamp.derivation.effects import EFFECT_KEYS, EFFECT_NAMES, active_effects, build_model
 from cabledamp.derivation.parameters import load_params, to_toml, validate
 from cabledamp.diagnosis import outputs, record
 from cabledamp.diagnosis.workflow import diagnose
@@ -172,6 +172,46 @@ def test_independent_records_slice(capsys: pytest.CaptureFixture[str]) -> None:
         print("\nindependent records (hidden -> missing_effects, seconds)")
         for labels, named, sec in rows:
             print(f"  {' + '.join(labels) or 'none':<40} -> {named} ({sec:.0f} s)")
+
+
+# the generator's state before a cogging record of
+# `benchmarks/bench_independent.py --seed 16180` (its 67th record: a sweep of drive 2 whose gap
+# is 60 times the noise floor)
+COGGING_STATE = {
+    "bit_generator": "PCG64",
+    "state": {
+        "state": 216590491307094904870390304168579056180,
+        "inc": 91155537985774147922981434259815676777,
+    },
+    "has_uint32": 1,
+    "uinteger": 1159891849,
+}
+
+
+def test_a_listed_effect_that_stood_in_for_a_discovered_term_is_withdrawn() -> None:
+    """A cogging torque far above the floor: the forward selection names a listed effect that
+    takes a small part of it; with the terms found beyond the list in the model, that effect
+    no longer passes its test and is withdrawn -- the answer is "unexplained", the parameter
+    file holds the terms and not the effect."""
+    stand = _independent_stand()
+    rng = np.random.default_rng()
+    rng.bit_generator.state = COGGING_STATE
+    rec = stand.make_record(("cogging_torque",), rng, duration=16.0)
+    diag = diagnose(rec.columns, rec.start, source="independent")
+    added = [st.added for st in diag.steps if st.added is not None]
+    assert added, "the forward selection named nothing: the record no longer tests this"
+    assert diag.missing_effects == ["unexplained"]
+    assert {w["effect"] for w in diag.withdrawn} == set(added)
+    for w in diag.withdrawn:
+        assert w["improvement"] <= w["threshold"]
+        assert all(k not in diag.parameters for k in EFFECT_KEYS[str(w["effect"])])
+    out = diag.as_json()
+    term = out["discovered_terms"][0]
+    assert term["in_parameter_file"] and "sin(" in term["expression"]
+    assert term["gap_after"] == pytest.approx(diag.gap_after)
+    assert diag.gap_after < diag.unexplained_gap / 3
+    assert out["gaps"][-2]["withdrawn"] == diag.withdrawn[-1]["effect"]
+    assert set(k for k in diag.parameters if k.startswith("term_")) == set(term["coefficients"])
 
 
 def test_filtered_derivatives_keep_the_acceleration() -> None:

@@ -123,6 +123,8 @@ class Diagnosis:
     noise: dict[str, object] = field(default_factory=dict)
     rest: dict[str, object] = field(default_factory=dict)
     discovered: list[dict[str, object]] = field(default_factory=list)
+    # named effects withdrawn once the discovered terms were in the model (their test again)
+    withdrawn: list[dict[str, object]] = field(default_factory=list)
     unexplained_gap: float = float("nan")  # the named effects' gap, before discovered terms
     source: str = ""
 
@@ -157,6 +159,15 @@ class Diagnosis:
             # the model with the addition, as refit fairly in the next round (or the final)
             gap = self.steps[k + 1].gap if k + 1 < len(self.steps) else self.final.gap
             out.append({"model": "+ " + " + ".join(effects), "added": st.added, "gap": gap})
+        for w in self.withdrawn:
+            effects.remove(str(w["effect"]))
+            out.append(
+                {
+                    "model": "with the discovered terms, - " + str(w["effect"]),
+                    "withdrawn": w["effect"],
+                    "gap": w["gap_without"],
+                }
+            )
         out.append({"model": "final", "gap": self.gap_after})
         return out
 
@@ -197,6 +208,7 @@ class Diagnosis:
             "discovered_terms": [
                 {k: v for k, v in t.items() if k != "fit"} for t in self.discovered
             ],
+            "withdrawn_effects": self.withdrawn,
             "channel_gaps": self.channel_gaps,
             "location": self.location,
             "split": {

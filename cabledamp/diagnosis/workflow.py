@@ -29,6 +29,7 @@ Steps, each a function of its own:
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from collections.abc import Callable
 from concurrent.futures import Future, ProcessPoolExecutor
@@ -491,33 +492,43 @@ def diagnose(
         pool = ProcessPoolExecutor(max_workers=n_workers, mp_context=get_context("fork"))
     try:
         base, final, steps = select_effects(data, base, weights, start, progress, pool)
+        missing = [st.added for st in steps if st.added is not None]
+        params = extended_parameters(start, final)
+        gaps = {"none": channel_gaps(base.fit.sim.y, data)} if base.fit else {}
+        for st in steps:
+            for c in st.ranking:
+                if c.fit is not None and c.name not in gaps:
+                    gaps[c.name] = channel_gaps(c.fit.sim.y, data)
+        if final.fit is not None:
+            gaps["final"] = channel_gaps(final.fit.sim.y, data)
+        progress("locating the residual: time, frequency, operating condition")
+        band = excited_band(data)
+        location = locate(data, base, final, ee_res, band)
+        noise = noise_floor(data, final, band)
+        rest: dict[str, object] = {}
+        discovered: list[dict[str, object]] = []
+        withdrawn: list[dict[str, object]] = []
+        named_gap = final.gap
+        if final.gap > float(noise["unexplained_above"]):  # type: ignore[arg-type]
+            missing.append("unexplained")
+            rest = unexplained_rest(data, final, band, noise)
+            progress("beyond the list: sparse regression of the equation residuals on a library")
+            share = shares(steps, final)
+            discovered, final = _discover(data, final, weights)
+            if any(TERM_KEY.match(e) for e in final.effects):
+                progress("the named effects tested again with the discovered terms")
+                share["terms"] = named_gap - final.gap
+                final, withdrawn = withdraw_effects(data, final, weights, start, share, pool)
+                out = {str(w["effect"]) for w in withdrawn}
+                missing = [e for e in missing if e not in out]
+                if withdrawn:
+                    _refit_terms(discovered, final)
+            params = extended_parameters(start, final)
+            if final.fit is not None:
+                gaps["final"] = channel_gaps(final.fit.sim.y, data)
     finally:
         if pool is not None:
             pool.shutdown(wait=True, cancel_futures=True)
-    missing = [st.added for st in steps if st.added is not None]
-    params = extended_parameters(start, final)
-    gaps = {"none": channel_gaps(base.fit.sim.y, data)} if base.fit else {}
-    for st in steps:
-        for c in st.ranking:
-            if c.fit is not None and c.name not in gaps:
-                gaps[c.name] = channel_gaps(c.fit.sim.y, data)
-    if final.fit is not None:
-        gaps["final"] = channel_gaps(final.fit.sim.y, data)
-    progress("locating the residual: time, frequency, operating condition")
-    band = excited_band(data)
-    location = locate(data, base, final, ee_res, band)
-    noise = noise_floor(data, final, band)
-    rest: dict[str, object] = {}
-    discovered: list[dict[str, object]] = []
-    named_gap = final.gap
-    if final.gap > float(noise["unexplained_above"]):  # type: ignore[arg-type]
-        missing.append("unexplained")
-        rest = unexplained_rest(data, final, band, noise)
-        progress("beyond the list: sparse regression of the equation residuals on a library")
-        discovered, final = _discover(data, final, weights)
-        params = extended_parameters(start, final)
-        if final.fit is not None:
-            gaps["final"] = channel_gaps(final.fit.sim.y, data)
     return Diagnosis(
         missing_effects=missing,
         gap_before=base.gap,
@@ -533,9 +544,110 @@ def diagnose(
         noise=noise,
         rest=rest,
         discovered=discovered,
+        withdrawn=withdrawn,
         unexplained_gap=named_gap,
         source=source,
     )
+
+
+def _without(args: tuple) -> CandidateResult:
+    """The final model refit without one of its named effects (its freed base parameters back
+    at the parameter file's values), scored as the reference the effect is tested against."""
+    name, final, data, weights, start = args
+    effects = tuple(e for e in final.effects if e != name)
+    named = tuple(e for e in effects if e in FIT)
+    terms = tuple((k,) for k in effects if TERM_KEY.match(k))
+    p0 = dict(final.params)
+    p0.update({k: start[k] for k in FIT[name].also_free if k in start})
+    groups = refit.model_groups(named, data) + terms
+    f = refit.output_error_fit(effects, p0, data, groups, weights, max_iter=MAX_ITER)
+    if not np.isfinite(f.cost):
+        raise FloatingPointError("the model without the effect does not simulate the record")
+    return _model_result("without " + name, effects, f, data, None, 0)
+
+
+def shares(steps: list[Step], final: CandidateResult) -> dict[str, float]:
+    """How much each named effect lowered the held-out gap when it was added."""
+    out = {}
+    for k, st in enumerate(steps):
+        if st.added is not None:
+            after = steps[k + 1].gap if k + 1 < len(steps) else final.gap
+            out[st.added] = st.gap - after
+    return out
+
+
+def withdraw_effects(
+    data: record.Data,
+    final: CandidateResult,
+    weights: np.ndarray,
+    start: Params,
+    share: dict[str, float],
+    pool: ProcessPoolExecutor | None = None,
+) -> tuple[CandidateResult, list[dict[str, object]]]:
+    """Backward check once terms beyond the list are in the model (``final``): a named effect
+    that lowered the gap less than the terms did (``share``: its drop when it was added) is
+    tested again as in the forward selection, now against the model with the terms and
+    without it (refit); the weakest that no longer passes is withdrawn, and the rest tested
+    again.  Such an effect took a small part of a larger unlisted one and stood in for it; an
+    effect that explained most of the gap is kept even where a term refines its form."""
+    withdrawn: list[dict[str, object]] = []
+    terms_share = share.get("terms", 0.0)
+    while True:
+        named = [e for e in final.effects if e in FIT and share.get(e, np.inf) < terms_share]
+        tasks = [(e, final, data, weights, start) for e in named]
+        if pool is not None and len(tasks) > 1:
+            futures = [pool.submit(_without, t) for t in tasks]
+            refs = [_collected(fut, t[0], final) for fut, t in zip(futures, tasks, strict=True)]
+        else:
+            refs = []
+            for t in tasks:
+                try:
+                    refs.append(_without(t))
+                except Exception as err:  # noqa: BLE001 - an effect it cannot test stays
+                    refs.append(failed_candidate(t[0], final, err))
+        tests = []
+        for e, ref in zip(named, refs, strict=True):
+            if ref.status == "failed":
+                continue
+            n_own = len(refit.effect_groups(e, data))
+            c = dataclasses.replace(
+                final,
+                name=e,
+                n_added=n_own,
+                score=final.gap * (1.0 + PENALTY * n_own),
+                threshold=FIT[e].threshold,
+                status="ok",
+            )
+            score_against(c, ref)
+            if not encoders_open(data, ref):
+                c.encoder_threshold = float("inf")
+            tests.append((c, ref))
+        failing = [(c, ref) for c, ref in tests if not c.passes]
+        if not failing:
+            return final, withdrawn
+        c, ref = min(failing, key=lambda t: t[0].improvement)
+        withdrawn.append(
+            {
+                "effect": c.name,
+                "improvement": c.improvement,
+                "threshold": c.threshold,
+                "encoder_improvement": c.encoder_improvement,
+                "gap_with": final.gap,
+                "gap_without": ref.gap,
+            }
+        )
+        ref.name = final.name
+        final = ref
+
+
+def _refit_terms(discovered: list[dict[str, object]], final: CandidateResult) -> None:
+    """The parameter file's term as refit with the model that remains."""
+    from cabledamp.diagnosis.discover import expression
+
+    for t in discovered:
+        if t.get("in_parameter_file"):
+            coefs = {k: float(final.params[k]) for k in t["coefficients"]}  # type: ignore[attr-defined]
+            t.update(coefficients=coefs, expression=expression(coefs), gap_after=final.gap)
 
 
 def _discover(

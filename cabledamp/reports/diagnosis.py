@@ -300,6 +300,15 @@ def report_markdown(diag: Diagnosis, figures: dict[str, str]) -> str:
                 )
         else:
             lines += ["No library term passed the held-out test."]
+        for w in diag.withdrawn:
+            lines += [
+                "",
+                f"With the term in the model, `{w['effect']}` was tested again against the model "
+                f"without it: held-out gap {float(w['gap_with']):.4f} with it, "  # type: ignore[arg-type]
+                f"{float(w['gap_without']):.4f} without (improvement "  # type: ignore[arg-type]
+                f"{float(w['improvement']):+.3f}, threshold {float(w['threshold']):.2f}); it "  # type: ignore[arg-type]
+                "stood in for the term and is withdrawn.",
+            ]
         lines.append("")
     lines += ["## 6. The extended model", ""]
     if diag.named:
