@@ -25,6 +25,9 @@ Steps, each a function of its own:
    passes.  The final gap is compared with the floor the record's own noise leaves
    (`cabledamp.diagnosis.locate.noise_floor`); a rest clearly above it ends the list of missing
    effects with "unexplained", localized by equation, frequency and operating condition.
+5. Beyond the list (`cabledamp.diagnosis.discover`): terms proposed by sparse regression and
+   confirmed on held-out data; with them in the model, a named effect that explained less
+   than they did is tested again and withdrawn when it no longer passes (`withdraw_effects`).
 """
 
 from __future__ import annotations
