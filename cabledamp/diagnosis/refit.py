@@ -244,10 +244,10 @@ def output_error_fit(
     scaled by the norms of the Jacobian's columns (Marquardt's scaling, ``x_scale="jac"``),
     with at most ``max_iter`` Jacobians (iterations; one sensitivity simulation each) and a
     plain simulation per trial point.  It stops after a step that lowers the cost by less
-    than the fraction ``tol``.  With a ``reference`` cost (the current model's, or that of a
-    start fitted before), the fit ends early when it does not beat it by the fraction
-    ``early_stop`` after two steps while its steps have become small: it cannot help.  A start
-    outside the bounds is clipped into them.
+    than the fraction ``tol``.  With a ``reference`` cost (the baseline's), the fit ends early
+    when it does not beat it by the fraction ``early_stop`` after two steps while its steps
+    have become small: such a candidate cannot help.  A start outside the bounds is clipped
+    into them.
     """
     lo = np.array([bounds(g[0], start, data.fs)[0] for g in groups], float)
     hi = np.array([bounds(g[0], start, data.fs)[1] for g in groups], float)

@@ -254,10 +254,7 @@ def refit_variant(
     own_groups = refit.variant_groups(name, effects, data, free, own=True)
     starts = start_values(name, data, base, band, start, weights, free)
     best: refit.Fit | None = None
-    base_cost = base.fit.cost if base.fit is not None else None
     for p0 in starts:
-        # a further start ends early once it cannot beat the current model or the best so far
-        ref = base_cost if best is None else min(base_cost or np.inf, best.cost)
         f = refit.output_error_fit(
             effects,
             p0,
@@ -266,7 +263,7 @@ def refit_variant(
             weights,
             max_iter=max_iter,
             early_stop=EARLY_STOP,
-            reference=ref,
+            reference=base.fit.cost if base.fit is not None else None,
         )
         if best is None or f.cost < best.cost:
             best = f
