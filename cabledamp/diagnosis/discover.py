@@ -23,6 +23,8 @@ held-out gap passes.  An offset of the recorded x_n is not fitted: the drift rem
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from concurrent.futures import Executor
 from typing import Any
 
 import numpy as np
@@ -279,24 +281,35 @@ def measurement_term(data: record.Data, final: Any, weights: np.ndarray) -> dict
     return confirm(data, final, weights, [MEASUREMENT], measurement_start(data, final))
 
 
-def discover(data: record.Data, final: Any, weights: np.ndarray) -> list[dict[str, object]]:
+_NUMERICAL = (RuntimeError, ValueError, FloatingPointError, np.linalg.LinAlgError)
+
+
+def _confirmed(job: tuple[Callable[..., dict[str, object]], tuple]) -> dict[str, object] | None:
+    fn, args = job
+    try:
+        return fn(*args)
+    except _NUMERICAL:
+        return None
+
+
+def discover(
+    data: record.Data, final: Any, weights: np.ndarray, pool: Executor | None = None
+) -> list[dict[str, object]]:
     """Terms beyond the named effects that pass the held-out test, best first (each with
     the refit model's gap and its refit under ``"fit"``).  The parameter file holds the best
-    one: a further passing term is reported with ``in_parameter_file`` false."""
-    out = []
+    one: a further passing term is reported with ``in_parameter_file`` false.  With a pool,
+    the equation term and the measurement correction are confirmed in parallel processes."""
+    jobs: list[tuple[Callable[..., dict[str, object]], tuple]] = []
     proposal = propose(data, final)
-    candidates = []
     if proposal is not None:
         eqs, coefs = proposal
-        candidates.append(lambda: confirm(data, final, weights, eqs, coefs))
-    candidates.append(lambda: measurement_term(data, final, weights))
-    for candidate in candidates:
-        try:
-            term = candidate()
-        except (RuntimeError, ValueError, FloatingPointError, np.linalg.LinAlgError):
-            continue
-        if term["passes"]:
-            out.append(term)
+        jobs.append((confirm, (data, final, weights, eqs, coefs)))
+    jobs.append((measurement_term, (data, final, weights)))
+    if pool is not None and len(jobs) > 1:
+        results = list(pool.map(_confirmed, jobs))
+    else:
+        results = [_confirmed(job) for job in jobs]
+    out = [t for t in results if t is not None and t["passes"]]
     out.sort(key=lambda t: float(t["gap_after"]))  # type: ignore[arg-type]
     for term in out[1:]:
         term["in_parameter_file"] = False

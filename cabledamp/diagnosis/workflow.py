@@ -514,7 +514,7 @@ def diagnose(
             rest = unexplained_rest(data, final, band, noise)
             progress("beyond the list: sparse regression of the equation residuals on a library")
             share = shares(steps, final)
-            discovered, final = _discover(data, final, weights)
+            discovered, final = _discover(data, final, weights, pool)
             if any(TERM_KEY.match(e) for e in final.effects):
                 progress("the named effects tested again with the discovered terms")
                 share["terms"] = named_gap - final.gap
@@ -651,14 +651,17 @@ def _refit_terms(discovered: list[dict[str, object]], final: CandidateResult) ->
 
 
 def _discover(
-    data: record.Data, final: CandidateResult, weights: np.ndarray
+    data: record.Data,
+    final: CandidateResult,
+    weights: np.ndarray,
+    pool: ProcessPoolExecutor | None = None,
 ) -> tuple[list[dict[str, object]], CandidateResult]:
     """Discovered terms that pass the held-out test; the final model with the best equation
     term added (the model the parameter file describes)."""
     from cabledamp.diagnosis.discover import discover
 
     try:
-        terms = discover(data, final, weights)
+        terms = discover(data, final, weights, pool)
     except Exception as err:  # noqa: BLE001 - the search is optional, the diagnosis stands
         return [{"equation": "", "expression": "", "failed": f"{type(err).__name__}: {err}"}], final
     for t in terms:
