@@ -85,6 +85,7 @@ def calibrate(n: int, seed: int) -> None:
     rng = np.random.default_rng(seed)
     best: dict[str, list[tuple[float, float]]] = {}
     encoders: dict[str, list[float]] = {}
+    right_encoders: dict[str, list[float]] = {}
     ratios: dict[str, list[float]] = {}
     for effect in ("none", *EFFECT_NAMES):
         for _ in range(n):
@@ -94,7 +95,11 @@ def calibrate(n: int, seed: int) -> None:
                 for c in diag.ranking:
                     raw = 1.0 - c.gap / diag.gap_before
                     best.setdefault(c.name, []).append((raw, c.improvement))
-            for st in diag.steps:  # wrong candidates against a model that lacks nothing
+            for st in diag.steps:
+                right = [c for c in st.ranking if c.name == effect and c.status == "ok"]
+                if not st.effects and right and np.isfinite(right[0].encoder_improvement):
+                    right_encoders.setdefault(effect, []).append(right[0].encoder_improvement)
+                # wrong candidates against a model that lacks nothing
                 if set(st.effects) != ({effect} - {"none"}):
                     continue
                 for c in st.ranking:
@@ -125,6 +130,12 @@ def calibrate(n: int, seed: int) -> None:
     )
     for name, vals in sorted(encoders.items()):
         print(f"| `{name}` | {len(vals)} | {max(vals):+.4f} | {threshold:.2f} |")
+    print(
+        "\n| hidden effect, refit against the paper model | records | smallest encoder "
+        "improvement |\n| --- | ---: | ---: |"
+    )
+    for name, vals in right_encoders.items():
+        print(f"| `{name}` | {len(vals)} | {min(vals):+.4f} |")
     print(
         "\n| hidden (named right) | records | final gap / noise floor: median | largest | "
         "limit (UNEXPLAINED_RATIO) |\n| --- | ---: | ---: | ---: | ---: |"
