@@ -33,6 +33,7 @@ from cabledamp.core.params import Params
 from cabledamp.derivation.effects import term_basis
 from cabledamp.diagnosis import record, refit
 from cabledamp.diagnosis.locate import equation_residuals
+from cabledamp.diagnosis.outputs import NUMERICAL_ERRORS
 
 MIN_HELD_OUT_GAIN = 0.03  # a library group must lower the held-out residual by this fraction
 MAX_GROUPS = 2
@@ -281,14 +282,11 @@ def measurement_term(data: record.Data, final: Any, weights: np.ndarray) -> dict
     return confirm(data, final, weights, [MEASUREMENT], measurement_start(data, final))
 
 
-_NUMERICAL = (RuntimeError, ValueError, FloatingPointError, np.linalg.LinAlgError)
-
-
 def _confirmed(job: tuple[Callable[..., dict[str, object]], tuple]) -> dict[str, object] | None:
     fn, args = job
     try:
         return fn(*args)
-    except _NUMERICAL:
+    except NUMERICAL_ERRORS:
         return None
 
 

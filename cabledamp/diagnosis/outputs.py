@@ -27,6 +27,8 @@ from cabledamp.numerics.simulate import has_output_map, recorded_x_n, simulate_s
 MODAL_KEYS = ("m_2", "f_2", "zeta_2")  # the second mode as fitted: mass, frequency, damping
 BASE_STATES = 6  # x_n, phi1, phi2 and their rates: the states of Eq. (1)
 OUTPUTS = 3  # the measured x_n, phi1, phi2 are the first three states
+# what a model that does not simulate a record, or a fit that degenerates, raises
+NUMERICAL_ERRORS = (RuntimeError, ValueError, FloatingPointError, np.linalg.LinAlgError)
 
 
 def modal_to_physical(params: Params) -> Params:

@@ -105,6 +105,17 @@ class Step:
     added: str | None
 
 
+def additions(steps: list[Step], final: CandidateResult) -> list[tuple[str, float, float]]:
+    """Each named effect in the order added, with the held-out gap before and after: the
+    model with the addition as refit fairly in the next round (or the final model)."""
+    out = []
+    for k, st in enumerate(steps):
+        if st.added is not None:
+            after = steps[k + 1].gap if k + 1 < len(steps) else final.gap
+            out.append((st.added, st.gap, after))
+    return out
+
+
 @dataclass
 class Diagnosis:
     """The result of the workflow."""
@@ -152,13 +163,9 @@ class Diagnosis:
         """Gap before, after each addition, and of the final model."""
         out: list[dict[str, object]] = [{"model": "paper model", "gap": self.gap_before}]
         effects: list[str] = []
-        for k, st in enumerate(self.steps):
-            if st.added is None:
-                continue
-            effects.append(st.added)
-            # the model with the addition, as refit fairly in the next round (or the final)
-            gap = self.steps[k + 1].gap if k + 1 < len(self.steps) else self.final.gap
-            out.append({"model": "+ " + " + ".join(effects), "added": st.added, "gap": gap})
+        for added, _, gap in additions(self.steps, self.final):
+            effects.append(added)
+            out.append({"model": "+ " + " + ".join(effects), "added": added, "gap": gap})
         for w in self.withdrawn:
             effects.remove(str(w["effect"]))
             out.append(

@@ -27,7 +27,7 @@ def training_cost(
     """Weighted training cost of a model at a parameter set (inf when it does not simulate)."""
     try:
         sim = outputs.simulate_outputs(effects, p, data)
-    except (RuntimeError, ValueError, FloatingPointError, np.linalg.LinAlgError):
+    except outputs.NUMERICAL_ERRORS:
         return float("inf")
     r = outputs.weighted_residual(sim.y, data, weights, data.train)
     return float(r @ r) if np.all(np.isfinite(r)) else float("inf")

@@ -45,7 +45,7 @@ from cabledamp.core.params import PARAMETER_NAMES, TERM_KEY, Params
 from cabledamp.derivation.effects import EFFECT_KEYS, EFFECT_NAMES, FIT
 from cabledamp.diagnosis import equation_error, outputs, record, refit
 from cabledamp.diagnosis.absence import absent_reason
-from cabledamp.diagnosis.result import CandidateResult, Diagnosis, Step
+from cabledamp.diagnosis.result import CandidateResult, Diagnosis, Step, additions
 from cabledamp.diagnosis.scores import best_start, channel_gaps, held_out_gap, training_cost
 from cabledamp.diagnosis.starts import excited_band, start_values
 
@@ -475,7 +475,7 @@ def diagnose(
     data = record.prepare(columns, n_blocks=n_blocks)
     try:
         base, weights, ee_res = baseline(data, start, progress)
-    except (RuntimeError, ValueError, FloatingPointError, np.linalg.LinAlgError) as err:
+    except outputs.NUMERICAL_ERRORS as err:
         raise InputError(
             source, "x_n", f"the paper model cannot be fitted to this record ({err})"
         ) from err
@@ -513,7 +513,7 @@ def diagnose(
             missing.append("unexplained")
             rest = unexplained_rest(data, final, band, noise)
             progress("beyond the list: sparse regression of the equation residuals on a library")
-            share = shares(steps, final)
+            share = {e: before - after for e, before, after in additions(steps, final)}
             discovered, final = _discover(data, final, weights, pool)
             if any(TERM_KEY.match(e) for e in final.effects):
                 progress("the named effects tested again with the discovered terms")
@@ -566,14 +566,11 @@ def _without(args: tuple) -> CandidateResult:
     return _model_result("without " + name, effects, f, data, None, 0)
 
 
-def shares(steps: list[Step], final: CandidateResult) -> dict[str, float]:
-    """How much each named effect lowered the held-out gap when it was added."""
-    out = {}
-    for k, st in enumerate(steps):
-        if st.added is not None:
-            after = steps[k + 1].gap if k + 1 < len(steps) else final.gap
-            out[st.added] = st.gap - after
-    return out
+def _without_safe(args: tuple) -> CandidateResult:
+    try:
+        return _without(args)
+    except Exception as err:  # noqa: BLE001 - an effect it cannot test again stays named
+        return failed_candidate(args[0], args[1], err)
 
 
 def withdraw_effects(
@@ -596,15 +593,10 @@ def withdraw_effects(
         named = [e for e in final.effects if e in FIT and share.get(e, np.inf) < terms_share]
         tasks = [(e, final, data, weights, start) for e in named]
         if pool is not None and len(tasks) > 1:
-            futures = [pool.submit(_without, t) for t in tasks]
+            futures = [pool.submit(_without_safe, t) for t in tasks]
             refs = [_collected(fut, t[0], final) for fut, t in zip(futures, tasks, strict=True)]
         else:
-            refs = []
-            for t in tasks:
-                try:
-                    refs.append(_without(t))
-                except Exception as err:  # noqa: BLE001 - an effect it cannot test stays
-                    refs.append(failed_candidate(t[0], final, err))
+            refs = [_without_safe(t) for t in tasks]
         tests = []
         for e, ref in zip(named, refs, strict=True):
             if ref.status == "failed":
