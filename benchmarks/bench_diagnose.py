@@ -77,7 +77,7 @@ def calibrate(n: int, seed: int) -> None:
     from cabledamp.derivation.effects import EFFECT_NAMES, FIT
     from cabledamp.diagnosis import workflow
     from cabledamp.diagnosis.cases import make_case
-    from cabledamp.diagnosis.locate import UNEXPLAINED_RATIO
+    from cabledamp.diagnosis.locate import ratio_limit
     from cabledamp.diagnosis.workflow import diagnose
 
     threshold = workflow.ENCODER_THRESHOLD
@@ -85,6 +85,7 @@ def calibrate(n: int, seed: int) -> None:
     rng = np.random.default_rng(seed)
     best: dict[str, list[tuple[float, float]]] = {}
     encoders: dict[str, list[float]] = {}
+    wrong: dict[str, list[tuple[float, float]]] = {}
     right_encoders: dict[str, list[float]] = {}
     ratios: dict[str, list[float]] = {}
     for effect in ("none", *EFFECT_NAMES):
@@ -103,6 +104,10 @@ def calibrate(n: int, seed: int) -> None:
                 if set(st.effects) != ({effect} - {"none"}):
                     continue
                 for c in st.ranking:
+                    if c.name != effect and c.status != "failed" and np.isfinite(c.improvement):
+                        wrong.setdefault(c.name, []).append(
+                            (c.improvement, c.improvement if c.status == "ok" else -np.inf)
+                        )
                     finite = np.isfinite(c.encoder_improvement)
                     if c.name != effect and c.status == "ok" and c.x_n_not_worse and finite:
                         encoders.setdefault(c.name, []).append(c.encoder_improvement)
@@ -125,6 +130,17 @@ def calibrate(n: int, seed: int) -> None:
         pen = max(v[1] for v in vals if np.isfinite(v[1]))
         print(f"| `{name}` | {raw:+.4f} | {pen:+.4f} | {FIT[name].threshold:.2f} |")
     print(
+        "\n| candidate (not hidden), against a model lacking nothing (effect-free records and "
+        "the round after the hidden effect) | refits | largest penalized improvement | of those "
+        "distinguishable from absent | threshold |\n| --- | ---: | ---: | ---: | ---: |"
+    )
+    for name, vals in sorted(wrong.items()):
+        ok = max(v[1] for v in vals)
+        print(
+            f"| `{name}` | {len(vals)} | {max(v[0] for v in vals):+.4f} | "
+            f"{ok:+.4f} | {FIT[name].threshold:.2f} |".replace("-inf", "none")
+        )
+    print(
         "\n| candidate (not hidden, the model lacking nothing) | refits with x_n not worse | "
         "largest encoder improvement | ENCODER_THRESHOLD |\n| --- | ---: | ---: | ---: |"
     )
@@ -138,12 +154,12 @@ def calibrate(n: int, seed: int) -> None:
         print(f"| `{name}` | {len(vals)} | {min(vals):+.4f} |")
     print(
         "\n| hidden (named right) | records | final gap / noise floor: median | largest | "
-        "limit (UNEXPLAINED_RATIO) |\n| --- | ---: | ---: | ---: | ---: |"
+        "limit (`ratio_limit`) |\n| --- | ---: | ---: | ---: | ---: |"
     )
     for name, vals in ratios.items():
         print(
             f"| `{name}` | {len(vals)} | {np.median(vals):.2f} | {max(vals):.2f} | "
-            f"{UNEXPLAINED_RATIO:.2f} |"
+            f"{ratio_limit((name,)):.2f} |"
         )
 
 

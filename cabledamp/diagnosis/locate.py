@@ -196,6 +196,17 @@ def params_force(data: record.Data, params: dict[str, float]) -> np.ndarray:
 # multiple of it.  Set from effect-free records of the calibration family
 # (benchmarks/bench_diagnose.py --calibrate): the largest gap/floor ratio there, with margin.
 UNEXPLAINED_RATIO = 2.0
+# Where a cable slackens in the final model its drive is free there and integrates the current
+# sensor's slowly drifting offset, which the record cannot tell from the excitation (both lie
+# at the lowest frequencies of the currents) and the floor does not hold.  The limit for such
+# a model, set from the slack records of the calibration family (the largest right one at
+# 3.15 times the floor, 1.22 with the drift taken out of the generator), with margin.
+FREE_DRIVE_RATIO = 4.0
+
+
+def ratio_limit(effects: tuple[str, ...]) -> float:
+    """The multiple of the floor above which a model's gap is unexplained."""
+    return FREE_DRIVE_RATIO if "cable_slack" in effects else UNEXPLAINED_RATIO
 
 
 def _white_level(signal: np.ndarray, fs: float) -> float:
@@ -214,7 +225,7 @@ def noise_floor(data: record.Data, final: Any, band: tuple[float, float]) -> dic
     where the stand hardly responds), and the model's response to the current sensor's white
     noise (the simulation is driven by the measured currents; their noise level from the same
     high-frequency part of their spectra): the final model simulated with that much extra
-    noise on the currents.  The gap is compared with UNEXPLAINED_RATIO times the floor.
+    noise on the currents.  The gap is compared with `ratio_limit` times the floor.
     """
     from cabledamp.diagnosis.scores import held_out_gap
 
@@ -233,14 +244,15 @@ def noise_floor(data: record.Data, final: Any, band: tuple[float, float]) -> dic
         except (RuntimeError, ValueError, FloatingPointError):
             var_resp = 0.0
     floor = float(np.sqrt(var_x + var_resp) / max(sig, 1e-30))
+    limit = ratio_limit(tuple(final.effects))
     gap = held_out_gap(final.fit.sim.y, data) if final.fit is not None else float("nan")
     return {
         "tracker_noise_rms_m": float(np.sqrt(var_x)),
         "current_noise_rms_a": [float(v) for v in sig_u],
         "response_to_current_noise_rms_m": float(np.sqrt(var_resp)),
         "gap_floor": floor,
-        "ratio_limit": UNEXPLAINED_RATIO,
-        "unexplained_above": UNEXPLAINED_RATIO * floor,
+        "ratio_limit": limit,
+        "unexplained_above": limit * floor,
         "final_gap_over_floor": gap / floor if floor > 0 else float("nan"),
     }
 

@@ -401,10 +401,10 @@ def encoders_open(data: record.Data, current: CandidateResult) -> bool:
     """The encoders' held-out test applies: the current model's x_n gap is within
     `UNEXPLAINED_RATIO` times the floor the record's noise leaves
     (`cabledamp.diagnosis.locate.noise_floor`)."""
-    from cabledamp.diagnosis.locate import noise_floor
+    from cabledamp.diagnosis.locate import UNEXPLAINED_RATIO, noise_floor
 
     floor = noise_floor(data, current, excited_band(data))
-    return bool(current.gap <= float(floor["unexplained_above"]))  # type: ignore[arg-type]
+    return bool(current.gap <= UNEXPLAINED_RATIO * float(floor["gap_floor"]))  # type: ignore[arg-type]
 
 
 def extended_parameters(start: Params, final: CandidateResult) -> Params:
