@@ -214,6 +214,37 @@ def test_a_listed_effect_that_stood_in_for_a_discovered_term_is_withdrawn() -> N
     assert set(k for k in diag.parameters if k.startswith("term_")) == set(term["coefficients"])
 
 
+# the generator's state before the first slack record of
+# `benchmarks/bench_diagnose.py --calibrate 8` (seed 777): a sweep of drive 2 whose right model
+# leaves 3 times the noise floor
+SLACK_CALIBRATION_STATE = {
+    "bit_generator": "PCG64",
+    "state": {
+        "state": 151892225045208825729627104300166238335,
+        "inc": 225602981554823962289316896657083664657,
+    },
+    "has_uint32": 0,
+    "uinteger": 849557054,
+}
+
+
+def test_a_slack_model_is_not_unexplained_by_the_drift_its_free_drive_integrates() -> None:
+    """A calibration record of cable slack: the right model leaves more than twice the floor
+    (the slack drive integrates the current sensor's offset drift, which the floor does not
+    hold); with a slackening cable in the model the limit is `FREE_DRIVE_RATIO`, and nothing
+    is added after the slack."""
+    from cabledamp.diagnosis.cases import make_case
+    from cabledamp.diagnosis.locate import FREE_DRIVE_RATIO, UNEXPLAINED_RATIO
+
+    rng = np.random.default_rng()
+    rng.bit_generator.state = SLACK_CALIBRATION_STATE
+    case = make_case("cable_slack", rng)
+    diag = diagnose(case.columns, case.start)
+    assert diag.missing_effects == ["cable_slack"]
+    assert UNEXPLAINED_RATIO < float(diag.noise["final_gap_over_floor"]) < FREE_DRIVE_RATIO
+    assert diag.noise["ratio_limit"] == FREE_DRIVE_RATIO
+
+
 def test_filtered_derivatives_keep_the_acceleration() -> None:
     """Derivatives under one filter: a 100 Hz sine's acceleration is H(f) (jw)^2, not H^2."""
     fs, cutoff = 1000.0, 60.0

@@ -1,0 +1,72 @@
+"""What a slack cable's free drive makes of the current sensor's offset drift.
+
+Run:
+  .venv/bin/python benchmarks/bench_free_drive.py --calibrate 8
+
+The slack records of `bench_diagnose.py --calibrate N` (the calibration family of
+`cabledamp.diagnosis.cases`, seed 777) are generated twice: as they are, and with the current
+sensors' offset drift left out of the generator (everything else, noise included, the same).
+For each, `diagnose`'s answer and its final gap over the noise floor, and how far a low-pass
+of the swept drive's measured current (what a drift estimate from the record alone would
+read) is from the drift that was added.
+"""
+
+from __future__ import annotations
+
+import argparse
+from unittest import mock
+
+import numpy as np
+
+from cabledamp.derivation.effects import EFFECT_NAMES
+from cabledamp.diagnosis.cases import Case, make_case
+from cabledamp.diagnosis.workflow import diagnose
+from cabledamp.numerics import experiments
+from cabledamp.numerics.signals import DRIFT_CUTOFF, lowpass
+
+
+def slack_cases(n: int, seed: int) -> list[Case]:
+    """The slack records of the calibration run (n per family, the families in its order)."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for effect in ("none", *EFFECT_NAMES):
+        for _ in range(n):
+            case = make_case(effect, rng)
+            if effect == "cable_slack":
+                out.append(case)
+        if effect == "cable_slack":
+            return out
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--calibrate", type=int, default=8, metavar="N", help="records per family")
+    ap.add_argument("--seed", type=int, default=777)
+    args = ap.parse_args()
+    with_drift = slack_cases(args.calibrate, args.seed)
+    with mock.patch.object(experiments, "CURRENT_DRIFT", 0.0):
+        without = slack_cases(args.calibrate, args.seed)
+    print(
+        "| record | answer | final gap / floor | without the drift: answer | final gap / floor "
+        f"| swept drive's drift RMS [mA] | its current below {DRIFT_CUTOFF} Hz RMS [mA] |"
+    )
+    print("| ---: | --- | ---: | --- | ---: | ---: | ---: |")
+    for k, (a, b) in enumerate(zip(with_drift, without, strict=True)):
+        rows = []
+        for case in (a, b):
+            d = diagnose(case.columns, case.start)
+            rows.append((",".join(d.missing_effects), float(d.noise["final_gap_over_floor"])))
+        col = f"i{a.drive}"
+        drift = a.columns[col] - b.columns[col]
+        fs = 1.0 / float(a.columns["t"][1] - a.columns["t"][0])
+        slow = lowpass(a.columns[col] - np.mean(a.columns[col]), fs, DRIFT_CUTOFF)
+        print(
+            f"| {k + 1} | {rows[0][0]} | {rows[0][1]:.2f} | {rows[1][0]} | {rows[1][1]:.2f} | "
+            f"{1e3 * np.std(drift):.1f} | {1e3 * np.std(slow):.0f} |",
+            flush=True,
+        )
+
+
+if __name__ == "__main__":
+    main()
