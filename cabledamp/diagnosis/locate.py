@@ -199,8 +199,9 @@ UNEXPLAINED_RATIO = 2.0
 # Where a cable slackens in the final model its drive is free there and integrates the current
 # sensor's slowly drifting offset, which the record cannot tell from the excitation (both lie
 # at the lowest frequencies of the currents) and the floor does not hold.  The limit for such
-# a model, set from the slack records of the calibration family (the largest right one at
-# 3.15 times the floor, 1.22 with the drift taken out of the generator), with margin.
+# a model, set from the slack records of the calibration family (right ones at up to 3.15
+# times the floor, at 1.01-1.44 with the drift taken out of the generator: benchmarks/
+# bench_free_drive.py), with margin.
 FREE_DRIVE_RATIO = 4.0
 
 
