@@ -52,11 +52,12 @@ from cabledamp.diagnosis.starts import excited_band, start_values
 # Penalty per added parameter on the held-out gap (score = gap * (1 + PENALTY * n_added)).
 PENALTY = 0.01
 # A candidate is named only when its penalized held-out gap is below (1 - threshold) times
-# the current model's, the threshold its record gives (`FitSpec.threshold`).  Set from
-# effect-free runs (benchmarks/bench_diagnose.py --calibrate): with the fair baseline no
-# candidate improved an effect-free record by more than +0.001 (docs/diagnose.md); the
-# thresholds keep a wide margin above that, wider for the scanned families (a delay or a mode
-# frequency is a scan over a continuum and fits noise more readily than a fixed structure).
+# the current model's, the threshold its record gives (`FitSpec.threshold`).  Set from the
+# calibration family (benchmarks/bench_diagnose.py --calibrate 8, docs/diagnose.md): against a
+# model lacking nothing no wrong candidate distinguishable from absent improved x_n's gap by
+# more than +0.040 (a second mode); the thresholds keep a factor 2 above that, more for the
+# scanned families (a delay or a mode frequency is a scan over a continuum and fits noise more
+# readily than a fixed structure).
 
 # A candidate whose x_n gap is not worse passes too when the drive encoders' held-out gaps
 # improve by more than this (mean of the two ratios, penalized as the score): an effect seen
