@@ -55,9 +55,10 @@ PENALTY = 0.01
 # the current model's, the threshold its record gives (`FitSpec.threshold`).  Set from the
 # calibration family (benchmarks/bench_diagnose.py --calibrate 8, docs/diagnose.md): against a
 # model lacking nothing no wrong candidate distinguishable from absent improved x_n's gap by
-# more than +0.040 (a second mode); the thresholds are at least twice that, 0.08 for the
-# scanned families (a delay or a mode frequency is a scan over a continuum and fits noise more
-# readily than a fixed structure), 0.06 for the others.
+# more than +0.040 (a second mode; no wrong friction, lag or slack distinguishable from absent
+# improved it at all).  The scanned families (a delay or a mode frequency is a scan over a
+# continuum and fits noise more readily than a fixed structure) have 0.08, twice that; the
+# fixed structures 0.06.
 
 # A candidate whose x_n gap is not worse passes too when the drive encoders' held-out gaps
 # improve by more than this (mean of the two ratios, penalized as the score): an effect seen
