@@ -74,52 +74,50 @@ def timing(repeat: int) -> None:
 def calibrate(n: int, seed: int) -> None:
     """Thresholds and the unexplained ratio from records of the calibration family
     (`cabledamp.diagnosis.cases`): n effect-free records and n per named effect."""
-    from cabledamp.derivation.effects import EFFECT_NAMES, FIT
+    from cabledamp.derivation.effects import FIT
     from cabledamp.diagnosis import workflow
-    from cabledamp.diagnosis.cases import make_case
+    from cabledamp.diagnosis.cases import calibration_cases
     from cabledamp.diagnosis.locate import ratio_limit
     from cabledamp.diagnosis.workflow import diagnose
 
     threshold = workflow.ENCODER_THRESHOLD
     workflow.ENCODER_THRESHOLD = float("inf")  # the encoders' improvements on x_n's selection
-    rng = np.random.default_rng(seed)
     best: dict[str, list[tuple[float, float]]] = {}
     encoders: dict[str, list[float]] = {}
     wrong: dict[str, list[tuple[float, float]]] = {}
     right_encoders: dict[str, list[float]] = {}
     ratios: dict[str, list[float]] = {}
-    for effect in ("none", *EFFECT_NAMES):
-        for _ in range(n):
-            case = make_case(effect, rng)
-            diag = diagnose(case.columns, case.start)
-            if effect == "none":
-                for c in diag.ranking:
-                    raw = 1.0 - c.gap / diag.gap_before
-                    best.setdefault(c.name, []).append((raw, c.improvement))
-            for st in diag.steps:
-                right = [c for c in st.ranking if c.name == effect and c.status == "ok"]
-                if not st.effects and right and np.isfinite(right[0].encoder_improvement):
-                    right_encoders.setdefault(effect, []).append(right[0].encoder_improvement)
-                # wrong candidates against a model that lacks nothing
-                if set(st.effects) != ({effect} - {"none"}):
-                    continue
-                for c in st.ranking:
-                    if c.name != effect and c.status != "failed" and np.isfinite(c.improvement):
-                        wrong.setdefault(c.name, []).append(
-                            (c.improvement, c.improvement if c.status == "ok" else -np.inf)
-                        )
-                    finite = np.isfinite(c.encoder_improvement)
-                    if c.name != effect and c.status == "ok" and c.x_n_not_worse and finite:
-                        encoders.setdefault(c.name, []).append(c.encoder_improvement)
-            ratio = float(diag.noise["final_gap_over_floor"])
-            right = diag.named == ([] if effect == "none" else [effect])
-            if right:
-                ratios.setdefault(effect, []).append(ratio)
-            print(
-                f"{effect:<18} -> {','.join(diag.missing_effects) or '[]':<30} gap "
-                f"{diag.gap_before:.4f} -> {diag.gap_after:.4f}, final gap / floor {ratio:.2f}",
-                flush=True,
-            )
+    for case in calibration_cases(n, seed):
+        effect = case.effect
+        diag = diagnose(case.columns, case.start)
+        if effect == "none":
+            for c in diag.ranking:
+                raw = 1.0 - c.gap / diag.gap_before
+                best.setdefault(c.name, []).append((raw, c.improvement))
+        for st in diag.steps:
+            right = [c for c in st.ranking if c.name == effect and c.status == "ok"]
+            if not st.effects and right and np.isfinite(right[0].encoder_improvement):
+                right_encoders.setdefault(effect, []).append(right[0].encoder_improvement)
+            # wrong candidates against a model that lacks nothing
+            if set(st.effects) != ({effect} - {"none"}):
+                continue
+            for c in st.ranking:
+                if c.name != effect and c.status != "failed" and np.isfinite(c.improvement):
+                    wrong.setdefault(c.name, []).append(
+                        (c.improvement, c.improvement if c.status == "ok" else -np.inf)
+                    )
+                finite = np.isfinite(c.encoder_improvement)
+                if c.name != effect and c.status == "ok" and c.x_n_not_worse and finite:
+                    encoders.setdefault(c.name, []).append(c.encoder_improvement)
+        ratio = float(diag.noise["final_gap_over_floor"])
+        right = diag.named == ([] if effect == "none" else [effect])
+        if right:
+            ratios.setdefault(effect, []).append(ratio)
+        print(
+            f"{effect:<18} -> {','.join(diag.missing_effects) or '[]':<30} gap "
+            f"{diag.gap_before:.4f} -> {diag.gap_after:.4f}, final gap / floor {ratio:.2f}",
+            flush=True,
+        )
     print(
         f"\n| candidate | largest 1 - gap/gap_before on {n} clean records | largest penalized "
         "improvement | threshold |"

@@ -18,8 +18,7 @@ from unittest import mock
 
 import numpy as np
 
-from cabledamp.derivation.effects import EFFECT_NAMES
-from cabledamp.diagnosis.cases import Case, make_case
+from cabledamp.diagnosis.cases import Case, calibration_cases
 from cabledamp.diagnosis.workflow import diagnose
 from cabledamp.numerics import experiments
 from cabledamp.numerics.signals import DRIFT_CUTOFF, lowpass
@@ -27,15 +26,12 @@ from cabledamp.numerics.signals import DRIFT_CUTOFF, lowpass
 
 def slack_cases(n: int, seed: int) -> list[Case]:
     """The slack records of the calibration run (n per family, the families in its order)."""
-    rng = np.random.default_rng(seed)
-    out = []
-    for effect in ("none", *EFFECT_NAMES):
-        for _ in range(n):
-            case = make_case(effect, rng)
-            if effect == "cable_slack":
-                out.append(case)
-        if effect == "cable_slack":
-            return out
+    out: list[Case] = []
+    for case in calibration_cases(n, seed):
+        if case.effect == "cable_slack":
+            out.append(case)
+        elif out:
+            break
     return out
 
 

@@ -19,6 +19,7 @@ k_L, b_L and the drive parameters as its starting guess (off by up to 25 %).
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -91,6 +92,15 @@ def make_case(effect: str, rng: np.random.Generator, duration: float = 16.0) -> 
     for k in KNOWN:
         start[k] = truth[k]
     return Case(effect, cols, truth, start, drive, noise, seed)
+
+
+def calibration_cases(n: int, seed: int) -> Iterator[Case]:
+    """The calibration run's records: n effect-free, then n per named effect, in that order,
+    all drawn from one generator seeded with ``seed``."""
+    rng = np.random.default_rng(seed)
+    for effect in ("none", *EFFECT_NAMES):
+        for _ in range(n):
+            yield make_case(effect, rng)
 
 
 def confusion_matrix(pairs: list[tuple[str, str]]) -> tuple[list[str], np.ndarray]:

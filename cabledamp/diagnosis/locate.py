@@ -242,7 +242,7 @@ def noise_floor(data: record.Data, final: Any, band: tuple[float, float]) -> dic
             sim = outputs.simulate_outputs(final.effects, final.params, noisy)
             d = sim.y[data.test, 0] - final.fit.sim.y[data.test, 0]
             var_resp = float(np.mean(d**2)) if np.all(np.isfinite(d)) else 0.0
-        except (RuntimeError, ValueError, FloatingPointError):
+        except outputs.NUMERICAL_ERRORS:
             var_resp = 0.0
     floor = float(np.sqrt(var_x + var_resp) / max(sig, 1e-30))
     limit = ratio_limit(tuple(final.effects))
