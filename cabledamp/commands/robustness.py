@@ -1,9 +1,15 @@
-"""``cabledamp robustness``: margins and the uncertainty-box run of the embedded controller."""
+"""``cabledamp robustness``: margins and the uncertainty-box run of the embedded controller.
+
+Exit status 0 when the run completes, whether or not every case meets the criteria (the
+report names the cases that miss one and why; ``--json`` has ``passed`` per amplitude);
+2 on bad input.
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import tomllib
 from pathlib import Path
 
@@ -23,6 +29,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--draws", type=int, default=0, help="random draws besides the corners")
     parser.add_argument("--seed", type=int, default=0, help="seed of the draws")
+    parser.add_argument(
+        "--amplitudes",
+        metavar="A1,A2",
+        default=None,
+        help="tip-force amplitudes of the sine checks in N, each checked on its own "
+        "(default: 2,0.5; the first is the one of the `passed` count)",
+    )
+
+
+def _amplitudes(text: str | None) -> tuple[float, ...]:
+    from cabledamp.control import robustness as rb
+
+    if text is None:
+        return rb.SINE_AMPLITUDES
+    try:
+        amps = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise InputError("--amplitudes", None, "give numbers in N separated by commas, e.g. 2,0.5")
+    if not amps or not all(math.isfinite(a) and a > 0 for a in amps):
+        raise InputError("--amplitudes", None, "every amplitude must be a positive number of N")
+    return amps
 
 
 def _box(path: str | None) -> object:
@@ -40,7 +67,7 @@ def _box(path: str | None) -> object:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Print the margins and the table; --json writes everything."""
+    """Print the margins and the table; --json writes everything; 0 also when cases fail."""
     from rich.console import Console
     from rich.progress import Progress
 
@@ -50,6 +77,7 @@ def run(args: argparse.Namespace) -> int:
 
     if args.draws < 0:
         raise InputError("--draws", None, "must be >= 0")
+    amplitudes = _amplitudes(args.amplitudes)
     params = params_from(args)
     box = _box(args.box)
     if args.from_identify:
@@ -68,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
         def step(done: int, total: int, name: str) -> None:
             bar.update(task, completed=done, description=name[:40])
 
-        result = rb.run_box(ctrl, params, box, args.draws, args.seed, step)  # type: ignore[arg-type]
+        result = rb.run_box(ctrl, params, box, args.draws, args.seed, step, amplitudes)  # type: ignore[arg-type]
     print(markdown(result, ctrl, None))
     summary = result.summary()
     write_json(args.json, json.loads(json.dumps(summary, default=float)))

@@ -13,7 +13,10 @@ controller around the linearized perturbed plant (no friction: its sign is not
 linearizable) for a quick stability and reduction test; `nonlinear_check` runs
 `closed_loop.simulate_embedded` on the nonlinear model with the effects (Eqs. (1)-(6),
 actuator_lag, coulomb_friction) and measures the criteria: stable, ripple at rest after a
-pulse, reduction at the beam's resonance and over 2-15 Hz, currents within i_max.
+pulse, reduction at the beam's resonance and over 2-15 Hz, currents within i_max.  The
+reductions are measured at each tip-force amplitude of ``SINE_AMPLITUDES`` (2 N and 0.5 N);
+`shortfalls` gives each missed reduction with its reason (`stiction.explain`: dry friction
+holding the drives leaves the position mode, Eq. (31)).
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ from cabledamp.control import design as cd
 from cabledamp.control import embedded as em
 from cabledamp.control import frequency as fr
 from cabledamp.control import loop as lp
+from cabledamp.control import stiction as st
 from cabledamp.core.errors import InputError
 from cabledamp.core.params import Params
 from cabledamp.derivation.effects import with_effects
@@ -271,9 +275,20 @@ CRITERIA: dict[str, float] = {
 }
 
 
+SINE_HZ: tuple[float, ...] = (2.0, 5.0, 15.0)
+SINE_AMPLITUDE = 2.0  # N, as the simulated sweeps of the control report
+# N: the sweep amplitude and a small one (vibration on a machine tool is small, and dry
+# friction weighs most there); each is checked against the criteria on its own
+SINE_AMPLITUDES: tuple[float, ...] = (2.0, 0.5)
+
+
 @dataclass
 class Outcome:
-    """Criteria measured on the nonlinear loop for one case."""
+    """Criteria measured on the nonlinear loop for one case.
+
+    The reduction fields are those of the first sine amplitude; ``sines`` holds every
+    amplitude's responses (``met_at`` checks the criteria at one of them).
+    """
 
     case: Case
     stable: bool
@@ -285,18 +300,38 @@ class Outcome:
     i_sine: float  # largest current in the sine runs (information), A
     faults: int = 0  # samples the controller flagged as sensor faults (there are none)
     traces: dict[str, np.ndarray] = field(default_factory=dict)
+    sines: tuple[st.SineResult, ...] = ()
+    pulse_faults: int = 0
+
+    def failing(self, k: int = 0) -> list[str]:
+        """The criteria missed with the k-th sine amplitude."""
+        sine = self.sines[k] if self.sines else None
+        res = sine.resonance_db if sine else self.resonance_db
+        band = sine.band_db if sine else self.band_db
+        faults = self.pulse_faults + sine.faults if sine else self.faults
+        out = [
+            ("stable", not self.stable),
+            ("ripple_m", not self.ripple_m <= CRITERIA["ripple_m"]),
+            ("resonance_db", not res <= CRITERIA["resonance_db"]),
+            ("band_db", not band <= CRITERIA["band_db"]),
+            ("i_max", not self.i_peak < self.i_max),
+            ("faults", faults != 0),
+        ]
+        return [name for name, bad in out if bad]
+
+    def met_at(self, k: int) -> bool:
+        """All criteria met with the k-th sine amplitude."""
+        return not self.failing(k)
 
     @property
     def passed(self) -> bool:
-        """All criteria met."""
-        return (
-            self.stable
-            and self.ripple_m <= CRITERIA["ripple_m"]
-            and self.resonance_db <= CRITERIA["resonance_db"]
-            and self.band_db <= CRITERIA["band_db"]
-            and self.i_peak < self.i_max
-            and self.faults == 0
-        )
+        """All criteria met (the first sine amplitude)."""
+        return self.met_at(0)
+
+    @property
+    def passed_all(self) -> bool:
+        """All criteria met at every sine amplitude."""
+        return all(self.met_at(k) for k in range(max(len(self.sines), 1)))
 
     def row(self) -> dict[str, object]:
         """Plain values of the table."""
@@ -310,11 +345,17 @@ class Outcome:
             "i_sine_A": self.i_sine,
             "faults": self.faults,
             "passed": self.passed,
+            "passed_all_amplitudes": self.passed_all,
+            "amplitudes": [
+                {**s.as_dict(), "passed": self.met_at(k), "failing": self.failing(k)}
+                for k, s in enumerate(self.sines)
+            ],
         }
 
 
-SINE_HZ: tuple[float, ...] = (2.0, 5.0, 15.0)
-SINE_AMPLITUDE = 2.0  # N, as the simulated sweeps of the control report
+def _substeps(ctrl: em.EmbeddedController, case: Case) -> int:
+    """RK4 substeps no longer than the current-loop lag (explicit RK4 on a fast lag state)."""
+    return max(4, int(np.ceil(ctrl.Ts / case.T_a))) if case.T_a > 0 else 4
 
 
 def nonlinear_check(
@@ -325,29 +366,30 @@ def nonlinear_check(
     t_rest: float = 2.5,
     sine_amp: float = SINE_AMPLITUDE,
     keep_traces: bool = False,
+    sine_amps: tuple[float, ...] | None = None,
 ) -> Outcome:
     """The criteria on the nonlinear stand of a case (simulate_embedded with its effects).
 
     Pulse: 1 N for 10 ms, then t_rest s at rest; ripple = peak-to-peak x_n over the last
     second (with dry friction the stand creeps for about a second before it sticks).
     Reduction: steady sine responses at the beam's resonance and at 2, 5, 15 Hz (sine_amp N,
-    the sweep amplitude of the control report; the worst of them is the band figure; 0.5 s
-    settling, 0.5 s fitted).  Stable: finite states and the last second's deviation from
-    the operating point below 1 % of the pulse's peak, or its ripple within the criterion.
+    the sweep amplitude of the control report, or each of sine_amps; the worst of them is the
+    band figure; 0.5 s settling, 0.5 s fitted).  Stable: finite states and the last second's
+    deviation from the operating point below 1 % of the pulse's peak, or its ripple within
+    the criterion.
     """
     stand = case.stand(params)
     Ts = ctrl.Ts
-    i_max = ctrl.limits["i_max"]
     x_op = float(ctrl.linear.plant.x_op[0])
     n = int(round((0.02 + t_rest) / Ts))
-    # RK4 substeps no longer than the current-loop lag (explicit RK4 on a fast lag state)
-    sub = max(4, int(np.ceil(Ts / case.T_a))) if case.T_a > 0 else 4
+    sub = _substeps(ctrl, case)
+    delay = ctrl.n_delay + case.extra_delay
     res = cl.simulate_embedded(
         stand,
         ctrl,
         n,
         lambda t: np.where((t >= 0.01) & (t < 0.02), pulse_n, 0.0),
-        io_delay=ctrl.n_delay + case.extra_delay,
+        io_delay=delay,
         substeps=sub,
     )
     x = res.x_n
@@ -356,61 +398,84 @@ def nonlinear_check(
     ripple = float(tail.max() - tail.min()) if finite else float("inf")
     peak = float(np.max(np.abs(x - x_op))) if finite else float("inf")
     settled = finite and float(np.max(np.abs(tail - x_op))) < max(0.01 * peak, 2e-6)
-    i_peak = float(np.max(np.abs(res.u))) if finite else float("inf")
-    reds = {}
-    i_sine = 0.0
-    k_f = ctrl.s_names.index("n_faults")
-    faults = int(res.s[-1, k_f]) if finite else -1
+    pulse_faults = int(res.s[-1, ctrl.s_names.index("n_faults")]) if finite else -1
     traces = (
         {"t": res.t, "x_n": x - x_op, "i1": res.u[:, 0], "i2": res.u[:, 1]} if keep_traces else {}
     )
-    fb = fr.beam_resonance_hz(params)
-    for f in (fb, *SINE_HZ):
-        m = int(round(1.0 / Ts))
-        r = cl.simulate_embedded(
-            stand,
-            ctrl,
-            m,
-            lambda t, f=f: sine_amp * np.sin(2 * np.pi * f * t),
-            io_delay=ctrl.n_delay + case.extra_delay,
-            substeps=sub,
-        )
-        if not np.all(np.isfinite(r.x_n)):
-            reds[f] = float("inf")
-            continue
-        amp = abs(cl.sine_response(r.t, r.x_n, f, 0.5)) / sine_amp
-        reds[f] = float(20 * np.log10(amp / abs(fr.beam_frf(params, np.array([f]))[0])))
-        i_sine = max(i_sine, float(np.max(np.abs(r.u))))
-        faults += int(r.s[-1, k_f])
+    freqs = (fr.beam_resonance_hz(params), *SINE_HZ)
+    amps = (sine_amp,) if sine_amps is None else tuple(sine_amps)
+    sines = tuple(st.sine_result(ctrl, params, stand, a, freqs, delay, sub) for a in amps)
     return Outcome(
         case=case,
         stable=bool(settled) or (finite and ripple <= CRITERIA["ripple_m"]),
         ripple_m=ripple,
-        resonance_db=reds[fb],
-        band_db=max(reds[f] for f in (fb, *SINE_HZ)),
-        i_peak=i_peak,
-        i_max=i_max,
-        i_sine=i_sine,
-        faults=faults,
+        resonance_db=sines[0].resonance_db,
+        band_db=sines[0].band_db,
+        i_peak=float(np.max(np.abs(res.u))) if finite else float("inf"),
+        i_max=ctrl.limits["i_max"],
+        i_sine=sines[0].i_sine,
+        faults=pulse_faults + sines[0].faults,
         traces=traces,
+        sines=sines,
+        pulse_faults=pulse_faults,
     )
+
+
+def shortfalls(ctrl: em.EmbeddedController, params: Params, out: Outcome) -> list[st.Shortfall]:
+    """The reduction criteria a case misses at each amplitude, each with its reason."""
+    found = []
+    stand = out.case.stand(params)
+    free = Case(**{**out.case.__dict__, "tau_c": (0.0, 0.0)}).stand(params)
+    sub, delay = _substeps(ctrl, out.case), ctrl.n_delay + out.case.extra_delay
+    for k, sine in enumerate(out.sines):
+        missed = out.failing(k)
+        runs = {
+            "resonance_db": [sine.at(sine.f_resonance)],
+            "band_db": [r for r in sine.runs if r.db > CRITERIA["band_db"]],
+        }
+        for name in ("resonance_db", "band_db"):
+            for run in runs[name] if name in missed else []:
+                crit = (name, CRITERIA[name])
+                args = (sine, run, crit, out.case.name, delay, sub)
+                found.append(st.explain(ctrl, params, stand, free, *args))
+    return found
 
 
 @dataclass
 class BoxRun:
-    """Margins, the table of cases and the worst cases of a box run."""
+    """Margins, the table of cases and the worst cases of a box run.
+
+    ``outcomes`` carry every amplitude of ``amplitudes`` (the first is the one of the
+    ``passed`` count); ``shortfalls`` are the reduction criteria missed, with their reasons.
+    """
 
     margins: list[Margins]
     outcomes: list[Outcome]
     box: Box
     seconds: float
+    amplitudes: tuple[float, ...] = (SINE_AMPLITUDE,)
+    shortfalls: list[st.Shortfall] = field(default_factory=list)
 
     def worst(self, n: int = 2) -> list[Outcome]:
         """Failed cases first, then the smallest reduction at the band."""
-        return sorted(self.outcomes, key=lambda o: (o.passed, -o.band_db, -o.ripple_m))[:n]
+        key = lambda o: (o.passed, o.passed_all, -o.band_db, -o.ripple_m)  # noqa: E731
+        return sorted(self.outcomes, key=key)[:n]
+
+    def per_amplitude(self) -> list[dict[str, object]]:
+        """Cases met and the shortfalls at each amplitude."""
+        return [
+            {
+                "amplitude_N": a,
+                "passed": sum(o.met_at(k) for o in self.outcomes),
+                "total": len(self.outcomes),
+                "failed_cases": [o.case.name for o in self.outcomes if not o.met_at(k)],
+                "shortfalls": [s.as_dict() for s in self.shortfalls if s.amplitude == a],
+            }
+            for k, a in enumerate(self.amplitudes)
+        ]
 
     def summary(self) -> dict[str, object]:
-        """Plain values (JSON)."""
+        """Plain values (JSON); passed and total count the first amplitude."""
         return {
             "box": self.box.as_dict(),
             "criteria": dict(CRITERIA),
@@ -419,6 +484,9 @@ class BoxRun:
             "passed": sum(o.passed for o in self.outcomes),
             "total": len(self.outcomes),
             "seconds": self.seconds,
+            "sine_amplitudes_N": list(self.amplitudes),
+            "passed_all_amplitudes": sum(o.passed_all for o in self.outcomes),
+            "amplitudes": self.per_amplitude(),
         }
 
 
@@ -429,8 +497,10 @@ def run_box(
     n_draws: int = 0,
     seed: int = 0,
     progress: object = None,
+    amplitudes: tuple[float, ...] = SINE_AMPLITUDES,
 ) -> BoxRun:
-    """Margins, every corner and n_draws random draws on the nonlinear model.
+    """Margins, every corner and n_draws random draws on the nonlinear model, the sines at
+    each of ``amplitudes``, and the reasons of the reduction criteria missed.
 
     ``progress`` is called with (done, total, case name) after each case.
     """
@@ -438,14 +508,19 @@ def run_box(
 
     t0 = time.perf_counter()
     cases = corners(box) + draws(box, n_draws, seed)
+    amps = tuple(float(a) for a in amplitudes)
     outs = []
     for k, case in enumerate(cases):
-        outs.append(nonlinear_check(ctrl, params, case, keep_traces=True))
+        outs.append(nonlinear_check(ctrl, params, case, keep_traces=True, sine_amps=amps))
         if callable(progress):
             progress(k + 1, len(cases), case.name)
+    found = [s for o in outs if not o.passed_all for s in shortfalls(ctrl, params, o)]
+    run = BoxRun(all_margins(ctrl), outs, box, 0.0, amps, found)
+    keep = {id(o) for o in run.worst(2)}
     for o in outs:  # keep the traces of the worst cases only
-        o.traces = o.traces if o in sorted(outs, key=lambda o: (o.passed, -o.band_db))[:2] else {}
-    return BoxRun(all_margins(ctrl), outs, box, time.perf_counter() - t0)
+        o.traces = o.traces if id(o) in keep else {}
+    run.seconds = time.perf_counter() - t0
+    return run
 
 
 def box_from_identification(

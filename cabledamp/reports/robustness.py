@@ -39,43 +39,86 @@ def markdown(run: rb.BoxRun, ctrl: em.EmbeddedController, figure: str | None) ->
             f"{_f(m.delay_margin_s * 1e3)} | {m.disk_alpha:.3g} | "
             f"{m.disk_gain[0]:.3g} - {_f(m.disk_gain[1])} | {m.disk_phase_deg:.1f} |"
         )
-    c = rb.CRITERIA
-    n_pass = sum(o.passed for o in run.outcomes)
-    L += [
-        "",
-        f"Box: {json.dumps(run.box.as_dict())}. Criteria on the nonlinear model: stable, "
-        f"ripple of x_n at rest after a 1 N pulse <= {c['ripple_m'] * 1e6:g} um, |x_n/w| "
-        f"<= {c['resonance_db']:g} dB of the beam alone at its resonance and <= "
-        f"{c['band_db']:g} dB at 2, 5, 15 Hz ({rb.SINE_AMPLITUDE:g} N sines), currents "
-        "below i_max, no false sensor fault. "
-        f"{n_pass} of {len(run.outcomes)} cases meet all ({run.seconds:.0f} s).",
-        "",
-        "| case | stable | ripple [um] | resonance [dB] | worst 2-15 Hz [dB] | peak current [A] | "
-        "met |",
-        "| --- | --- | ---: | ---: | ---: | ---: | --- |",
-    ]
-    for o in run.outcomes:
-        r = o.row()
-        L.append(
-            f"| {r['case']} | {'yes' if r['stable'] else 'no'} | {_f(r['ripple_um'])} | "  # type: ignore[arg-type]
-            f"{_f(r['resonance_db'], '.1f')} | {_f(r['band_db'], '.1f')} | "  # type: ignore[arg-type]
-            f"{_f(r['i_peak_A'])} | {'yes' if r['passed'] else 'NO'} |"  # type: ignore[arg-type]
-        )
-    failed = [o for o in run.outcomes if not o.passed]
-    if failed:
-        L += [
-            "",
-            "Cases that miss a criterion all carry dry friction: 0.015 N m at a drive is "
-            f"{0.015 / 0.02:.2g} N at a 20 mm pulley, the size of the 1 N test force, so at "
-            "2 Hz the drives stick over part of each cycle and the cables' stiffening is lost "
-            "for that part (a physical limit of torque-mode feedback through a dry drive, "
-            "not a gain choice)."
-            if all(max(o.case.tau_c) > 0 for o in failed)
-            else "Some cases without friction miss a criterion: see the table.",
-        ]
+    L += ["", *_box_text(run)]
     if figure:
         L += ["", f"![worst cases]({figure})"]
     return "\n".join(L)
+
+
+def _amps(run: rb.BoxRun) -> str:
+    return " and ".join(f"{a:g} N" for a in run.amplitudes)
+
+
+def _box_text(run: rb.BoxRun) -> list[str]:
+    """Criteria, the case table with every amplitude's reductions, the shortfalls."""
+    c = rb.CRITERIA
+    n = len(run.outcomes)
+    counts = [sum(o.met_at(k) for o in run.outcomes) for k in range(len(run.amplitudes))]
+    per_amp = "; ".join(
+        f"{m} of {n} cases meet all at {a:g} N" for a, m in zip(run.amplitudes, counts, strict=True)
+    )
+    L = [
+        f"Box: {json.dumps(run.box.as_dict())}. Criteria on the nonlinear model: stable, "
+        f"ripple of x_n at rest after a 1 N pulse <= {c['ripple_m'] * 1e6:g} um, |x_n/w| "
+        f"<= {c['resonance_db']:g} dB of the beam alone at its resonance and <= "
+        f"{c['band_db']:g} dB at 2, 5, 15 Hz (sines of {_amps(run)}, each amplitude on its "
+        "own), currents below i_max, no false sensor fault. "
+        f"{per_amp} ({run.seconds:.0f} s).",
+        "",
+        "| case | stable | ripple [um] | "
+        + " | ".join(f"resonance {a:g} N [dB] | worst 2-15 Hz {a:g} N [dB]" for a in run.amplitudes)
+        + " | peak current [A] | "
+        + " | ".join(f"met {a:g} N" for a in run.amplitudes)
+        + " |",
+        "| --- | --- | ---: | "
+        + "---: | ---: | " * len(run.amplitudes)
+        + "---: |"
+        + " --- |" * len(run.amplitudes),
+    ]
+    for o in run.outcomes:
+        red = " | ".join(
+            f"{_f(s.resonance_db, '.1f')} | {_f(s.band_db, '.1f')} ({s.worst.f_hz:.3g} Hz)"
+            for s in o.sines
+        )
+        met = " | ".join("yes" if o.met_at(k) else "NO" for k in range(len(o.sines)))
+        L.append(
+            f"| {o.case.name} | {'yes' if o.stable else 'no'} | {_f(o.ripple_m * 1e6)} | "
+            f"{red} | {_f(o.i_peak)} | {met} |"
+        )
+    return L + _shortfall_text(run)
+
+
+def _shortfall_text(run: rb.BoxRun) -> list[str]:
+    """The cases that miss a criterion, per amplitude, each with its reason and numbers."""
+    L: list[str] = []
+    for k, a in enumerate(run.amplitudes):
+        failed = [o for o in run.outcomes if not o.met_at(k)]
+        if not failed:
+            continue
+        L += ["", f"Cases that miss a criterion at {a:g} N ({len(failed)} of {len(run.outcomes)}):"]
+        L.append("")
+        for o in failed:
+            found = [s for s in run.shortfalls if s.case == o.case.name and s.amplitude == a]
+            other = [q for q in o.failing(k) if q not in ("band_db", "resonance_db")]
+            for s in found:
+                L.append(f"* `{o.case.name}`: {s.reason}")
+            if other:
+                L.append(f"* `{o.case.name}`: misses {', '.join(other)} (see the table).")
+        held = [s for s in run.shortfalls if s.amplitude == a and s.cause.startswith("friction")]
+        if held:
+            worst = max(held, key=lambda s: s.value_db)
+            L += [
+                "",
+                f"At {a:g} N, {len({s.case for s in held})} case(s) miss a reduction through dry "
+                f"friction; the worst is {worst.value_db:.2f} dB at {worst.f_hz:.3g} Hz "
+                f"(held-drive figure {worst.held_db:.2f} dB, frictionless "
+                f"{worst.frictionless_db:.2f} dB). tau_c = {worst.tau_c_Nm * 1e3:.3g} mN m is "
+                f"{worst.friction_force_N:.2g} N along a cable (tau_c / r_i), "
+                f"{worst.friction_force_N / a:.2g} times the tip force: a change of current "
+                "reaches the cable only once the drive breaks away, and at this amplitude the "
+                "drives stay held.",
+            ]
+    return L
 
 
 def worst_figure(run: rb.BoxRun, path: Path) -> None:
