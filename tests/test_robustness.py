@@ -294,3 +294,100 @@ def test_box_from_identification():
     assert b.T_a == rb.Box().T_a
     with pytest.raises(InputError):
         rb.box_from_identification({"parameters": {}})
+
+
+# ------------------------------------------------ the box at a small tip-force amplitude
+COMBINED = "d+1 Ta2ms tc0.015 kL-20% I+20%/+20% kt-10%/-10%"
+
+
+@pytest.fixture(scope="module")
+def combined_run(ctrl):
+    """The box's combined corner (delay, lag, friction, soft cables, weak drives) at 2 N and
+    0.5 N: one box run shared by the tests below."""
+    from cabledamp.derivation.parameters import load_params
+
+    box = rb.Box(
+        extra_delay=(1, 1), T_a=(2e-3, 2e-3), tau_c=(0.015, 0.015), k_L=(-0.2, -0.2),
+        I=(0.2, 0.2), k_t=(-0.1, -0.1),
+    )  # fmt: skip
+    return rb.run_box(ctrl, load_params(), box)
+
+
+def test_box_run_has_both_amplitudes(ctrl, combined_run):
+    from cabledamp.reports.robustness import markdown
+
+    assert combined_run.amplitudes == rb.SINE_AMPLITUDES == (2.0, 0.5)
+    s = combined_run.summary()
+    assert s["sine_amplitudes_N"] == [2.0, 0.5]
+    assert [a["amplitude_N"] for a in s["amplitudes"]] == [2.0, 0.5]
+    row = s["cases"][0]
+    assert row["case"] == COMBINED
+    assert [a["amplitude_N"] for a in row["amplitudes"]] == [2.0, 0.5]
+    # the keys of one amplitude stay those of the first (2 N)
+    assert row["band_db"] == row["amplitudes"][0]["band_db"]
+    assert s["passed"] == s["amplitudes"][0]["passed"]
+    text = markdown(combined_run, ctrl, None)
+    assert "worst 2-15 Hz 2 N [dB]" in text and "worst 2-15 Hz 0.5 N [dB]" in text
+    assert "1 of 1 cases meet all at 2 N" in text and "0 of 1 cases meet all at 0.5 N" in text
+
+
+def test_criteria_that_hold_at_both_amplitudes(combined_run):
+    """At 2 N the combined corner meets the band by 0.35 dB, at 0.5 N the resonance by
+    30 dB and 2 and 5 Hz by 0.9 and 2.2 dB: each asserted with part of its margin."""
+    out = combined_run.outcomes[0]
+    two, half = out.sines
+    assert out.met_at(0) and out.passed
+    assert two.band_db <= rb.CRITERIA["band_db"] - 0.2
+    assert half.resonance_db <= rb.CRITERIA["resonance_db"] - 25.0
+    assert half.at(2.0).db <= rb.CRITERIA["band_db"] - 0.5
+    assert half.at(5.0).db <= rb.CRITERIA["band_db"] - 1.5
+    assert out.failing(1) == ["band_db"] and not out.passed_all
+
+
+def test_small_amplitude_shortfall_names_friction_with_numbers(ctrl, combined_run):
+    """At 0.5 N the corner misses the band at 15 Hz: dry friction holds the drives, so the
+    loop sits on the held-drive (position-mode) figure, while without friction it would meet
+    the criterion; the report carries the reason with the numbers."""
+    from cabledamp.reports.robustness import markdown
+
+    (s,) = combined_run.shortfalls
+    assert (s.case, s.amplitude, s.criterion, s.f_hz) == (COMBINED, 0.5, "band_db", 15.0)
+    assert s.cause == "friction holds the drives"
+    assert rb.CRITERIA["band_db"] < s.value_db < -8.0
+    assert abs(s.value_db - s.held_db) < 0.3
+    assert s.held_db > rb.CRITERIA["band_db"]  # even held drives miss it: physics
+    assert s.frictionless_db < rb.CRITERIA["band_db"] - 1.0
+    assert s.frictionless_torque_Nm < s.tau_c_Nm  # the damping asks less than breakaway
+    assert s.drive_motion < 0.1
+    assert s.friction_force_N == pytest.approx(0.75)
+    text = markdown(combined_run, ctrl, None)
+    assert f"`{COMBINED}`: {s.value_db:.2f} dB at 15 Hz with a 0.5 N sine" in text
+    assert f"{s.held_db:.2f} dB" in text and "the drives stick" in text
+    assert f"{s.torque_Nm * 1e3:.1f} mN m" in text and "0.75 N along a cable" in text
+    per = combined_run.summary()["amplitudes"][1]
+    assert per["failed_cases"] == [COMBINED] and per["shortfalls"][0]["reason"] == s.reason
+
+
+def test_held_drive_figure_against_reduced_model(params):
+    """The held-drive figure (position mode, Eq. (31)) equals the torque-mode model with the
+    drive states removed (phi fixed, phid = 0), an independent reduction of the Jacobians."""
+    from cabledamp.control import design as cd
+    from cabledamp.control import frequency as fr
+    from cabledamp.control import stiction as st
+
+    stand = dict(params, k_L=0.8 * params["k_L"])
+    tm = cd.torque_mode(stand)
+    keep = [tm.states.index(q) for q in ("x_n", "xd_n")]
+    A, E = tm.A[np.ix_(keep, keep)], tm.E_w[keep]
+    for f in (2.0, 15.0):
+        H = fr.frf(A, E, np.array([1.0, 0.0]), np.array([f]))[0]
+        ref = 20 * np.log10(abs(H) / abs(fr.beam_frf(params, np.array([f]))[0]))
+        assert st.held_drive_db(params, stand, f) == pytest.approx(ref, abs=1e-6)
+
+
+def test_amplitudes_option_checked_first(capsys):
+    from cabledamp.cli import main
+
+    for bad in ("2,x", "0.5,0", "-1", ""):
+        assert main(["robustness", "--amplitudes", bad]) == 2
+        assert "--amplitudes" in capsys.readouterr().err
