@@ -15,20 +15,17 @@ One pipeline for a parameter set:
 
 The pieces: `codegen.sources` (options, model and controller as CasADi functions),
 `codegen.reference_data` (the Python evaluations of 3.), `codegen.manifest` (hashes, MANIFEST, the
-no-op check); this module renders and writes. Everything is assembled in memory and written file by
-file atomically. A no-op regeneration is fast: `input_hash` (parameters, options, templates, tool
-versions and the source text of the derivation and generator modules, no derivation) keys a
-remembered MANIFEST in `cache_dir`; when the folder's MANIFEST is that one and every file still has
-its recorded sha256, nothing is derived or rewritten. The checked-in MANIFEST itself holds only the
-content hash of what was derived, so an edit that does not change the model, the controller or the
-code leaves it valid. Output is deterministic: no timestamps, no host names, fixed random seeds,
-sorted file lists."""
+check that derives nothing), `codegen.compare` (skeleton and numbers of two folders); this module
+renders and writes. Everything is assembled in memory and written file by file atomically. A
+no-op regeneration is fast: when the folder's MANIFEST records the input hash of these inputs
+(parameters, options, templates, generator sources, tool versions) and every file still has its
+recorded sha256, nothing is derived or rewritten. Output is deterministic: no timestamps, no
+host names, fixed random seeds, sorted file lists."""
 
 from __future__ import annotations
 
 import math
 import tempfile
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -38,13 +35,15 @@ import cabledamp
 from cabledamp.codegen.emit import CASADI_VERSION, check_casadi_version, emit_c
 from cabledamp.codegen.manifest import (
     MANIFEST,
+    PARAMETERS,
     TEMPLATES,
+    Result,
+    check_folder,
+    check_out_dir,
     content_hash,
-    input_hash,
     manifest_text,
+    parameters_text,
     read_manifest,
-    remember,
-    up_to_date,
 )
 from cabledamp.codegen.reference_data import (
     FAULT_TEST_FORCE,
@@ -62,33 +61,9 @@ from cabledamp.codegen.reference_data import (
 )
 from cabledamp.codegen.render import render
 from cabledamp.codegen.sources import Options, Sources, build_sources, c_double
-from cabledamp.core.errors import InputError
 from cabledamp.core.fileio import write_atomic
 from cabledamp.core.params import Params, controller_setting
 from cabledamp.derivation.effects import param_values
-from cabledamp.derivation.parameters import to_toml
-
-
-@dataclass
-class Result:
-    """What a generation produced."""
-
-    out_dir: Path
-    content_hash: str
-    files: list[str]
-    written: bool
-    differing: list[str] = field(default_factory=list)
-
-    def as_dict(self) -> dict[str, Any]:
-        """For ``--json``."""
-        return {
-            "out": str(self.out_dir),
-            "content_hash": self.content_hash,
-            "files": self.files,
-            "written": self.written,
-            "up_to_date": not self.written and not self.differing,
-            "differing": self.differing,
-        }
 
 
 # --- rendering -----------------------------------------------------------------------------
@@ -159,9 +134,7 @@ def render_files(src: Sources) -> dict[str, str]:
     files["closed_loop_reference.csv"] = csv_text(
         ["t", *[n for n, _ in state_columns], "i1", "i2"], np.column_stack([t, loop])
     )
-    files["parameters.toml"] = to_toml(
-        params, header="parameter set of this folder (cabledamp generate) - do not edit"
-    )
+    files[PARAMETERS] = parameters_text(params)
     return files
 
 
@@ -206,58 +179,54 @@ def generate_files(src: Sources) -> tuple[str, dict[str, str]]:
     return chash, dict(sorted(files.items()))
 
 
-def _check_out_dir(out_dir: Path) -> None:
-    if out_dir.exists() and not out_dir.is_dir():
-        raise InputError(str(out_dir), None, "is a file; give a folder for the generated code")
-
-
 def generate(
     params: Params, out_dir: Path, options: Options | None = None, force: bool = False
 ) -> Result:
     """Generate the folder; skip all work when its MANIFEST shows it is already up to date.
 
-    Up to date: the folder's MANIFEST is the one these inputs (`input_hash`) gave last time
-    (remembered in `cache_dir`) and every file it lists still has its recorded sha256; nothing
-    is derived or written then.  Without a remembered entry the folder is regenerated.
+    Up to date: the folder's MANIFEST records the input hash of these inputs and every file it
+    lists still has its recorded sha256 (`manifest.check_folder`); nothing is derived or
+    written then.
     """
     out_dir = Path(out_dir)
-    _check_out_dir(out_dir)
+    check_out_dir(out_dir)
     options = options or Options()
     if not force:
-        current = up_to_date(out_dir, input_hash(params, options))
-        if current is not None:
-            return Result(out_dir, current[0], current[1], written=False)
+        current = check_folder(out_dir, options, parameters_text(params))
+        if not current.differing:
+            return current
     chash, files = generate_files(build_sources(params, options))
     out_dir.mkdir(parents=True, exist_ok=True)
     for name, text in files.items():
         if name != MANIFEST:
             write_atomic(out_dir / name, text)
     write_atomic(out_dir / MANIFEST, files[MANIFEST])  # last: marks the folder complete
-    remember(input_hash(params, options), files[MANIFEST])
     return Result(out_dir, chash, list(files), written=True)
 
 
-def check(params: Params, out_dir: Path, options: Options | None = None) -> Result:
-    """List every file of ``out_dir`` that differs from what these inputs give, or is missing.
+def check(
+    params: Params, out_dir: Path, options: Options | None = None, regenerate: bool = False
+) -> Result:
+    """Compare ``out_dir`` with its MANIFEST (input hash, every file's sha256); derives nothing.
 
-    Fast when the folder's MANIFEST is the one these inputs were last seen to give and every
-    file still has its recorded sha256 (nothing is derived); otherwise regenerated in memory.
+    With ``regenerate`` the folder is also generated afresh into a temporary folder and
+    compared with it as skeleton and numbers (`compare.compare_folders`): the files that are
+    not equivalent join ``differing`` and the comparison is attached.
     """
     out_dir = Path(out_dir)
-    _check_out_dir(out_dir)
     options = options or Options()
-    current = up_to_date(out_dir, input_hash(params, options))
-    if current is not None:
-        return Result(out_dir, current[0], current[1], written=False)
-    src = build_sources(params, options)
-    chash, files = generate_files(src)
-    differing = []
-    for name, text in files.items():
-        path = out_dir / name
-        if not path.is_file() or path.read_bytes() != text.encode("utf-8"):
-            differing.append(name)
-    _, recorded = read_manifest(out_dir)
-    differing += sorted(n for n in recorded if n not in files and (out_dir / n).exists())
-    if not differing:
-        remember(input_hash(params, options), files[MANIFEST])
-    return Result(out_dir, chash, list(files), written=False, differing=differing)
+    result = check_folder(out_dir, options, parameters_text(params))
+    if not regenerate:
+        return result
+    from cabledamp.codegen.compare import compare_folders
+
+    with tempfile.TemporaryDirectory(prefix="cabledamp-regenerate-") as tmp:
+        fresh = generate(params, Path(tmp) / "fresh", options, force=True)
+        recorded = read_manifest(out_dir)
+        names = sorted({*fresh.files, *(recorded.files if recorded else ())})
+        comparison = compare_folders(
+            out_dir, Path(tmp) / "fresh", names, labels=(str(out_dir), "regenerated")
+        )
+    result.differing = sorted({*result.differing, *comparison.differing})
+    result.comparison = comparison
+    return result

@@ -1,28 +1,31 @@
-"""The MANIFEST of a generated folder and the no-op check.
+"""The MANIFEST of a generated folder and the check that needs no derivation.
 
-`content_hash` covers what was derived (model, parameters, controller, templates, generator
-sources, tool versions); `input_hash` covers what the folder is computed from without deriving
-anything, and keys a remembered MANIFEST in `cache_dir`: when a folder's MANIFEST is that one and
-every file still has its recorded sha256, the folder is up to date.
+A MANIFEST records the *input hash* of a generation (the parameter set, the options, the
+templates, the source text of the cabledamp modules that determine the output, and the versions
+of the tools that compute it), its parts, the content hash of what was derived, and the sha256
+of every other file.  `check_folder` recomputes the input hash and the files' sha256 and compares
+them with the MANIFEST: nothing is derived, and this module imports neither sympy nor CasADi.
 """
 
 from __future__ import annotations
 
 import hashlib
-import os
+import importlib.util
 import re
-from importlib import resources
+from dataclasses import dataclass, field
+from importlib import metadata, resources
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
-import casadi as ca
-import sympy as sp
+from cabledamp.core.errors import InputError
 
-import cabledamp
-from cabledamp.codegen.render import template_digest
-from cabledamp.codegen.sources import Options, Sources
-from cabledamp.core.fileio import write_atomic
-from cabledamp.core.params import Params
-from cabledamp.derivation.parameters import to_toml
+if TYPE_CHECKING:
+    from cabledamp.codegen.sources import Options, Sources
+    from cabledamp.core.params import Params
+
+MANIFEST = "MANIFEST"
+PARAMETERS = "parameters.toml"
+PARAMETERS_HEADER = "parameter set of this folder (cabledamp generate) - do not edit"
 
 # templates rendered into the folder: (template, output file)
 TEMPLATES: tuple[tuple[str, str], ...] = (
@@ -35,158 +38,298 @@ TEMPLATES: tuple[tuple[str, str], ...] = (
     ("README.md.j2", "README.md"),
 )
 
-# generator sources whose text is part of the content hash
-GENERATOR_MODULES: tuple[tuple[str, str], ...] = (
-    ("cabledamp.numerics", "casadi_functions.py"),
-    ("cabledamp.numerics", "controller_functions.py"),
-    ("cabledamp.codegen", "emit.py"),
-    ("cabledamp.codegen", "generate.py"),
-    ("cabledamp.codegen", "manifest.py"),
-    ("cabledamp.codegen", "plant_functions.py"),
-    ("cabledamp.codegen", "reference_data.py"),
-    ("cabledamp.codegen", "render.py"),
-    ("cabledamp.codegen", "sources.py"),
-)
-
-
-# everything else the output depends on, for the fast no-op check (`input_hash`)
-INPUT_SOURCES: tuple[tuple[str, tuple[str, ...] | None], ...] = (
+# the cabledamp modules a generation runs (tests/test_codegen.py checks that every module a
+# generation imports is listed): their source text is part of the input hash
+SOURCE_MODULES: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("cabledamp", ("__init__.py",)),
-    ("cabledamp.core", ("errors.py", "params.py")),
-    ("cabledamp.numerics", ("casadi_functions.py", "controller_functions.py", "simulate.py")),
-    ("cabledamp.codegen", tuple(n for pkg, n in GENERATOR_MODULES if pkg == "cabledamp.codegen")),
-    ("cabledamp.control", ("design.py", "embedded.py", "models.py")),
-    ("cabledamp.derivation", None),  # every module of the derivation package
+    ("cabledamp.core", ("__init__.py", "errors.py", "fileio.py", "params.py")),
+    (
+        "cabledamp.derivation",
+        (
+            "__init__.py",
+            "effects.py",
+            "geometry.py",
+            "linearize.py",
+            "model.py",
+            "modes.py",
+            "parameters.py",
+            "statespace.py",
+            "symbols.py",
+        ),
+    ),
+    (
+        "cabledamp.numerics",
+        (
+            "__init__.py",
+            "casadi_functions.py",
+            "compiled.py",
+            "controller_functions.py",
+            "signals.py",
+            "simulate.py",
+        ),
+    ),
+    ("cabledamp.control", ("__init__.py", "design.py", "embedded.py", "models.py")),
+    (
+        "cabledamp.codegen",
+        (
+            "__init__.py",
+            "emit.py",
+            "generate.py",
+            "manifest.py",
+            "plant_functions.py",
+            "reference_data.py",
+            "render.py",
+            "sources.py",
+        ),
+    ),
 )
 
+# the distributions whose versions are part of the input hash
+TOOLS: tuple[str, ...] = ("cabledamp", "casadi", "sympy", "numpy", "scipy", "control", "jinja2")
 
-MANIFEST = "MANIFEST"
+# the parts of the input hash besides the versions, as the check names them
+_PART_NAMES = {
+    "options": "the options (RK4 sub-steps, reference points)",
+    "parameters": "the parameter set",
+    "templates": "the templates",
+}
 
 
-def _module_text(package: str, name: str) -> bytes:
-    return (resources.files(package) / name).read_bytes()
+def _lf(data: bytes) -> bytes:
+    """Text with CRLF line ends read as LF (a checkout may convert them)."""
+    return data.replace(b"\r\n", b"\n")
+
+
+def _sha(data: bytes) -> str:
+    return hashlib.sha256(_lf(data)).hexdigest()
+
+
+def _digest(items: list[tuple[str, bytes]]) -> str:
+    h = hashlib.sha256()
+    for label, raw in items:
+        raw = _lf(raw)
+        h.update(f"{label}:{len(raw)}:".encode() + raw)
+    return h.hexdigest()
+
+
+def templates_digest() -> str:
+    """sha256 over the templates the folder is rendered from."""
+    root = resources.files("cabledamp.templates")
+    return _digest([(name, (root / name).read_bytes()) for name, _ in sorted(TEMPLATES)])
+
+
+def source_hashes() -> dict[str, str]:
+    """{path: sha256} of the source text of `SOURCE_MODULES` (found without importing them)."""
+    out = {}
+    for package, names in SOURCE_MODULES:
+        spec = importlib.util.find_spec(package)
+        if spec is None or not spec.submodule_search_locations:
+            raise RuntimeError(f"cabledamp is installed without its package {package}")
+        root = Path(next(iter(spec.submodule_search_locations)))
+        prefix = package.replace(".", "/")
+        out.update({f"{prefix}/{name}": _sha((root / name).read_bytes()) for name in names})
+    return out
+
+
+def tool_versions() -> dict[str, str]:
+    """The installed version of every distribution in `TOOLS`."""
+    out = {}
+    for name in TOOLS:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = "absent"
+    return out
+
+
+def parameters_text(params: Params) -> str:
+    """The folder's parameters.toml for a parameter set (the parameter part of the input hash)."""
+    from cabledamp.derivation.parameters import to_toml
+
+    return to_toml(params, header=PARAMETERS_HEADER)
+
+
+def input_parts(parameters: str | bytes, options: Options) -> dict[str, str]:
+    """The parts of the input hash: hashes of parameters, options, templates, each source file;
+    the tool versions."""
+    raw = parameters.encode("utf-8") if isinstance(parameters, str) else parameters
+    parts = {
+        "parameters": _sha(raw),
+        "options": _sha(repr(options).encode()),
+        "templates": templates_digest(),
+    }
+    parts.update({f"source {k}": v for k, v in source_hashes().items()})
+    parts.update({f"version {k}": v for k, v in tool_versions().items()})
+    return parts
+
+
+def input_hash(parts: dict[str, str]) -> str:
+    """sha256 over the parts of `input_parts`."""
+    return _digest([(k, v.encode()) for k, v in sorted(parts.items())])
 
 
 def content_hash(src: Sources) -> str:
-    """sha256 of model, parameters, controller, templates, generator sources, tool versions."""
-    h = hashlib.sha256()
+    """sha256 of what was derived: model, parameters, controller, options, templates, sources."""
+    import sympy as sp
 
-    def put(label: str, data: str | bytes) -> None:
-        raw = data.encode() if isinstance(data, str) else data
-        h.update(f"{label}:{len(raw)}:".encode() + raw)
-
-    put("cabledamp", cabledamp.__version__)
-    put("casadi", ca.__version__)
-    put("sympy", sp.__version__)
-    put("options", repr(src.options))
-    put("params", to_toml(src.params))
-    put("states", repr([str(z) for z in src.model.states]))
-    put("model_params", repr([str(z) for z in src.model.params]))
-    put("effects", repr(src.model.effects))
-    put("rhs", sp.srepr(src.model.rhs()))
-    put("controller", src.controller.fingerprint)
-    put("templates", template_digest([t for t, _ in TEMPLATES]))
-    for package, name in GENERATOR_MODULES:
-        put(name, _module_text(package, name))
-    return h.hexdigest()
-
-
-def input_hash(params: Params, options: Options | None = None) -> str:
-    """sha256 of what the folder is computed from, without deriving anything (fast no-op check).
-
-    Parameters, options, tool versions, templates and the source text of the modules that
-    derive the model and the controller and generate the code.
-    """
-    h = hashlib.sha256()
-    for label, data in (
-        ("cabledamp", cabledamp.__version__),
-        ("casadi", ca.__version__),
-        ("sympy", sp.__version__),
-        ("options", repr(options or Options())),
-        ("params", to_toml(params)),
-        ("templates", template_digest([t for t, _ in TEMPLATES])),
-    ):
-        raw = data.encode()
-        h.update(f"{label}:{len(raw)}:".encode() + raw)
-    for package, names in INPUT_SOURCES:
-        root = resources.files(package)
-        listed = names or tuple(sorted(p.name for p in root.iterdir() if p.name.endswith(".py")))
-        for name in listed:
-            raw = (root / name).read_bytes()
-            h.update(f"{package}/{name}:{len(raw)}:".encode() + raw)
-    return h.hexdigest()
-
-
-def _sha(text: str) -> str:
-    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+    parts = input_parts(parameters_text(src.params), src.options)
+    items = [(k, v.encode()) for k, v in sorted(parts.items())]
+    items += [
+        ("states", repr([str(z) for z in src.model.states]).encode()),
+        ("model_params", repr([str(z) for z in src.model.params]).encode()),
+        ("effects", repr(src.model.effects).encode()),
+        ("rhs", sp.srepr(src.model.rhs()).encode()),
+        ("controller", src.controller.fingerprint.encode()),
+    ]
+    return _digest(items)
 
 
 def manifest_text(chash: str, src: Sources, files: dict[str, str]) -> str:
-    """The MANIFEST: content hash, versions, and the sha256 of every other file."""
+    """The MANIFEST: input hash and its parts, content hash, effects, every other file's sha256."""
+    parts = input_parts(files[PARAMETERS], src.options)
     lines = [
         "# generated by cabledamp generate - do not edit",
+        f"input_hash {input_hash(parts)}",
+        *(f"input {k} {v}" for k, v in parts.items()),
         f"content_hash {chash}",
-        f"cabledamp {cabledamp.__version__}",
-        f"casadi {ca.__version__}",
-        f"sympy {sp.__version__}",
         f"effects {' '.join(src.model.effects) or 'none'}",
     ]
-    lines += [f"file {_sha(files[name])} {name}" for name in sorted(files)]
+    lines += [f"file {_sha(files[name].encode('utf-8'))} {name}" for name in sorted(files)]
     return "\n".join(lines) + "\n"
 
 
-def read_manifest(out_dir: Path) -> tuple[str | None, dict[str, str]]:
-    """(content hash, {file: sha256}) of a folder's MANIFEST; (None, {}) when absent."""
-    path = Path(out_dir) / MANIFEST
-    chash: str | None = None
+@dataclass(frozen=True)
+class Manifest:
+    """What a MANIFEST records."""
+
+    input_hash: str | None
+    inputs: dict[str, str]
+    content_hash: str | None
+    files: dict[str, str]
+
+
+def parse_manifest(text: str) -> Manifest:
+    """The records of a MANIFEST's text."""
+    ihash = chash = None
+    inputs: dict[str, str] = {}
     files: dict[str, str] = {}
+    for line in text.splitlines():
+        key, _, rest = line.partition(" ")
+        if key == "input_hash":
+            ihash = rest
+        elif key == "input":
+            name, _, value = rest.rpartition(" ")
+            inputs[name] = value
+        elif key == "content_hash":
+            chash = rest
+        elif key == "file":
+            sha, _, name = rest.partition(" ")
+            files[name] = sha
+    return Manifest(ihash, inputs, chash, files)
+
+
+def read_manifest(out_dir: Path) -> Manifest | None:
+    """The MANIFEST of a folder; None when it has none."""
+    path = Path(out_dir) / MANIFEST
     if not path.is_file():
-        return chash, files
-    for line in path.read_text(encoding="utf-8").splitlines():
-        parts = line.split(" ")
-        if parts[0] == "content_hash" and len(parts) == 2:
-            chash = parts[1]
-        elif parts[0] == "file" and len(parts) == 3:
-            files[parts[2]] = parts[1]
-    return chash, files
-
-
-def cache_dir() -> Path:
-    """Where input hashes are remembered: $XDG_CACHE_HOME/cabledamp/generate (~/.cache/...)."""
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "cabledamp" / "generate"
-
-
-def remember(ihash: str, manifest: str) -> None:
-    try:
-        write_atomic(cache_dir() / f"{ihash}.MANIFEST", manifest)
-    except OSError:
-        pass  # no cache: the next no-op regeneration derives again
-
-
-def up_to_date(out_dir: Path, ihash: str) -> tuple[str, list[str]] | None:
-    """(content hash, files) when out_dir holds exactly what these inputs were last seen to give."""
-    try:
-        remembered = (cache_dir() / f"{ihash}.MANIFEST").read_bytes()
-    except OSError:
         return None
-    path = out_dir / MANIFEST
-    if not path.is_file() or path.read_bytes() != remembered:
-        return None
-    chash, files = read_manifest(out_dir)
-    if chash is None or not files:
-        return None
-    for name, sha in files.items():
-        file = out_dir / name
-        if not file.is_file() or hashlib.sha256(file.read_bytes()).hexdigest() != sha:
-            return None
-    return chash, sorted([*files, MANIFEST])
+    return parse_manifest(path.read_text(encoding="utf-8"))
+
+
+@dataclass
+class Result:
+    """What a generation or a check found."""
+
+    out_dir: Path
+    content_hash: str
+    files: list[str]
+    written: bool
+    differing: list[str] = field(default_factory=list)
+    inputs_differ: list[str] = field(default_factory=list)  # in words
+    changed: list[str] = field(default_factory=list)  # not the recorded bytes, or missing
+    comparison: Any = None  # the `compare.Comparison` of ``--check --regenerate``
+
+    def as_dict(self) -> dict[str, Any]:
+        """For ``--json``."""
+        out = {
+            "out": str(self.out_dir),
+            "content_hash": self.content_hash,
+            "files": self.files,
+            "written": self.written,
+            "up_to_date": not self.written and not self.differing,
+            "differing": self.differing,
+            "inputs_differ": self.inputs_differ,
+            "changed": self.changed,
+        }
+        if self.comparison is not None:
+            out["comparison"] = self.comparison.as_dict()
+        return out
+
+
+def _inputs_differ(recorded: Manifest, parts: dict[str, str]) -> list[str]:
+    """Which recorded inputs differ from these, in words."""
+    if recorded.input_hash is None:
+        return ["none recorded (a MANIFEST of an older cabledamp)"]
+    if recorded.input_hash == input_hash(parts):
+        return []
+    out, sources = [], []
+    for key in sorted({*parts, *recorded.inputs}):
+        value, was = parts.get(key), recorded.inputs.get(key)
+        if was == value:
+            continue
+        kind, _, name = key.partition(" ")
+        if kind == "version":
+            out.append(f"{name} {value} here, {was or 'none'} in the MANIFEST")
+        elif kind == "source":
+            sources.append(name)
+        else:
+            out.append(_PART_NAMES.get(key, key))
+    if sources:
+        out.append(f"the generator's sources ({', '.join(sources)})")
+    return out or ["the input hash"]
+
+
+def check_out_dir(out_dir: Path) -> None:
+    """Refuse an output folder that is a file."""
+    if out_dir.exists() and not out_dir.is_dir():
+        raise InputError(str(out_dir), None, "is a file; give a folder for the generated code")
+
+
+def check_folder(out_dir: Path, options: Options, parameters: str | None = None) -> Result:
+    """Compare a folder with its MANIFEST: the input hash of these inputs, every file's sha256.
+
+    ``parameters`` is the parameters.toml text of the set to check against (`parameters_text`);
+    None: the folder's own parameters.toml.  ``differing`` lists the files whose bytes are not
+    the recorded ones (or are missing), and the MANIFEST when the inputs differ.
+    """
+    out_dir = Path(out_dir)
+    check_out_dir(out_dir)
+    recorded = read_manifest(out_dir)
+    if recorded is None:
+        return Result(out_dir, "", [], False, [MANIFEST], ["the folder has no MANIFEST"])
+    changed = []
+    for name, sha in sorted(recorded.files.items()):
+        path = out_dir / name
+        if not path.is_file() or _sha(path.read_bytes()) != sha:
+            changed.append(name)
+    own = out_dir / PARAMETERS
+    if parameters is not None:
+        raw = parameters.encode("utf-8")
+    elif own.is_file():
+        raw = own.read_bytes()
+    else:
+        raw = b""
+    inputs_differ = _inputs_differ(recorded, input_parts(raw, options))
+    differing = sorted([*changed, *([MANIFEST] if inputs_differ else [])])
+    files = sorted([*recorded.files, MANIFEST])
+    chash = recorded.content_hash or ""
+    return Result(out_dir, chash, files, False, differing, inputs_differ, changed)
 
 
 def folder_inputs(out_dir: Path) -> tuple[Path | None, int | None]:
     """The parameter file and RK4 sub-steps a generated folder was made from (None: unknown)."""
     out_dir = Path(out_dir)
-    own = out_dir / "parameters.toml"
+    own = out_dir / PARAMETERS
     substeps = None
     try:
         m = re.search(r"\(RK4, (\d+) sub-steps", (out_dir / "README.md").read_text("utf-8"))

@@ -1,20 +1,20 @@
 """The inputs of a generation: its options, the model value and the embedded controller
 translated to CasADi (`codegen.plant_functions`, `cabledamp.numerics.controller_functions`), and
-C literals of numbers."""
+C literals of numbers.  Importing this module loads neither sympy nor CasADi (`Options` is read
+by ``generate --check``)."""
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
-from cabledamp.codegen.plant_functions import PlantFunctions, plant_functions
 from cabledamp.core.params import Params
-from cabledamp.derivation.effects import build_model
-from cabledamp.derivation.model import Model
-from cabledamp.numerics.controller_functions import ControllerFunction, controller_function
+
+if TYPE_CHECKING:  # the derivation imports sympy and CasADi: only when a generation runs
+    from cabledamp.codegen.plant_functions import PlantFunctions
+    from cabledamp.derivation.model import Model
+    from cabledamp.numerics.controller_functions import ControllerFunction
 
 
 @dataclass(frozen=True)
@@ -51,12 +51,18 @@ def c_double(v: float) -> str:
 
 
 def c_vector(values: Any) -> list[str]:
+    """C double literals of an array's entries, column-major."""
+    import numpy as np
+
     return [c_double(v) for v in np.asarray(values, float).ravel(order="F")]
 
 
 def build_sources(params: Params, options: Options | None = None) -> Sources:
     """Derive model and controller for a parameter set and translate them to CasADi."""
+    from cabledamp.codegen.plant_functions import plant_functions
     from cabledamp.control.embedded import design_embedded_controller
+    from cabledamp.derivation.effects import build_model
+    from cabledamp.numerics.controller_functions import controller_function
 
     options = options or Options()
     model = build_model(params)

@@ -1,13 +1,17 @@
-"""``cabledamp generate [--params P] [--out DIR] [--check]``: the generated C folder.
+"""``cabledamp generate [--params P] [--out DIR] [--check [--regenerate]]``: the generated C folder.
 
 Writes CasADi C for plant and controller, the embedding API, the closed-loop harness, the C unit
 tests and the build files into DIR (default ``generated/`` below the current directory).  A
-no-op when DIR's MANIFEST already records the same content hash.
+no-op when DIR's MANIFEST records the input hash of these inputs and every file its sha256.
 
-``--check`` writes nothing: it compares DIR with what its own parameter file
-(DIR/parameters.toml, written by every generation) gives, or with --params/--set when given,
-and exits 1, listing the files and the exact command that reproduces DIR, when any byte
-differs.
+``--check`` writes and derives nothing: it recomputes the input hash (the parameter set - DIR's
+own parameters.toml, or --params/--set when given -, the options, the templates, the generator's
+sources, the tool versions) and every file's sha256 and compares them with DIR/MANIFEST; exit 0
+when they agree, 1 (listing the files and the command that reproduces DIR) when not.
+``--check --regenerate`` also generates the folder afresh into a temporary folder and compares
+it with DIR as skeleton and numbers: equal text apart from the floating-point literals, and
+every number within a relative 1e-9 (with a floor of 1e-12 times the largest magnitude on its
+line, for rounding residue of exact zeros); exit 1 when a file is not equivalent.
 """
 
 from __future__ import annotations
@@ -27,7 +31,7 @@ from cabledamp.commands.common import (
     write_json,
 )
 
-DEFAULT_SUBSTEPS = 2  # as cabledamp.codegen.generate.Options (imported when the command runs)
+DEFAULT_SUBSTEPS = 2  # as cabledamp.codegen.sources.Options
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -39,7 +43,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--check",
         action="store_true",
-        help="regenerate without writing; exit 1 listing every file of DIR that differs",
+        help="compare DIR with its MANIFEST (input hash, file hashes) without deriving; "
+        "exit 1 listing every file that differs",
+    )
+    parser.add_argument(
+        "--regenerate",
+        action="store_true",
+        help="with --check: also generate afresh into a temporary folder and compare with DIR "
+        "as skeleton and numbers (rtol 1e-9)",
     )
     parser.add_argument(
         "--force", action="store_true", help="rewrite every file even when DIR is up to date"
@@ -66,16 +77,18 @@ def _command(params_file: str | None, out: Path, substeps: int) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Generate (or check) the folder; --json writes the file list and the content hash."""
-    from cabledamp.codegen.generate import check, generate
-    from cabledamp.codegen.manifest import folder_inputs
-    from cabledamp.codegen.sources import Options
     from cabledamp.core.errors import InputError
 
     if args.substeps is not None and args.substeps < 1:
         raise InputError("--substeps", "substeps", "must be a positive integer")
+    if args.regenerate and not args.check:
+        raise InputError("--regenerate", None, "only goes with --check")
     out = Path(args.out)
     if args.check:
-        return _check(args, out, check, folder_inputs, Options)
+        return _check(args, out)
+    from cabledamp.codegen.generate import generate
+    from cabledamp.codegen.sources import Options
+
     params = params_from(args)
     options = Options(substeps=args.substeps or DEFAULT_SUBSTEPS)
     result = generate(params, out, options, force=args.force)
@@ -85,25 +98,34 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _check(
-    args: argparse.Namespace, out: Path, check: Any, folder_inputs: Any, options: Any
-) -> int:
-    """--check: compare the folder with what its own parameter file (or --params) gives."""
-    from cabledamp.derivation.parameters import load_params
+def _check(args: argparse.Namespace, out: Path) -> int:
+    """--check: compare the folder with its MANIFEST for its own parameter file (or --params)."""
+    from cabledamp.codegen.manifest import check_folder, folder_inputs, parameters_text
+    from cabledamp.codegen.sources import Options
 
     own, own_substeps = folder_inputs(out)
     substeps = args.substeps or own_substeps or DEFAULT_SUBSTEPS
+    options = Options(substeps=substeps)
     chosen = bool(args.params or args.set)
+    params: Any = None
     if chosen or own is None:
         params = params_from(args)
         params_file = args.params
     else:
-        params = load_params(own)
         params_file = str(own)
-    result = check(params, out, options(substeps=substeps))
+    if args.regenerate:
+        from cabledamp.codegen.generate import check
+        from cabledamp.derivation.parameters import load_params
+
+        result = check(params or load_params(own), out, options, regenerate=True)
+    else:
+        text = parameters_text(params) if params is not None else None
+        result = check_folder(out, options, text)
     payload = result.as_dict()
     payload["parameters_file"] = params_file or "bundled defaults"
     payload["substeps"] = substeps
+    if result.comparison is not None:
+        print(result.comparison.report())
     if not result.differing:
         write_json(args.json, payload)
         what = f"its own {own}" if params_file == str(own) and own else params_file or "defaults"
@@ -112,16 +134,40 @@ def _check(
             f"content hash {result.content_hash})"
         )
         return 0
+    _report_stale(args, out, result, params_file, own, own_substeps, substeps, payload)
+    return 1
+
+
+def _report_stale(
+    args: argparse.Namespace,
+    out: Path,
+    result: Any,
+    params_file: str | None,
+    own: Path | None,
+    own_substeps: int | None,
+    substeps: int,
+    payload: dict[str, Any],
+) -> None:
+    """What differs, and the commands that bring the folder up to date."""
     print(
         f"{out}: {len(result.differing)} file(s) differ from what cabledamp generates from "
         f"{params_file or 'the bundled defaults'}:"
     )
+    deep = result.comparison.differing if result.comparison is not None else []
     for name in result.differing:
-        print(f"  {name}")
+        why = []
+        if name in result.changed:
+            why.append("missing" if not (out / name).is_file() else "not the recorded bytes")
+        if name == "MANIFEST" and result.inputs_differ:
+            why.append("recorded for other inputs: " + ", ".join(result.inputs_differ))
+        if name in deep:
+            why.append("not equivalent to a fresh generation")
+        print(f"  {name} ({'; '.join(why)})" if why else f"  {name}")
     advice = []
-    if own is not None and chosen:
-        differs_from_own = load_params(own) != params
-        if differs_from_own:
+    if own is not None and (args.params or args.set):
+        from cabledamp.derivation.parameters import load_params
+
+        if load_params(own) != params_from(args):
             advice.append(
                 f"{out} was generated from another parameter set ({own}); to regenerate it "
                 f"from yours (replacing that set): {_command(args.params, out, substeps)}"
@@ -137,4 +183,3 @@ def _check(
     write_json(args.json, payload)
     for line in advice:
         print(line, file=sys.stderr)
-    return 1
