@@ -61,6 +61,18 @@ def to_casadi(
 ) -> list[ca.SX]:
     """Translate sympy expressions to CasADi SX, with ``symbols[i] -> values[i]``."""
     memo: dict[sp.Basic, ca.SX] = dict(zip(symbols, values, strict=True))
+    with_floats: dict[sp.Basic, bool] = {}
+
+    def has_floats(e: sp.Basic) -> bool:
+        if e not in with_floats:
+            with_floats[e] = isinstance(e, sp.Float) or any(has_floats(a) for a in e.args)
+        return with_floats[e]
+
+    def operands(e: sp.Basic) -> Sequence[sp.Basic]:
+        # sympy orders the terms of a sum (and the factors of a product) holding floats by
+        # the floats' bits: a last-bit difference of a gain would reorder the C.  The sort
+        # key of sympy's printing ranks the symbolic part first, the numbers last
+        return sorted(e.args, key=sp.default_sort_key) if has_floats(e) else e.args
 
     def walk(e: sp.Basic) -> ca.SX:
         if e in memo:
@@ -70,9 +82,11 @@ def to_casadi(
         elif isinstance(e, sp.Symbol):
             raise ValueError(f"free symbol {e} has no CasADi value")
         elif e.is_Add:
-            out = reduce(lambda acc, a: acc + walk(a), e.args[1:], walk(e.args[0]))
+            args = operands(e)
+            out = reduce(lambda acc, a: acc + walk(a), args[1:], walk(args[0]))
         elif e.is_Mul:
-            out = reduce(lambda acc, a: acc * walk(a), e.args[1:], walk(e.args[0]))
+            args = operands(e)
+            out = reduce(lambda acc, a: acc * walk(a), args[1:], walk(args[0]))
         elif e.is_Pow and e.args[1].is_Number:
             out = _power(walk(e.args[0]), e.args[1])
         elif e.is_Pow:
