@@ -64,9 +64,26 @@ from cabledamp.codegen.sources import Options, Sources, build_sources, c_double
 from cabledamp.core.fileio import write_atomic
 from cabledamp.core.params import Params, controller_setting
 from cabledamp.derivation.effects import param_values
+from cabledamp.numerics.controller_functions import ControllerFunction
 
 
 # --- rendering -----------------------------------------------------------------------------
+def recovery_context(ctrl: ControllerFunction) -> dict[str, str]:
+    """The frozen-tracker test, the return after a fault and the current bounds, for the
+    header's text and the C tests."""
+    rec = ctrl.info["recovery"]
+    limits = ctrl.info["fault_limits"]
+    return {
+        "frozen_ms": f"{1e3 * limits['frozen_time']:g}",  # type: ignore[index]
+        "outage_full": f"{limits['outage_full']:g}",  # type: ignore[index]
+        "recovery_hold": f"{rec.hold:d}",  # type: ignore[attr-defined]
+        "recovery_ramp": f"{rec.ramp:d}",  # type: ignore[attr-defined]
+        "single_share": f"{1.0 - rec.drop / rec.cap:.2g}",  # type: ignore[attr-defined]
+        "i1_floor": c_double(float(ctrl.info["i1_floor"])),  # type: ignore[arg-type]
+        "i2_ceiling": c_double(float(ctrl.info["i2_ceiling"])),  # type: ignore[arg-type]
+    }
+
+
 def render_files(src: Sources) -> dict[str, str]:
     """Every non-CasADi file of the folder, by name."""
     opt = src.options
@@ -117,6 +134,7 @@ def render_files(src: Sources) -> dict[str, str]:
         "x_n_gate_mm": f"{1e3 * fault_limits.get('x_n_gate', float('nan')):g}",
         "stuck_travel_mm": f"{1e3 * fault_limits.get('stuck_travel', float('nan')):g}",
         "reacquire": f"{fault_limits.get('reacquire', float('nan')):g}",
+        **recovery_context(src.controller),
         "fault_force_amp": c_double(FAULT_TEST_FORCE),
         "fault_force_w": c_double(math.sqrt(params["k"] / params["m"])),
         "casadi_version": CASADI_VERSION,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from cabledamp.core.params import Params
@@ -21,3 +22,37 @@ def other_params() -> Params:
     p.update(m=1.4, k=7000.0, b=1.1, k_L=12000.0, b_L=90.0, r_2=0.025, dx_1=0.8, dx_2=1.2)
     p.update(y_2=0.1, k_t2=0.25, I_1=6e-4, Ts=5e-4, F_pre=15.0, i_max=8.0)
     return p
+
+
+@pytest.fixture(scope="session")
+def c_controller(tmp_path_factory):
+    """generated/controller.c compiled as a shared library, called through ctypes."""
+    import ctypes
+    import os
+    import subprocess
+    from pathlib import Path
+
+    src = Path(__file__).resolve().parents[1] / "generated" / "controller.c"
+    lib = tmp_path_factory.mktemp("cctrl") / "libcontroller.so"
+    cc = os.environ.get("CC", "cc")
+    subprocess.run(
+        [cc, "-std=c99", "-O2", "-fPIC", "-shared", str(src), "-o", str(lib), "-lm"], check=True
+    )
+    dll = ctypes.CDLL(str(lib))
+    ll, dbl = ctypes.c_longlong, ctypes.c_double
+    sz = [ll() for _ in range(4)]
+    dll.cabledamp_controller_step_work(*[ctypes.byref(v) for v in sz])
+    n_arg, n_res, n_iw, n_w = (max(int(v.value), 1) for v in sz)
+    PD = ctypes.POINTER(dbl)
+
+    def step(y, s):
+        y_c = (dbl * 4)(*y)
+        s_c = (dbl * len(s))(*s)
+        u_c, sn_c, f_c = (dbl * 2)(), (dbl * len(s))(), (dbl * 2)()
+        arg = (PD * n_arg)(ctypes.cast(y_c, PD), ctypes.cast(s_c, PD))
+        res = (PD * n_res)(ctypes.cast(u_c, PD), ctypes.cast(sn_c, PD), ctypes.cast(f_c, PD))
+        iw, w = (ll * n_iw)(), (dbl * n_w)()
+        assert dll.cabledamp_controller_step(arg, res, iw, w, 0) == 0
+        return np.array(u_c[:]), np.array(sn_c[:]), np.array(f_c[:])
+
+    return step

@@ -17,7 +17,7 @@ import scipy.io
 
 from cabledamp import api
 from cabledamp.cli import main
-from cabledamp.control.embedded import design_embedded_controller
+from cabledamp.control.embedded import design_embedded_controller, state_names
 from cabledamp.control.loop import linear_loop
 from cabledamp.numerics.controller_functions import controller_function
 
@@ -256,7 +256,7 @@ def _c_gain(folder: Path, build: Path, n: int, nd: int) -> np.ndarray:
         capture_output=True,
     )
     c = ctypes.CDLL(str(lib))
-    ns = n + 1 + 2 * nd + 11
+    ns = len(state_names(tuple(f"z{i}" for i in range(n)), nd))
     s0 = (ctypes.c_double * ns).in_dll(c, "cabledamp_controller_s0")
     y_op = np.array((ctypes.c_double * 4).in_dll(c, "cabledamp_controller_y_op"))
     sz = [ctypes.c_longlong() for _ in range(4)]

@@ -184,42 +184,6 @@ def test_nonlinear_check_can_fail(params):
 
 
 # ------------------------------------------------ the generated C controller in the loop
-@pytest.fixture(scope="module")
-def c_controller(tmp_path_factory):
-    """generated/controller.c compiled as a shared library, called through ctypes."""
-    import ctypes
-    import os
-    import subprocess
-    from pathlib import Path
-
-    src = Path(__file__).resolve().parents[1] / "generated" / "controller.c"
-    lib = tmp_path_factory.mktemp("cctrl") / "libcontroller.so"
-    cc = os.environ.get("CC", "cc")
-    subprocess.run(
-        [cc, "-std=c99", "-O2", "-fPIC", "-shared", str(src), "-o", str(lib), "-lm"], check=True
-    )
-    dll = ctypes.CDLL(str(lib))
-    ll, dbl = ctypes.c_longlong, ctypes.c_double
-    sz = [ll() for _ in range(4)]
-    dll.cabledamp_controller_step_work(*[ctypes.byref(v) for v in sz])
-    n_arg, n_res, n_iw, n_w = (max(int(v.value), 1) for v in sz)
-    ns = int(dll.cabledamp_controller_step_sparsity_in(1) and 0) or None
-    del ns
-    PD = ctypes.POINTER(dbl)
-
-    def step(y, s):
-        y_c = (dbl * 4)(*y)
-        s_c = (dbl * len(s))(*s)
-        u_c, sn_c, f_c = (dbl * 2)(), (dbl * len(s))(), (dbl * 2)()
-        arg = (PD * n_arg)(ctypes.cast(y_c, PD), ctypes.cast(s_c, PD))
-        res = (PD * n_res)(ctypes.cast(u_c, PD), ctypes.cast(sn_c, PD), ctypes.cast(f_c, PD))
-        iw, w = (ll * n_iw)(), (dbl * n_w)()
-        assert dll.cabledamp_controller_step(arg, res, iw, w, 0) == 0
-        return np.array(u_c[:]), np.array(sn_c[:]), np.array(f_c[:])
-
-    return step
-
-
 def test_generated_c_controller_on_a_nonlinear_corner(ctrl, params, c_controller):
     """The compiled controller.c closes the loop on the worst corner's nonlinear stand (lag,
     friction, one more sample of delay; plant by the model value with effects): the same

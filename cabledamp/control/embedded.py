@@ -41,15 +41,17 @@ sympy expressions (`EmbeddedController`) that the code generator translates to C
 6. Fault handling (`FAULT_LIMITS`): a sample is a fault when a measurement is not finite or
    out of range (|x_n - x_n_op|, |phi_i - phi_i_op|, |x| beyond their bounds; the tests
    |v| < bound are false for NaN and +-inf), when the tracker's innovation jumps by more than
-   the gate x_n_gate in one sample, or when an encoder is stuck (its reading unchanged while
-   the estimated tip travels more than stuck_travel, counting only samples with a tip speed
-   above stuck_rate).  On a fault the controller commands the preload, skips
-   the measurement update (the observer predicts on), holds the previous cart position and
-   counts; after
-   ``reacquire`` consecutive faults the jump gate opens so that a lasting offset is taken up.
-   All of it is sympy Piecewise in the model value (CasADi if_else), so the C and the FMU
-   have it too.  Fault output: [flag, count], flag bit 0 non-finite / out of range, bit 1
-   jump, bit 2 stuck encoder; count = faulty samples since the start.
+   the gate x_n_gate in one sample (an encoder's by more than x_n_gate / r_i), when an encoder
+   is stuck (its reading unchanged while the estimated tip travels more than stuck_travel,
+   counting only samples with a tip speed above stuck_rate), or when the tracker repeats its
+   reading for frozen_time while an encoder moves (it stopped updating).  On a fault the
+   controller commands the preload, skips the measurement update (the observer predicts on),
+   holds the previous cart position and counts; after ``reacquire`` consecutive faults the
+   jump gate opens so that a lasting offset is taken up.  The feedback returns through
+   `Recovery`: held at the preload while the observer's error decays, then ramped in.  All
+   of it is sympy Piecewise in the model value (CasADi if_else), so the C and the FMU have
+   it too.  Fault output: [flag, count], flag = sum of `FAULT_BITS`; count = faulty samples
+   since the start.
 7. Start-up: from s0 (zero deviations, the commands on their way at the preload, not
    started) the first valid sample is taken as the operating point: its x_n, phi1, phi2
    become references the later samples are measured against (encoders count from where the
@@ -59,13 +61,14 @@ sympy expressions (`EmbeddedController`) that the code generator translates to C
 Internal state s = [zhat (predicted state deviations), what (tip force estimate), the commands
 on their way u_{k-1} .. u_{k-n_delay} (deviations from the preload), x_prev, phi_prev (2),
 tip travel with an unchanged encoder (2), consecutive faults, fault count, start-up
-references of x_n, phi1, phi2, started].  One step,
-with ok the fault test:
+references of x_n, phi1, phi2, started, the last valid tracker reading, samples it repeated
+while an encoder moved, recover].  One step, with ok the fault test and share the feedback's
+share after a fault (`Recovery`):
 
     e      = y_{1:3} - y_op - C zhat                    innovation
     zf     = zhat + M e                                 measurement update ([z, w] estimate)
     u_raw  = u_pre - K_z zf_z - K_u u_way
-    i      = preload if not ok else limited u_raw
+    i      = preload if not ok else limited (u_pre + share (u_raw - u_pre))
     zhat+  = A_a zf + B_a u_applied + E_ax x + E_axd (x - x_prev) / T_s   (zf -> zhat if not ok)
 """
 
@@ -106,15 +109,24 @@ FAULT_LIMITS: dict[str, float] = {
     "x_n_range": 0.02,  # m, largest |x_n - x_n_op| taken as a valid tracker reading
     "phi_range": 3.0,  # rad, largest |phi_i - phi_i_op| taken as a valid encoder reading
     "x_range": 1.0,  # m, largest |x| taken as a valid cart position
-    "x_n_gate": 3e-3,  # m, largest tracker innovation in one sample (beyond: a jump)
+    "x_n_gate": 3e-3,  # m, largest tracker innovation in one sample, and largest encoder
+    # innovation as cable length r_i * phi_i (beyond: a jump)
     "reacquire": 50.0,  # consecutive faulty samples after which the jump gate opens
     "stuck_rate": 1e-3,  # m/s, estimated tip speed counted as motion
     "stuck_eps": 1e-12,  # rad, an encoder reading changed by less than this is unchanged
     "stuck_travel": 1e-4,  # m, estimated tip travel with an encoder reading unchanged that
     # makes the encoder stuck (the cables tie the drives to the tip: 0.1 mm is ~5 mrad of
     # drive travel; a drive held by dry friction lets the tip move a few um only)
+    "frozen_eps": 1e-12,  # m, a tracker reading changed by less than this is unchanged
+    "frozen_time": 5e-3,  # s, time the tracker may repeat its reading while an encoder's
+    # reading changes (a tracker that stopped updating; a live one never repeats its noise)
+    "frozen_dphi": 1e-8,  # rad, an encoder change per sample that moves the tip far more than
+    # frozen_eps (a stand creeping to rest moves its drives 1e-10 rad and its tip 1e-12 m)
+    "settle_decay": 0.05,  # after a long outage, feedback returns once the observer's slowest
+    # mode has decayed to this fraction (hold), then ramps in over as many samples again
+    "outage_full": 10.0,  # faulty samples in a row after which the whole hold and ramp apply
 }
-FAULT_BITS: dict[str, int] = {"range": 1, "jump": 2, "stuck": 4}
+FAULT_BITS: dict[str, int] = {"range": 1, "jump": 2, "stuck": 4, "frozen": 8}
 
 FRICTION_SPEED = 2e-3  # rad/s, speed scale of the smooth sign in the friction compensation
 
@@ -203,11 +215,31 @@ Y_SYMBOLS: tuple[sp.Symbol, ...] = tuple(
 )
 
 
+# coefficients below this fraction of their row's largest are rounding residue of exact zeros
+# (LAPACK's Riccati, Kalman and ZOH results differ in the last bits between machines; the
+# bundled design's smallest genuine coefficient is 1e-8 of its row's largest)
+ZERO_RESIDUE = 1e-12
+
+
+def snap_zeros(coeffs: np.ndarray, const: float = 0.0) -> tuple[np.ndarray, float]:
+    """The row with residue (|c| <= `ZERO_RESIDUE` of the row's largest) set to exact zeros.
+
+    So the structure of the emitted code (which products CasADi folds away) does not depend on
+    the machine's rounding.
+    """
+    row = np.asarray(coeffs, float)
+    scale = float(np.max(np.abs(row), initial=abs(const)))
+    cut = ZERO_RESIDUE * scale
+    row = np.where(np.abs(row) <= cut, 0.0, row)
+    return row, (0.0 if abs(const) <= cut else float(const))
+
+
 def _lin(coeffs: np.ndarray, syms: tuple[sp.Symbol, ...], const: float = 0.0) -> sp.Expr:
-    """sum_i coeffs[i] syms[i] + const with float coefficients (exact zeros dropped)."""
-    terms = [sp.Float(float(c)) * z for c, z in zip(coeffs, syms, strict=True) if c != 0.0]
+    """sum_i coeffs[i] syms[i] + const with float coefficients (residue zeros dropped)."""
+    row, const = snap_zeros(coeffs, const)
+    terms = [sp.Float(float(c)) * z for c, z in zip(row, syms, strict=True) if c != 0.0]
     if const != 0.0:
-        terms.append(sp.Float(float(const)))
+        terms.append(sp.Float(const))
     return sp.Add(*terms) if terms else sp.Float(0.0)
 
 
@@ -405,12 +437,42 @@ def state_names(states: tuple[str, ...], nd: int) -> tuple[str, ...]:
         + tuple(f"u_way{j + 1}_{i + 1}" for j in range(nd) for i in range(2))
         + ("x_prev", "phi1_prev", "phi2_prev", "stuck1", "stuck2", "n_consec", "n_faults")
         + ("x_n_ref", "phi1_ref", "phi2_ref", "started")
+        + ("x_n_prev", "frozen", "recover")
     )
 
 
 # the internal state of the default design on the bundled parameters (no current-loop lag,
 # DEFAULT_N_DELAY); a design's own names are info["s_names"]
 S_NAMES: tuple[str, ...] = state_names(cd.STATE_NAMES, DEFAULT_N_DELAY)
+
+
+@dataclass(frozen=True)
+class Recovery:
+    """The feedback's return after a fault, in samples: held at the preload, then ramped in.
+
+    The state ``recover`` counts up by one per valid sample to ``ramp`` (full feedback) and
+    down by ``drop`` per faulty sample to ``-hold``; the feedback's share is recover / ramp,
+    clipped to [0, 1].  The hold lets the observer's error decay before it is fed back: the
+    Kalman filter's slowest modes are real poles near z = -1 (the sampled plant's zeros that
+    the large current-error noise recovers the LQR loop through), so a large innovation on
+    the first valid sample after an outage rings at half the sample rate.
+    """
+
+    hold: int  # samples at the preload after a long outage
+    ramp: int  # samples over which the feedback returns
+    drop: float  # fall of ``recover`` per faulty sample
+
+    @property
+    def cap(self) -> float:
+        """``recover`` in normal operation (full feedback)."""
+        return float(self.ramp)
+
+
+def recovery_schedule(observer_poles: np.ndarray, limits: dict[str, float]) -> Recovery:
+    """Hold until the slowest observer mode has decayed to ``settle_decay``, ramp as long."""
+    rho = float(np.max(np.abs(observer_poles)))
+    hold = max(1, int(np.ceil(np.log(limits["settle_decay"]) / np.log(rho))))
+    return Recovery(hold=hold, ramp=hold, drop=2.0 * hold / limits["outage_full"])
 
 
 def _placed(
@@ -509,7 +571,9 @@ def design_embedded_controller(
     zhat = S[:na]
     uway = S[na : na + 2 * nd]
     x_prev, ph1_prev, ph2_prev, st1, st2, n_consec, n_faults = S[na + 2 * nd : na + 2 * nd + 7]
-    ref0, ref1, ref2, started = S[na + 2 * nd + 7 :]
+    ref0, ref1, ref2, started = S[na + 2 * nd + 7 : na + 2 * nd + 11]
+    xn_prev, frozen, recover = S[na + 2 * nd + 11 :]
+    rec = recovery_schedule(obs_poles, FAULT_LIMITS)
     y_raw, y_x = Y_SYMBOLS[:3], Y_SYMBOLS[3]
     # measurements relative to the references taken at start-up (placeholders until the end)
     yc0, yc1, yc2 = (sp.Symbol(f"_y{i}_rel", real=True) for i in range(3))
@@ -543,8 +607,11 @@ def design_embedded_controller(
     # the tracker's innovation against the stored reference (plain symbols in a condition);
     # no jump test at the first sample, which sets the references
     e0 = e[0].xreplace({yc0: y_raw[0] - ref0})
+    e1 = e[1].xreplace({yc1: y_raw[1] - ref1})
+    e2 = e[2].xreplace({yc2: y_raw[2] - ref2})
+    phi_gate = (F["x_n_gate"] / params["r_1"], F["x_n_gate"] / params["r_2"])
     jump_ok = sp.Or(
-        small(e0, F["x_n_gate"]),
+        sp.And(small(e0, F["x_n_gate"]), small(e1, phi_gate[0]), small(e2, phi_gate[1])),
         n_consec >= sp.Float(F["reacquire"]),
         started < sp.Float(0.5),
     )
@@ -560,7 +627,19 @@ def design_embedded_controller(
                 sp.And(same, st >= sp.Float(F["stuck_travel"])),
             )
         )
-    stuck = sp.Or(*st_bad)
+    # the tracker repeats its reading while an encoder's changes: it stopped updating
+    same_x = small(y_raw[0] - xn_prev, F["frozen_eps"])
+    moving_x = sp.Or(
+        sp.Abs(y_raw[1] - ph1_prev) > sp.Float(F["frozen_dphi"]),
+        sp.Abs(y_raw[2] - ph2_prev) > sp.Float(F["frozen_dphi"]),
+    )
+    counts = sp.And(range_ok, same_x, moving_x)  # only valid samples count
+    changed_x = sp.And(range_ok, sp.Abs(y_raw[0] - xn_prev) >= sp.Float(F["frozen_eps"]))
+    frozen_next = sp.Piecewise((frozen + one, counts), (zero, changed_x), (frozen, True))
+    n_frozen = sp.Float(max(1, int(np.ceil(F["frozen_time"] / Ts - 1e-9))))
+    frozen_bad = sp.Or(sp.And(counts, frozen + one >= n_frozen), sp.And(same_x, frozen >= n_frozen))
+    stuck_enc = sp.Or(*st_bad)
+    stuck = sp.Or(stuck_enc, frozen_bad)
     valid = sp.And(range_ok, jump_ok)
 
     def pick(a: sp.Expr, b: sp.Expr) -> sp.Expr:
@@ -571,7 +650,8 @@ def design_embedded_controller(
     flag = (
         FAULT_BITS["range"] * sp.Piecewise((zero, range_ok), (one, True))
         + FAULT_BITS["jump"] * sp.Piecewise((zero, jump_ok), (one, range_ok), (zero, True))
-        + FAULT_BITS["stuck"] * sp.Piecewise((one, stuck), (zero, True))
+        + FAULT_BITS["stuck"] * sp.Piecewise((one, stuck_enc), (zero, True))
+        + FAULT_BITS["frozen"] * sp.Piecewise((one, frozen_bad), (zero, True))
     )
 
     # currents
@@ -582,6 +662,12 @@ def design_embedded_controller(
             speed = _lin(Gzf[j], v, float(gzf[j]))
             gain = float(friction_comp[i]) / params[f"k_t{i + 1}"]
             u_raw[i] = u_raw[i] + sp.Float(gain) * sp.tanh(speed / sp.Float(FRICTION_SPEED))
+    # after a fault the feedback returns through the hold and the ramp (`Recovery`)
+    # (full share as a branch of its own: the running loop's linearization does not see it)
+    share = sp.Piecewise(
+        (one, recover >= sp.Float(rec.cap)), (sp.Max(recover / sp.Float(rec.cap), zero), True)
+    )
+    u_raw = [sp.Float(u_pre[i]) + share * (u_raw[i] - sp.Float(u_pre[i])) for i in range(2)]
     i1 = sp.Min(sp.Max(u_raw[0], sp.Float(limits["i1_floor"])), sp.Float(limits["i_max"]))
     i2 = sp.Max(sp.Min(u_raw[1], sp.Float(limits["i2_ceiling"])), sp.Float(-limits["i_max"]))
     u = (pick(i1, sp.Float(u_pre[0])), pick(i2, sp.Float(u_pre[1])))
@@ -602,7 +688,8 @@ def design_embedded_controller(
         ok_i = _lin(np.concatenate([Hok[i], [ex[i], exp_[i]]]), v + (y_x, x_prev), float(hok[i]))
         bad_i = _lin(np.concatenate([Hbad[i], [e_cart[i]]]), v + (x_prev,))
         if nd == 0:
-            ok_i = ok_i + sp.Float(float(Ba[i, 0])) * du[0] + sp.Float(float(Ba[i, 1])) * du[1]
+            ba, _ = snap_zeros(Ba[i])
+            ok_i = ok_i + sp.Float(float(ba[0])) * du[0] + sp.Float(float(ba[1])) * du[1]
         s_next.append(pick(ok_i, bad_i))
     if nd:
         s_next += du + list(uway[: 2 * (nd - 1)])
@@ -625,6 +712,12 @@ def design_embedded_controller(
     s_next += [
         *ref_now,
         sp.Piecewise((one, started > sp.Float(0.5)), (one, range_ok), (zero, True)),
+        sp.Piecewise((y_raw[0], range_ok), (xn_prev, True)),
+        frozen_next,
+        pick(
+            sp.Min(recover + one, sp.Float(rec.cap)),
+            sp.Max(recover - sp.Float(rec.drop), sp.Float(-rec.hold)),
+        ),
     ]
     rel = {yc: y_raw[i] - ref_now[i] for i, yc in enumerate((yc0, yc1, yc2))}
     u = tuple(sp.sympify(e).xreplace(rel) for e in u)
@@ -634,6 +727,8 @@ def design_embedded_controller(
     s0 = [0.0] * len(S)
     s0[na + 2 * nd + 1] = float(y_op[1])
     s0[na + 2 * nd + 2] = float(y_op[2])
+    s0[names.index("x_n_prev")] = float(y_op[0])
+    s0[names.index("recover")] = rec.cap
     s_op = list(s0)  # running at the operating point (started): linearize about this, not s0
     s_op[names.index("started")] = 1.0
 
@@ -668,6 +763,8 @@ def design_embedded_controller(
         "y_names": Y_NAMES,
         "fault_limits": dict(F),
         "fault_bits": dict(FAULT_BITS),
+        "recovery": rec,
+        "phi_gate": phi_gate,
     }
     return EmbeddedController(
         Ts=Ts,

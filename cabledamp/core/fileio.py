@@ -27,8 +27,12 @@ def write_atomic_bytes(path: str | Path, data: bytes) -> None:
 
 def to_plain(obj: Any) -> Any:
     """Numpy values, arrays and tuples as plain JSON-ready Python values."""
+    import dataclasses
+
     import numpy as np  # here, so that the command line starts without numpy
 
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return to_plain(dataclasses.asdict(obj))
     if isinstance(obj, dict):
         return {str(k): to_plain(v) for k, v in obj.items()}
     if isinstance(obj, list | tuple):
