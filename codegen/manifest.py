@@ -306,7 +306,7 @@ def check_folder(out_dir: Path, options: Options, parameters: str | None = None)
     check_out_dir(out_dir)
     recorded = read_manifest(out_dir)
     if recorded is None:
-        return Result(out_dir, "", [], False, [MANIFEST], ["the folder has no MANIFEST"])
+        return Result(out_dir, "", [], False, [MANIFEST], changed=[MANIFEST])
     changed = []
     for name, sha in sorted(recorded.files.items()):
         path = out_dir / name
