@@ -282,10 +282,11 @@ def _inputs_differ(recorded: Manifest, parts: dict[str, str]) -> list[str]:
             out.append(f"{name} {value} here, {was or 'none'} in the MANIFEST")
         elif kind == "source":
             sources.append(name)
-        else:
+        elif key in parts:
             out.append(_PART_NAMES.get(key, key))
     if sources:
-        out.append(f"the generator's sources ({', '.join(sources)})")
+        more = f", and {len(sources) - 4} more" if len(sources) > 4 else ""
+        out.append(f"the generator's sources ({', '.join(sources[:4])}{more})")
     return out or ["the input hash"]
 
 
