@@ -75,13 +75,13 @@ def calibrate(n: int, seed: int) -> None:
     """Thresholds and the unexplained ratio from records of the calibration family
     (`cabledamp.diagnosis.cases`): n effect-free records and n per named effect."""
     from cabledamp.derivation.effects import FIT
-    from cabledamp.diagnosis import workflow
+    from cabledamp.diagnosis import candidates
     from cabledamp.diagnosis.cases import calibration_cases
     from cabledamp.diagnosis.locate import ratio_limit
     from cabledamp.diagnosis.workflow import diagnose
 
-    threshold = workflow.ENCODER_THRESHOLD
-    workflow.ENCODER_THRESHOLD = float("inf")  # the encoders' improvements on x_n's selection
+    threshold = candidates.ENCODER_THRESHOLD
+    candidates.ENCODER_THRESHOLD = float("inf")  # the encoders' improvements on x_n's selection
     best: dict[str, list[tuple[float, float]]] = {}
     encoders: dict[str, list[float]] = {}
     wrong: dict[str, list[tuple[float, float]]] = {}
@@ -109,7 +109,7 @@ def calibrate(n: int, seed: int) -> None:
                 finite = np.isfinite(c.encoder_improvement)
                 if c.name != effect and c.status == "ok" and c.x_n_not_worse and finite:
                     encoders.setdefault(c.name, []).append(c.encoder_improvement)
-        ratio = float(diag.noise["final_gap_over_floor"])
+        ratio = diag.noise.final_gap_over_floor
         right = diag.named == ([] if effect == "none" else [effect])
         if right:
             ratios.setdefault(effect, []).append(ratio)

@@ -52,7 +52,7 @@ def main() -> None:
         rows = []
         for case in (a, b):
             d = diagnose(case.columns, case.start)
-            rows.append((",".join(d.missing_effects), float(d.noise["final_gap_over_floor"])))
+            rows.append((",".join(d.missing_effects), d.noise.final_gap_over_floor))
         col = f"i{a.drive}"
         drift = a.columns[col] - b.columns[col]
         fs = 1.0 / float(a.columns["t"][1] - a.columns["t"][0])

@@ -3,7 +3,7 @@
 Run:
   .venv/bin/python benchmarks/bench_independent.py --single 8 --pairs 2 --unlisted 3 --clean 10
 
-The records come from `benchmarks/independent_stand.py` (hand-written right-hand side, scipy
+The records come from `cabledamp.diagnosis.independent_stand` (hand-written right-hand side, scipy
 solve_ivp, other effect forms, excitations and noise), never from the generator the thresholds
 were calibrated on; the seed (default 90210) was never used for calibration.  Scoring:
 
@@ -18,18 +18,13 @@ were calibrated on; the seed (default 90210) was never used for calibration.  Sc
 from __future__ import annotations
 
 import argparse
-import os
-import sys
 import time
 import traceback
 
 import numpy as np
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-
-from independent_stand import LISTED, PAIRS, UNLISTED, make_record  # noqa: E402
-
-from cabledamp.diagnosis.cases import SHORT_NAMES  # noqa: E402
+from cabledamp.diagnosis.cases import SHORT_NAMES
+from cabledamp.diagnosis.independent_stand import LISTED, PAIRS, UNLISTED, make_record
 
 SHORT = SHORT_NAMES
 
@@ -44,12 +39,12 @@ def run_one(labels: tuple[str, ...], rng: np.random.Generator, duration: float) 
         out = {
             "named": list(d.missing_effects),
             "gaps": [float(g["gap"]) for g in d.gap_sequence()],
-            "floor": float(d.noise["gap_floor"]),  # type: ignore[arg-type]
-            "rest": d.rest.get("equation", ""),
+            "floor": d.noise.gap_floor,
+            "rest": d.rest.equation if d.rest is not None else "",
             "discovered": [
-                f"{t['equation']}: {t['expression']} (gap {float(t['gap_after']):.4f})"
+                f"{t.equation}: {t.expression} (gap {t.gap_after:.4f})"
                 for t in d.discovered
-                if "gap_after" in t
+                if not t.failed
             ],
         }
     except Exception as err:  # noqa: BLE001 - a crash is a result of the benchmark

@@ -99,7 +99,9 @@ class FitSpec:
     workflow's start strategy and its test of "indistinguishable from absent"; ``threshold`` is
     the least relative held-out improvement that names it (calibrated on effect-free records),
     ``family`` says how many members its search has, ``quantity`` names what the absence
-    test speaks of.
+    test speaks of.  ``frees_drive``: the effect can leave a drive free (a slack cable), which
+    then integrates its current sensor's drift, so a model holding it is held to the noise
+    floor's looser limit (`cabledamp.diagnosis.locate.ratio_limit`).
     """
 
     fitted: tuple[str, ...]
@@ -115,6 +117,7 @@ class FitSpec:
     lower_samples: dict[str, float] = field(default_factory=dict)
     frequency_span: dict[str, tuple[float, float]] = field(default_factory=dict)
     scale: dict[str, float] = field(default_factory=dict)
+    frees_drive: bool = False
 
 
 @dataclass(frozen=True)
@@ -177,6 +180,7 @@ EFFECTS: tuple[Effect, ...] = (
             threshold=0.06,
             family="one structure, no parameter",
             quantity="cable",
+            frees_drive=True,
         ),
         switch="cable_slack",
     ),

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
 import subprocess
@@ -18,13 +19,14 @@ from cabledamp.cli import main
 from cabledamp.core.records import write_record
 from cabledamp.derivation.effects import EFFECT_KEYS, EFFECT_NAMES, active_effects, build_model
 from cabledamp.derivation.parameters import load_params, to_toml, validate
+from cabledamp.diagnosis import independent_stand as stand
 from cabledamp.diagnosis import outputs, record
 from cabledamp.diagnosis.workflow import diagnose
 from cabledamp.numerics.experiments import preload_currents, sweep_experiment
 
-# records of the independent stand simulator (benchmarks/independent_stand.py: hand-written
-# right-hand side, scipy solve_ivp, other effect forms, excitations and noise); seed 100 and
-# up were never used for calibration.  The full confusion runs are in
+# records of the independent stand simulator (`cabledamp.diagnosis.independent_stand`:
+# hand-written right-hand side, scipy solve_ivp, other effect forms, excitations and noise);
+# seed 100 and up were never used for calibration.  The full confusion runs are in
 # benchmarks/bench_independent.py.
 INDEPENDENT_SEED = 100
 SLICE: tuple[tuple[tuple[str, ...], list[str]], ...] = (
@@ -32,13 +34,7 @@ SLICE: tuple[tuple[tuple[str, ...], list[str]], ...] = (
     (("coulomb_friction", "measurement_delay"), ["measurement_delay", "coulomb_friction"]),
     (("cogging_torque",), ["unexplained"]),
 )
-
-
-def _independent_stand():
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-    import independent_stand
-
-    return independent_stand
+DATA = Path(__file__).resolve().parent / "data"
 
 
 SLACK_SEED = 12
@@ -53,7 +49,6 @@ def test_dry_friction_is_confirmed_by_the_drive_equations() -> None:
     friction the output error alone may fit)."""
     from cabledamp.diagnosis.equation_error import dry_friction_estimate
 
-    stand = _independent_stand()
     rng = np.random.default_rng(11)
     rec = stand.make_record(("coulomb_friction",), rng, duration=10.0)
     data = record.prepare(rec.columns)
@@ -94,7 +89,6 @@ def test_a_second_mode_in_series_is_named() -> None:
     """A second mode of the independent stand in series (modal superposition, the beam's m
     and k as a decay test and Eq. (11) would give them) is found in the coupled-mass form:
     named, with the tip mass refit below the one-mode value, the gap down by a third."""
-    stand = _independent_stand()
     rec = stand.make_record(("second_beam_mode",), np.random.default_rng(3), duration=16.0)
     assert rec.effects["second_beam_mode"]["form"] == "series"
     diag = diagnose(rec.columns, rec.start, source="independent")
@@ -110,9 +104,8 @@ WEAK_MODE_SEED = 117  # a coupled second mode at 37 Hz that x_n alone shows too 
 def test_a_mode_seen_mostly_in_the_drive_encoders_is_named() -> None:
     """A coupled second mode of the independent stand whose x_n gap improvement stays under
     the family's threshold is named on the drive encoders' held-out gaps (x_n's not worse)."""
-    from cabledamp.diagnosis.workflow import encoders_open
+    from cabledamp.diagnosis.selection import encoders_open
 
-    stand = _independent_stand()
     rng = np.random.default_rng(WEAK_MODE_SEED)
     rec = stand.make_record(("second_beam_mode",), rng, duration=10.0)
     assert rec.effects["second_beam_mode"]["form"] == "coupled"
@@ -131,9 +124,8 @@ def test_independent_records_slice(capsys: pytest.CaptureFixture[str]) -> None:
     of a pair in the order of their size, an effect outside the list answered "unexplained"
     (never a listed name); the fitted delay within 15 %; the gap ends near the noise floor
     when the named effects explain the record."""
-    from cabledamp.diagnosis.workflow import encoders_open
+    from cabledamp.diagnosis.selection import encoders_open
 
-    stand = _independent_stand()
     rows = []
     for labels, expected in SLICE:
         rng = np.random.default_rng(INDEPENDENT_SEED)
@@ -174,18 +166,13 @@ def test_independent_records_slice(capsys: pytest.CaptureFixture[str]) -> None:
             print(f"  {' + '.join(labels) or 'none':<40} -> {named} ({sec:.0f} s)")
 
 
-# the generator's state before a cogging record of
-# `benchmarks/bench_independent.py --seed 16180` (its 67th record: a sweep of drive 2 whose gap
-# is 60 times the noise floor)
-COGGING_STATE = {
-    "bit_generator": "PCG64",
-    "state": {
-        "state": 216590491307094904870390304168579056180,
-        "inc": 91155537985774147922981434259815676777,
-    },
-    "has_uint32": 1,
-    "uinteger": 1159891849,
-}
+def _cogging_record() -> tuple[dict[str, np.ndarray], dict[str, float]]:
+    """A cogging record of the independent stand (a 16 s sweep of drive 2 whose gap is 60
+    times the noise floor; the forward selection names a listed effect on it), and the
+    parameter file the diagnosis starts from."""
+    with np.load(DATA / "cogging_record.npz") as npz:
+        columns = {k: npz[k] for k in npz.files}
+    return columns, json.loads((DATA / "cogging_record_start.json").read_text())
 
 
 def test_a_listed_effect_that_stood_in_for_a_discovered_term_is_withdrawn() -> None:
@@ -193,39 +180,42 @@ def test_a_listed_effect_that_stood_in_for_a_discovered_term_is_withdrawn() -> N
     takes a small part of it; with the terms found beyond the list in the model, that effect
     no longer passes its test and is withdrawn -- the answer is "unexplained", the parameter
     file holds the terms and not the effect."""
-    stand = _independent_stand()
-    rng = np.random.default_rng()
-    rng.bit_generator.state = COGGING_STATE
-    rec = stand.make_record(("cogging_torque",), rng, duration=16.0)
-    diag = diagnose(rec.columns, rec.start, source="independent")
+    columns, start = _cogging_record()
+    diag = diagnose(columns, start, source="independent")
     added = [st.added for st in diag.steps if st.added is not None]
     assert added, "the forward selection named nothing: the record no longer tests this"
     assert diag.missing_effects == ["unexplained"]
-    assert {w["effect"] for w in diag.withdrawn} == set(added)
+    assert {w.effect for w in diag.withdrawn} == set(added)
     for w in diag.withdrawn:
-        assert w["improvement"] <= w["threshold"]
-        assert all(k not in diag.parameters for k in EFFECT_KEYS[str(w["effect"])])
+        assert w.improvement <= w.threshold
+        assert all(k not in diag.parameters for k in EFFECT_KEYS[w.effect])
     out = diag.as_json()
     term = out["discovered_terms"][0]
     assert term["in_parameter_file"] and "sin(" in term["expression"]
     assert term["gap_after"] == pytest.approx(diag.gap_after)
     assert diag.gap_after < diag.unexplained_gap / 3
-    assert out["gaps"][-2]["withdrawn"] == diag.withdrawn[-1]["effect"]
+    assert out["gaps"][-2]["withdrawn"] == diag.withdrawn[-1].effect
     assert set(k for k in diag.parameters if k.startswith("term_")) == set(term["coefficients"])
 
 
-# the generator's state before the first slack record of
-# `benchmarks/bench_diagnose.py --calibrate 8` (seed 777): a sweep of drive 2 whose right model
-# leaves 3 times the noise floor
-SLACK_CALIBRATION_STATE = {
-    "bit_generator": "PCG64",
-    "state": {
-        "state": 151892225045208825729627104300166238335,
-        "inc": 225602981554823962289316896657083664657,
-    },
-    "has_uint32": 0,
-    "uinteger": 849557054,
-}
+def _slack_case() -> tuple[dict[str, np.ndarray], dict[str, float]]:
+    """A calibration-family record of cable slack (a sweep of drive 2 whose right model leaves
+    3 times the noise floor) from its stand and sweep settings, and the parameter file the
+    diagnosis starts from (the bundled one with the geometry and the beam as measured)."""
+    from cabledamp.diagnosis.cases import KNOWN
+
+    spec = json.loads((DATA / "slack_case.json").read_text())
+    nominal = load_params()
+    truth = {**nominal, **spec["truth"]}
+    columns = sweep_experiment(
+        truth,
+        spec["drive"],
+        duration=spec["duration_s"],
+        amplitude=spec["amplitude_a"],
+        noise=spec["noise"],
+        seed=spec["seed"],
+    )
+    return columns, {**nominal, **{k: truth[k] for k in KNOWN}}
 
 
 def test_a_slack_model_is_not_unexplained_by_the_drift_its_free_drive_integrates() -> None:
@@ -233,16 +223,64 @@ def test_a_slack_model_is_not_unexplained_by_the_drift_its_free_drive_integrates
     (the slack drive integrates the current sensor's offset drift, which the floor does not
     hold); with a slackening cable in the model the limit is `FREE_DRIVE_RATIO`, and nothing
     is added after the slack."""
-    from cabledamp.diagnosis.cases import make_case
     from cabledamp.diagnosis.locate import FREE_DRIVE_RATIO, UNEXPLAINED_RATIO
 
-    rng = np.random.default_rng()
-    rng.bit_generator.state = SLACK_CALIBRATION_STATE
-    case = make_case("cable_slack", rng)
-    diag = diagnose(case.columns, case.start)
+    columns, start = _slack_case()
+    diag = diagnose(columns, start)
     assert diag.missing_effects == ["cable_slack"]
-    assert UNEXPLAINED_RATIO < float(diag.noise["final_gap_over_floor"]) < FREE_DRIVE_RATIO
-    assert diag.noise["ratio_limit"] == FREE_DRIVE_RATIO
+    assert UNEXPLAINED_RATIO < diag.noise.final_gap_over_floor < FREE_DRIVE_RATIO
+    assert diag.noise.ratio_limit == FREE_DRIVE_RATIO
+
+
+def test_the_record_generators_are_reproducible_from_their_seed() -> None:
+    """Both record generators (the calibration family and the independent stand) give the
+    same record for the same seed and another record for another seed."""
+    from cabledamp.diagnosis.cases import make_case
+
+    def case(seed: int) -> dict[str, np.ndarray]:
+        return make_case("coulomb_friction", np.random.default_rng(seed), duration=2.0).columns
+
+    def independent(seed: int) -> dict[str, np.ndarray]:
+        rng = np.random.default_rng(seed)
+        return stand.make_record(("coulomb_friction",), rng, duration=1.0).columns
+
+    for make in (case, independent):
+        first, again, other = make(5), make(5), make(6)
+        assert set(first) == set(again) == set(other)
+        assert all(np.array_equal(first[k], again[k]) for k in first)
+        assert not np.array_equal(first["x_n"], other["x_n"])
+
+
+def test_thresholds_stand_above_the_calibrated_wrong_improvement() -> None:
+    """Every family's threshold is above the largest improvement a wrong candidate reached on
+    the calibration records; a scan over a continuum's at twice it at least."""
+    from cabledamp.derivation.effects import FIT
+    from cabledamp.diagnosis.candidates import CALIBRATED_WRONG_IMPROVEMENT
+
+    for name, spec in FIT.items():
+        assert spec.threshold > CALIBRATED_WRONG_IMPROVEMENT, name
+        if "continuum" in spec.family:
+            assert spec.threshold >= 2 * CALIBRATED_WRONG_IMPROVEMENT, name
+
+
+def test_the_shortest_record_follows_the_blocks() -> None:
+    """The record-length check and its message use one rule, for the number of blocks asked
+    for: a record just long enough passes, a shorter one is refused with that length."""
+    from cabledamp.core.errors import InputError
+    from cabledamp.diagnosis.workflow import check_record, min_duration
+
+    assert min_duration(8) == pytest.approx(5.5)
+    for n_blocks in (4, 8, 12):
+        shortest = min_duration(n_blocks)
+        assert min_duration(n_blocks + 2) > shortest
+        for duration, ok in ((shortest + 0.01, True), (shortest - 0.01, False)):
+            t = np.arange(0.0, duration, 1e-3)
+            cols = {"t": t, "i1": np.sin(t), "i2": np.zeros_like(t), "x_n": np.sin(t)}
+            if ok:
+                check_record(cols, "r.csv", n_blocks)
+                continue
+            with pytest.raises(InputError, match=f">= {shortest:g} s"):
+                check_record(cols, "r.csv", n_blocks)
 
 
 def test_filtered_derivatives_keep_the_acceleration() -> None:
@@ -482,7 +520,18 @@ def _candidate(name: str, eff: dict[str, float], std: dict[str, float]):
     from cabledamp.derivation.effects import FIT
     from cabledamp.diagnosis.result import CandidateResult
 
-    return CandidateResult(name, {}, eff, std, 0.01, 0.01, 0.5, FIT[name].threshold, 1, {})
+    return CandidateResult(
+        name=name,
+        params={},
+        effect_params=eff,
+        std=std,
+        gap=0.01,
+        score=0.01,
+        improvement=0.5,
+        threshold=FIT[name].threshold,
+        n_added=1,
+        nominal_shift={},
+    )
 
 
 def test_effects_indistinguishable_from_absent_are_not_named() -> None:
@@ -529,18 +578,22 @@ def test_a_candidate_passes_on_x_n_or_on_the_encoders() -> None:
     """The held-out test reads x_n and the drive encoders: an effect that leaves x_n's gap
     as it was but halves the encoders' passes; one that improves the encoders while x_n's gap
     grows does not; x_n's improvement alone passes as before."""
-    from cabledamp.diagnosis.workflow import ENCODER_THRESHOLD, PENALTY, score_against
+    from cabledamp.diagnosis.candidates import ENCODER_THRESHOLD, PENALTY, score_against
 
-    current = _candidate("second_beam_mode", {}, {})
-    current.gap, current.encoder_gaps = 0.0200, (0.0100, 0.0120)
+    current = dataclasses.replace(
+        _candidate("second_beam_mode", {}, {}), gap=0.0200, encoder_gaps=(0.0100, 0.0120)
+    )
 
     def scored(gap: float, enc: tuple[float, float]):
-        c = _candidate("second_beam_mode", {"m_2": 0.1}, {})
-        c.n_added, c.gap, c.encoder_gaps = 3, gap, enc
-        c.encoder_threshold = ENCODER_THRESHOLD
-        c.score = gap * (1 + PENALTY * 3)
-        score_against(c, current)
-        return c
+        c = dataclasses.replace(
+            _candidate("second_beam_mode", {"m_2": 0.1}, {}),
+            n_added=3,
+            gap=gap,
+            encoder_gaps=enc,
+            encoder_threshold=ENCODER_THRESHOLD,
+            score=gap * (1 + PENALTY * 3),
+        )
+        return score_against(c, current)
 
     halved = scored(0.0199, (0.0050, 0.0060))
     assert halved.encoder_improvement == pytest.approx(1 - 1.03 * 0.5)
@@ -551,23 +604,22 @@ def test_a_candidate_passes_on_x_n_or_on_the_encoders() -> None:
     assert same.encoder_improvement < ENCODER_THRESHOLD and not same.passes
     x_n = scored(0.0150, (0.0100, 0.0120))
     assert x_n.passes and x_n.passes_x_n and not x_n.passes_encoders
-    x_n.status = "absent"
-    assert not x_n.passes
+    assert not dataclasses.replace(x_n, status="absent").passes
 
 
 def test_a_failing_candidate_is_reported_and_the_run_goes_on(monkeypatch) -> None:
     """A candidate whose refit raises (an SVD that does not converge) is ranked as failed;
     the others are refit and the diagnosis completes."""
-    from cabledamp.diagnosis import workflow
+    from cabledamp.diagnosis import candidates, workflow
 
-    original = workflow.refit_variant
+    original = candidates.refit_variant
 
     def flaky(name, *args, **kwargs):
         if name == "measurement_delay":
             raise np.linalg.LinAlgError("SVD did not converge")
         return original(name, *args, **kwargs)
 
-    monkeypatch.setattr(workflow, "refit_variant", flaky)
+    monkeypatch.setattr(candidates, "refit_variant", flaky)
     params = load_params()
     params["tau_c1"], params["tau_c2"] = 0.03, 0.03
     i_pre = preload_currents(params)
@@ -627,7 +679,6 @@ def test_a_tracker_nonlinearity_is_written_as_the_x_n_measurement_map(tmp_path) 
     from cabledamp.diagnosis.scores import held_out_gap
     from cabledamp.numerics.simulate import measured_x_n, simulate
 
-    stand = _independent_stand()
     rec = stand.make_record(("tracker_nonlinearity",), np.random.default_rng(100), duration=10.0)
     diag = diagnose(rec.columns, rec.start, source="independent")
     assert diag.missing_effects == ["unexplained"], (diag.missing_effects, rec.description)

@@ -153,22 +153,22 @@ def _report(args: argparse.Namespace, diag: Diagnosis, seconds: float) -> int:
     names = ", ".join(diag.missing_effects) or "none"
     print(f"\nmissing effects: {names}")
     print("held-out gap (x_n): " + " -> ".join(f"{g['gap']:.4f}" for g in diag.gap_sequence()))
-    floor = diag.noise.get("gap_floor", float("nan"))
+    floor = diag.noise.gap_floor
     print(f"noise floor of this record: {floor:.4f}")
-    for k, v in final.effect_params.items():
-        err = f" +/- {final.std[k]:.2g}" if k in final.std else ""
-        print(f"  {k} = {v:.5g}{err}")
-    if diag.rest:
-        bands = ", ".join(f"{a:.1f}-{b:.1f} Hz" for a, b in diag.rest["frequency_bands_hz"])
-        print(f"unexplained rest: in the {diag.rest['equation']} equation; {bands or '-'}")
+    for key, v in final.effect_params.items():
+        err = f" +/- {final.std[key]:.2g}" if key in final.std else ""
+        print(f"  {key} = {v:.5g}{err}")
+    if diag.rest is not None:
+        bands = ", ".join(f"{a:.1f}-{b:.1f} Hz" for a, b in diag.rest.frequency_bands_hz)
+        print(f"unexplained rest: in the {diag.rest.equation} equation; {bands or '-'}")
         print(f"  gap with the named effects {diag.unexplained_gap:.4f}")
     for t in diag.discovered:
-        if "gap_after" not in t:
-            print(f"term search failed: {t.get('failed', '')}")
+        if t.failed:
+            print(f"term search failed: {t.failed}")
             continue
-        where = "in the parameter file" if t["in_parameter_file"] else "reported only"
-        print(f"discovered term ({t['equation']}): {t['expression']}")
-        print(f"  held-out gap {float(t['gap_after']):.4f} ({where})")
+        where = "in the parameter file" if t.in_parameter_file else "reported only"
+        print(f"discovered term ({t.equation}): {t.expression}")
+        print(f"  held-out gap {t.gap_after:.4f} ({where})")
     print(f"({seconds:.1f} s)")
     result = diag.as_json()
     result["seconds"] = seconds

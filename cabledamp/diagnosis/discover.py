@@ -23,6 +23,7 @@ held-out gap passes.  An offset of the recorded x_n is not fitted: the drift rem
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from concurrent.futures import Executor
 from typing import Any
@@ -32,6 +33,7 @@ import numpy as np
 from cabledamp.core.params import Params
 from cabledamp.derivation.effects import term_basis
 from cabledamp.diagnosis import record, refit
+from cabledamp.diagnosis.evidence import DiscoveredTerm
 from cabledamp.diagnosis.locate import equation_residuals
 from cabledamp.diagnosis.outputs import NUMERICAL_ERRORS
 
@@ -208,7 +210,7 @@ def confirm(
     weights: np.ndarray,
     eqs: list[str],
     coefs: dict[str, float],
-) -> dict[str, object]:
+) -> DiscoveredTerm:
     """Refit the whole model with the proposed terms (coefficients free) on the training
     blocks; groups whose coefficients stay within two standard errors of zero are dropped and
     the model refit once more.  Its held-out gap, coefficients, standard errors, and whether
@@ -246,17 +248,17 @@ def confirm(
     )
     passes = bool(np.isfinite(gap) and improvement > TERM_THRESHOLD and significant)
     used = sorted({_equation(k) for k in keys})
-    return {
-        "equation": " + ".join(e for e in eqs if e in used) or " + ".join(eqs),
-        "expression": expression(coef_fit),
-        "coefficients": coef_fit,
-        "std_errors": {k: std[k] for k in keys},
-        "gap_after": gap,
-        "improvement": improvement,
-        "passes": passes,
-        "in_parameter_file": passes,
-        "fit": f,
-    }
+    return DiscoveredTerm(
+        equation=" + ".join(e for e in eqs if e in used) or " + ".join(eqs),
+        expression=expression(coef_fit),
+        coefficients=coef_fit,
+        std_errors={k: std[k] for k in keys},
+        gap_after=gap,
+        improvement=improvement,
+        passes=passes,
+        in_parameter_file=passes,
+        fit=f,
+    )
 
 
 def measurement_start(data: record.Data, final: Any) -> dict[str, float]:
@@ -276,13 +278,13 @@ def measurement_start(data: record.Data, final: Any) -> dict[str, float]:
     return {k: float(c) for k, c in zip(keys, coef / scale, strict=True)}
 
 
-def measurement_term(data: record.Data, final: Any, weights: np.ndarray) -> dict[str, object]:
+def measurement_term(data: record.Data, final: Any, weights: np.ndarray) -> DiscoveredTerm:
     """A gain error and a quadratic nonlinearity of the recorded x_n: started from their
     least-squares fit to the output residual, confirmed like an equation term (`confirm`)."""
     return confirm(data, final, weights, [MEASUREMENT], measurement_start(data, final))
 
 
-def _confirmed(job: tuple[Callable[..., dict[str, object]], tuple]) -> dict[str, object] | None:
+def _confirmed(job: tuple[Callable[..., DiscoveredTerm], tuple]) -> DiscoveredTerm | None:
     fn, args = job
     try:
         return fn(*args)
@@ -292,12 +294,12 @@ def _confirmed(job: tuple[Callable[..., dict[str, object]], tuple]) -> dict[str,
 
 def discover(
     data: record.Data, final: Any, weights: np.ndarray, pool: Executor | None = None
-) -> list[dict[str, object]]:
+) -> list[DiscoveredTerm]:
     """Terms beyond the named effects that pass the held-out test, best first (each with
-    the refit model's gap and its refit under ``"fit"``).  The parameter file holds the best
+    the refit model's gap and its refit, ``fit``).  The parameter file holds the best
     one: a further passing term is reported with ``in_parameter_file`` false.  With a pool,
     the equation term and the measurement correction are confirmed in parallel processes."""
-    jobs: list[tuple[Callable[..., dict[str, object]], tuple]] = []
+    jobs: list[tuple[Callable[..., DiscoveredTerm], tuple]] = []
     proposal = propose(data, final)
     if proposal is not None:
         eqs, coefs = proposal
@@ -307,8 +309,5 @@ def discover(
         results = list(pool.map(_confirmed, jobs))
     else:
         results = [_confirmed(job) for job in jobs]
-    out = [t for t in results if t is not None and t["passes"]]
-    out.sort(key=lambda t: float(t["gap_after"]))  # type: ignore[arg-type]
-    for term in out[1:]:
-        term["in_parameter_file"] = False
-    return out
+    out = sorted((t for t in results if t is not None and t.passes), key=lambda t: t.gap_after)
+    return out[:1] + [dataclasses.replace(t, in_parameter_file=False) for t in out[1:]]

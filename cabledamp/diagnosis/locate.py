@@ -20,8 +20,25 @@ import numpy as np
 from scipy.signal import coherence, csd, welch
 
 from cabledamp.core.params import PARAMETER_NAMES
+from cabledamp.derivation.effects import FIT
 from cabledamp.diagnosis import equation_error, outputs, record
+from cabledamp.diagnosis.evidence import (
+    FrequencyClues,
+    Location,
+    MeasurementFit,
+    NoiseFloor,
+    SpectralPeak,
+    TimeClues,
+    UnexplainedRest,
+)
 from cabledamp.numerics.simulate import Trajectory, cable_forces
+
+# A spectrum above this fraction of the sampling rate (the top 40 % of the range up to fs/2,
+# where the stand hardly responds) is taken as the white part of its noise.
+WHITE_FROM = 0.3
+# The current sensors' noise is drawn from a fixed seed: a record's floor is the same on
+# every run.
+CURRENT_NOISE_SEED = 20221
 
 
 def _nper(data: record.Data) -> int:
@@ -111,21 +128,21 @@ def locate(
     chosen: Any,
     ee_residuals: dict[str, np.ndarray],
     band: tuple[float, float],
-) -> dict[str, object]:
-    """Numbers that localize the baseline's residual (JSON-ready)."""
+) -> Location:
+    """Numbers that localize the baseline's residual."""
     sim = base.fit.sim
     sp = spectra(data, sim.y)
     f = sp["f"]
     inband = (f >= band[0]) & (f <= band[1])
     above = f > 1.2 * band[1]
     p_res = sp["residual_psd"]
-    peak: dict[str, float] = {"f_hz": float("nan"), "prominence": float("nan")}
+    peak = SpectralPeak()
     if above.sum() > 5:
         k = int(np.argmax(p_res[above]))
-        peak = {
-            "f_hz": float(f[above][k]),
-            "prominence": float(p_res[above][k] / max(np.median(p_res[above]), 1e-300)),
-        }
+        peak = SpectralPeak(
+            f_hz=float(f[above][k]),
+            prominence=float(p_res[above][k] / max(np.median(p_res[above]), 1e-300)),
+        )
     # phase of measured/simulated x_n against frequency: slope = -2 pi * delay
     w = np.where(inband, np.sqrt(sp["input_psd"]), 0.0)
     om = 2 * np.pi * f
@@ -155,27 +172,27 @@ def locate(
         for i in (1, 2)
     }
     ee_scale = {"beam": float(beam_scale), **{k: float(v) for k, v in drive_scale.items()}}
-    return {
-        "excited_band_hz": list(band),
-        "equation_residual_rms": eq_rms,
-        "equation_residual_scale": ee_scale,
-        "time": {
-            "worst_window_s": t_peak,
-            "worst_window_ratio": float(ratio_t[k]) if len(ratio_t) else float("nan"),
-            "median_window_ratio": float(np.median(ratio_t)) if len(ratio_t) else float("nan"),
-            "sweep_frequency_there_hz": float(np.interp(t_peak, data.t, finst)),
-        },
-        "frequency": {
-            "residual_power_in_band": float(np.sum(p_res[inband]) / max(np.sum(p_res), 1e-300)),
-            "max_coherence_in_band": float(np.max(sp["coherence"][inband]))
+    return Location(
+        excited_band_hz=(float(band[0]), float(band[1])),
+        equation_residual_rms=eq_rms,
+        equation_residual_scale=ee_scale,
+        time=TimeClues(
+            worst_window_s=t_peak,
+            worst_window_ratio=float(ratio_t[k]) if len(ratio_t) else float("nan"),
+            median_window_ratio=float(np.median(ratio_t)) if len(ratio_t) else float("nan"),
+            sweep_frequency_there_hz=float(np.interp(t_peak, data.t, finst)),
+        ),
+        frequency=FrequencyClues(
+            residual_power_in_band=float(np.sum(p_res[inband]) / max(np.sum(p_res), 1e-300)),
+            max_coherence_in_band=float(np.max(sp["coherence"][inband]))
             if inband.any()
             else float("nan"),
-            "peak_above_band": peak,
-            "phase_slope_delay_s": slope_delay,
-            "phase_slope_r2": 1.0 - ss_res / ss_tot if ss_tot > 0 else float("nan"),
-        },
-        "conditions": conditions(data, base.params, sim),
-    }
+            peak_above_band=peak,
+            phase_slope_delay_s=slope_delay,
+            phase_slope_r2=1.0 - ss_res / ss_tot if ss_tot > 0 else float("nan"),
+        ),
+        conditions=conditions(data, base.params, sim),
+    )
 
 
 def params_force(data: record.Data, params: dict[str, float]) -> np.ndarray:
@@ -206,8 +223,10 @@ FREE_DRIVE_RATIO = 4.0
 
 
 def ratio_limit(effects: tuple[str, ...]) -> float:
-    """The multiple of the floor above which a model's gap is unexplained."""
-    return FREE_DRIVE_RATIO if "cable_slack" in effects else UNEXPLAINED_RATIO
+    """The multiple of the floor above which a model's gap is unexplained: `FREE_DRIVE_RATIO`
+    when an effect of the model can leave a drive free (`FitSpec.frees_drive`)."""
+    frees = any(FIT[e].frees_drive for e in effects if e in FIT)
+    return FREE_DRIVE_RATIO if frees else UNEXPLAINED_RATIO
 
 
 def _white_level(signal: np.ndarray, fs: float) -> float:
@@ -215,11 +234,11 @@ def _white_level(signal: np.ndarray, fs: float) -> float:
     of the frequency range (robust against a peak there), times the bandwidth."""
     x = np.asarray(signal, float) - float(np.mean(signal))
     f, p = welch(x, fs=fs, nperseg=int(min(len(x) // 8, 1024)))
-    sel = f >= 0.3 * fs
+    sel = f >= WHITE_FROM * fs
     return float(np.median(p[sel]) * fs / 2.0) if sel.any() else 0.0
 
 
-def noise_floor(data: record.Data, final: Any, band: tuple[float, float]) -> dict[str, object]:
+def noise_floor(data: record.Data, final: Any, band: tuple[float, float]) -> NoiseFloor:
     """The held-out gap measurement noise alone would leave, from the record itself.
 
     Two parts: the tracker's white noise on x_n (its spectrum well above the excited band,
@@ -235,7 +254,7 @@ def noise_floor(data: record.Data, final: Any, band: tuple[float, float]) -> dic
     sig_u = [np.sqrt(_white_level(data.u[:, j], data.fs)) for j in range(2)]
     var_resp = 0.0
     if final.fit is not None and max(sig_u) > 0:
-        rng = np.random.default_rng(20221)
+        rng = np.random.default_rng(CURRENT_NOISE_SEED)
         noisy = record.Data(**{**data.__dict__})
         noisy.u = data.u + rng.standard_normal(data.u.shape) * np.array(sig_u)[None, :]
         try:
@@ -247,15 +266,15 @@ def noise_floor(data: record.Data, final: Any, band: tuple[float, float]) -> dic
     floor = float(np.sqrt(var_x + var_resp) / max(sig, 1e-30))
     limit = ratio_limit(tuple(final.effects))
     gap = held_out_gap(final.fit.sim.y, data) if final.fit is not None else float("nan")
-    return {
-        "tracker_noise_rms_m": float(np.sqrt(var_x)),
-        "current_noise_rms_a": [float(v) for v in sig_u],
-        "response_to_current_noise_rms_m": float(np.sqrt(var_resp)),
-        "gap_floor": floor,
-        "ratio_limit": limit,
-        "unexplained_above": limit * floor,
-        "final_gap_over_floor": gap / floor if floor > 0 else float("nan"),
-    }
+    return NoiseFloor(
+        tracker_noise_rms_m=float(np.sqrt(var_x)),
+        current_noise_rms_a=(float(sig_u[0]), float(sig_u[1])),
+        response_to_current_noise_rms_m=float(np.sqrt(var_resp)),
+        gap_floor=floor,
+        ratio_limit=limit,
+        unexplained_above=limit * floor,
+        final_gap_over_floor=gap / floor if floor > 0 else float("nan"),
+    )
 
 
 def equation_residuals(data: record.Data, final: Any) -> dict[str, np.ndarray]:
@@ -291,8 +310,8 @@ def _coherent_rms(res: np.ndarray, data: record.Data, band: tuple[float, float])
 
 
 def unexplained_rest(
-    data: record.Data, final: Any, band: tuple[float, float], noise: dict[str, object]
-) -> dict[str, object]:
+    data: record.Data, final: Any, band: tuple[float, float], noise: NoiseFloor
+) -> UnexplainedRest:
     """Where the final model's rest lives: which equation (beam, drive 1, drive 2, or the
     x_n measurement), which frequencies, which operating condition."""
     keep = slice(int(record.BURN_IN_S * data.fs), None)
@@ -321,7 +340,8 @@ def unexplained_rest(
         where = "x_n measurement"
     # frequencies: where the residual spectrum stands above its own level far above the band
     f, p_res = welch(res, fs=data.fs, nperseg=_nper(data))
-    floor_psd = float(np.median(p_res[f >= 0.3 * data.fs])) if np.any(f >= 0.3 * data.fs) else 0
+    white = f >= WHITE_FROM * data.fs
+    floor_psd = float(np.median(p_res[white])) if np.any(white) else 0
     excess = p_res / max(floor_psd, 1e-300)
     sel = (f > 0.3) & (excess > 10.0)
     bands: list[list[float]] = []
@@ -333,17 +353,17 @@ def unexplained_rest(
     power = [
         float(np.sum(p_res[(f >= lo) & (f <= hi)])) for lo, hi in bands
     ]  # rank the bands by residual power
-    top = [bands[k] for k in np.argsort(power)[::-1][:3]]
+    top = tuple((bands[k][0], bands[k][1]) for k in np.argsort(power)[::-1][:3])
     cond = conditions(data, {k: final.params[k] for k in PARAMETER_NAMES}, final.fit.sim)
     hot = {k: v for k, v in cond.items() if not k.startswith("fraction") and v > 1.5}
     peak_f = float(f[sel][np.argmax(p_res[sel])]) if sel.any() else float("nan")
-    return {
-        "equation": where,
-        "equation_coherent_residual_over_scale": eq_score,
-        "measurement_gain_offset_quadratic_explains": explained,
-        "measurement_fit": {"gain": float(coef[0]), "quadratic": float(coef[1])},
-        "frequency_bands_hz": top,
-        "peak_frequency_hz": peak_f,
-        "conditions": hot,
-        "gap_over_floor": noise.get("final_gap_over_floor"),
-    }
+    return UnexplainedRest(
+        equation=where,
+        equation_coherent_residual_over_scale=eq_score,
+        measurement_gain_offset_quadratic_explains=explained,
+        measurement_fit=MeasurementFit(gain=float(coef[0]), quadratic=float(coef[1])),
+        frequency_bands_hz=top,
+        peak_frequency_hz=peak_f,
+        conditions=hot,
+        gap_over_floor=noise.final_gap_over_floor,
+    )

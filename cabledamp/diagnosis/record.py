@@ -18,6 +18,9 @@ from cabledamp.numerics.signals import DRIFT_CUTOFF
 DRIFT_CUTOFF_HZ = DRIFT_CUTOFF  # the paper subtracts drift below 0.3 Hz (Sec. 2.1.2)
 DRIFT_ORDER = 2  # the workflow's drift filter (its thresholds are calibrated with it)
 BURN_IN_S = 0.5  # samples after the start of the simulation that are never scored
+# a drive counts as excited when its current varies by more than this fraction of the more
+# varied one's (the other drive then only holds its preload)
+EXCITED_FRACTION = 0.1
 
 
 def filtered_derivatives(
@@ -101,6 +104,6 @@ def prepare(columns: dict[str, np.ndarray], n_blocks: int = 8, cutoff: float = 6
     vel0 = np.array([filt[c][1][0] for c in ("x_n", "phi1", "phi2")])
     spread = [float(np.std(u[:, j] - np.mean(u[:, j]))) for j in range(2)]
     top = max(spread) if max(spread) > 0 else 1.0
-    excited = (spread[0] > 0.1 * top, spread[1] > 0.1 * top)
+    excited = (spread[0] > EXCITED_FRACTION * top, spread[1] > EXCITED_FRACTION * top)
     raw = {k: np.asarray(v, float) for k, v in columns.items()}
     return Data(t, fs, u, d, y, raw, train, test, blocks, pos0, vel0, excited, filt)

@@ -3,6 +3,7 @@ forward selection, the diagnosis with its JSON form."""
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -10,11 +11,20 @@ import numpy as np
 from cabledamp.core.params import Params
 from cabledamp.derivation.effects import FIT
 from cabledamp.diagnosis import record, refit
+from cabledamp.diagnosis.evidence import (
+    DiscoveredTerm,
+    Location,
+    NoiseFloor,
+    UnexplainedRest,
+    Withdrawal,
+)
 
 
-@dataclass
+@dataclass(frozen=True)
 class CandidateResult:
-    """One model's refit and score: the baseline, a candidate, or a model of the selection."""
+    """One model's refit and score: the baseline, a candidate, or a model of the selection.
+
+    Built by keyword; a changed copy is made with `dataclasses.replace`."""
 
     name: str
     params: Params
@@ -129,13 +139,13 @@ class Diagnosis:
     steps: list[Step]
     data: record.Data
     start: Params
+    location: Location
+    noise: NoiseFloor
     channel_gaps: dict[str, dict[str, float]] = field(default_factory=dict)
-    location: dict[str, object] = field(default_factory=dict)
-    noise: dict[str, object] = field(default_factory=dict)
-    rest: dict[str, object] = field(default_factory=dict)
-    discovered: list[dict[str, object]] = field(default_factory=list)
+    rest: UnexplainedRest | None = None  # None when the named effects explain the record
+    discovered: list[DiscoveredTerm] = field(default_factory=list)
     # named effects withdrawn once the discovered terms were in the model (their test again)
-    withdrawn: list[dict[str, object]] = field(default_factory=list)
+    withdrawn: list[Withdrawal] = field(default_factory=list)
     unexplained_gap: float = float("nan")  # the named effects' gap, before discovered terms
     source: str = ""
 
@@ -159,24 +169,28 @@ class Diagnosis:
         """The final model (the baseline when no effect is named)."""
         return self.final
 
-    def gap_sequence(self) -> list[dict[str, object]]:
+    def gap_sequence(self) -> list[dict[str, str | float]]:
         """Gap before, after each addition, and of the final model."""
-        out: list[dict[str, object]] = [{"model": "paper model", "gap": self.gap_before}]
+        out: list[dict[str, str | float]] = [{"model": "paper model", "gap": self.gap_before}]
         effects: list[str] = []
         for added, _, gap in additions(self.steps, self.final):
             effects.append(added)
             out.append({"model": "+ " + " + ".join(effects), "added": added, "gap": gap})
         for w in self.withdrawn:
-            effects.remove(str(w["effect"]))
+            effects.remove(w.effect)
             out.append(
                 {
-                    "model": "with the discovered terms, - " + str(w["effect"]),
-                    "withdrawn": w["effect"],
-                    "gap": w["gap_without"],
+                    "model": "with the discovered terms, - " + w.effect,
+                    "withdrawn": w.effect,
+                    "gap": w.gap_without,
                 }
             )
         out.append({"model": "final", "gap": self.gap_after})
         return out
+
+    def nominal_shift(self) -> dict[str, float]:
+        """Relative shift of the nominal parameters from the baseline to the final model."""
+        return _shift(self.baseline, self.final)
 
     def as_json(self) -> dict[str, object]:
         """The base keys and the rest of the evidence (non-finite numbers as null)."""
@@ -199,7 +213,7 @@ class Diagnosis:
             "nominal_std_errors_before": {
                 k: v for k, v in self.baseline.std.items() if k in refit.NOMINAL_FREE
             },
-            "nominal_shift_relative": _shift(self.baseline, final),
+            "nominal_shift_relative": self.nominal_shift(),
             "ranking": [c.summary() for c in self.ranking],
             "selection": [
                 {
@@ -210,14 +224,12 @@ class Diagnosis:
                 }
                 for st in self.steps
             ],
-            "noise_floor": self.noise,
-            "unexplained_rest": self.rest,
-            "discovered_terms": [
-                {k: v for k, v in t.items() if k != "fit"} for t in self.discovered
-            ],
-            "withdrawn_effects": self.withdrawn,
+            "noise_floor": dataclasses.asdict(self.noise),
+            "unexplained_rest": dataclasses.asdict(self.rest) if self.rest is not None else {},
+            "discovered_terms": [t.to_json() for t in self.discovered],
+            "withdrawn_effects": [dataclasses.asdict(w) for w in self.withdrawn],
             "channel_gaps": self.channel_gaps,
-            "location": self.location,
+            "location": dataclasses.asdict(self.location),
             "split": {
                 "blocks": [
                     {

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -14,7 +15,13 @@ import numpy as np  # noqa: E402
 from cabledamp.core.fileio import write_atomic  # noqa: E402
 from cabledamp.derivation.parameters import to_toml  # noqa: E402
 from cabledamp.diagnosis.locate import spectra  # noqa: E402
-from cabledamp.diagnosis.result import Diagnosis  # noqa: E402
+from cabledamp.diagnosis.result import CandidateResult, Diagnosis  # noqa: E402
+
+
+def _simulated(model: CandidateResult) -> np.ndarray:
+    """The simulated outputs of a model of the diagnosis (every model it reports was fitted)."""
+    assert model.fit is not None, model.name
+    return model.fit.sim.y
 
 
 def _shade_test(ax: plt.Axes, diag: Diagnosis) -> None:
@@ -27,8 +34,8 @@ def _shade_test(ax: plt.Axes, diag: Diagnosis) -> None:
 def plot_time(diag: Diagnosis, path: Path) -> None:
     """Measured and simulated x_n, and the residual before and after, over the record."""
     d = diag.data
-    before = diag.baseline.fit.sim.y[:, 0]  # type: ignore[union-attr]
-    after = diag.chosen.fit.sim.y[:, 0]  # type: ignore[union-attr]
+    before = _simulated(diag.baseline)[:, 0]
+    after = _simulated(diag.chosen)[:, 0]
     fig, axes = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
     for ax in axes:
         _shade_test(ax, diag)
@@ -53,9 +60,9 @@ def plot_time(diag: Diagnosis, path: Path) -> None:
 def plot_frequency(diag: Diagnosis, path: Path) -> None:
     """Residual spectrum against the input's, coherence, and the phase of measured/simulated."""
     d = diag.data
-    sb = spectra(d, diag.baseline.fit.sim.y)  # type: ignore[union-attr]
-    sa = spectra(d, diag.chosen.fit.sim.y)  # type: ignore[union-attr]
-    band = diag.location.get("excited_band_hz", [0.5, 30.0])
+    sb = spectra(d, _simulated(diag.baseline))
+    sa = spectra(d, _simulated(diag.chosen))
+    band = diag.location.excited_band_hz
     f = sb["f"]
     sel = f > 0.2
     fig, axes = plt.subplots(3, 1, figsize=(10, 9), sharex=True)
@@ -76,7 +83,7 @@ def plot_frequency(diag: Diagnosis, path: Path) -> None:
     inb = sel & (f >= band[0]) & (f <= band[1])
     axes[2].semilogx(f[inb], np.degrees(sb["phase"][inb]), "C0", label="before")
     axes[2].semilogx(f[inb], np.degrees(sa["phase"][inb]), "C2", label="after")
-    tau = diag.location.get("frequency", {}).get("phase_slope_delay_s", 0.0)  # type: ignore[union-attr]
+    tau = diag.location.frequency.phase_slope_delay_s
     axes[2].semilogx(
         f[inb],
         -np.degrees(2 * np.pi * f[inb] * tau),
@@ -139,19 +146,19 @@ def plot_rest(diag: Diagnosis, path: Path) -> None:
     from scipy.signal import welch
 
     d = diag.data
-    final = diag.final.fit.sim.y[:, 0]  # type: ignore[union-attr]
-    before = diag.baseline.fit.sim.y[:, 0]  # type: ignore[union-attr]
+    final = _simulated(diag.final)[:, 0]
+    before = _simulated(diag.baseline)[:, 0]
     nper = int(min(len(d) // 4, 4 * d.fs))
     f, pb = welch(d.y[:, 0] - before, fs=d.fs, nperseg=nper)
     _, pa = welch(d.y[:, 0] - final, fs=d.fs, nperseg=nper)
-    floor = float(diag.noise.get("gap_floor", np.nan)) * float(np.std(d.y[d.test, 0]))
+    floor = diag.noise.gap_floor * float(np.std(d.y[d.test, 0]))
     sel = f > 0.2
     fig, axes = plt.subplots(2, 1, figsize=(10, 7))
     axes[0].loglog(f[sel], pb[sel], "C0", lw=0.8, label="residual, paper model")
     axes[0].loglog(f[sel], pa[sel], "C2", lw=0.8, label="residual, final model")
     if np.isfinite(floor) and floor > 0:
         axes[0].axhline(floor**2 / (d.fs / 2), color="k", ls="--", lw=0.8, label="noise floor")
-    for lo, hi in diag.rest.get("frequency_bands_hz", []):  # type: ignore[union-attr]
+    for lo, hi in diag.rest.frequency_bands_hz if diag.rest is not None else ():
         axes[0].axvspan(lo, hi, color="C3", alpha=0.15)
     axes[0].set_xlabel("f [Hz] (red: where the rest stands above the floor)")
     axes[0].set_ylabel("PSD [m^2/Hz]")
@@ -171,24 +178,30 @@ def _fmt(v: object) -> str:
     return str(v)
 
 
-def report_markdown(diag: Diagnosis, figures: dict[str, str]) -> str:
-    """The report: the workflow's steps, the evidence and the result."""
-    loc = diag.location
-    lines = [
+def _summary(diag: Diagnosis) -> list[str]:
+    """The record, the answer and the gaps of the models in turn."""
+    band = diag.location.excited_band_hz
+    named = ", ".join(f"`{e}`" for e in diag.missing_effects) or "`none`"
+    return [
         "# cabledamp diagnose",
         "",
         f"Record: `{diag.source}`, {len(diag.data)} samples at "
-        f"{diag.data.fs:g} Hz; excited band {loc['excited_band_hz'][0]:.2f}-"  # type: ignore[index]
-        f"{loc['excited_band_hz'][1]:.2f} Hz.",  # type: ignore[index]
+        f"{diag.data.fs:g} Hz; excited band {band[0]:.2f}-{band[1]:.2f} Hz.",
         "",
-        f"**Missing effects: {', '.join(f'`{e}`' for e in diag.missing_effects) or '`none`'}**"
+        f"**Missing effects: {named}**"
         f" - held-out gap {diag.gap_before:.4f} before, {diag.gap_after:.4f} after; the "
-        f"record's noise leaves {float(diag.noise.get('gap_floor', np.nan)):.4f}.",
+        f"record's noise leaves {diag.noise.gap_floor:.4f}.",
         "",
         "| model | held-out gap |",
         "| --- | ---: |",
-        *[f"| {g['model']} | {float(g['gap']):.4f} |" for g in diag.gap_sequence()],  # type: ignore[arg-type]
+        *[f"| {g['model']} | {float(g['gap']):.4f} |" for g in diag.gap_sequence()],
         "",
+    ]
+
+
+def _baseline_section(diag: Diagnosis, figures: dict[str, str]) -> list[str]:
+    """Step 1: the paper model's identified parameters."""
+    lines = [
         "## 1. Baseline",
         "",
         "The paper's model, Eqs. (1)-(6), identified on the training blocks (equation error, "
@@ -202,26 +215,38 @@ def report_markdown(diag: Diagnosis, figures: dict[str, str]) -> str:
     for k, v in diag.baseline.params.items():
         if k in diag.baseline.std:
             lines.append(f"| `{k}` | {v:.5g} | {diag.baseline.std[k]:.2g} |")
-    lines += ["", f"![time]({figures['time']})", "", "## 2. Where they disagree", ""]
-    lines += ["| clue | value |", "| --- | ---: |"]
-    for group in ("time", "frequency", "conditions"):
-        for k, v in loc[group].items():  # type: ignore[union-attr]
-            if isinstance(v, dict):
-                v = ", ".join(f"{a}={_fmt(b)}" for a, b in v.items())
-            lines.append(f"| {group}: {k} | {_fmt(v)} |")
-    for k, v in loc["equation_residual_rms"].items():  # type: ignore[union-attr]
-        scale = loc["equation_residual_scale"][k]  # type: ignore[index]
-        lines.append(f"| equation {k}: residual RMS / force scale | {v / max(scale, 1e-30):.4g} |")
-    for c, g in diag.channel_gaps.get("none", {}).items():
-        lines.append(f"| channel {c}: held-out gap | {g:.4g} |")
-    lines += [
-        "",
-        f"![frequency]({figures['frequency']})",
-        "",
+    return lines + ["", f"![time]({figures['time']})", ""]
+
+
+def _location_section(diag: Diagnosis, figures: dict[str, str]) -> list[str]:
+    """Step 2: the clues that localize the residual."""
+    loc = diag.location
+    lines = ["## 2. Where they disagree", "", "| clue | value |", "| --- | ---: |"]
+    clues: dict[str, dict[str, object]] = {
+        "time": dataclasses.asdict(loc.time),
+        "frequency": dataclasses.asdict(loc.frequency),
+        "conditions": dict(loc.conditions),
+    }
+    for group, values in clues.items():
+        for clue, value in values.items():
+            if isinstance(value, dict):
+                value = ", ".join(f"{a}={_fmt(b)}" for a, b in value.items())
+            lines.append(f"| {group}: {clue} | {_fmt(value)} |")
+    for eq, rms in loc.equation_residual_rms.items():
+        scale = loc.equation_residual_scale[eq]
+        lines.append(
+            f"| equation {eq}: residual RMS / force scale | {rms / max(scale, 1e-30):.4g} |"
+        )
+    for channel, g in diag.channel_gaps.get("none", {}).items():
+        lines.append(f"| channel {channel}: held-out gap | {g:.4g} |")
+    return lines + ["", f"![frequency]({figures['frequency']})", ""]
+
+
+def _selection_section(diag: Diagnosis, figures: dict[str, str]) -> list[str]:
+    """Step 3: every round of the forward selection with its ranking."""
+    lines = [
         "## 3. Which effects are missing",
         "",
-    ]
-    lines += [
         "Forward selection: each candidate refit together with the nominal parameters and the "
         "effects already added; score = held-out gap x (1 + penalty x added parameters); it "
         "passes when 1 - score/(current gap) exceeds the family's threshold (set from "
@@ -232,10 +257,10 @@ def report_markdown(diag: Diagnosis, figures: dict[str, str]) -> str:
         "passing one is added, the rest tested again.",
         "",
     ]
-    for k, st in enumerate(diag.steps, start=1):
+    for n, st in enumerate(diag.steps, start=1):
         label = " + ".join(st.effects) or "paper model"
         lines += [
-            f"Round {k}, against {label} (gap {st.gap:.4f}): added `{st.added or 'nothing'}`.",
+            f"Round {n}, against {label} (gap {st.gap:.4f}): added `{st.added or 'nothing'}`.",
             "",
             "| candidate | held-out gap | improvement | threshold | encoders: improvement "
             "(threshold) | verdict | parameters |",
@@ -253,74 +278,99 @@ def report_markdown(diag: Diagnosis, figures: dict[str, str]) -> str:
                 f"{eff} |"
             )
         lines.append("")
-    lines += [f"![ranking]({figures['ranking']})", "", "## 4. What is left", ""]
+    return lines + [f"![ranking]({figures['ranking']})", ""]
+
+
+def _rest_section(diag: Diagnosis, figures: dict[str, str]) -> list[str]:
+    """Step 4: the noise floor and, above it, where the unexplained rest lives."""
     nz = diag.noise
-    lines += [
+    lines = [
+        "## 4. What is left",
+        "",
         f"Noise floor from the record itself: tracker white noise "
-        f"{1e6 * float(nz.get('tracker_noise_rms_m', np.nan)):.2f} um RMS, the model's "
+        f"{1e6 * nz.tracker_noise_rms_m:.2f} um RMS, the model's "
         f"response to the current sensors' noise "
-        f"{1e6 * float(nz.get('response_to_current_noise_rms_m', np.nan)):.2f} um RMS: a gap "
-        f"of {float(nz.get('gap_floor', np.nan)):.4f}. The named effects leave "
-        f"{float(nz.get('final_gap_over_floor', np.nan)):.2f} times that (limit "
-        f"{float(nz.get('ratio_limit', np.nan)):.1f}).",
+        f"{1e6 * nz.response_to_current_noise_rms_m:.2f} um RMS: a gap "
+        f"of {nz.gap_floor:.4f}. The named effects leave "
+        f"{nz.final_gap_over_floor:.2f} times that (limit "
+        f"{nz.ratio_limit:.1f}).",
         "",
     ]
-    if diag.rest:
+    if diag.rest is not None:
         r = diag.rest
-        bands = ", ".join(f"{a:.1f}-{b:.1f} Hz" for a, b in r["frequency_bands_hz"])  # type: ignore[union-attr]
-        cond = (
-            ", ".join(f"{a} ({_fmt(b)})" for a, b in r["conditions"].items()) or "none stands out"
-        )  # type: ignore[union-attr]
+        bands = ", ".join(f"{a:.1f}-{b:.1f} Hz" for a, b in r.frequency_bands_hz)
+        cond = ", ".join(f"{a} ({_fmt(b)})" for a, b in r.conditions.items()) or "none stands out"
         lines += [
-            f"**Unexplained rest**: it lives in the **{r['equation']}** equation; frequencies "
+            f"**Unexplained rest**: it lives in the **{r.equation}** equation; frequencies "
             f"{bands or '-'}; operating conditions: {cond}.",
             "",
             f"![rest]({figures['rest']})",
             "",
         ]
-    if diag.rest:
-        lines += ["## 5. Beyond the list: proposed terms", ""]
+    return lines
+
+
+def _beyond_section(diag: Diagnosis) -> list[str]:
+    """Step 5 (with an unexplained rest only): the proposed terms and withdrawn effects."""
+    if diag.rest is None:
+        return []
+    lines = [
+        "## 5. Beyond the list: proposed terms",
+        "",
+        "Sparse regression (greedy orthogonal matching pursuit on a library of functions "
+        "of the measured states and currents) of each equation's residual, confirmed by "
+        "refitting the whole model with the term on the training blocks and scoring it "
+        "on the held-out blocks like a named effect; on the measurement side a gain "
+        "error and a quadratic term of the recorded x_n (the output map), confirmed the "
+        "same way.",
+        "",
+    ]
+    terms = [t for t in diag.discovered if not t.failed]
+    if terms:
+        lines += ["| equation | term | held-out gap | in the parameter file |"]
+        lines += ["| --- | --- | ---: | --- |"]
+        for t in terms:
+            lines.append(
+                f"| {t.equation} | `{t.expression}` | {t.gap_after:.4f} | "
+                f"{'yes' if t.in_parameter_file else 'no'} |"
+            )
+    else:
+        lines += ["No library term passed the held-out test."]
+    for w in diag.withdrawn:
         lines += [
-            "Sparse regression (greedy orthogonal matching pursuit on a library of functions "
-            "of the measured states and currents) of each equation's residual, confirmed by "
-            "refitting the whole model with the term on the training blocks and scoring it "
-            "on the held-out blocks like a named effect; on the measurement side a gain "
-            "error and a quadratic term of the recorded x_n (the output map), confirmed the "
-            "same way.",
             "",
+            f"With the term in the model, `{w.effect}` was tested again against the model "
+            f"without it: held-out gap {w.gap_with:.4f} with it, "
+            f"{w.gap_without:.4f} without (improvement "
+            f"{w.improvement:+.3f}, threshold {w.threshold:.2f}); it "
+            "stood in for the term and is withdrawn.",
         ]
-        terms = [t for t in diag.discovered if "gap_after" in t]
-        if terms:
-            lines += ["| equation | term | held-out gap | in the parameter file |"]
-            lines += ["| --- | --- | ---: | --- |"]
-            for t in terms:
-                lines.append(
-                    f"| {t['equation']} | `{t['expression']}` | {float(t['gap_after']):.4f} | "  # type: ignore[arg-type]
-                    f"{'yes' if t['in_parameter_file'] else 'no'} |"
-                )
-        else:
-            lines += ["No library term passed the held-out test."]
-        for w in diag.withdrawn:
-            lines += [
-                "",
-                f"With the term in the model, `{w['effect']}` was tested again against the model "
-                f"without it: held-out gap {float(w['gap_with']):.4f} with it, "  # type: ignore[arg-type]
-                f"{float(w['gap_without']):.4f} without (improvement "  # type: ignore[arg-type]
-                f"{float(w['improvement']):+.3f}, threshold {float(w['threshold']):.2f}); it "  # type: ignore[arg-type]
-                "stood in for the term and is withdrawn.",
-            ]
-        lines.append("")
-    lines += ["## 6. The extended model", ""]
+    return lines + [""]
+
+
+def _extended_section(diag: Diagnosis) -> list[str]:
+    """Step 6: the nominal parameters' shift and the extended model's parameter file."""
+    lines = ["## 6. The extended model", ""]
     if diag.named:
         lines += ["Shift of the nominal parameters when the effects are added:", ""]
         lines += ["| parameter | relative shift |", "| --- | ---: |"]
-        lines += [
-            f"| `{k}` | {v:+.3%} |"
-            for k, v in diag.as_json()["nominal_shift_relative"].items()  # type: ignore[union-attr]
-        ]
+        lines += [f"| `{k}` | {v:+.3%} |" for k, v in diag.nominal_shift().items()]
     else:
         lines += ["No named effect passed; the parameter file is the paper model."]
-    lines += ["", "```toml", to_toml(diag.parameters).rstrip(), "```", ""]
+    return lines + ["", "```toml", to_toml(diag.parameters).rstrip(), "```", ""]
+
+
+def report_markdown(diag: Diagnosis, figures: dict[str, str]) -> str:
+    """The report: the workflow's steps, the evidence and the result."""
+    lines = [
+        *_summary(diag),
+        *_baseline_section(diag, figures),
+        *_location_section(diag, figures),
+        *_selection_section(diag, figures),
+        *_rest_section(diag, figures),
+        *_beyond_section(diag),
+        *_extended_section(diag),
+    ]
     return "\n".join(lines)
 
 
