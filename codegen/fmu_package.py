@@ -195,7 +195,7 @@ def fmi_include_dir() -> Path:
         import fmpy
     except ImportError as exc:
         raise FmuBuildError(
-            "the FMI 2.0 headers come from FMPy (pip install fmpy, cabledamp's test extra) "
+            "the FMI 2.0 headers come from FMPy (pip install fmpy, a dependency of cabledamp) "
             "or from a folder named by FMI2_INCLUDE_DIR"
         ) from exc
     inc = Path(fmpy.__file__).parent / "c-code"

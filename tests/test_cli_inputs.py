@@ -354,3 +354,15 @@ def test_odd_values_are_one_line(tmp_path, capsys, args):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith(f"cabledamp {args[0]}: "), err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_export_fmu_without_fmpy_says_what_to_install(tmp_path, capsys, monkeypatch):
+    """FMPy (a dependency) ships the FMI 2.0 headers: without it and without FMI2_INCLUDE_DIR,
+    one line naming the fix, exit 1, nothing written."""
+    monkeypatch.setitem(sys.modules, "fmpy", None)
+    monkeypatch.delenv("FMI2_INCLUDE_DIR", raising=False)
+    out = tmp_path / "plant.fmu"
+    assert main(["export-fmu", "--out", str(out)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "pip install fmpy" in err[0], err
+    assert not out.exists()
