@@ -217,7 +217,8 @@ def dry_friction_estimate(
         col = np.polynomial.legendre.legval(tn, [0.0] * j + [1.0])
         extra["drive1"].append((f"offset1_{j}", col))
         extra["drive2"].append((f"offset2_{j}", col))
-    samples, se = {}, {}
+    samples: dict[str, np.ndarray] = {}
+    se: dict[str, float] = {}
     for i in (1, 2):
         v = np.abs(data.filt[f"phi{i}"][1])
         samples[f"drive{i}"] = v > SLIDING_SHARE * np.sqrt(np.mean(v[data.train] ** 2))

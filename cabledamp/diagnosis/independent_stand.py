@@ -179,7 +179,8 @@ class Stand:
             # modal superposition: both modes driven by the tip force
             out[3] = (beam + tip) / p["m"]
             out[6] = z[7]
-            out[7] = (-mode["k2"] * z[6] - mode["b2"] * z[7] + tip) / mode["m2"]
+            k_2, b_2, m_2 = (float(mode[k]) for k in ("k2", "b2", "m2"))
+            out[7] = (-k_2 * z[6] - b_2 * z[7] + tip) / m_2
         else:
             c = mode["k2"] * (z[0] - z[6]) + mode["b2"] * (z[3] - z[7])
             out[3] = (beam + tip - c) / p["m"]
