@@ -168,6 +168,7 @@ def test_claims_registered_and_statuses(params):
     assert red and all((c.status == "match") == (c.reproduced <= -20.0) for c in red)
 
 
+@pytest.mark.slow
 def test_control_section_on_other_params(other_params, tmp_path, monkeypatch):
     from cabledamp.reports import control as report_control
 

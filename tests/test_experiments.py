@@ -118,6 +118,7 @@ def test_decay_has_the_beam_frequency_damping_and_offset(params):
     assert np.max(np.abs(a - model)) < 0.02 * abs(a[0])
 
 
+@pytest.mark.slow
 def test_cli_writes_a_contract_record(tmp_path):
     out = tmp_path / "d2.csv"
     js = tmp_path / "d2.json"

@@ -61,6 +61,7 @@ def _relerr(result_params: dict[str, float], true: Params, key: str) -> float:
     ("scales", "geometry", "noise", "seed"),
     [("A", "paper", 1.0, 1), ("B", "asymmetric", 2.0, 7), ("C", "steep", 0.5, 3)],
 )
+@pytest.mark.slow
 def test_identifies_cable_and_drives_of_other_stands(params, scales, geometry, noise, seed):
     true = _stand(params, scales, geometry)
     known = {**params, **GEOMETRY[geometry]}  # the file: geometry and beam right, the rest off
@@ -102,6 +103,7 @@ def test_one_record_leaves_the_unexcited_current_constant_unidentified(params):
     assert _relerr(result.parameters, true, "I_2") < 0.1
 
 
+@pytest.mark.slow
 def test_verification_tells_the_right_model_from_a_wrong_one(params):
     true = _stand(params, "C", "asymmetric")
     records = _records(true, 1.0, 21)
@@ -124,6 +126,7 @@ def _cli(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.CompletedProcess(list(args), code, out.getvalue(), err.getvalue())
 
 
+@pytest.mark.slow
 def test_cli_identify_writes_json_and_plots(tmp_path, params):
     true = _stand(params, "A", "asymmetric")
     paths = []
@@ -168,6 +171,7 @@ def _constant_record(params: Params, rng: np.random.Generator) -> dict[str, np.n
     }
 
 
+@pytest.mark.slow
 def test_cli_refuses_bad_records_with_one_line(tmp_path, params):
     rng = np.random.default_rng(0)
     good = sweep_experiment(params, 1, 12.0, noise=1.0, seed=2)

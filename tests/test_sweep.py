@@ -68,6 +68,7 @@ def test_simulated_sweep_agrees_with_linear(which, params):
     assert np.any(err_open > res.tolerance())
 
 
+@pytest.mark.slow
 def test_simulated_sweep_other_params_discrete_at_2khz(other_params):
     ctrl = design_embedded_controller(other_params)
     assert ctrl.Ts == pytest.approx(5e-4)
@@ -78,6 +79,7 @@ def test_simulated_sweep_other_params_discrete_at_2khz(other_params):
     assert red["at_resonance_db"] <= -20.0
 
 
+@pytest.mark.slow
 def test_sampled_loop_frf_tends_to_continuous(params):
     """At a short sample time the discrete observer loop approaches the continuous design."""
     d = cd.design(params, "experiment")
