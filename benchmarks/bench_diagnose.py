@@ -6,6 +6,9 @@ Run:
   .venv/bin/python benchmarks/bench_diagnose.py --confusion 4   # 4 records per hidden effect
   .venv/bin/python benchmarks/bench_diagnose.py --simulation    # the fits' simulation: VM, C
 
+Each writes its Markdown tables to benchmarks/results/NAME.md (--name; default diagnose-speed,
+diagnose-calibration, diagnose-confusion, diagnose-simulation).
+
 Timing: `cabledamp diagnose` in a fresh process (Python start, imports, CSV read, the whole
 workflow; --report adds the plots) on records written by `cabledamp simulate-experiment`.
 Calibration: records of the hidden-effect family (`cabledamp.diagnosis.cases`, our own
@@ -25,6 +28,15 @@ import tempfile
 import time
 
 import numpy as np
+from results_file import write
+
+TABLES: list[str] = []  # the Markdown this run writes into its results file
+
+
+def out(text: str = "") -> None:
+    """Print a line of the results and keep it for the results file."""
+    print(text)
+    TABLES.extend(text.splitlines() or [""])
 
 
 def wall(cmd: list[str]) -> tuple[float, float]:
@@ -63,12 +75,12 @@ def timing(repeat: int) -> None:
         rows.append((f"`cabledamp diagnose` 40 s record, hidden: {effect}", runs))
         cmd_r = cmd + ["--report", os.path.join(tmp, "rep")]
         rows.append((f"same with `--report` (3 PNGs), hidden: {effect}", [wall(cmd_r)]))
-    print(f"| step | wall [s] (best of {repeat}) | CPU [s] |")
-    print("| --- | ---: | ---: |")
+    out(f"| step | wall [s] (best of {repeat}) | CPU [s] |")
+    out("| --- | ---: | ---: |")
     for name, runs in rows:
         best = min(runs)
-        print(f"| {name} | {best[0]:.1f} | {best[1]:.1f} |")
-    print(f"\n{os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at the end")
+        out(f"| {name} | {best[0]:.1f} | {best[1]:.1f} |")
+    out(f"\n{os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at the end")
 
 
 def calibrate(n: int, seed: int) -> None:
@@ -118,44 +130,44 @@ def calibrate(n: int, seed: int) -> None:
             f"{diag.gap_before:.4f} -> {diag.gap_after:.4f}, final gap / floor {ratio:.2f}",
             flush=True,
         )
-    print(
+    out(
         f"\n| candidate | largest 1 - gap/gap_before on {n} clean records | largest penalized "
         "improvement | threshold |"
     )
-    print("| --- | ---: | ---: | ---: |")
+    out("| --- | ---: | ---: | ---: |")
     for name, vals in best.items():
         raw = max(v[0] for v in vals if np.isfinite(v[0]))
         pen = max(v[1] for v in vals if np.isfinite(v[1]))
-        print(f"| `{name}` | {raw:+.4f} | {pen:+.4f} | {FIT[name].threshold:.2f} |")
-    print(
+        out(f"| `{name}` | {raw:+.4f} | {pen:+.4f} | {FIT[name].threshold:.2f} |")
+    out(
         "\n| candidate (not hidden), against a model lacking nothing (effect-free records and "
         "the round after the hidden effect) | refits | largest penalized improvement | of those "
         "distinguishable from absent | threshold |\n| --- | ---: | ---: | ---: | ---: |"
     )
     for name, vals in sorted(wrong.items()):
         ok = max(v[1] for v in vals)
-        print(
+        out(
             f"| `{name}` | {len(vals)} | {max(v[0] for v in vals):+.4f} | "
             f"{ok:+.4f} | {FIT[name].threshold:.2f} |".replace("-inf", "none")
         )
-    print(
+    out(
         "\n| candidate (not hidden, the model lacking nothing) | refits with x_n not worse | "
         "largest encoder improvement | ENCODER_THRESHOLD |\n| --- | ---: | ---: | ---: |"
     )
     for name, vals in sorted(encoders.items()):
-        print(f"| `{name}` | {len(vals)} | {max(vals):+.4f} | {threshold:.2f} |")
-    print(
+        out(f"| `{name}` | {len(vals)} | {max(vals):+.4f} | {threshold:.2f} |")
+    out(
         "\n| hidden effect, refit against the paper model | records | smallest encoder "
         "improvement |\n| --- | ---: | ---: |"
     )
     for name, vals in right_encoders.items():
-        print(f"| `{name}` | {len(vals)} | {min(vals):+.4f} |")
-    print(
+        out(f"| `{name}` | {len(vals)} | {min(vals):+.4f} |")
+    out(
         "\n| hidden (named right) | records | final gap / noise floor: median | largest | "
         "limit (`ratio_limit`) |\n| --- | ---: | ---: | ---: | ---: |"
     )
     for name, vals in ratios.items():
-        print(
+        out(
             f"| `{name}` | {len(vals)} | {np.median(vals):.2f} | {max(vals):.2f} | "
             f"{ratio_limit((name,)):.2f} |"
         )
@@ -179,8 +191,10 @@ def confusion(n: int, seed: int) -> None:
                 f"{diag.gap_after:.4f}",
                 flush=True,
             )
-    print(f"\n{len(pairs)} records, {time.perf_counter() - t0:.0f} s\n")
-    print(format_confusion(*confusion_matrix(pairs)))
+    out(f"\n{len(pairs)} records, {time.perf_counter() - t0:.0f} s\n")
+    out("```text")
+    out(format_confusion(*confusion_matrix(pairs)))
+    out("```")
 
 
 def simulation_speed(repeat: int) -> None:
@@ -199,8 +213,8 @@ def simulation_speed(repeat: int) -> None:
     effects = ("coulomb_friction",)
     groups = refit.model_groups(effects, data)
     original = sim.simulate_sensitivities
-    print("| simulation of a 40 s record | virtual machine [s] | compiled [s] |")
-    print("| --- | ---: | ---: |")
+    out("| simulation of a 40 s record | virtual machine [s] | compiled [s] |")
+    out("| --- | ---: | ---: |")
     for label, g in (("outputs", ()), (f"outputs and {len(groups)} sensitivity groups", groups)):
         row = []
         for native in (False, True):
@@ -216,8 +230,8 @@ def simulation_speed(repeat: int) -> None:
                 outputs.simulate_outputs(effects, p, data, g)
             row.append((time.perf_counter() - t0) / repeat)
         outputs.simulate_sensitivities = original
-        print(f"| {label} | {row[0]:.3f} | {row[1]:.3f} |")
-    print(f"\nload average {os.getloadavg()[0]:.1f}")
+        out(f"| {label} | {row[0]:.3f} | {row[1]:.3f} |")
+    out(f"\nload average {os.getloadavg()[0]:.1f}")
 
 
 def main() -> None:
@@ -227,15 +241,25 @@ def main() -> None:
     ap.add_argument("--confusion", type=int, metavar="N", help="N records per hidden effect")
     ap.add_argument("--seed", type=int, default=777)
     ap.add_argument("--simulation", action="store_true", help="time the fits' simulation")
+    ap.add_argument("--name", help="writes benchmarks/results/NAME.md (default: by the mode)")
     args = ap.parse_args()
     if args.simulation:
         simulation_speed(max(args.repeat, 3))
+        name, title = "diagnose-simulation", "The fits' simulation of a 40 s record"
     elif args.calibrate:
         calibrate(args.calibrate, args.seed)
+        name = "diagnose-calibration"
+        title = f"Calibration of `cabledamp diagnose` on its own simulator, seed {args.seed}"
     elif args.confusion:
         confusion(args.confusion, args.seed)
+        name = "diagnose-confusion"
+        title = f"Confusion matrix of `cabledamp diagnose` on its own simulator, seed {args.seed}"
     else:
         timing(args.repeat)
+        name, title = "diagnose-speed", "Wall time of `cabledamp diagnose`"
+    while TABLES and not TABLES[0]:
+        TABLES.pop(0)
+    print(f"written {write(args.name or name, title, TABLES)}")
 
 
 if __name__ == "__main__":

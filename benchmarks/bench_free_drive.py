@@ -8,7 +8,8 @@ The slack records of `bench_diagnose.py --calibrate N` (the calibration family o
 sensors' offset drift left out of the generator (everything else, noise included, the same).
 For each, `diagnose`'s answer and its final gap over the noise floor, and how far a low-pass
 of the swept drive's measured current (what a drift estimate from the record alone would
-read) is from the drift that was added.
+read) is from the drift that was added.  Writes the table to
+benchmarks/results/diagnose-free-drive.md (--name).
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import argparse
 from unittest import mock
 
 import numpy as np
+from results_file import write
 
 from cabledamp.diagnosis.cases import Case, calibration_cases
 from cabledamp.diagnosis.workflow import diagnose
@@ -39,15 +41,22 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--calibrate", type=int, default=8, metavar="N", help="records per family")
     ap.add_argument("--seed", type=int, default=777)
+    ap.add_argument("--name", default="diagnose-free-drive", help="benchmarks/results/NAME.md")
     args = ap.parse_args()
+    table: list[str] = []
+
+    def out(text: str) -> None:
+        print(text, flush=True)
+        table.append(text)
+
     with_drift = slack_cases(args.calibrate, args.seed)
     with mock.patch.object(experiments, "CURRENT_DRIFT", 0.0):
         without = slack_cases(args.calibrate, args.seed)
-    print(
+    out(
         "| record | answer | final gap / floor | without the drift: answer | final gap / floor "
         f"| swept drive's drift RMS [mA] | its current below {DRIFT_CUTOFF} Hz RMS [mA] |"
     )
-    print("| ---: | --- | ---: | --- | ---: | ---: | ---: |")
+    out("| ---: | --- | ---: | --- | ---: | ---: | ---: |")
     for k, (a, b) in enumerate(zip(with_drift, without, strict=True)):
         rows = []
         for case in (a, b):
@@ -57,11 +66,12 @@ def main() -> None:
         drift = a.columns[col] - b.columns[col]
         fs = 1.0 / float(a.columns["t"][1] - a.columns["t"][0])
         slow = lowpass(a.columns[col] - np.mean(a.columns[col]), fs, DRIFT_CUTOFF)
-        print(
+        out(
             f"| {k + 1} | {rows[0][0]} | {rows[0][1]:.2f} | {rows[1][0]} | {rows[1][1]:.2f} | "
-            f"{1e3 * np.std(drift):.1f} | {1e3 * np.std(slow):.0f} |",
-            flush=True,
+            f"{1e3 * np.std(drift):.1f} | {1e3 * np.std(slow):.0f} |"
         )
+    title = f"A slack cable's free drive and the current sensors' drift, seed {args.seed}"
+    print(f"written {write(args.name, title, table)}")
 
 
 if __name__ == "__main__":
