@@ -41,6 +41,7 @@ SLACK_SEED = 12
 LAG_FRICTION_SEED = 3  # a record of the pair with a second-order lag and tanh friction
 
 
+@pytest.mark.slow
 def test_dry_friction_is_confirmed_by_the_drive_equations() -> None:
     """The equation-error estimate of dry friction beside the output-error refit: within 20 %
     of the stand's torque where a drive has friction, on the torque scale of the k_ti given
@@ -85,6 +86,7 @@ def test_dry_friction_is_confirmed_by_the_drive_equations() -> None:
     assert max(abs(v) for v in seen.values()) < 0.003  # the stand's torques are 0.012-0.035
 
 
+@pytest.mark.slow
 def test_a_second_mode_in_series_is_named() -> None:
     """A second mode of the independent stand in series (modal superposition, the beam's m
     and k as a decay test and Eq. (11) would give them) is found in the coupled-mass form:
@@ -101,6 +103,7 @@ def test_a_second_mode_in_series_is_named() -> None:
 WEAK_MODE_SEED = 117  # a coupled second mode at 37 Hz that x_n alone shows too faintly
 
 
+@pytest.mark.slow
 def test_a_mode_seen_mostly_in_the_drive_encoders_is_named() -> None:
     """A coupled second mode of the independent stand whose x_n gap improvement stays under
     the family's threshold is named on the drive encoders' held-out gaps (x_n's not worse)."""
@@ -119,6 +122,7 @@ def test_a_mode_seen_mostly_in_the_drive_encoders_is_named() -> None:
     assert after["x_n"] <= before["x_n"]
 
 
+@pytest.mark.slow
 def test_independent_records_slice(capsys: pytest.CaptureFixture[str]) -> None:
     """On records cabledamp did not make: nothing named on an effect-free stand, both effects
     of a pair in the order of their size, an effect outside the list answered "unexplained"
@@ -175,6 +179,7 @@ def _cogging_record() -> tuple[dict[str, np.ndarray], dict[str, float]]:
     return columns, json.loads((DATA / "cogging_record_start.json").read_text())
 
 
+@pytest.mark.slow
 def test_a_listed_effect_that_stood_in_for_a_discovered_term_is_withdrawn() -> None:
     """A cogging torque far above the floor: the forward selection names a listed effect that
     takes a small part of it; with the terms found beyond the list in the model, that effect
@@ -218,6 +223,7 @@ def _slack_case() -> tuple[dict[str, np.ndarray], dict[str, float]]:
     return columns, {**nominal, **{k: truth[k] for k in KNOWN}}
 
 
+@pytest.mark.slow
 def test_a_slack_model_is_not_unexplained_by_the_drift_its_free_drive_integrates() -> None:
     """A calibration record of cable slack: the right model leaves more than twice the floor
     (the slack drive integrates the current sensor's offset drift, which the floor does not
@@ -380,6 +386,7 @@ def test_measurement_map_sensitivities_match_finite_differences() -> None:
         assert scale > 0 and np.abs(sim.dy[:, :, j] - fd).max() <= 1e-2 * scale, key
 
 
+@pytest.mark.slow
 def test_cli_names_the_effect_writes_the_model_and_generates(tmp_path) -> None:
     """simulate-experiment with a hidden lag, diagnose names it, the gap shrinks, generate runs."""
     truth = load_params()
@@ -607,6 +614,7 @@ def test_a_candidate_passes_on_x_n_or_on_the_encoders() -> None:
     assert not dataclasses.replace(x_n, status="absent").passes
 
 
+@pytest.mark.slow
 def test_a_failing_candidate_is_reported_and_the_run_goes_on(monkeypatch) -> None:
     """A candidate whose refit raises (an SVD that does not converge) is ranked as failed;
     the others are refit and the diagnosis completes."""
@@ -670,6 +678,7 @@ def test_discovered_term_keys_are_checked_and_written() -> None:
         validate({**load_params(), "term_drive3__phi1": 1.0}, "bad")
 
 
+@pytest.mark.slow
 def test_a_tracker_nonlinearity_is_written_as_the_x_n_measurement_map(tmp_path) -> None:
     """Only the independent stand's tracker gain error, quadratic and offset: no named effect,
     the x_n measurement's terms confirmed on held-out data and written into the parameter file;
