@@ -198,6 +198,7 @@ def test_export_linear_refuses_a_wrong_suffix(tmp_path):
     assert not (tmp_path / "x.json").exists()
 
 
+@pytest.mark.slow
 def test_design_default_is_the_embedded_controllers_gain(stand, tmp_path):
     """`api.design` gives the gain the embedded controller runs for those poles: the
     experiment's by default, any other through the parameter keys design_f1..3, design_zeta."""
@@ -292,6 +293,7 @@ def _c_gain(folder: Path, build: Path, n: int, nd: int) -> np.ndarray:
     return np.hstack([Kz, -dway])
 
 
+@pytest.mark.slow
 def test_design_out_is_what_generate_embeds(tmp_path, monkeypatch):
     """cabledamp design --out P.toml; cabledamp generate --params P.toml: the compiled
     controller's gain is the design's K_d."""
@@ -310,6 +312,7 @@ def test_design_out_is_what_generate_embeds(tmp_path, monkeypatch):
     assert np.abs(got - lqg).max() > 100.0
 
 
+@pytest.mark.slow
 def test_the_bring_your_own_stand_example_runs(tmp_path):
     spec = importlib.util.spec_from_file_location(
         "example", ROOT / "examples" / "bring_your_own_stand.py"

@@ -157,6 +157,7 @@ def test_checked_in_folder_passes_the_check():
     assert result.differing == [], (result.differing, result.inputs_differ)
 
 
+@pytest.mark.slow
 def test_deterministic_across_hash_seeds(in_subprocesses):
     one, other = in_subprocesses["seed1"], in_subprocesses["seed4242"]
     names = sorted(p.name for p in one.iterdir())
@@ -165,6 +166,7 @@ def test_deterministic_across_hash_seeds(in_subprocesses):
         assert (one / name).read_bytes() == (other / name).read_bytes(), name
 
 
+@pytest.mark.slow
 def test_equivalent_across_blas_thread_counts(in_subprocesses):
     one, two = in_subprocesses["blas1"], in_subprocesses["blas2"]
     for a, b in ((one, two), (in_subprocesses["seed1"], one)):
@@ -173,6 +175,7 @@ def test_equivalent_across_blas_thread_counts(in_subprocesses):
         assert result.used < 0.5, result.report()
 
 
+@pytest.mark.slow
 def test_the_input_hash_covers_every_module_a_generation_imports(in_subprocesses):
     imported = json.loads((in_subprocesses["seed1"].parent / "seed1.json").read_text())
     listed = {

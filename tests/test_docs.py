@@ -7,12 +7,17 @@ updated with the command's new output.
 
 from __future__ import annotations
 
+import json
 import re
+import shlex
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from cabledamp.cli import COMMANDS, build_parser
 from cabledamp.control import design as cd
 from cabledamp.control import frequency as fr
 from cabledamp.control import robustness as rb
@@ -48,15 +53,21 @@ def designs(params):
     return cd.all_designs(params)
 
 
-def test_readme_is_a_front_page():
+def test_readme_commands_are_the_console_commands():
+    """The README's command table lists exactly the console's commands, every option it shows
+    is one that command takes, and the scripts of the quick start exist."""
     text = README.read_text(encoding="utf-8")
-    assert len(text.splitlines()) <= 200
-    lines = text.splitlines()
-    assert any(ln.startswith("bash scripts/run.sh ") for ln in lines)
-    assert any(ln.startswith("bash scripts/test.sh ") for ln in lines)
-    for command in ("run", "check-appendix", "identify", "diagnose", "generate", "export-linear"):
-        assert f"| `cabledamp {command}" in text, command
-    assert "contract" not in text.lower().replace("contraction", "")
+    rows = re.findall(r"^\| `cabledamp ([a-z-]+)([^`]*)` \|", text, flags=re.M)
+    assert {name for name, _ in rows} == {name for name, _, _ in COMMANDS}
+    sub = build_parser(all_commands=True)._subparsers._group_actions[0].choices
+    for name, usage in rows:
+        flags = {flag for action in sub[name]._actions for flag in action.option_strings}
+        for flag in re.findall(r"--[A-Za-z][\w-]*", usage):
+            assert flag in flags, (name, flag)
+    scripts = re.findall(r"^bash (scripts/\S+)", text, flags=re.M)
+    assert scripts
+    for script in scripts:
+        assert (ROOT / script).is_file(), script
 
 
 def _links(path: Path) -> list[str]:
@@ -208,3 +219,98 @@ def test_the_python_api_page_runs():
     np.testing.assert_allclose(
         sorted(loop.poles(), key=key), sorted(joined.poles(), key=key), atol=1e-8
     )
+
+
+RESULTS = ROOT / "benchmarks" / "results"
+UNSEEN_SEEDS = (70117, 80429, 61403, 52919)  # never used before their first run
+SCORES = {
+    "single": r"single effects named exactly: (\d+)/(\d+)",
+    "pairs": r"pairs with both named and nothing else listed: (\d+)/(\d+)",
+    "unlisted": r"unlisted effects answered only 'unexplained': (\d+)/(\d+)",
+    "clean": r"effect-free records with nothing named: (\d+)/(\d+)",
+}
+
+
+def _independent_runs() -> dict[int, dict[str, tuple[int, int]]]:
+    """{seed: {score: (right, records)}} of every 16 s run of bench_independent.py whose
+    summary is in benchmarks/results/."""
+    runs = {}
+    for path in sorted(RESULTS.glob("independent-*.md")):
+        text = path.read_text(encoding="utf-8")
+        head = re.search(r"^\d+ records of 16 s, .*, seed (\d+)$", text, flags=re.M)
+        if head is None:
+            continue
+        scores = {}
+        for key, pattern in SCORES.items():
+            right, n = re.search(pattern, text).groups()
+            scores[key] = (int(right), int(n))
+        runs[int(head.group(1))] = scores
+    return runs
+
+
+def _total(runs: dict, seeds) -> dict[str, tuple[int, int]]:
+    return {k: tuple(sum(runs[s][k][j] for s in seeds) for j in (0, 1)) for k in SCORES}
+
+
+def test_diagnose_accuracy_is_what_the_results_files_hold():
+    """The accuracy table of the diagnose page and the README's headline are the sums of the
+    benchmark's results files (one per seed)."""
+    runs = _independent_runs()
+    assert len(runs) >= 9 and set(UNSEEN_SEEDS) <= set(runs)
+    total = _total(runs, runs)
+    page = _text("docs/diagnose.md")
+    (s, ns), (p, np_), (u, nu), (c, nc) = (total[k] for k in SCORES)
+    assert f"| one listed effect | {s} of {ns} ({100 * s / ns:.1f} %) |" in page
+    assert f"| two listed effects | {p} of {np_} |" in page
+    assert f"| an effect outside the list | {u} of {nu} | `unexplained` and no listed name" in page
+    assert f"(the other {nu - u}: `[]`)" in page
+    assert f"| nothing | {c} of {nc} |" in page
+    assert f"{len(runs)} seeds of the independent simulator" in page
+    us, nus = _total(runs, UNSEEN_SEEDS)["single"]
+    seeds = ", ".join(str(seed) for seed in UNSEEN_SEEDS)
+    assert f"({seeds}) single effects are {us} of {nus} ({100 * us / nus:.1f} %)" in page
+    readme = _text("README.md")
+    assert f"in {s} of {ns} records of 16 s ({100 * s / ns:.1f} %, {len(runs)} seeds)" in readme
+    assert f"nothing in {c} of {nc} effect-free ones" in readme
+
+
+def _commands(block: str) -> list[list[str]]:
+    """The command lines of a ```sh block (continuations joined, comments dropped)."""
+    lines = block.replace("\\\n", " ").splitlines()
+    return [shlex.split(ln) for ln in lines if ln.strip() and not ln.lstrip().startswith("#")]
+
+
+def _cabledamp(argv: list[str], cwd: Path) -> str:
+    assert argv[0] == "cabledamp", argv
+    proc = subprocess.run(
+        [sys.executable, "-m", "cabledamp.cli", *argv[1:]],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+    assert proc.returncode == 0, proc.stderr
+    return proc.stdout
+
+
+@pytest.mark.slow
+def test_the_diagnose_example_prints_what_the_page_shows(tmp_path):
+    """The worked example of the diagnose page, run: its output line for line (but the time),
+    and the numbers the page reads from result.json."""
+    section = (DOCS / "diagnose.md").read_text(encoding="utf-8")
+    section = section.split("## Worked example", 1)[1].split("\n## ", 1)[0]
+    blocks = re.findall(r"```sh\n(.*?)```", section, flags=re.S)
+    shown = re.search(r"```text\n(.*?)```", section, flags=re.S).group(1)
+    printed = "".join(_cabledamp(argv, tmp_path) for argv in _commands(blocks[0]))
+    seconds = re.compile(r"^\(\d+\.\d s\)$")
+    got = [ln.rstrip() for ln in printed.splitlines() if not seconds.match(ln)]
+    assert got == [ln.rstrip() for ln in shown.splitlines() if not seconds.match(ln)]
+    result = json.loads((tmp_path / "result.json").read_text())
+    text = _norm(section)
+    tau = result["effect_parameters"]
+    assert f"its torques {tau['tau_c1']:.3g} and {tau['tau_c2']:.3g} N m" in text
+    ratio = result["noise_floor"]["final_gap_over_floor"]
+    assert f"{ratio:.2f} times what the record's noise alone leaves" in text
+    (generate,) = _commands(blocks[1])
+    files = re.search(r"(\d+) files written", blocks[1]).group(0)
+    assert files in _cabledamp(generate, tmp_path)

@@ -204,6 +204,7 @@ def test_binary_allocates_nothing_itself(plant_fmu, loop_fmu, tmp_path):
 # ---------------------------------------------------------------------------- the plant
 
 
+@pytest.mark.slow
 def test_co_simulation_matches_python_simulation(alt_params, plant_fmu):
     t = np.arange(0.0, T_PLANT + H / 2, H)
     u, d = plant_signals(t)
@@ -230,6 +231,7 @@ def test_co_simulation_matches_python_simulation(alt_params, plant_fmu):
         assert rel_err(cs[name], F[:, j], np.max(np.abs(F[:, j]))) < CS_TOL
 
 
+@pytest.mark.slow
 def test_model_exchange_cvode_matches_python_simulation(alt_params, plant_fmu):
     t = np.arange(0.0, T_PLANT + H / 2, H)
     u, d = plant_signals(t)
@@ -253,6 +255,7 @@ def test_model_exchange_cvode_matches_python_simulation(alt_params, plant_fmu):
 
 
 @pytest.mark.parametrize("fmi_type", ["CoSimulation", "ModelExchange"])
+@pytest.mark.slow
 def test_parameter_change_through_start_values(alt_params, plant_fmu, fmi_type):
     """Stiffer beam and a raised drive-1 pulley: the FMU follows the Python model with them."""
     changed = validate({**alt_params, "k": 1.6 * alt_params["k"], "y_1": 0.12}, "changed")
@@ -327,6 +330,7 @@ def loop_reference(params, t, w, x, xd):
     return np.array(xs), np.array(us), ctrl.Ts
 
 
+@pytest.mark.slow
 def test_closed_loop_matches_python_loop(alt_params, loop_fmu):
     Ts = loop_fmu.ts
     n = int(round(0.3 / Ts))
@@ -463,6 +467,7 @@ def test_cli_export_and_bad_input(alt_params, plant_fmu, tmp_path, capsys):
     assert "field 'm'" in err
 
 
+@pytest.mark.slow
 def test_effects_add_states_and_parameters(alt_params, tmp_path):
     """actuator_lag and second_beam_mode: more states and tunable keys; CS still exact."""
     p = validate({**alt_params, "T_a1": 2e-3, "T_a2": 3e-3, "m_2": 0.2, "k_2": 3e4, "b_2": 2.0})
@@ -598,6 +603,7 @@ def test_event_indicators_are_the_arguments_of_sign_and_max(alt_params):
     np.testing.assert_allclose(np.delete(acc, [4, 5]), np.delete(free, [4, 5]), rtol=1e-12)
 
 
+@pytest.mark.slow
 def test_model_exchange_with_coulomb_friction_matches_rk4(friction_params, friction_fmu):
     """A sweep that reverses the drives: CVode with the stick/slip modes completes and agrees
     with `simulate` (RK4 with sign(phid)).
@@ -661,6 +667,7 @@ def test_model_exchange_with_coulomb_friction_matches_rk4(friction_params, frict
     assert rel_err(cs["x_n"], ref[:, 0], np.max(np.abs(ref[:, 0]))) < CS_TOL
 
 
+@pytest.mark.slow
 def test_model_exchange_locates_cable_slack(alt_params, tmp_path):
     """cable_slack: indicators F_1, F_2 unclipped; cables slacken and retension repeatedly."""
     p = validate({**alt_params, "cable_slack": 1.0}, "slack")
@@ -696,6 +703,7 @@ def test_model_exchange_locates_cable_slack(alt_params, tmp_path):
         assert rel_err(at_grid(me, t, name), F[:, j], np.max(np.abs(F[:, j]))) < 10 * ME_TOL
 
 
+@pytest.mark.slow
 def test_closed_loop_with_friction_at_rest_runs_in_model_exchange(friction_params, tmp_path):
     """The case that stalled without event indicators (CVode mxstep): preloaded loop at rest.
 

@@ -173,6 +173,7 @@ def test_nonlinear_corner(ctrl, params, which):
     assert out.passed, out.row()
 
 
+@pytest.mark.slow
 def test_nonlinear_check_can_fail(params):
     """The same check flags the delay-free design with a fast observer on a delayed stand."""
     old = em.design_embedded_controller(
@@ -223,6 +224,7 @@ def test_generated_c_controller_on_a_nonlinear_corner(ctrl, params, c_controller
     assert np.abs(us).max() < ctrl.info["i_max"]
 
 
+@pytest.mark.slow
 def test_robustness_command(tmp_path, capsys):
     from cabledamp.cli import main
 
