@@ -42,7 +42,6 @@ import sympy as sp
 
 from cabledamp.codegen.emit import emit_c
 from cabledamp.codegen.generate import generate
-from cabledamp.codegen.plant_functions import LIN_NAME, ODE_NAME, STEP_NAME
 from cabledamp.codegen.reference_data import initial_state
 from cabledamp.codegen.sources import build_sources
 from cabledamp.derivation.effects import param_values
@@ -53,6 +52,7 @@ from cabledamp.numerics.casadi_functions import (
     plant_ode,
     rk4_step,
 )
+from cabledamp.numerics.plant_functions import LIN_NAME, ODE_NAME, STEP_NAME
 
 HERE = Path(__file__).resolve().parent
 
@@ -345,62 +345,69 @@ def best_ns(fn, number: int, repeat: int) -> float:
     return 1e9 * min(timeit.repeat(fn, number=number, repeat=repeat)) / number
 
 
-def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--params", default=None)
-    ap.add_argument("--repeat", type=int, default=5)
-    ap.add_argument("--cc", default="cc")
-    args = ap.parse_args()
-    params = load_params(args.params)
-    src = build_sources(params)
-    model = src.model
-    pv = np.array(param_values(model, params))
+def bench_inputs(src, params) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(p, x0, u_pre, d): the parameter vector, a state near the operating point, the
+    controller's first currents there and the disturbances every timing uses."""
+    pv = np.array(param_values(src.model, params))
     x0 = initial_state(src)
     x0 = x0 + 1e-3 * np.arange(1, len(x0) + 1) * np.where(np.arange(len(x0)) < 3, 0.01, 1.0)
     u_pre = np.array(src.controller.step([x0[0], x0[1], x0[2], 0.0], src.controller.s0)[0]).ravel()
-    d = np.array([0.0, 0.0, 0.5])
+    return pv, x0, u_pre, np.array([0.0, 0.0, 0.5])
 
-    with tempfile.TemporaryDirectory(prefix="cabledamp-bench-") as tmp:
-        tmp = Path(tmp)
+
+def build_driver(folder: Path, tmp: Path, cc: str, repeat: int, u_pre: np.ndarray) -> Path:
+    """Compile the generated folder (with -fstack-usage), the hand-written C and the timing
+    driver into tmp; the driver's executable."""
+    (tmp / "bench.c").write_text(DRIVER)
+    objs = compile_folder(folder, tmp, cc, ["-fstack-usage"])
+    ref_obj = tmp / "reference_plant.o"
+    subprocess.run(
+        [
+            cc,
+            "-std=c99",
+            "-O2",
+            "-fstack-usage",
+            "-c",
+            str(HERE / "reference_plant.c"),
+            "-o",
+            str(ref_obj),
+        ],
+        check=True,
+        cwd=tmp,
+    )
+    exe = tmp / "bench"
+    subprocess.run(
+        [
+            cc,
+            "-std=c99",
+            "-O2",
+            f"-DREPEAT={repeat}",
+            f"-DU0={float(u_pre[0])!r}",
+            f"-DU1={float(u_pre[1])!r}",
+            "-I",
+            str(folder),
+            str(tmp / "bench.c"),
+            *objs,
+            str(ref_obj),
+            "-lm",
+            "-o",
+            str(exe),
+        ],
+        check=True,
+    )
+    return exe
+
+
+def c_measurements(
+    params, src, cc: str, repeat: int, u_pre: np.ndarray
+) -> tuple[dict[str, float], dict[str, int], dict[str, int], list[str]]:
+    """Generate and compile the folder in a temporary directory and run the driver: (ns per
+    call and deviations, stack bytes per function, ``*_SZ_*`` macros, step-form rows)."""
+    with tempfile.TemporaryDirectory(prefix="cabledamp-bench-") as tmp_name:
+        tmp = Path(tmp_name)
         folder = tmp / "generated"
         generate(params, folder)
-        (tmp / "bench.c").write_text(DRIVER)
-        objs = compile_folder(folder, tmp, args.cc, ["-fstack-usage"])
-        ref_obj = tmp / "reference_plant.o"
-        subprocess.run(
-            [
-                args.cc,
-                "-std=c99",
-                "-O2",
-                "-fstack-usage",
-                "-c",
-                str(HERE / "reference_plant.c"),
-                "-o",
-                str(ref_obj),
-            ],
-            check=True,
-            cwd=tmp,
-        )
-        exe = tmp / "bench"
-        subprocess.run(
-            [
-                args.cc,
-                "-std=c99",
-                "-O2",
-                f"-DREPEAT={args.repeat}",
-                f"-DU0={float(u_pre[0])!r}",
-                f"-DU1={float(u_pre[1])!r}",
-                "-I",
-                str(folder),
-                str(tmp / "bench.c"),
-                *objs,
-                str(ref_obj),
-                "-lm",
-                "-o",
-                str(exe),
-            ],
-            check=True,
-        )
+        exe = build_driver(folder, tmp, cc, repeat, u_pre)
         lines = subprocess.run([str(exe)], check=True, capture_output=True, text=True).stdout
         c = {k: float(v) for k, v in (line.split() for line in lines.splitlines())}
         stack = stack_usage(sorted(tmp.glob("*.su")))
@@ -412,11 +419,12 @@ def main() -> int:
         macros = {
             m.group(1): int(m.group(2)) for m in re.finditer(r"#define (\w+_SZ_\w+) (\d+)", header)
         }
-        form_rows = (
-            step_form_table(src, folder, tmp, args.cc, u_pre) if shutil.which("valgrind") else []
-        )
+        form_rows = step_form_table(src, folder, tmp, cc, u_pre) if shutil.which("valgrind") else []
+    return c, chains, macros, form_rows
 
-    # CasADi's Python API
+
+def casadi_timings(src, x0, u_pre, d, pv, repeat: int) -> dict[str, float]:
+    """ns per call through CasADi's Python API."""
     ode, step, lin, ctrl = (
         src.plant.ode,
         src.plant.step,
@@ -425,13 +433,18 @@ def main() -> int:
     )
     y0 = np.array([x0[0], x0[1], x0[2], 0.0])
     s0 = np.array(src.controller.s0)
-    py = {
-        "ode": best_ns(lambda: ode(x0, u_pre, d, pv), 2000, args.repeat),
-        "step": best_ns(lambda: step(x0, u_pre, d, pv), 2000, args.repeat),
-        "lin": best_ns(lambda: lin(x0, u_pre, d, pv), 2000, args.repeat),
-        "ctrl": best_ns(lambda: ctrl(y0, s0), 2000, args.repeat),
+    return {
+        "ode": best_ns(lambda: ode(x0, u_pre, d, pv), 2000, repeat),
+        "step": best_ns(lambda: step(x0, u_pre, d, pv), 2000, repeat),
+        "lin": best_ns(lambda: lin(x0, u_pre, d, pv), 2000, repeat),
+        "ctrl": best_ns(lambda: ctrl(y0, s0), 2000, repeat),
     }
-    # numpy right-hand side: lambdify of the model value
+
+
+def numpy_timings(src, x0, u_pre, d, pv, repeat: int) -> tuple[dict[str, float], float]:
+    """ns per call of the numpy right-hand side (lambdify of the model value) and its RK4
+    step, and the largest deviation of that right-hand side from CasADi's."""
+    model = src.model
     syms = list(model.states) + list(model.inputs) + list(model.disturbances) + list(model.params)
     f_np = sp.lambdify(syms, list(model.rhs()), modules="numpy", cse=True)
     args_np = [*x0, *u_pre, *d, *pv]
@@ -450,57 +463,68 @@ def main() -> int:
             z = z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         return z
 
-    dev_np = float(np.max(np.abs(rhs_np(x0) - np.array(ode(x0, u_pre, d, pv)).ravel())))
+    dev_np = float(np.max(np.abs(rhs_np(x0) - np.array(src.plant.ode(x0, u_pre, d, pv)).ravel())))
     npy = {
-        "ode": best_ns(lambda: rhs_np(x0), 2000, args.repeat),
-        "step": best_ns(lambda: step_np(x0), 200, args.repeat),
+        "ode": best_ns(lambda: rhs_np(x0), 2000, repeat),
+        "step": best_ns(lambda: step_np(x0), 200, repeat),
     }
+    return npy, dev_np
+
+
+def timing_rows(
+    src, c: dict[str, float], py: dict[str, float], npy: dict[str, float], chains, macros
+) -> list[tuple]:
+    """(function, generated, hand-written, CasADi Python, numpy, stack, work bytes) per row."""
 
     def work_bytes(fn: str) -> int:
         m = {k: macros[f"{fn}_SZ_{k}"] for k in ("ARG", "RES", "IW", "W")}
         return 8 * (m["ARG"] + m["RES"]) + 8 * m["IW"] + 8 * m["W"]
 
-    def stack_bytes(fn: str) -> str:
-        return str(chains[fn])
+    def row(label: str, fn: str, gen: str, ref: str | None, pyk: str, npk: str | None) -> tuple:
+        return (
+            label,
+            c[gen],
+            None if ref is None else c[ref],
+            py[pyk],
+            None if npk is None else npy[npk],
+            str(chains[fn]),
+            work_bytes(fn),
+        )
 
-    rows = [
-        (
+    step = f"`cabledamp_plant_step` (RK4, {src.plant.substeps} sub-steps)"
+    return [
+        row(
             "`cabledamp_plant_ode`",
-            c["generated_ode"],
-            c["reference_ode"],
-            py["ode"],
-            npy["ode"],
-            stack_bytes("cabledamp_plant_ode"),
-            work_bytes("cabledamp_plant_ode"),
+            "cabledamp_plant_ode",
+            "generated_ode",
+            "reference_ode",
+            "ode",
+            "ode",
         ),
-        (
-            f"`cabledamp_plant_step` (RK4, {src.plant.substeps} sub-steps)",
-            c["generated_step"],
-            c["reference_step"],
-            py["step"],
-            npy["step"],
-            stack_bytes("cabledamp_plant_step"),
-            work_bytes("cabledamp_plant_step"),
-        ),
-        (
+        row(step, "cabledamp_plant_step", "generated_step", "reference_step", "step", "step"),
+        row(
             "`cabledamp_plant_linearization`",
-            c["generated_linearization"],
+            "cabledamp_plant_linearization",
+            "generated_linearization",
             None,
-            py["lin"],
+            "lin",
             None,
-            stack_bytes("cabledamp_plant_linearization"),
-            work_bytes("cabledamp_plant_linearization"),
         ),
-        (
+        row(
             "`cabledamp_controller_step`",
-            c["generated_controller"],
+            "cabledamp_controller_step",
+            "generated_controller",
             None,
-            py["ctrl"],
+            "ctrl",
             None,
-            stack_bytes("cabledamp_controller_step"),
-            work_bytes("cabledamp_controller_step"),
         ),
     ]
+
+
+def print_tables(
+    rows: list[tuple], c: dict[str, float], dev_np: float, form_rows: list[str]
+) -> None:
+    """The timing table, the deviations and (with valgrind) the step-form table."""
 
     def fmt(v: float | None) -> str:
         return "—" if v is None else f"{v:,.0f}" if v >= 100 else f"{v:.1f}"
@@ -524,6 +548,21 @@ def main() -> int:
     if form_rows:
         print()
         print("\n".join(form_rows))
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--params", default=None)
+    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--cc", default="cc")
+    args = ap.parse_args()
+    params = load_params(args.params)
+    src = build_sources(params)
+    pv, x0, u_pre, d = bench_inputs(src, params)
+    c, chains, macros, form_rows = c_measurements(params, src, args.cc, args.repeat, u_pre)
+    py = casadi_timings(src, x0, u_pre, d, pv, args.repeat)
+    npy, dev_np = numpy_timings(src, x0, u_pre, d, pv, args.repeat)
+    print_tables(timing_rows(src, c, py, npy, chains, macros), c, dev_np, form_rows)
     return 0
 
 

@@ -46,10 +46,9 @@ from cabledamp.codegen.fmu_spec import (
     DEFAULT_CS_MAX_STEP,
     PLANT_ID,
     FmuSpec,
-    Variable,
     fmu_spec,
 )
-from cabledamp.codegen.fmu_structure import Unknown
+from cabledamp.codegen.fmu_types import Unknown, Variable
 from cabledamp.codegen.fmu_units import base_units, per_second
 from cabledamp.derivation.switches import SW_MAX, SW_SIGN, Switch, model_switches
 from cabledamp.numerics.switching import switch_functions

@@ -23,12 +23,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import casadi as ca
 import numpy as np
 
-from cabledamp.codegen.fmu_structure import Unknown, model_structure
+from cabledamp.codegen.fmu_structure import model_structure
+from cabledamp.codegen.fmu_types import Unknown, Variable
 from cabledamp.codegen.fmu_units import parse_unit, per_second
 from cabledamp.control.embedded import design_embedded_controller
 from cabledamp.core.params import PARAMETER_KEYS, Key, Params, term_key
@@ -46,7 +47,7 @@ from cabledamp.numerics.casadi_functions import (
     quantities,
     rk4_step,
 )
-from cabledamp.numerics.controller_functions import controller_function
+from cabledamp.numerics.controller_functions import ControllerFunction, controller_function
 from cabledamp.numerics.simulate import equilibrium
 from cabledamp.numerics.switching import switch_functions
 
@@ -93,33 +94,6 @@ def calculated_outputs(model: Model, name: str) -> ca.Function:
     recorded = plant_output(model, f"{name}_recorded")(x, p)[0]
     q = ca.vertcat(forces, recorded)
     return ca.Function(name, [x, u, d, p], [q], ["x", "u", "d", "p"], ["q"])
-
-
-@dataclass
-class Variable:
-    """One FMI ScalarVariable of type Real."""
-
-    name: str
-    vr: int
-    causality: str
-    variability: str
-    initial: str | None
-    start: float | None
-    unit: str | None
-    description: str
-    kind: int
-    derivative: int | None = None  # ScalarVariable index of the state (for der(...))
-    nominal: float | None = None
-
-    @property
-    def index(self) -> int:
-        """ScalarVariable index (1-based)."""
-        return self.vr + 1
-
-    @property
-    def start_c(self) -> str:
-        """Start value as a C literal (0.0 for calculated variables)."""
-        return repr(float(self.start)) if self.start is not None else "0.0"
 
 
 @dataclass
@@ -205,6 +179,149 @@ def _input(name: str) -> dict[str, Any]:
     return _row(name, "input", "continuous", None, K_INPUT, start=0.0, unit=unit, description=text)
 
 
+Rows = list[dict[str, Any]]
+
+
+def _state_rows(states: list[str], x0: np.ndarray, nominals: list[float]) -> Rows:
+    """The states x: x_n, phi1, phi2 are outputs, the others local."""
+    return [
+        _row(
+            n,
+            "output" if n in _OUTPUT_STATES else "local",
+            "continuous",
+            "exact",
+            K_STATE,
+            start=float(x0[j]),
+            unit=_state_info(n)[0],
+            description=_state_info(n)[1],
+            nominal=nominals[j],
+        )
+        for j, n in enumerate(states)
+    ]
+
+
+def _derivative_rows(states: list[str]) -> Rows:
+    """der(z) of each state z."""
+    return [
+        _row(
+            f"der({n})",
+            "local",
+            "continuous",
+            "calculated",
+            K_DER,
+            unit=per_second(_state_info(n)[0]) if _state_info(n)[0] else None,
+            description=f"time derivative of {n}",
+            derivative=j + 1,
+        )
+        for j, n in enumerate(states)
+    ]
+
+
+def _current_rows(closed: bool) -> Rows:
+    """i1, i2: inputs of the plant, or the controller's held outputs in the closed loop."""
+    return [
+        _row(
+            n,
+            "output",
+            "discrete",
+            "calculated",
+            K_CALC,
+            unit=_INPUT_INFO[n][0],
+            description=f"{_INPUT_INFO[n][1]}: commanded by the controller, held over each sample",
+        )
+        if closed
+        else _input(n)
+        for n in ("i1", "i2")
+    ]
+
+
+def _parameter_rows(model: Model, params: Params) -> Rows:
+    """The model's parameters as tunable parameters, in the order of model.params."""
+    return [
+        _row(
+            key.name,
+            "parameter",
+            "tunable",
+            "exact",
+            K_TUNABLE,
+            start=float(params[key.name]),
+            unit=key.unit if parse_unit(key.unit) else None,
+            description=key.meaning,
+        )
+        for key in (_key(str(sym)) for sym in model.params)
+    ]
+
+
+def _calculated_rows() -> Rows:
+    """F_1, F_2 (Eq. (2)) and x_n as recorded."""
+    forces = [
+        _row(
+            f"F_{j}",
+            "output",
+            "continuous",
+            "calculated",
+            K_CALC,
+            unit="N",
+            description=f"tension of cable {j} (Eq. 2)",
+        )
+        for j in (1, 2)
+    ]
+    recorded = _row(
+        "x_n_recorded",
+        "output",
+        "continuous",
+        "calculated",
+        K_CALC,
+        unit="m",
+        description="x_n as the tracker records it: the output map of the parameter "
+        "set (gain error, nonlinearity, offset; no delay)",
+    )
+    return [*forces, recorded]
+
+
+def _cs_max_step_rows(cs_max_step: float) -> Rows:
+    """The largest RK4 substep of fmi2DoStep."""
+    return [
+        _row(
+            "cs_max_step",
+            "parameter",
+            "fixed",
+            "exact",
+            K_FIXED,
+            start=float(cs_max_step),
+            unit="s",
+            description="Co-Simulation: largest RK4 substep inside fmi2DoStep",
+        )
+    ]
+
+
+def _controller_blocks(ctrl: Any, ctrl_design: Any) -> list[tuple[str, Rows]]:
+    """The controller's discrete states and its sample time (closed loop only)."""
+    states = [
+        _row(
+            f"controller.{n}",
+            "local",
+            "discrete",
+            "exact",
+            K_DSTATE,
+            start=float(ctrl.s0[j]),
+            description=f"controller state {n} (updated at each sample)",
+        )
+        for j, n in enumerate(str(z) for z in ctrl_design.s)
+    ]
+    ts = _row(
+        "controller.Ts",
+        "local",
+        "constant",
+        "exact",
+        K_CONST,
+        start=float(ctrl.Ts),
+        unit="s",
+        description="sample time of the controller (its gains are designed for it)",
+    )
+    return [("s", states), ("ts", [ts])]
+
+
 def _blocks(
     model: Model,
     params: Params,
@@ -213,168 +330,26 @@ def _blocks(
     cs_max_step: float,
     ctrl: Any,
     ctrl_design: Any,
-) -> list[tuple[str, list[dict[str, Any]]]]:
+) -> list[tuple[str, Rows]]:
     """The variable table: (offset name, rows) per block, in value-reference order."""
     states = [str(z) for z in model.states]
     closed = ctrl is not None
-    blocks: list[tuple[str, list[dict[str, Any]]]] = [
-        (
-            "x",
-            [
-                _row(
-                    n,
-                    "output" if n in _OUTPUT_STATES else "local",
-                    "continuous",
-                    "exact",
-                    K_STATE,
-                    start=float(x0[j]),
-                    unit=_state_info(n)[0],
-                    description=_state_info(n)[1],
-                    nominal=nominals[j],
-                )
-                for j, n in enumerate(states)
-            ],
-        ),
-        (
-            "dx",
-            [
-                _row(
-                    f"der({n})",
-                    "local",
-                    "continuous",
-                    "calculated",
-                    K_DER,
-                    unit=per_second(_state_info(n)[0]) if _state_info(n)[0] else None,
-                    description=f"time derivative of {n}",
-                    derivative=j + 1,
-                )
-                for j, n in enumerate(states)
-            ],
-        ),
-        (
-            "u",
-            [
-                _row(
-                    n,
-                    "output",
-                    "discrete",
-                    "calculated",
-                    K_CALC,
-                    unit=_INPUT_INFO[n][0],
-                    description=f"{_INPUT_INFO[n][1]}: commanded by the controller, held over "
-                    "each sample",
-                )
-                if closed
-                else _input(n)
-                for n in ("i1", "i2")
-            ],
-        ),
+    blocks: list[tuple[str, Rows]] = [
+        ("x", _state_rows(states, x0, nominals)),
+        ("dx", _derivative_rows(states)),
+        ("u", _current_rows(closed)),
         ("d", [_input(n) for n in ("x", "xd", "w")]),
-        (
-            "p",
-            [
-                _row(
-                    key.name,
-                    "parameter",
-                    "tunable",
-                    "exact",
-                    K_TUNABLE,
-                    start=float(params[key.name]),
-                    unit=key.unit if parse_unit(key.unit) else None,
-                    description=key.meaning,
-                )
-                for key in (_key(str(sym)) for sym in model.params)
-            ],
-        ),
-        (
-            "q",
-            [
-                _row(
-                    f"F_{j}",
-                    "output",
-                    "continuous",
-                    "calculated",
-                    K_CALC,
-                    unit="N",
-                    description=f"tension of cable {j} (Eq. 2)",
-                )
-                for j in (1, 2)
-            ]
-            + [
-                _row(
-                    "x_n_recorded",
-                    "output",
-                    "continuous",
-                    "calculated",
-                    K_CALC,
-                    unit="m",
-                    description="x_n as the tracker records it: the output map of the parameter "
-                    "set (gain error, nonlinearity, offset; no delay)",
-                )
-            ],
-        ),
-        (
-            "hmax",
-            [
-                _row(
-                    "cs_max_step",
-                    "parameter",
-                    "fixed",
-                    "exact",
-                    K_FIXED,
-                    start=float(cs_max_step),
-                    unit="s",
-                    description="Co-Simulation: largest RK4 substep inside fmi2DoStep",
-                )
-            ],
-        ),
+        ("p", _parameter_rows(model, params)),
+        ("q", _calculated_rows()),
+        ("hmax", _cs_max_step_rows(cs_max_step)),
     ]
     if closed:
-        blocks.append(
-            (
-                "s",
-                [
-                    _row(
-                        f"controller.{n}",
-                        "local",
-                        "discrete",
-                        "exact",
-                        K_DSTATE,
-                        start=float(ctrl.s0[j]),
-                        description=f"controller state {n} (updated at each sample)",
-                    )
-                    for j, n in enumerate(str(z) for z in ctrl_design.s)
-                ],
-            )
-        )
-        blocks.append(
-            (
-                "ts",
-                [
-                    _row(
-                        "controller.Ts",
-                        "local",
-                        "constant",
-                        "exact",
-                        K_CONST,
-                        start=float(ctrl.Ts),
-                        unit="s",
-                        description="sample time of the controller (its gains are designed for it)",
-                    )
-                ],
-            )
-        )
+        blocks += _controller_blocks(ctrl, ctrl_design)
     return blocks
 
 
-def fmu_spec(
-    params: Params, closed_loop: bool = False, cs_max_step: float = DEFAULT_CS_MAX_STEP
-) -> FmuSpec:
-    """The FMU's variables, functions and ModelStructure for a parameter set."""
-    model = build_model(params)
-    ident = CLOSED_LOOP_ID if closed_loop else PLANT_ID
-    prefix = ident if closed_loop else "cabledamp_plant"
-    nx, np_ = len(model.states), len(model.params)
+def _notes(model: Model, closed_loop: bool) -> list[str]:
+    """What the FMU leaves out of the model value or does differently."""
     notes: list[str] = []
     if model.output_delays:
         notes.append(
@@ -386,7 +361,22 @@ def fmu_spec(
             "x_n measurement: the FMU's controller samples the true tip position x_n; the "
             "output map is in the output x_n_recorded"
         )
+    return notes
 
+
+class _PlantFunctions(NamedTuple):
+    """The plant's CasADi functions in the FMU and the wrapper's names for them."""
+
+    ode: ca.Function
+    forces: ca.Function
+    functions: list[ca.Function]
+    fn_names: dict[str, str]
+    switches: list[Switch]
+
+
+def _plant_functions(model: Model, prefix: str, notes: list[str]) -> _PlantFunctions:
+    """Right-hand side, RK4 substep, calculated outputs and, with switches, the mode functions
+    (appends the note on event indicators to notes)."""
     ode = plant_ode(model, f"{prefix}_ode")
     # one RK4 substep as calls of the split right-hand side (the same bits as inlined)
     step = rk4_step(ode, 1, f"{prefix}_rk4", split=parametric_split(ode))
@@ -404,40 +394,45 @@ def fmu_spec(
             + " (sign: slip/stick modes, Filippov's equivalent friction while stuck; Max: "
             "taut/slack); Co-Simulation's RK4 evaluates sign and max as they are"
         )
+    return _PlantFunctions(ode, forces, functions, fn_names, switches)
 
-    ctrl = None
-    ctrl_design = None
-    if closed_loop:
-        ctrl_design = design_embedded_controller(params)
-        ctrl = controller_function(ctrl_design, name=f"{prefix}_controller_step")
-        functions.append(ctrl.step)
-        fn_names["controller"] = ctrl.step.name()
-        u0 = np.asarray(ctrl_design.info["u_pre"], float)
-    else:
-        u0 = np.zeros(2)
-    x0 = np.asarray(equilibrium(model, params, u0, np.zeros(3)), float)
-    nominals = _nominals(model, params, x0, u0)
 
+def _variables(blocks: list[tuple[str, Rows]]) -> tuple[list[Variable], dict[str, int]]:
+    """The variables numbered in block order, and the offset of each block."""
     variables: list[Variable] = []
     off: dict[str, int] = {}
-    for key, rows in _blocks(model, params, x0, nominals, cs_max_step, ctrl, ctrl_design):
+    for key, rows in blocks:
         off[key] = len(variables)
         variables += [Variable(vr=len(variables) + i, **row) for i, row in enumerate(rows)]
+    return variables, off
 
-    ns = 0
-    ts = None
-    y_vr: list[int] = []
-    if ctrl is not None and ctrl_design is not None:
-        ns = len(ctrl.s0)
-        ts = float(ctrl.Ts)
-        y_names = list(ctrl_design.info.get("y_names", ("x_n", "phi1", "phi2", "x")))
-        y_vr = [next(v.vr for v in variables if v.name == n) for n in y_names]
 
-    outputs, derivatives, initial = model_structure(
-        model, variables, off, ode, forces, ctrl.step if ctrl else None, y_vr, nx, np_, ns
-    )
-    name = "cabledamp closed loop" if closed_loop else "cabledamp plant"
-    desc = (
+def _controller(
+    params: Params, prefix: str, closed_loop: bool
+) -> tuple[ControllerFunction | None, Any, np.ndarray]:
+    """(controller function, embedded design, operating currents); no controller for the plant
+    alone, whose currents are then zero."""
+    if not closed_loop:
+        return None, None, np.zeros(2)
+    ctrl_design = design_embedded_controller(params)
+    ctrl = controller_function(ctrl_design, name=f"{prefix}_controller_step")
+    return ctrl, ctrl_design, np.asarray(ctrl_design.info["u_pre"], float)
+
+
+def _sampling(
+    ctrl: ControllerFunction | None, ctrl_design: Any, variables: list[Variable]
+) -> tuple[int, float | None, list[int]]:
+    """(number of controller states, sample time, value references of the measurements y)."""
+    if ctrl is None or ctrl_design is None:
+        return 0, None, []
+    y_names = list(ctrl_design.info.get("y_names", ("x_n", "phi1", "phi2", "x")))
+    y_vr = [next(v.vr for v in variables if v.name == n) for n in y_names]
+    return len(ctrl.s0), float(ctrl.Ts), y_vr
+
+
+def _description(model: Model, closed_loop: bool, ts: float | None) -> str:
+    """The modelDescription's description attribute."""
+    return (
         "Cable-damping stand (Neusser et al. 2022): nonlinear Eqs. (1)-(6) with exact geometry"
         + (f", effects: {', '.join(model.effects)}" if model.effects else "")
         + (
@@ -446,10 +441,46 @@ def fmu_spec(
             else "; inputs: drive currents, cart motion, tip force"
         )
     )
+
+
+def fmu_spec(
+    params: Params, closed_loop: bool = False, cs_max_step: float = DEFAULT_CS_MAX_STEP
+) -> FmuSpec:
+    """The FMU's variables, functions and ModelStructure for a parameter set."""
+    model = build_model(params)
+    ident = CLOSED_LOOP_ID if closed_loop else PLANT_ID
+    prefix = ident if closed_loop else "cabledamp_plant"
+    nx, np_ = len(model.states), len(model.params)
+    notes = _notes(model, closed_loop)
+    plant = _plant_functions(model, prefix, notes)
+    functions, fn_names = plant.functions, plant.fn_names
+
+    ctrl, ctrl_design, u0 = _controller(params, prefix, closed_loop)
+    if ctrl is not None:
+        functions.append(ctrl.step)
+        fn_names["controller"] = ctrl.step.name()
+    x0 = np.asarray(equilibrium(model, params, u0, np.zeros(3)), float)
+    nominals = _nominals(model, params, x0, u0)
+    variables, off = _variables(
+        _blocks(model, params, x0, nominals, cs_max_step, ctrl, ctrl_design)
+    )
+    ns, ts, y_vr = _sampling(ctrl, ctrl_design, variables)
+    outputs, derivatives, initial = model_structure(
+        model,
+        variables,
+        off,
+        plant.ode,
+        plant.forces,
+        ctrl.step if ctrl else None,
+        y_vr,
+        nx,
+        np_,
+        ns,
+    )
     return FmuSpec(
         model_identifier=ident,
-        model_name=name,
-        description=desc,
+        model_name="cabledamp closed loop" if closed_loop else "cabledamp plant",
+        description=_description(model, closed_loop, ts),
         closed_loop=closed_loop,
         variables=variables,
         offsets=off,
@@ -464,7 +495,7 @@ def fmu_spec(
         initial_unknowns=initial,
         ts=ts,
         y_vr=y_vr,
-        switches=switches,
+        switches=plant.switches,
         params=dict(params),
         notes=notes,
     )

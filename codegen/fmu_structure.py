@@ -7,23 +7,10 @@ step), so they cannot drift from the code.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import TYPE_CHECKING
-
 import casadi as ca
 
+from cabledamp.codegen.fmu_types import Unknown, Variable
 from cabledamp.derivation.model import Model
-
-if TYPE_CHECKING:
-    from cabledamp.codegen.fmu_spec import Variable
-
-
-@dataclass(frozen=True)
-class Unknown:
-    """A ModelStructure entry: variable index and the indices of the knowns it depends on."""
-
-    index: int
-    deps: tuple[int, ...]
 
 
 def _rows_deps(expr: ca.SX, knowns: ca.SX, known_index: list[int]) -> list[tuple[int, ...]]:

@@ -4,8 +4,8 @@ One pipeline for a parameter set:
 
 1. the model value ``build_model(params)`` (effects switched on by the parameter file) and the
    embedded controller design ``design_embedded_controller(params)``;
-2. CasADi functions translated from them (`codegen.plant_functions`,
-   `codegen.controller_functions`), emitted with CasADi's CodeGenerator (`codegen.emit`);
+2. CasADi functions translated from them (`numerics.plant_functions`,
+   `numerics.controller_functions`), emitted with CasADi's CodeGenerator (`codegen.emit`);
 3. Python evaluations of the same functions at sampled points (random states and inputs over the
    operating range, several parameter vectors) and a Python closed-loop run of plant step and
    controller step, written into the rendered C tests and the harness reference;

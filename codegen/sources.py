@@ -1,7 +1,7 @@
 """The inputs of a generation: its options, the model value and the embedded controller
-translated to CasADi (`codegen.plant_functions`, `cabledamp.numerics.controller_functions`), and
-C literals of numbers.  Importing this module loads neither sympy nor CasADi (`Options` is read
-by ``generate --check``)."""
+translated to CasADi (`cabledamp.numerics.plant_functions`,
+`cabledamp.numerics.controller_functions`), and C literals of numbers.  Importing this module
+loads neither sympy nor CasADi (`Options` is read by ``generate --check``)."""
 
 from __future__ import annotations
 
@@ -12,9 +12,9 @@ from typing import TYPE_CHECKING, Any
 from cabledamp.core.params import Params
 
 if TYPE_CHECKING:  # the derivation imports sympy and CasADi: only when a generation runs
-    from cabledamp.codegen.plant_functions import PlantFunctions
     from cabledamp.derivation.model import Model
     from cabledamp.numerics.controller_functions import ControllerFunction
+    from cabledamp.numerics.plant_functions import PlantFunctions
 
 
 @dataclass(frozen=True)
@@ -59,10 +59,10 @@ def c_vector(values: Any) -> list[str]:
 
 def build_sources(params: Params, options: Options | None = None) -> Sources:
     """Derive model and controller for a parameter set and translate them to CasADi."""
-    from cabledamp.codegen.plant_functions import plant_functions
     from cabledamp.control.embedded import design_embedded_controller
     from cabledamp.derivation.effects import build_model
     from cabledamp.numerics.controller_functions import controller_function
+    from cabledamp.numerics.plant_functions import plant_functions
 
     options = options or Options()
     model = build_model(params)

@@ -8,18 +8,16 @@ from pathlib import Path
 
 import numpy as np
 
-from cabledamp.control import design as cd
-from cabledamp.control import frequency as fr
+from cabledamp.control import control_study as cs
 from cabledamp.control import sweep as sw
-from cabledamp.control.embedded import design_embedded_controller
 from cabledamp.core.fileio import to_plain as _plain
 from cabledamp.core.fileio import write_atomic
 from cabledamp.core.params import Params
 from cabledamp.reports import control_figures as cf
-from cabledamp.reports.plots import traces_figure
+from cabledamp.reports.plots import save_figure, traces_figure
 
-SWEEP_SECONDS = 12.0  # length of each simulated sweep (0.5-20 Hz)
-SWEEP_AMPLITUDE = 2.0  # N
+SWEEP_SECONDS = cs.SWEEP_SECONDS  # length of each simulated sweep (0.5-20 Hz)
+SWEEP_AMPLITUDE = cs.SWEEP_AMPLITUDE  # N
 
 
 def _fmt_modes(modes: list[dict[str, float]]) -> str:
@@ -40,34 +38,22 @@ def _sweep_row(r: sw.SweepResult) -> str:
     )
 
 
-def control_section(params: Params, outdir: Path) -> str:
-    """Controllers, poles, traps, Bode plots, simulated sweeps, discrete loop, current demand."""
-    t0 = time.perf_counter()
-    outdir = Path(outdir)
-    outdir.mkdir(parents=True, exist_ok=True)
-    op = cd.operating_point(params)
-    op0 = cd.operating_point(params, 0.0)
-    lin_pre, lin_0 = cd.torque_mode(params, op), cd.torque_mode(params, op0)
-    fa = fr.analyse(params, op=op)
-    designs = fa.designs
-    ctrl = design_embedded_controller(params)
-    info, lim = ctrl.info, ctrl.limits
+def _reduction_row(name: str, r: dict) -> str:
+    return (
+        f"| {name} | {r['worst_db']:.2f} | {r['f_worst_hz']:.3g} Hz | "
+        f"{r['at_resonance_db']:.2f} | {'met' if r['meets_20db_band'] else 'not met'} |"
+    )
 
-    # simulated sweeps (the dotted lines), then the figures with them overlaid
-    sweeps = {
-        "K_place1": sw.simulated_sweep(params, designs["K_place1"], SWEEP_SECONDS, SWEEP_AMPLITUDE),
-        "K_place2": sw.simulated_sweep(params, designs["K_place2"], SWEEP_SECONDS, SWEEP_AMPLITUDE),
-        "experiment": sw.simulated_sweep(
-            params, designs["experiment"], SWEEP_SECONDS, SWEEP_AMPLITUDE, seed=1
-        ),
-        "embedded": sw.simulated_sweep(params, ctrl, SWEEP_SECONDS, SWEEP_AMPLITUDE, seed=2),
-    }
+
+def _figures(params: Params, study: cs.ControlStudy, outdir: Path) -> None:
+    """Figs. 13, 14 with the simulated sweeps overlaid, discrete vs continuous, sweep traces."""
+    fa, ctrl, sweeps = study.analysis, study.controller, study.sweeps
     cf.figure13(fa, outdir / "fig13_position_mode", cf.sweep_curves(sweeps["K_place1"], "k"))
     cf.figure14(fa, outdir / "fig14_torque_mode", cf.sweep_curves(sweeps["K_place2"], "k"))
     cf.discrete_vs_continuous_figure(
         params,
         ctrl,
-        designs["experiment"],
+        study.designs["experiment"],
         outdir / "discrete_vs_continuous",
         [sweeps["experiment"], sweeps["embedded"]],
     )
@@ -89,19 +75,15 @@ def control_section(params: Params, outdir: Path) -> str:
                 ],
             ),
         ],
-        f"Embedded loop at Ts = {ctrl.Ts * 1e3:g} ms, sweep 0.5-20 Hz, {SWEEP_AMPLITUDE:g} N "
-        "(nonlinear model)",
+        f"Embedded loop at Ts = {ctrl.Ts * 1e3:g} ms, sweep 0.5-20 Hz, "
+        f"{study.sweep_amplitude:g} N (nonlinear model)",
     )
-    from cabledamp.reports.plots import save_figure
-
     save_figure(fig, outdir / "embedded_sweep_traces", svg=False)
 
-    costs = {n: fr.cost(params, d) for n, d in designs.items()}
-    costs_wide = {n: fr.cost(params, d, (0.5, 200.0)) for n, d in designs.items()}
-    costs["embedded"] = None  # type: ignore[assignment]
 
-    L: list[str] = []
-    L += [
+def _operating_point_lines(study: cs.ControlStudy) -> list[str]:
+    op = study.op
+    L = [
         "### Operating point",
         "",
         f"Preload F_pre = {op.F_pre:g} N in both cables: i1_pre = {op.u[0]:.4g} A, "
@@ -113,16 +95,15 @@ def control_section(params: Params, outdir: Path) -> str:
         "| linearized at | position mode | torque mode |",
         "| --- | --- | --- |",
     ]
-    for label, lin in (("preloaded", lin_pre), ("unloaded (origin)", lin_0)):
-        pm = cd.position_mode(lin)
-        L.append(
-            f"| {label} | {_fmt_modes(cd.modal(np.linalg.eigvals(pm.A)))} | "
-            f"{_fmt_modes(cd.modal(np.linalg.eigvals(lin.A)))} |"
-        )
-    dA = np.abs(lin_pre.A - lin_0.A).max() / np.abs(lin_0.A).max()
-    L += ["", f"Largest change of an A entry by the preload: {dA:.2g} of max |A|.", ""]
+    for lin in study.linearizations:
+        L.append(f"| {lin.label} | {_fmt_modes(lin.position)} | {_fmt_modes(lin.torque)} |")
+    dA = study.preload_change
+    return [*L, "", f"Largest change of an A entry by the preload: {dA:.2g} of max |A|.", ""]
 
-    L += [
+
+def _design_lines(study: cs.ControlStudy) -> list[str]:
+    designs = study.designs
+    L = [
         "### State-feedback designs (pole placement, YT [46])",
         "",
         "| design | mode | requested | achieved f / zeta | worst pole error | |K| |",
@@ -131,7 +112,7 @@ def control_section(params: Params, outdir: Path) -> str:
     for n, d in designs.items():
         L.append(
             f"| {n} ({d.where}) | {d.mode} | {'/'.join(f'{f:g}' for f in d.f_hz)} Hz, "
-            f"zeta {d.zeta:g} | {_fmt_modes(cd.modal(d.placement.achieved))} | "
+            f"zeta {d.zeta:g} | {_fmt_modes(study.achieved[n])} | "
             f"{d.placement.rel_error:.1e} | {np.linalg.norm(d.K, 2):.4g} |"
         )
     L += ["", "Traps met and handled:", ""]
@@ -145,12 +126,14 @@ def control_section(params: Params, outdir: Path) -> str:
         L.append(f"- {n}: K = {_matrix(d.K)} ({unit} per [{names}])")
     L.append("")
     L += ["Closed-loop eigenstructure (eigenvectors normalized in balanced coordinates):", ""]
-    for n, d in designs.items():
-        es = fr.eigenstructure(d)
-        L.append(f"- {n}: cond(V) = {es['cond_V_balanced']:.3g}")
+    L += [f"- {n}: cond(V) = {c:.3g}" for n, c in study.eigen_cond.items()]
     L.append("")
+    return L
 
-    L += [
+
+def _frequency_lines(study: cs.ControlStudy) -> list[str]:
+    fa, ctrl = study.analysis, study.controller
+    L = [
         "### Frequency responses x_n/w (Figs. 13, 14)",
         "",
         "![Fig. 13](fig13_position_mode.png)",
@@ -158,7 +141,7 @@ def control_section(params: Params, outdir: Path) -> str:
         "![Fig. 14](fig14_torque_mode.png)",
         "",
         "Black dots: H1 estimate from the simulated sweep on the nonlinear model "
-        f"({SWEEP_SECONDS:g} s, 0.5-20 Hz, {SWEEP_AMPLITUDE:g} N, tracker noise "
+        f"({study.sweep_seconds:g} s, 0.5-20 Hz, {study.sweep_amplitude:g} N, tracker noise "
         f"{sw.SIGMA_XN * 1e6:g} um).",
         "",
         "The -20 dB claim (reduction against the beam alone, linear models):",
@@ -167,25 +150,16 @@ def control_section(params: Params, outdir: Path) -> str:
         "claim (>= 20 dB over the band) |",
         "| --- | ---: | ---: | ---: | --- |",
     ]
-    for n, r in {**{f"{k} (uncontrolled)": v for k, v in fa.open_reductions.items()}}.items():
-        L.append(
-            f"| {n} | {r['worst_db']:.2f} | {r['f_worst_hz']:.3g} Hz | "
-            f"{r['at_resonance_db']:.2f} | {'met' if r['meets_20db_band'] else 'not met'} |"
-        )
-    for n, r in fa.reductions.items():
-        L.append(
-            f"| {n} | {r['worst_db']:.2f} | {r['f_worst_hz']:.3g} Hz | "
-            f"{r['at_resonance_db']:.2f} | {'met' if r['meets_20db_band'] else 'not met'} |"
-        )
-    red_emb = fr.reduction(params, lambda f: fr.sampled_loop_frf(ctrl, f))
-    L.append(
-        f"| embedded ({info['design']}, {ctrl.Ts * 1e3:g} ms) | {red_emb['worst_db']:.2f} | "
-        f"{red_emb['f_worst_hz']:.3g} Hz | {red_emb['at_resonance_db']:.2f} | "
-        f"{'met' if red_emb['meets_20db_band'] else 'not met'} |"
-    )
-    L.append("")
+    L += [_reduction_row(f"{n} (uncontrolled)", r) for n, r in fa.open_reductions.items()]
+    L += [_reduction_row(n, r) for n, r in fa.reductions.items()]
+    label = f"embedded ({ctrl.info['design']}, {ctrl.Ts * 1e3:g} ms)"
+    return [*L, _reduction_row(label, study.embedded_reduction), ""]
 
-    L += [
+
+def _embedded_lines(study: cs.ControlStudy) -> list[str]:
+    ctrl = study.controller
+    info, lim = ctrl.info, ctrl.limits
+    L = [
         "### The embedded controller",
         "",
         f"Discrete at Ts = {ctrl.Ts * 1e3:g} ms, measuring y = [x_n, phi1, phi2, x]; "
@@ -211,10 +185,11 @@ def control_section(params: Params, outdir: Path) -> str:
         "max error / tolerance | agrees |",
         "| --- | --- | ---: | ---: | ---: | ---: | --- |",
     ]
-    L += [_sweep_row(r) for r in sweeps.values()]
-    L.append("")
+    return [*L, *(_sweep_row(r) for r in study.sweeps.values()), ""]
 
-    L += [
+
+def _cost_lines(study: cs.ControlStudy) -> list[str]:
+    L = [
         "### What it costs: drive current",
         "",
         "Linear current demand per newton of sinusoidal tip force (peak over the band), and "
@@ -225,24 +200,22 @@ def control_section(params: Params, outdir: Path) -> str:
         "force at tension floor [N] | peak over 0.5-200 Hz [A/N] (at) |",
         "| --- | --- | ---: | ---: | --- |",
     ]
-    for n, c in costs.items():
-        if c is None:
-            continue
-        cw = costs_wide[n]
+    for n, c in study.costs.items():
+        cw = study.costs_wide[n]
         L.append(
-            f"| {n} | {c['peak_A_per_N'][0]:.3g}, {c['peak_A_per_N'][1]:.3g} | "  # type: ignore[index]
+            f"| {n} | {c['peak_A_per_N'][0]:.3g}, {c['peak_A_per_N'][1]:.3g} | "
             f"{c['force_at_i_max_N']:.3g} | {c['force_at_tension_floor_N']:.3g} | "
-            f"{cw['peak_A_per_N'][0]:.3g}, {cw['peak_A_per_N'][1]:.3g} "  # type: ignore[index]
-            f"({cw['f_peak_hz'][0]:.3g}, {cw['f_peak_hz'][1]:.3g} Hz) |"  # type: ignore[index]
+            f"{cw['peak_A_per_N'][0]:.3g}, {cw['peak_A_per_N'][1]:.3g} "
+            f"({cw['f_peak_hz'][0]:.3g}, {cw['f_peak_hz'][1]:.3g} Hz) |"
         )
     L += [
         "",
-        f"In the simulated sweeps (nonlinear model, {SWEEP_AMPLITUDE:g} N):",
+        f"In the simulated sweeps (nonlinear model, {study.sweep_amplitude:g} N):",
         "",
         "| loop | max i1 [A] | min i2 [A] | min cable tension [N] |",
         "| --- | ---: | ---: | ---: |",
     ]
-    for n, r in sweeps.items():
+    for n, r in study.sweeps.items():
         if n == "K_place1":
             L.append(f"| {r.name} | - | - | {r.run.forces.min():.2f} |")
             continue
@@ -250,9 +223,13 @@ def control_section(params: Params, outdir: Path) -> str:
             f"| {r.name} | {np.nanmax(r.run.u[:, 0]):.3f} | {np.nanmin(r.run.u[:, 1]):.3f} | "
             f"{r.run.forces.min():.2f} |"
         )
-    L += ["", f"Section computed in {time.perf_counter() - t0:.1f} s.", ""]
+    return L
 
-    summary = {
+
+def _summary(study: cs.ControlStudy) -> dict[str, object]:
+    """The section's numbers for control.json."""
+    op, fa, info = study.op, study.analysis, study.controller.info
+    return {
         "operating_point": {"x": op.x, "u": op.u, "F_pre": op.F_pre},
         "designs": {
             n: {
@@ -260,23 +237,44 @@ def control_section(params: Params, outdir: Path) -> str:
                 "K": d.K,
                 "requested_f_hz": d.f_hz,
                 "zeta": d.zeta,
-                "achieved": cd.modal(d.placement.achieved),
+                "achieved": study.achieved[n],
                 "pole_error": d.placement.rel_error,
                 "traps": d.placement.traps,
             }
-            for n, d in designs.items()
+            for n, d in study.designs.items()
         },
         "reductions": fa.reductions,
         "open_reductions": fa.open_reductions,
-        "embedded_reduction": red_emb,
+        "embedded_reduction": study.embedded_reduction,
         "embedded": {
             k: info[k] for k in ("Ts", "design", "K_d", "feedback_modes", "observer_modes", "noise")
         },
         "sweeps": {
             n: {"agrees": r.agrees(), "max_error": float(r.errors().max())}
-            for n, r in sweeps.items()
+            for n, r in study.sweeps.items()
         },
-        "cost": {n: c for n, c in costs.items() if c is not None},
+        "cost": dict(study.costs),
     }
-    write_atomic(outdir / "control.json", json.dumps(_plain(summary), indent=2) + "\n")
+
+
+def control_section(params: Params, outdir: Path) -> str:
+    """Controllers, poles, traps, Bode plots, simulated sweeps, discrete loop, current demand.
+
+    The numbers come from `cabledamp.control.control_study.control_study` (Sec. 3, Figs. 13,
+    14); this writes its figures and control.json into outdir and returns the Markdown.
+    """
+    t0 = time.perf_counter()
+    outdir = Path(outdir)
+    outdir.mkdir(parents=True, exist_ok=True)
+    study = cs.control_study(params, SWEEP_SECONDS, SWEEP_AMPLITUDE)
+    _figures(params, study, outdir)
+    L = [
+        *_operating_point_lines(study),
+        *_design_lines(study),
+        *_frequency_lines(study),
+        *_embedded_lines(study),
+        *_cost_lines(study),
+    ]
+    L += ["", f"Section computed in {time.perf_counter() - t0:.1f} s.", ""]
+    write_atomic(outdir / "control.json", json.dumps(_plain(_summary(study)), indent=2) + "\n")
     return "\n".join(L)
