@@ -152,6 +152,7 @@ def test_closed_loop_is_plant_and_controller_connected(stand, models):
 @pytest.mark.parametrize(
     "extra", [{"n_delay": 0.0}, {"n_delay": 2.0}, {"T_a1": 1e-3, "T_a2": 2e-3}], ids=str
 )
+@pytest.mark.slow
 def test_closed_loop_follows_the_delay_and_the_lag(stand, extra):
     """Other delays and the current-loop lag: the exported loop is still the design's own."""
     p = {**stand, **extra}

@@ -147,6 +147,7 @@ def test_paper_realizations_have_the_physical_transfer_functions():
     assert np.allclose(n1, nx + np.append(nxd[1:], 0.0), atol=1e-9 * np.abs(n1).max())
 
 
+@pytest.mark.slow
 def test_cli_writes_the_verdicts_as_json_and_a_report(tmp_path):
     js, md = tmp_path / "c.json", tmp_path / "c.md"
     proc = subprocess.run(

@@ -349,6 +349,7 @@ def test_check_command_lists_differing_files_and_exits_1(fresh, tmp_path, capsys
     assert "--check" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_deep_check_compares_a_fresh_generation(fresh, tmp_path, capsys, monkeypatch):
     import cabledamp.codegen.generate as gen
 
@@ -460,6 +461,7 @@ def test_no_heap_and_no_writable_globals(built):
             assert exported and all(s.startswith("cabledamp_") for s in exported), exported
 
 
+@pytest.mark.slow
 def test_sanitizers_on_the_c_tests_and_harness(fresh, tmp_path):
     build = tmp_path / "asan"
     compile_folder(
@@ -486,6 +488,7 @@ def test_sanitizers_on_the_c_tests_and_harness(fresh, tmp_path):
     assert proc.returncode == 0 and "runtime error" not in proc.stderr, proc.stderr
 
 
+@pytest.mark.slow
 def test_valgrind_on_the_harness(fresh, built, tmp_path):
     valgrind = shutil.which("valgrind")
     if valgrind is None:
@@ -501,6 +504,7 @@ def test_valgrind_on_the_harness(fresh, built, tmp_path):
     assert "closed loop matches the reference" in proc.stdout
 
 
+@pytest.mark.slow
 def test_cmake_configure_build_and_ctest(fresh, tmp_path):
     if shutil.which("cmake") is None:
         pytest.fail("cmake is required to test the generated CMakeLists.txt")
@@ -512,6 +516,7 @@ def test_cmake_configure_build_and_ctest(fresh, tmp_path):
     assert "100% tests passed" in proc.stdout and "out of 2" in proc.stdout
 
 
+@pytest.mark.slow
 def test_cmake_add_subdirectory_links_the_library(fresh, tmp_path):
     project = tmp_path / "app"
     project.mkdir()
@@ -537,6 +542,7 @@ def test_cmake_add_subdirectory_links_the_library(fresh, tmp_path):
 
 
 # --- regenerating after a model change --------------------------------------------------------
+@pytest.mark.slow
 def test_regenerate_after_an_effect_and_a_parameter_change(fresh, tmp_path):
     params = load_params()
     changed = dict(params)
@@ -709,6 +715,7 @@ def test_split_right_hand_side_gives_the_bits_of_the_inlined_one(effects):
         assert np.array_equal(np.array(xdot), np.array(ode(x, u, d, pv)))
 
 
+@pytest.mark.slow
 def test_report_section_on_other_parameters(tmp_path):
     from cabledamp.reports.codegen import codegen_section
 
