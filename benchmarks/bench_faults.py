@@ -56,7 +56,7 @@ def machine() -> str:
 def main() -> None:
     params = dict(load_params())
     ctrl = em.design_embedded_controller(params)
-    rec = ctrl.info["recovery"]
+    rec = ctrl.info.recovery
     lines = [
         "# Sensor faults in the nonlinear loop",
         "",

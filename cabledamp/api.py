@@ -16,6 +16,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from cabledamp.control.linear_models import MODELS
 from cabledamp.core.params import Params
 
 __all__ = [
@@ -30,8 +31,6 @@ __all__ = [
     "simulate",
     "to_statespace",
 ]
-
-MODELS: tuple[str, ...] = ("position", "torque", "controller", "closed-loop")
 
 
 def load_params(path: str | Path | None = None, **overrides: float) -> Params:
@@ -64,7 +63,7 @@ def modes(params: Params | None = None) -> dict[str, Any]:
 
 
 def to_statespace(lin: Any) -> Any:
-    """A `cabledamp.commands.export_linear.Linear` as a python-control ``StateSpace``."""
+    """A `cabledamp.control.linear_models.Linear` as a python-control ``StateSpace``."""
     import control
 
     return control.ss(
@@ -91,7 +90,7 @@ def linear_models(params: Params | None = None, which: Sequence[str] = MODELS) -
     dt = Ts).  Deviations from the preloaded operating point, SI units;
     the same matrices ``cabledamp export-linear`` writes.
     """
-    from cabledamp.commands.export_linear import linear_systems
+    from cabledamp.control.linear_models import linear_systems
 
     params = load_params() if params is None else params
     return {k: to_statespace(v) for k, v in linear_systems(params, tuple(which)).items()}
@@ -113,7 +112,7 @@ def design(
     ``.parameter_keys`` (design_f1..3, design_zeta: add them to a parameter set and
     `generate` embeds this design instead of the default LQG one) and ``.as_dict()``.
     """
-    from cabledamp.commands.design import embedded_design
+    from cabledamp.control.pole_design import embedded_design
 
     params = load_params() if params is None else params
     return embedded_design(params, None if f_hz is None else tuple(f_hz), zeta, base)

@@ -416,7 +416,7 @@ def _controller(
         return None, None, np.zeros(2)
     ctrl_design = design_embedded_controller(params)
     ctrl = controller_function(ctrl_design, name=f"{prefix}_controller_step")
-    return ctrl, ctrl_design, np.asarray(ctrl_design.info["u_pre"], float)
+    return ctrl, ctrl_design, np.asarray(ctrl_design.info.u_pre, float)
 
 
 def _sampling(
@@ -425,7 +425,7 @@ def _sampling(
     """(number of controller states, sample time, value references of the measurements y)."""
     if ctrl is None or ctrl_design is None:
         return 0, None, []
-    y_names = list(ctrl_design.info.get("y_names", ("x_n", "phi1", "phi2", "x")))
+    y_names = list(ctrl_design.info.y_names)
     y_vr = [next(v.vr for v in variables if v.name == n) for n in y_names]
     return len(ctrl.s0), float(ctrl.Ts), y_vr
 

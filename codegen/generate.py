@@ -71,16 +71,16 @@ from cabledamp.numerics.controller_functions import ControllerFunction
 def recovery_context(ctrl: ControllerFunction) -> dict[str, str]:
     """The frozen-tracker test, the return after a fault and the current bounds, for the
     header's text and the C tests."""
-    rec = ctrl.info["recovery"]
-    limits = ctrl.info["fault_limits"]
+    rec = ctrl.info.recovery
+    limits = ctrl.info.fault_limits
     return {
-        "frozen_ms": f"{1e3 * limits['frozen_time']:g}",  # type: ignore[index]
-        "outage_full": f"{limits['outage_full']:g}",  # type: ignore[index]
-        "recovery_hold": f"{rec.hold:d}",  # type: ignore[attr-defined]
-        "recovery_ramp": f"{rec.ramp:d}",  # type: ignore[attr-defined]
-        "single_share": f"{1.0 - rec.drop / rec.cap:.2g}",  # type: ignore[attr-defined]
-        "i1_floor": c_double(float(ctrl.info["i1_floor"])),  # type: ignore[arg-type]
-        "i2_ceiling": c_double(float(ctrl.info["i2_ceiling"])),  # type: ignore[arg-type]
+        "frozen_ms": f"{1e3 * limits['frozen_time']:g}",
+        "outage_full": f"{limits['outage_full']:g}",
+        "recovery_hold": f"{rec.hold:d}",
+        "recovery_ramp": f"{rec.ramp:d}",
+        "single_share": f"{rec.single_fault_share:.2g}",
+        "i1_floor": c_double(ctrl.info.i1_floor),
+        "i2_ceiling": c_double(ctrl.info.i2_ceiling),
     }
 
 
@@ -96,7 +96,7 @@ def render_files(src: Sources) -> dict[str, str]:
     loop_s, loop_y = loop_internals(src, x0, w, min(opt.n_loop, 100))
     state_columns = [(n, names.index(n)) for n in ("x_n", "phi1", "phi2")]
     ns = len(src.controller.s0)
-    fault_limits = dict(src.controller.info.get("fault_limits", {}))
+    fault_limits = dict(src.controller.info.fault_limits)
     casadi_major, casadi_minor, casadi_patch = (int(v) for v in CASADI_VERSION.split("."))
     pv = param_values(model, params)
     effects = ", ".join(model.effects) if model.effects else "none"
@@ -129,11 +129,11 @@ def render_files(src: Sources) -> dict[str, str]:
         ],
         "n_delay": io_delay(src),
         "u_pre": [c_double(v) for v in operating_currents(src)],
-        "y_op": [c_double(v) for v in src.controller.info.get("y_op", (0.0, 0.0, 0.0, 0.0))],
+        "y_op": [c_double(v) for v in src.controller.info.y_op],
         "i_max": c_double(controller_setting(params, "i_max")),
-        "x_n_gate_mm": f"{1e3 * fault_limits.get('x_n_gate', float('nan')):g}",
-        "stuck_travel_mm": f"{1e3 * fault_limits.get('stuck_travel', float('nan')):g}",
-        "reacquire": f"{fault_limits.get('reacquire', float('nan')):g}",
+        "x_n_gate_mm": f"{1e3 * fault_limits['x_n_gate']:g}",
+        "stuck_travel_mm": f"{1e3 * fault_limits['stuck_travel']:g}",
+        "reacquire": f"{fault_limits['reacquire']:g}",
         **recovery_context(src.controller),
         "fault_force_amp": c_double(FAULT_TEST_FORCE),
         "fault_force_w": c_double(math.sqrt(params["k"] / params["m"])),

@@ -42,7 +42,10 @@ TEMPLATES: tuple[tuple[str, str], ...] = (
 # generation imports is listed): their source text is part of the input hash
 SOURCE_MODULES: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("cabledamp", ("__init__.py",)),
-    ("cabledamp.core", ("__init__.py", "errors.py", "fileio.py", "params.py")),
+    (
+        "cabledamp.core",
+        ("__init__.py", "controller_info.py", "errors.py", "fileio.py", "params.py"),
+    ),
     (
         "cabledamp.derivation",
         (
@@ -69,7 +72,18 @@ SOURCE_MODULES: tuple[tuple[str, tuple[str, ...]], ...] = (
             "simulate.py",
         ),
     ),
-    ("cabledamp.control", ("__init__.py", "design.py", "embedded.py", "models.py")),
+    (
+        "cabledamp.control",
+        (
+            "__init__.py",
+            "controller_expressions.py",
+            "design.py",
+            "discrete_design.py",
+            "embedded.py",
+            "fault_logic.py",
+            "models.py",
+        ),
+    ),
     (
         "cabledamp.codegen",
         (
@@ -84,8 +98,12 @@ SOURCE_MODULES: tuple[tuple[str, tuple[str, ...]], ...] = (
     ),
 )
 
-# the distributions whose versions are part of the input hash
-TOOLS: tuple[str, ...] = ("cabledamp", "casadi", "sympy", "numpy", "scipy", "control", "jinja2")
+# the distributions whose versions are part of the input hash: cabledamp and the two pinned
+# exactly, whose output is the generated text itself (CasADi's emission, sympy's printing)
+TOOLS: tuple[str, ...] = ("cabledamp", "casadi", "sympy")
+# recorded in the MANIFEST, not hashed: another numpy, scipy, python-control or jinja2 moves the
+# numbers by rounding at most, which `--check --regenerate` compares within its tolerance
+RECORDED_TOOLS: tuple[str, ...] = ("numpy", "scipy", "control", "jinja2")
 
 # the parts of the input hash besides the versions, as the check names them
 _PART_NAMES = {
@@ -131,10 +149,10 @@ def source_hashes() -> dict[str, str]:
     return out
 
 
-def tool_versions() -> dict[str, str]:
-    """The installed version of every distribution in `TOOLS`."""
+def tool_versions(names: tuple[str, ...] = TOOLS) -> dict[str, str]:
+    """The installed version of each distribution (default `TOOLS`)."""
     out = {}
-    for name in TOOLS:
+    for name in names:
         try:
             out[name] = metadata.version(name)
         except metadata.PackageNotFoundError:
@@ -193,6 +211,7 @@ def manifest_text(chash: str, src: Sources, files: dict[str, str]) -> str:
         *(f"input {k} {v}" for k, v in parts.items()),
         f"content_hash {chash}",
         f"effects {' '.join(src.model.effects) or 'none'}",
+        *(f"tool {k} {v}" for k, v in tool_versions(RECORDED_TOOLS).items()),
     ]
     lines += [f"file {_sha(files[name].encode('utf-8'))} {name}" for name in sorted(files)]
     return "\n".join(lines) + "\n"

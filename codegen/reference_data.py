@@ -111,13 +111,8 @@ def measure(src: Sources, x: np.ndarray, pv: np.ndarray, cart: float = 0.0) -> n
 
 
 def operating_currents(src: Sources) -> np.ndarray:
-    """The controller's operating-point currents (design info ``u_pre``, else the preload)."""
-    u_pre = src.controller.info.get("u_pre")
-    if u_pre is not None:
-        return np.asarray(u_pre, float).ravel()
-    from cabledamp.numerics.simulate import preload_currents
-
-    return preload_currents(src.params)
+    """The controller's operating-point currents (the preload, design data ``u_pre``)."""
+    return np.asarray(src.controller.info.u_pre, float).ravel()
 
 
 def initial_state(src: Sources) -> np.ndarray:
@@ -160,7 +155,7 @@ def closed_loop(src: Sources, x0: np.ndarray, w: np.ndarray) -> np.ndarray:
 
 def io_delay(src: Sources) -> int:
     """Samples from the controller's output to the drives (the design's ``n_delay``)."""
-    return int(src.controller.info.get("n_delay", 0))
+    return int(src.controller.info.n_delay)
 
 
 def _through_delay(u_cmd: np.ndarray, way: list[np.ndarray]) -> tuple[np.ndarray, list]:

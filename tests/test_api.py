@@ -75,17 +75,17 @@ def test_linear_modes_agree_with_the_symbolic_modal_table():
 
 
 def test_controller_is_the_generated_function_about_its_operating_point(stand, models):
-    """The exported controller = the Jacobians of the generated step at info["s_op"] (started,
+    """The exported controller = the Jacobians of the generated step at info.s_op (started,
     no fault), on the design's own state names; the bookkeeping after x_prev is held."""
     design = design_embedded_controller(stand)
     info = design.info
     ctrl = models["controller"]
-    names = list(info["s_names"])
+    names = list(info.s_names)
     assert ctrl.state_labels == names[: names.index("x_prev") + 1]
-    assert ctrl.input_labels == list(info["y_names"])
+    assert ctrl.input_labels == list(info.y_names)
     keep = [names.index(q) for q in ctrl.state_labels]
     step = controller_function(design).step
-    y_op, s_op = np.asarray(info["y_op"]), np.asarray(info["s_op"])
+    y_op, s_op = np.asarray(info.y_op), np.asarray(info.s_op)
     rng = np.random.default_rng(3)
     dy, ds = 1e-6 * rng.normal(size=4), np.zeros(len(names))
     ds[keep] = 1e-6 * rng.normal(size=len(keep))
@@ -100,7 +100,7 @@ def test_controller_is_the_generated_function_about_its_operating_point(stand, m
     # not s0: there the first sample becomes the operating point, so u does not depend on y
     s0 = np.asarray(design.s0)
     u_first = np.array(step(y_op + 1e-4 * np.ones(4), s0)[0]).ravel()
-    np.testing.assert_allclose(u_first, info["u_pre"], atol=1e-12)
+    np.testing.assert_allclose(u_first, info.u_pre, atol=1e-12)
     assert np.abs(ctrl.D).max() > 1.0
 
 
@@ -118,7 +118,7 @@ def test_closed_loop_is_plant_and_controller_connected(stand, models):
     """Exported loop = python-control's interconnection (plant, I/O delay, controller) = the
     design's own sampled loop (`loop.linear_loop`)."""
     design = design_embedded_controller(stand)
-    nd = design.info["n_delay"]
+    nd = design.info.n_delay
     assert nd == 1
     loop = models["closed-loop"]
     plant, delay = _delayed_plant(models, nd)
@@ -158,9 +158,9 @@ def test_closed_loop_follows_the_delay_and_the_lag(stand, extra):
     p = {**stand, **extra}
     design = design_embedded_controller(p)
     loop = api.linear_models(p, which=("closed-loop",))["closed-loop"]
-    nd, n = design.info["n_delay"], len(design.info["states"])
+    nd, n = design.info.n_delay, len(design.info.states)
     assert loop.state_labels[: n + 2 * nd] == [
-        *design.info["states"],
+        *design.info.states,
         *(f"i{i}_way{j}" for j in range(1, nd + 1) for i in (1, 2)),
     ]
     own = linear_loop(design).system
@@ -205,8 +205,8 @@ def test_design_default_is_the_embedded_controllers_gain(stand, tmp_path):
     experiment's by default, any other through the parameter keys design_f1..3, design_zeta."""
     des = api.design(stand)
     info = design_embedded_controller(stand, design="experiment").info
-    assert des.K_d.shape == (2, 6 + 2 * info["n_delay"])
-    np.testing.assert_allclose(des.K_d, info["K_d"], rtol=1e-9)
+    assert des.K_d.shape == (2, 6 + 2 * info.n_delay)
+    np.testing.assert_allclose(des.K_d, info.K_d, rtol=1e-9)
     assert des.gain_states[-2:] == ("u_way1_1", "u_way1_2")
     other = api.design(stand, f_hz=(25.0, 32.0, 45.0), zeta=0.6)
     assert other.parameter_keys == {
@@ -216,8 +216,8 @@ def test_design_default_is_the_embedded_controllers_gain(stand, tmp_path):
         "design_zeta": 0.6,
     }
     chosen = design_embedded_controller({**stand, **other.parameter_keys}).info
-    assert chosen["design"] == "experiment" and chosen["design_f_hz"] == (25.0, 32.0, 45.0)
-    np.testing.assert_allclose(other.K_d, chosen["K_d"], rtol=1e-9)
+    assert chosen.design == "experiment" and chosen.design_f_hz == (25.0, 32.0, 45.0)
+    np.testing.assert_allclose(other.K_d, chosen.K_d, rtol=1e-9)
     assert np.abs(other.K_d - des.K_d).max() > 100.0
     js = tmp_path / "d.json"
     assert main(["design", "--poles", "25,32,45", "--zeta", "0.6", "--json", str(js)]) == 0
@@ -309,7 +309,7 @@ def test_design_out_is_what_generate_embeds(tmp_path, monkeypatch):
     assert "design_zeta = 0.6" in (gen / "parameters.toml").read_text()
     got = _c_gain(gen, tmp_path / "build", 6, 1)
     np.testing.assert_allclose(got, K_d, rtol=1e-5, atol=1e-6 * np.abs(K_d).max())
-    lqg = np.asarray(design_embedded_controller(api.load_params()).info["K_d"])
+    lqg = np.asarray(design_embedded_controller(api.load_params()).info.K_d)
     assert np.abs(got - lqg).max() > 100.0
 
 
@@ -328,5 +328,5 @@ def test_the_bring_your_own_stand_example_runs(tmp_path):
     assert "k_L = " in (tmp_path / "stand" / "identified.toml").read_text()
     assert "design_zeta = 0.5" in (tmp_path / "stand" / "generated" / "parameters.toml").read_text()
     chosen = api.load_params(tmp_path / "stand" / "design.toml")
-    K_d = design_embedded_controller(chosen).info["K_d"]
+    K_d = design_embedded_controller(chosen).info.K_d
     np.testing.assert_allclose(summary["K_d"], K_d, rtol=1e-9)

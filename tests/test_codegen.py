@@ -340,11 +340,11 @@ def test_check_command_lists_differing_files_and_exits_1(fresh, tmp_path, capsys
     shutil.copytree(fresh, copy)
     manifest = (copy / "MANIFEST").read_text()
     manifest = re.sub(r"^input_hash \w+", "input_hash 0", manifest, flags=re.M)
-    manifest = re.sub(r"^input version numpy \S+", "input version numpy 0.1", manifest, flags=re.M)
+    manifest = re.sub(r"^input version sympy \S+", "input version sympy 0.1", manifest, flags=re.M)
     (copy / "MANIFEST").write_text(manifest)
     assert main(["generate", "--check", "--out", str(copy)]) == 1
     out = capsys.readouterr().out
-    assert "MANIFEST" in out and "numpy" in out and "0.1 in the MANIFEST" in out
+    assert "MANIFEST" in out and "sympy" in out and "0.1 in the MANIFEST" in out
     assert main(["generate", "--regenerate", "--out", str(copy)]) == 2
     assert "--check" in capsys.readouterr().err
 
@@ -419,7 +419,7 @@ def test_harness_equals_the_python_closed_loop(fresh, built, tmp_path):
     pv = param_values(src.model, params)
     s = np.array(src.controller.s0)
     # the drives receive each command n_delay samples later (the preload before)
-    way = [np.array(src.controller.info["u_pre"])] * int(src.controller.info["n_delay"])
+    way = [np.array(src.controller.info.u_pre)] * int(src.controller.info.n_delay)
     py = []
     for wk in w:
         u, s_next = src.controller.step([x[0], x[1], x[2], 0.0], s)

@@ -169,12 +169,12 @@ def test_embedded_controller_as_stated(params):
     control = _text("docs/control.md")
     ctrl = design_embedded_controller(params)
     info = ctrl.info
-    assert info["design"] == "lqg" and f"default {info['n_delay']}" in control
-    poles = ", ".join(f"{m['f_hz']:.1f}" for m in info["observer_modes"])
+    assert info.design == "lqg" and f"default {info.n_delay}" in control
+    poles = ", ".join(f"{m['f_hz']:.1f}" for m in info.observer_modes)
     assert f"observer poles {poles} Hz" in control
-    fb = ", ".join(f"{m['f_hz']:.2f} Hz / {m['zeta']:.3f}" for m in info["feedback_modes"])
+    fb = ", ".join(f"{m['f_hz']:.2f} Hz / {m['zeta']:.3f}" for m in info.feedback_modes)
     assert f"feedback poles {fb};" in control
-    kd = np.asarray(info["K_d"])
+    kd = np.asarray(info.K_d)
     assert kd.shape == (2, 8)
     rows = "; ".join("[" + ", ".join(f"{v:.4g}" for v in row) + "]" for row in kd)
     assert f"K_d = [{rows}]" in control
@@ -184,7 +184,7 @@ def test_embedded_controller_as_stated(params):
     assert f"gain margins {gms} and disk margins α {alphas}" in control
     red = fr.reduction(params, lambda f: fr.sampled_loop_frf(ctrl, f))
     row = (
-        f"| embedded ({info['design']}, {ctrl.Ts * 1e3:g} ms), `cabledamp run` | "
+        f"| embedded ({info.design}, {ctrl.Ts * 1e3:g} ms), `cabledamp run` | "
         f"{red['worst_db']:.1f} dB (at {red['f_worst_hz']:.3g} Hz) | "
         f"{red['at_resonance_db']:.1f} dB | band: "
         f"{'met' if red['meets_20db_band'] else 'not met'} |"

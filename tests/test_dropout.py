@@ -103,8 +103,8 @@ def test_without_the_recovery_a_dropout_bangs(params):
 
 
 def test_recovery_schedule_from_the_observer(ctrl):
-    rec = ctrl.info["recovery"]
-    rho = np.max(np.abs(ctrl.info["observer_poles_z"]))
+    rec = ctrl.info.recovery
+    rho = np.max(np.abs(ctrl.info.observer_poles_z))
     assert rho**rec.hold <= em.FAULT_LIMITS["settle_decay"] < rho ** (rec.hold - 1)
     assert rec.ramp == rec.hold
 
@@ -119,7 +119,7 @@ def _c_loop(ctrl, c_step, stand, n, w, delay, override):
     model = build_model(stand)
     step = rk4_step(plant_ode(model), 4)
     pv = param_values(model, stand)
-    u_pre = np.asarray(ctrl.info["u_pre"])
+    u_pre = np.asarray(ctrl.info.u_pre)
     ix = [list(map(str, model.states)).index(s) for s in ("x_n", "phi1", "phi2")]
     x = equilibrium(model, stand, u_pre)
     s = np.asarray(ctrl.s0, float)

@@ -41,43 +41,43 @@ def test_model_value_shape(ctrl_default):
 
 def test_rest_is_a_fixed_point(ctrl_default):
     c = ctrl_default
-    u, sn = _eval(c, c.info["y_op"], c.s0)
-    assert np.allclose(u, c.info["u_pre"], rtol=1e-9, atol=1e-9)
-    started = c.info["s_names"].index("started")
+    u, sn = _eval(c, c.info.y_op, c.s0)
+    assert np.allclose(u, c.info.u_pre, rtol=1e-9, atol=1e-9)
+    started = c.info.s_names.index("started")
     assert sn[started] == 1.0  # the first valid sample starts the controller
     assert np.allclose(np.delete(sn, started), np.delete(c.s0, started), atol=1e-9)
-    u2, sn2 = _eval(c, c.info["y_op"], sn)
-    assert np.allclose(u2, c.info["u_pre"], atol=1e-9) and np.allclose(sn2, sn, atol=1e-9)
+    u2, sn2 = _eval(c, c.info.y_op, sn)
+    assert np.allclose(u2, c.info.u_pre, atol=1e-9) and np.allclose(sn2, sn, atol=1e-9)
 
 
 def test_start_up_on_a_stand_resting_elsewhere(ctrl_default):
     """The stand rests elsewhere (another cable stretch, tension imbalance): no step at the
     start, the first sample is taken as the operating point."""
     c = ctrl_default
-    y = np.array(c.info["y_op"]) + np.array([5e-4, 8e-3, -6e-3, 0.0])
+    y = np.array(c.info.y_op) + np.array([5e-4, 8e-3, -6e-3, 0.0])
     u, sn = _eval(c, y, c.s0)
-    assert np.allclose(u, c.info["u_pre"], atol=1e-9)
-    names = c.info["s_names"]
+    assert np.allclose(u, c.info.u_pre, atol=1e-9)
+    names = c.info.s_names
     assert sn[names.index("phi1_ref")] == pytest.approx(8e-3)
     assert sn[names.index("x_n_ref")] == pytest.approx(5e-4)
     u2, _ = _eval(c, y, sn)
-    assert np.allclose(u2, c.info["u_pre"], atol=1e-9)
+    assert np.allclose(u2, c.info.u_pre, atol=1e-9)
     # the same angles once started are a real deviation: the feedback acts
     s_started = np.array(c.s0)
     s_started[names.index("started")] = 1.0
     u3, _ = _eval(c, y, s_started)
-    assert np.abs(u3 - c.info["u_pre"]).max() > 0.1
+    assert np.abs(u3 - c.info.u_pre).max() > 0.1
     # preload: both cables at F_pre through the drive torques
-    p_i1, p_i2 = c.info["u_pre"]
+    p_i1, p_i2 = c.info.u_pre
     assert p_i1 > 0 > p_i2
 
 
 def test_limits_floor_and_saturation(ctrl_default, params):
     c = ctrl_default
-    y_op = np.array(c.info["y_op"])
-    lim = c.info
+    y_op = np.array(c.info.y_op)
+    lim = c.limits
     s_run = np.array(c.s0)  # a running controller (started at the operating point)
-    s_run[c.info["s_names"].index("started")] = 1.0
+    s_run[c.info.s_names.index("started")] = 1.0
     for dx in (2e-3, -2e-3, 1e-3, -1e-3):
         y = y_op + np.array([dx, 0, 0, 0])
         u, _ = _eval(c, y, s_run)
@@ -98,7 +98,7 @@ def test_casadi_translation_matches_sympy(ctrl_default):
     c = ctrl_default
     f = controller_function(c).step
     rng = np.random.default_rng(3)
-    y = np.array(c.info["y_op"]) + rng.normal(scale=[1e-4, 1e-3, 1e-3, 1e-4])
+    y = np.array(c.info.y_op) + rng.normal(scale=[1e-4, 1e-3, 1e-3, 1e-4])
     s = rng.normal(scale=1e-4, size=len(c.s))
     u_ref, s_ref = _eval(c, y, s)
     u, sn = f(y, s)
@@ -111,13 +111,13 @@ def test_discrete_poles_placed_with_delay(params, nd):
     """The paper's design, delay compensated: poles exp(s Ts), the delay's poles at 0."""
     c = design_embedded_controller(dict(params, n_delay=nd), design="experiment")
     info = c.info
-    wanted = np.concatenate([np.exp(np.asarray(info["poles_s_wanted"]) * c.Ts), np.zeros(2 * nd)])
-    poles = np.asarray(info["poles_z"])
+    wanted = np.concatenate([np.exp(np.asarray(info.poles_s_wanted) * c.Ts), np.zeros(2 * nd)])
+    poles = np.asarray(info.poles_z)
     assert len(poles) == 6 + 2 * nd
     big = poles[np.abs(poles) > 1e-3]
     assert cd.match_error(big, wanted[np.abs(wanted) > 0]) < 1e-6
     assert np.sum(np.abs(poles) <= 1e-3) == 2 * nd
-    assert np.max(np.abs(info["observer_poles_z"])) < 1.0
+    assert np.max(np.abs(info.observer_poles_z)) < 1.0
     assert np.max(np.abs(np.linalg.eigvals(linear_loop(c).system.A))) < 1.0
 
 
@@ -125,8 +125,8 @@ def test_default_design_is_lqg_for_the_delayed_loop(ctrl_default):
     """The default: LQR of the delay-augmented model; the loop stays stable with one more
     sample of delay, where the delay-free design with a fast observer does not."""
     info = ctrl_default.info
-    assert info["design"] == "lqg" and info["n_delay"] == 1
-    assert np.max(np.abs(info["poles_z"])) < 1.0
+    assert info.design == "lqg" and info.n_delay == 1
+    assert np.max(np.abs(info.poles_z)) < 1.0
     assert np.max(np.abs(np.linalg.eigvals(linear_loop(ctrl_default, 1).system.A))) < 1.0
     from cabledamp.derivation.parameters import load_params
 
@@ -138,9 +138,9 @@ def test_default_design_is_lqg_for_the_delayed_loop(ctrl_default):
 
 def test_current_loop_lag_in_the_design_model(params):
     c = design_embedded_controller(dict(params, T_a1=1e-3, T_a2=2e-3))
-    assert c.info["lag"] and c.info["states"][-2:] == ("M_1lag", "M_2lag")
+    assert c.info.lag and c.info.states[-2:] == ("M_1lag", "M_2lag")
     assert c.linear.sampled.A.shape == (8, 8)
-    assert "zhat_M_1lag" in c.info["s_names"]
+    assert "zhat_M_1lag" in c.info.s_names
     assert np.max(np.abs(np.linalg.eigvals(linear_loop(c).system.A))) < 1.0
 
 
@@ -177,11 +177,11 @@ def test_nonlinear_loop_stable_and_20db(which, params, other_params):
     assert np.all(np.isfinite(res.traj.states))
     # cables stay taut, currents inside the drive limits
     assert res.forces.min() > 0.0
-    assert np.abs(res.u).max() <= ctrl.info["i_max"] + 1e-12
+    assert np.abs(res.u).max() <= ctrl.info.i_max + 1e-12
     # stability: after an impulse-like force the stand returns to its operating point
     n = int(round(0.6 / ctrl.Ts))
     res2 = cl.simulate_embedded(p, ctrl, n, lambda t: np.where(t < 0.01, 5.0, 0.0), substeps=2)
-    dev = np.abs(res2.x_n - ctrl.info["x_op"][0])
+    dev = np.abs(res2.x_n - ctrl.info.x_op[0])
     assert dev[-50:].max() < 1e-3 * dev.max()
 
 
@@ -201,7 +201,7 @@ def test_embedded_close_to_continuous(params):
 
 
 def test_running_state_linearizes_to_the_linear_controller(ctrl_default):
-    """About info["s_op"] (started, at the operating point) the CasADi step's Jacobians are
+    """About info.s_op (started, at the operating point) the CasADi step's Jacobians are
     the linear controller of `controller_system` (s0 is the not-yet-started state)."""
     import casadi as ca
 
@@ -209,10 +209,10 @@ def test_running_state_linearizes_to_the_linear_controller(ctrl_default):
     from cabledamp.control.loop import controller_system
 
     c = ctrl_default
-    assert tuple(c.info["s_names"]) == S_NAMES
+    assert tuple(c.info.s_names) == S_NAMES
     f = controller_function(c).step
     y, s = ca.SX.sym("y", 4), ca.SX.sym("s", len(c.s))
     u, _ = f(y, s)
-    Du = np.array(ca.Function("j", [y, s], [ca.jacobian(u, y)])(c.info["y_op"], c.info["s_op"]))
+    Du = np.array(ca.Function("j", [y, s], [ca.jacobian(u, y)])(c.info.y_op, c.info.s_op))
     K = controller_system(c)
     assert np.allclose(Du[:, :3], K.D, rtol=1e-9, atol=1e-9 * np.abs(K.D).max())

@@ -315,7 +315,7 @@ def loop_reference(params, t, w, x, xd):
     ctrl = controller_function(des)
     model = build_model(params)
     substeps = int(np.ceil(ctrl.Ts / DEFAULT_CS_MAX_STEP - 1e-9))  # the FMU's RK4 substeps
-    xs = [equilibrium(model, params, np.asarray(des.info["u_pre"], float))]
+    xs = [equilibrium(model, params, np.asarray(des.info.u_pre, float))]
     s = np.asarray(ctrl.s0, float)
     us = []
     for k in range(len(t) - 1):

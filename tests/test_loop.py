@@ -146,10 +146,10 @@ def test_typed_design_matches_what_info_states(params):
     """The JSON-facing info holds the same operating point, names and gains as the fields."""
     ctrl = em.design_embedded_controller(params)
     info = ctrl.info
-    assert tuple(info["s_names"]) == ctrl.s_names and list(info["s_op"]) == list(ctrl.s_op)
-    assert info["n_delay"] == ctrl.n_delay and info["u_pre"] == ctrl.u_pre.tolist()
-    assert info["y_op"] == ctrl.linear.y_op.tolist()
-    np.testing.assert_array_equal(info["K_d"], ctrl.linear.K_d)
+    assert tuple(info.s_names) == ctrl.s_names and list(info.s_op) == list(ctrl.s_op)
+    assert info.n_delay == ctrl.n_delay and info.u_pre == ctrl.u_pre.tolist()
+    assert info.y_op == ctrl.linear.y_op.tolist()
+    np.testing.assert_array_equal(info.K_d, ctrl.linear.K_d)
     Kz, Ku = ctrl.linear.K_z, ctrl.linear.K_u
     assert Kz.shape == (2, 6) and Ku.shape == (2, 2 * ctrl.n_delay)
     plant = lp.delayed_plant(ctrl)

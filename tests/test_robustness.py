@@ -109,19 +109,19 @@ def test_fault_holds_preload_and_recovers(ctrl, params, j, value):
     def w(t):
         return 2.0 * np.sin(wb * t)
 
-    v = ctrl.info["y_op"][0] + 0.01 if value == "jump" else value
+    v = ctrl.info.y_op[0] + 0.01 if value == "jump" else value
     res = cl.simulate_embedded(params, ctrl, n, w, meas_override=_override(n, k0, j, v))
     ref = cl.simulate_embedded(params, ctrl, n, w)
     assert np.all(np.isfinite(res.s)) and np.all(np.isfinite(res.u))
     # the command of the faulty sample reaches the drives n_delay samples later: the preload
-    nd = ctrl.info["n_delay"]
-    assert np.allclose(res.u[k0 + nd], ctrl.info["u_pre"], atol=1e-12)
-    names = ctrl.info["s_names"]
+    nd = ctrl.info.n_delay
+    assert np.allclose(res.u[k0 + nd], ctrl.info.u_pre, atol=1e-12)
+    names = ctrl.info.s_names
     assert res.s[-1, names.index("n_faults")] == 1.0
-    assert np.abs(res.u).max() <= ctrl.info["i_max"]
+    assert np.abs(res.u).max() <= ctrl.info.i_max
     # recovered: the tip motion is back on the undisturbed loop's
     dev = np.abs(res.x_n[-100:] - ref.x_n[-100:]).max()
-    assert dev < 0.05 * np.abs(ref.x_n[-100:] - ctrl.info["x_op"][0]).max()
+    assert dev < 0.05 * np.abs(ref.x_n[-100:] - ctrl.info.x_op[0]).max()
 
 
 def test_stuck_encoder_flagged_and_fmu_function_has_it(ctrl, params):
@@ -136,16 +136,16 @@ def test_stuck_encoder_flagged_and_fmu_function_has_it(ctrl, params):
         lambda t: 2.0 * np.sin(wb * t),
         meas_override=_override(n, k0, 1, frozen, length=n - k0),
     )
-    names = ctrl.info["s_names"]
+    names = ctrl.info.s_names
     assert res.s[-1, names.index("n_faults")] > 0
     assert np.all(np.isfinite(res.s))
     # the FMU compiles controller_function(design).step: the same fault handling
     f = controller_function(ctrl)
     s = np.asarray(ctrl.s0)
     u, s1 = (np.array(v).ravel() for v in f.step([np.nan, 0.0, 0.0, 0.0], s))
-    assert np.allclose(u, ctrl.info["u_pre"]) and np.all(np.isfinite(s1))
+    assert np.allclose(u, ctrl.info.u_pre) and np.all(np.isfinite(s1))
     u3, _, fault = (np.array(v).ravel() for v in f.step_fault([np.inf, 0.0, 0.0, 0.0], s))
-    assert np.allclose(u3, ctrl.info["u_pre"]) and fault[0] == em.FAULT_BITS["range"]
+    assert np.allclose(u3, ctrl.info.u_pre) and fault[0] == em.FAULT_BITS["range"]
     assert fault[1] == 1.0
 
 
@@ -199,10 +199,10 @@ def test_generated_c_controller_on_a_nonlinear_corner(ctrl, params, c_controller
     assert {"actuator_lag", "coulomb_friction"} <= set(model.effects)
     step = rk4_step(plant_ode(model), 4)
     pv = param_values(model, stand)
-    u_pre = np.asarray(ctrl.info["u_pre"])
+    u_pre = np.asarray(ctrl.info.u_pre)
     x = equilibrium(model, stand, u_pre)
     s = np.asarray(ctrl.s0, float)
-    nd = ctrl.info["n_delay"] + case.extra_delay
+    nd = ctrl.info.n_delay + case.extra_delay
     way = [u_pre] * nd
     n = 1500
     xs, us = [], []
@@ -221,7 +221,7 @@ def test_generated_c_controller_on_a_nonlinear_corner(ctrl, params, c_controller
     assert np.abs(us - ref.u).max() < 1e-6
     tail = xs[-500:]
     assert tail.max() - tail.min() <= rb.CRITERIA["ripple_m"]
-    assert np.abs(us).max() < ctrl.info["i_max"]
+    assert np.abs(us).max() < ctrl.info.i_max
 
 
 @pytest.mark.slow

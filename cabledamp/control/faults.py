@@ -53,8 +53,8 @@ class FaultResponse:
 
 def sensor_noise(ctrl: EmbeddedController, n: int, seed: int = 0) -> np.ndarray:
     """White noise on [x_n, phi1, phi2] at the design's sensor levels (n x 3)."""
-    sig = ctrl.info["noise"]
-    scale = np.array([sig["sigma_xn"], sig["sigma_phi"], sig["sigma_phi"]])  # type: ignore[index]
+    sig = ctrl.info.noise
+    scale = np.array([sig["sigma_xn"], sig["sigma_phi"], sig["sigma_phi"]])
     return np.random.default_rng(seed).standard_normal((n, 3)) * scale
 
 
@@ -118,7 +118,7 @@ def fault_response(
 
     noise = sensor_noise(ctrl, n) if noisy else np.zeros((n, 3))
     ref = cl.simulate_embedded(stand, ctrl, n, w, io_delay=io_delay, meas_noise=noise)
-    y_op = list(ctrl.info["y_op"])  # type: ignore[call-overload]
+    y_op = list(ctrl.info.y_op)
     r = float(params["r_1"] if fault.channel == "phi1" else params["r_2"])
     res = cl.simulate_embedded(
         stand, ctrl, n, w, io_delay=io_delay, **_corrupt(fault, ref, y_op, noise, r)

@@ -150,7 +150,7 @@ def simulated_sweep(
         meas = np.zeros((n, 3))
         meas[:, 0] = noise
         run = cl.simulate_embedded(params, loop, n, w, substeps=substeps, meas_noise=meas)
-        name = f"embedded ({loop.info['design']}, Ts = {loop.Ts * 1e3:g} ms)"
+        name = f"embedded ({loop.info.design}, Ts = {loop.Ts * 1e3:g} ms)"
     else:
         run = cl.simulate_state_feedback(params, loop, n, 1.0 / fs, w, substeps=substeps)
         name = f"{loop.name} (continuous)"

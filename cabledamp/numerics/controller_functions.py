@@ -19,6 +19,7 @@ from typing import Any
 import casadi as ca
 import sympy as sp
 
+from cabledamp.core.controller_info import ControllerInfo
 from cabledamp.numerics.casadi_functions import to_casadi
 
 CONTROLLER_NAME = "cabledamp_controller_step"
@@ -32,7 +33,7 @@ class ControllerFunction:
     Ts: float
     s0: tuple[float, ...]
     fingerprint: str  # sympy srepr of the design's expressions (content hash input)
-    info: dict[str, Any]  # the design's info (operating point, gains, ...)
+    info: ControllerInfo  # the design's data (operating point, gains, ...)
     step_fault: ca.Function | None = None  # (y, s) -> (u, s_next, fault)
 
 
@@ -74,5 +75,5 @@ def controller_function(design: Any, name: str = CONTROLLER_NAME) -> ControllerF
     fingerprint = sp.srepr(
         (tuple(y_syms), tuple(s_syms), tuple(u_exprs), tuple(s_next), tuple(fault))
     )
-    info = dict(getattr(design, "info", {}) or {})
+    info = design.info
     return ControllerFunction(f, Ts, s0, fingerprint + repr((Ts, s0)), info, f3)

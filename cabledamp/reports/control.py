@@ -152,7 +152,7 @@ def _frequency_lines(study: cs.ControlStudy) -> list[str]:
     ]
     L += [_reduction_row(f"{n} (uncontrolled)", r) for n, r in fa.open_reductions.items()]
     L += [_reduction_row(n, r) for n, r in fa.reductions.items()]
-    label = f"embedded ({ctrl.info['design']}, {ctrl.Ts * 1e3:g} ms)"
+    label = f"embedded ({ctrl.info.design}, {ctrl.Ts * 1e3:g} ms)"
     return [*L, _reduction_row(label, study.embedded_reduction), ""]
 
 
@@ -163,12 +163,12 @@ def _embedded_lines(study: cs.ControlStudy) -> list[str]:
         "### The embedded controller",
         "",
         f"Discrete at Ts = {ctrl.Ts * 1e3:g} ms, measuring y = [x_n, phi1, phi2, x]; "
-        f"{info['observer']}; state feedback from the {info['design']} design, "
-        f"{info['feedback_method']}. Internal state: {', '.join(ctrl.s_names)}.",
+        f"{info.observer}; state feedback from the {info.design} design, "
+        f"{info.feedback_method}. Internal state: {', '.join(ctrl.s_names)}.",
         "",
-        f"- feedback poles (continuous equivalent): {_fmt_modes(info['feedback_modes'])}",  # type: ignore[arg-type]
-        f"- observer poles (continuous equivalent): {_fmt_modes(info['observer_modes'])}",  # type: ignore[arg-type]
-        f"- noise model: {', '.join(f'{k} = {v:g}' for k, v in info['noise'].items())}",  # type: ignore[union-attr]
+        f"- feedback poles (continuous equivalent): {_fmt_modes(info.feedback_modes)}",
+        f"- observer poles (continuous equivalent): {_fmt_modes(info.observer_modes)}",
+        f"- noise model: {', '.join(f'{k} = {v:g}' for k, v in info.noise.items())}",
         f"- K_d = {_matrix(ctrl.linear.K_d)}",
         f"- limits: commanded tension >= F_min = {lim['F_min']:g} N (i1 >= "
         f"{lim['i1_floor']:.3g} A, i2 <= {lim['i2_ceiling']:.3g} A), |i| <= i_max = "
@@ -247,7 +247,8 @@ def _summary(study: cs.ControlStudy) -> dict[str, object]:
         "open_reductions": fa.open_reductions,
         "embedded_reduction": study.embedded_reduction,
         "embedded": {
-            k: info[k] for k in ("Ts", "design", "K_d", "feedback_modes", "observer_modes", "noise")
+            k: getattr(info, k)
+            for k in ("Ts", "design", "K_d", "feedback_modes", "observer_modes", "noise")
         },
         "sweeps": {
             n: {"agrees": r.agrees(), "max_error": float(r.errors().max())}

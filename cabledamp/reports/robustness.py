@@ -23,7 +23,7 @@ def markdown(run: rb.BoxRun, ctrl: em.EmbeddedController, figure: str | None) ->
     head = ["`cabledamp robustness` runs the whole box (`--box B.toml`, `--draws N`).", ""]
     L = [
         *(head if figure else []),
-        f"Embedded controller: design {info['design']}, {info['feedback_method']}; "
+        f"Embedded controller: design {info.design}, {info.feedback_method}; "
         f"I/O delay {ctrl.n_delay} sample(s) at Ts = {ctrl.Ts * 1e3:g} ms.",
         "",
         "Margins (loop broken at each drive input and at the tracker; python-control "

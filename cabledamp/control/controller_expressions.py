@@ -1,0 +1,216 @@
+"""Steps 5-7 of the embedded design as sympy: currents, observer update, start-up.
+
+The linear parts are written on v = [zhat, y_rel, u_way] with float coefficients
+(`linear_expr`; coefficients that are rounding residue of exact zeros become exact zeros, so
+the structure of the emitted code does not depend on the machine's LAPACK); the fault tests
+and the return to feedback come from `cabledamp.control.fault_logic`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import sympy as sp
+
+from cabledamp.control.discrete_design import LinearDesign
+from cabledamp.control.fault_logic import (
+    ONE,
+    ZERO,
+    FaultInputs,
+    FaultLogic,
+    fault_logic,
+    feedback_share,
+    recover_next,
+)
+from cabledamp.core.controller_info import Recovery, StateLayout
+
+Y_SYMBOLS: tuple[sp.Symbol, ...] = tuple(
+    sp.Symbol(n, real=True) for n in ("y_x_n", "y_phi1", "y_phi2", "y_x")
+)
+
+
+# coefficients below this fraction of their row's largest are rounding residue of exact zeros
+# (LAPACK's Riccati, Kalman and ZOH results differ in the last bits between machines; the
+# bundled design's smallest genuine coefficient is 1e-8 of its row's largest)
+ZERO_RESIDUE = 1e-12
+
+
+def snap_zeros(coeffs: np.ndarray, const: float = 0.0) -> tuple[np.ndarray, float]:
+    """The row with residue (|c| <= `ZERO_RESIDUE` of the row's largest) set to exact zeros.
+
+    So the structure of the emitted code (which products CasADi folds away) does not depend on
+    the machine's rounding.
+    """
+    row = np.asarray(coeffs, float)
+    scale = float(np.max(np.abs(row), initial=abs(const)))
+    cut = ZERO_RESIDUE * scale
+    row = np.where(np.abs(row) <= cut, 0.0, row)
+    return row, (0.0 if abs(const) <= cut else float(const))
+
+
+def linear_expr(coeffs: np.ndarray, syms: tuple[sp.Symbol, ...], const: float = 0.0) -> sp.Expr:
+    """sum_i coeffs[i] syms[i] + const with float coefficients (residue zeros dropped)."""
+    row, const = snap_zeros(coeffs, const)
+    terms = [sp.Float(float(c)) * z for c, z in zip(row, syms, strict=True) if c != 0.0]
+    if const != 0.0:
+        terms.append(sp.Float(const))
+    return sp.Add(*terms) if terms else sp.Float(0.0)
+
+
+FRICTION_SPEED = 2e-3  # rad/s, speed scale of the smooth sign in the friction compensation
+
+
+@dataclass(frozen=True, eq=False)
+class ControllerPieces:
+    """The controller's sympy pieces before the start-up references are substituted."""
+
+    u: tuple[sp.Expr, sp.Expr]
+    s_next: list[sp.Expr]
+    flag: sp.Expr
+    bad: sp.Expr
+    ref_now: list[sp.Expr]
+    phi_gate: tuple[float, float]
+
+
+def currents(
+    lin: LinearDesign,
+    v: tuple[sp.Symbol, ...],
+    logic: FaultLogic,
+    share: sp.Expr,
+    limits: dict[str, float],
+    friction: tuple[float, float] | None,
+) -> tuple[sp.Expr, sp.Expr]:
+    """Step 5: u_pre + share (feedback - u_pre), limited; the preload on a fault."""
+    Gzf, gzf, Gdu, gdu = update_maps(lin)
+    u_pre = lin.u_pre
+    u_raw = [linear_expr(Gdu[i], v, float(u_pre[i] + gdu[i])) for i in range(2)]
+    if friction is not None:
+        # dry-friction compensation: + tau_ci / k_ti tanh(phid_i / v_f) with the estimated speed
+        for i, j in ((0, 4), (1, 5)):
+            speed = linear_expr(Gzf[j], v, float(gzf[j]))
+            u_raw[i] = u_raw[i] + sp.Float(float(friction[i])) * sp.tanh(
+                speed / sp.Float(FRICTION_SPEED)
+            )
+    u_raw = [sp.Float(u_pre[i]) + share * (u_raw[i] - sp.Float(u_pre[i])) for i in range(2)]
+    i1 = sp.Min(sp.Max(u_raw[0], sp.Float(limits["i1_floor"])), sp.Float(limits["i_max"]))
+    i2 = sp.Max(sp.Min(u_raw[1], sp.Float(limits["i2_ceiling"])), sp.Float(-limits["i_max"]))
+    return logic.pick(i1, sp.Float(u_pre[0])), logic.pick(i2, sp.Float(u_pre[1]))
+
+
+def update_maps(lin: LinearDesign) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """zf = Gzf v + gzf (measurement update) and u_raw - u_pre = Gdu v + gdu on
+    v = [zhat, y_rel, u_way]."""
+    obs, nd, M = lin.observer, lin.n_delay, lin.M
+    na, n = len(obs.states), len(lin.plant.model.states)
+    Ge = np.hstack([-obs.C, np.eye(3), np.zeros((3, 2 * nd))])
+    ge = -lin.y_op[:3]
+    Gzf = np.hstack([np.eye(na), np.zeros((na, 3 + 2 * nd))]) + M @ Ge
+    gzf = M @ ge
+    Gdu = -lin.K_z @ Gzf[:n] - np.hstack([np.zeros((2, na + 3)), lin.K_u])
+    gdu = -lin.K_z @ gzf[:n]
+    return Gzf, gzf, Gdu, gdu
+
+
+def observer_next(
+    lin: LinearDesign,
+    v: tuple[sp.Symbol, ...],
+    logic: FaultLogic,
+    du: list[sp.Expr],
+    cart: tuple[sp.Symbol, sp.Symbol],
+) -> list[sp.Expr]:
+    """zhat+ = A_a zf + B_a u_applied + E_ax x + E_axd (x - x_prev) / T_s (zf -> zhat on a
+    fault), then the commands on their way shifted."""
+    obs, nd, Ts = lin.observer, lin.n_delay, lin.sampled.dt
+    Aa, Ba = obs.A, obs.B
+    na = len(obs.states)
+    Gzf, gzf, _, _ = update_maps(lin)
+    y_x, x_prev = cart
+    e_cart, e_speed = obs.disturbance("x"), obs.disturbance("xd")
+    ex, exp_ = e_cart + e_speed / Ts, -e_speed / Ts
+    Hok, hok = Aa @ Gzf, Aa @ gzf
+    Hbad = Aa @ np.hstack([np.eye(na), np.zeros((na, 3 + 2 * nd))])
+    if nd:
+        Hok[:, na + 3 + 2 * (nd - 1) :] += Ba
+        Hbad[:, na + 3 + 2 * (nd - 1) :] += Ba
+    out: list[sp.Expr] = []
+    for i in range(na):
+        ok_i = linear_expr(
+            np.concatenate([Hok[i], [ex[i], exp_[i]]]), v + (y_x, x_prev), float(hok[i])
+        )
+        bad_i = linear_expr(np.concatenate([Hbad[i], [e_cart[i]]]), v + (x_prev,))
+        if nd == 0:
+            ba, _ = snap_zeros(Ba[i])
+            ok_i = ok_i + sp.Float(float(ba[0])) * du[0] + sp.Float(float(ba[1])) * du[1]
+        out.append(logic.pick(ok_i, bad_i))
+    way = v[na + 3 :]
+    return out + (du + list(way[: 2 * (nd - 1)]) if nd else [])
+
+
+def controller_pieces(
+    lin: LinearDesign,
+    layout: StateLayout,
+    S: tuple[sp.Symbol, ...],
+    y_rel: tuple[sp.Symbol, sp.Symbol, sp.Symbol],
+    rec: Recovery,
+    limits: dict[str, float],
+    friction: tuple[float, float] | None,
+    phi_gate: tuple[float, float],
+) -> ControllerPieces:
+    """Steps 4-7 as sympy on (y, s), the measurements relative to placeholders ``y_rel``."""
+    st = dict(zip(layout.names, S, strict=True))
+    y_raw, y_x = Y_SYMBOLS[:3], Y_SYMBOLS[3]
+    y_op = lin.y_op[:3]
+    v = S[layout.estimate] + y_rel + S[layout.way]
+    e = [linear_expr(row, v, float(c)) for row, c in zip(*innovation_map(lin), strict=True)]
+    refs = [st["x_n_ref"], st["phi1_ref"], st["phi2_ref"]]
+    innov = tuple(e[i].xreplace({y_rel[i]: y_raw[i] - refs[i]}) for i in range(3))
+    logic = fault_logic(
+        FaultInputs(
+            y=Y_SYMBOLS,
+            states=st,
+            tip_speed=S[layout.index("zhat_xd_n")],
+            innovation=innov,  # type: ignore[arg-type]
+            y_op=(float(y_op[0]), float(y_op[1]), float(y_op[2])),
+            phi_gate=phi_gate,
+            Ts=lin.sampled.dt,
+        )
+    )
+    u = currents(lin, v, logic, feedback_share(st["recover"], rec), limits, friction)
+    du = [u[i] - sp.Float(lin.u_pre[i]) for i in range(2)]
+    bad = logic.pick(ZERO, ONE)
+    nxt = logic.next_states
+    s_next = observer_next(lin, v, logic, du, (y_x, st["x_prev"]))
+    s_next += [logic.pick(y_x, st["x_prev"]), nxt["phi1_prev"], nxt["phi2_prev"]]
+    s_next += [nxt["stuck1"], nxt["stuck2"], logic.pick(ZERO, st["n_consec"] + 1)]
+    s_next.append(st["n_faults"] + bad)
+    # start-up: the first valid sample is the operating point (the encoders count from where
+    # the stand rests, and a stand resting elsewhere than the model's x_op gets no step)
+    first = sp.And(st["started"] < sp.Float(0.5), logic.range_ok)
+    ref_now = [
+        sp.Piecewise((y_raw[i] - sp.Float(y_op[i]), first), (refs[i], True)) for i in range(3)
+    ]
+    started = sp.Piecewise(
+        (ONE, st["started"] > sp.Float(0.5)), (ONE, logic.range_ok), (ZERO, True)
+    )
+    s_next += [*ref_now, started, nxt["x_n_prev"], nxt["frozen"]]
+    s_next.append(recover_next(logic, st["recover"], rec))
+    return ControllerPieces(u, s_next, logic.flag, bad, ref_now, phi_gate)
+
+
+def innovation_map(lin: LinearDesign) -> tuple[np.ndarray, np.ndarray]:
+    """e = Ge v + ge = y_rel - y_op - C zhat on v = [zhat, y_rel, u_way]."""
+    obs, nd = lin.observer, lin.n_delay
+    return np.hstack([-obs.C, np.eye(3), np.zeros((3, 2 * nd))]), -lin.y_op[:3]
+
+
+def initial_states(layout: StateLayout, y_op: np.ndarray, rec: Recovery) -> tuple[list, list]:
+    """s0 (at rest, not started) and s_op (running at the operating point: linearize here)."""
+    s0 = [0.0] * len(layout.names)
+    s0[layout.index("phi1_prev")] = float(y_op[1])
+    s0[layout.index("phi2_prev")] = float(y_op[2])
+    s0[layout.index("x_n_prev")] = float(y_op[0])
+    s0[layout.index("recover")] = rec.cap
+    s_op = list(s0)
+    s_op[layout.index("started")] = 1.0
+    return s0, s_op
