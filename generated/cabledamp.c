@@ -54,6 +54,9 @@ const casadi_real cabledamp_controller_s0[CABLEDAMP_ALLOC(CABLEDAMP_CONTROLLER_N
     0.0,
     0.0,
     0.0,
+    -0.00015390069196034615,
+    0.0,
+    70.0,
 };
 
 const casadi_real cabledamp_controller_u_pre[CABLEDAMP_CONTROLLER_NU] = { 2.666666666666667, -2.0 };
@@ -153,11 +156,19 @@ void cabledamp_loop_init(cabledamp_loop_t *loop, const casadi_real *p, const cas
 int cabledamp_loop_step(cabledamp_loop_t *loop, casadi_real w) {
     casadi_real d[CABLEDAMP_PLANT_ND] = {0};
     casadi_real y[CABLEDAMP_CONTROLLER_NY];
-    casadi_real u_cmd[CABLEDAMP_CONTROLLER_NU];
-    int flag, i;
+    int flag;
     d[2] = w;
     flag = cabledamp_plant_measure(&loop->plant, d, y);
     if (flag) return flag;
+    return cabledamp_loop_step_measured(loop, w, y);
+}
+
+int cabledamp_loop_step_measured(cabledamp_loop_t *loop, casadi_real w,
+                                 const casadi_real y[CABLEDAMP_CONTROLLER_NY]) {
+    casadi_real d[CABLEDAMP_PLANT_ND] = {0};
+    casadi_real u_cmd[CABLEDAMP_CONTROLLER_NU];
+    int flag, i;
+    d[2] = w;
     flag = cabledamp_controller_update(&loop->controller, y, u_cmd);
     if (flag) return flag;
 #if CABLEDAMP_IO_DELAY > 0

@@ -8,15 +8,20 @@
  * time from the generated *_SZ_* macros.  All functions are reentrant.
  *
  * Model: Eqs. (1)-(6), exact geometry; effects: none; 6 states, 19 parameters
- * Controller: sample time CABLEDAMP_TS = 0.001 s, 20 internal state(s), designed for
+ * Controller: sample time CABLEDAMP_TS = 0.001 s, 23 internal state(s), designed for
  * CABLEDAMP_IO_DELAY = 1 sample(s) from a measurement to the drives.
  *
  * cabledamp_controller_step(y, s) -> (u, s_next, fault).  Fault handling: a sample is a fault
  * when a measurement is not finite or out of range, when the tracker jumps by more than
- * 3 mm against the prediction, or when an encoder stays unchanged while the tip is
- * estimated to travel more than 0.1 mm.  On a fault u is the preload (cabledamp_controller_u_pre),
- * the observer predicts without the measurement and s stays finite; valid samples resume the
- * control at once (after 50 faulty samples in a row a lasting tracker offset is accepted).
+ * 3 mm against the prediction (an encoder by as much cable length), when an encoder stays
+ * unchanged while the tip is estimated to travel more than 0.1 mm, or when the tracker repeats
+ * its reading for 5 ms while an encoder moves (it stopped updating).  On a fault u is the
+ * preload (cabledamp_controller_u_pre), the observer predicts without the measurement and s stays
+ * finite.  After a fault the feedback returns gradually: each faulty sample lowers its share,
+ * so that after an outage of 10 samples or more it stays at the preload for 70 valid
+ * samples (the observer's error decays) and then ramps back in over 70 samples; a single
+ * faulty sample costs a share of 0.8.  After 50 faulty samples in a row a lasting
+ * tracker offset is accepted.
  * fault = [flag, count]: flag = sum of the CABLEDAMP_FAULT_* bits of this sample (0: valid),
  * count = faulty samples since s0.
  *
@@ -60,6 +65,7 @@ extern const casadi_real cabledamp_controller_y_op[CABLEDAMP_CONTROLLER_NY];
 #define CABLEDAMP_FAULT_RANGE 1 /* a measurement not finite or out of range */
 #define CABLEDAMP_FAULT_JUMP 2  /* the tracker jumped against the prediction */
 #define CABLEDAMP_FAULT_STUCK 4 /* an encoder is stuck */
+#define CABLEDAMP_FAULT_FROZEN 8 /* the tracker stopped updating */
 
 /* The discrete-time controller: its state and CasADi's work arrays. */
 typedef struct {
@@ -121,6 +127,10 @@ void cabledamp_loop_init(cabledamp_loop_t *loop, const casadi_real *p, const cas
 /* One sample with tip force w [N], cart at rest: measure, control, advance the plant with the
    current commanded CABLEDAMP_IO_DELAY samples before (the preload until then). */
 int cabledamp_loop_step(cabledamp_loop_t *loop, casadi_real w);
+/* The same with the measurement y given instead of the plant's (a sensor fault injected, a
+   recorded measurement replayed). */
+int cabledamp_loop_step_measured(cabledamp_loop_t *loop, casadi_real w,
+                                 const casadi_real y[CABLEDAMP_CONTROLLER_NY]);
 
 #ifdef __cplusplus
 } /* extern "C" */
