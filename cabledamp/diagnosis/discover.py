@@ -55,7 +55,7 @@ _VARS_OF = {
 
 def _signals(data: record.Data) -> dict[str, np.ndarray]:
     f = data.filt
-    cut = min(60.0, 0.3 * data.fs)
+    cut = record.filter_cutoff(data.fs)
     i1 = record.filtered_derivatives(data.u[:, 0], data.fs, cut, nder=0)[0]
     i2 = record.filtered_derivatives(data.u[:, 1], data.fs, cut, nder=0)[0]
     return {

@@ -20,7 +20,7 @@ import numpy as np
 from cabledamp.core.params import Params
 from cabledamp.derivation import symbols as s
 from cabledamp.derivation.model import paper_model
-from cabledamp.diagnosis.record import Data, filtered_derivatives
+from cabledamp.diagnosis.record import Data, filter_cutoff, filtered_derivatives
 from cabledamp.diagnosis.refit import LOWER
 from cabledamp.identification.cable_drive import newey_west
 from cabledamp.numerics.casadi_functions import quantities
@@ -92,7 +92,7 @@ def equation_error_system(data: Data, params: Params) -> EquationError:
 
 
 def _cutoff(data: Data) -> float:
-    return min(60.0, 0.3 * data.fs)
+    return filter_cutoff(data.fs)
 
 
 def _low_pass(y: np.ndarray, data: Data) -> np.ndarray:

@@ -82,7 +82,7 @@ def instantaneous_frequency(data: record.Data) -> np.ndarray:
     """Frequency of the varied current from its zero crossings (Hz, per sample)."""
     j = 0 if data.excited[0] else 1
     u = data.u[:, j] - np.median(data.u[:, j])
-    u = record.filtered_derivatives(u, data.fs, min(60.0, 0.3 * data.fs), nder=0)[0]
+    u = record.filtered_derivatives(u, data.fs, record.filter_cutoff(data.fs), nder=0)[0]
     cross = np.nonzero(np.diff(np.signbit(u)))[0]
     if len(cross) < 3:
         return np.zeros(len(data))

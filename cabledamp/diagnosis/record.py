@@ -18,6 +18,10 @@ from cabledamp.numerics.signals import DRIFT_CUTOFF
 DRIFT_CUTOFF_HZ = DRIFT_CUTOFF  # the paper subtracts drift below 0.3 Hz (Sec. 2.1.2)
 DRIFT_ORDER = 2  # the workflow's drift filter (its thresholds are calibrated with it)
 BURN_IN_S = 0.5  # samples after the start of the simulation that are never scored
+# the low-pass under which the derivatives are taken: this cutoff, or CUTOFF_FRACTION of the
+# sampling rate when that is lower (well below the Nyquist frequency)
+FILTER_CUTOFF_HZ = 60.0
+CUTOFF_FRACTION = 0.3
 # a drive counts as excited when its current varies by more than this fraction of the more
 # varied one's (the other drive then only holds its preload)
 EXCITED_FRACTION = 0.1
@@ -70,6 +74,11 @@ class Data:
         return len(self.t)
 
 
+def filter_cutoff(fs: float, cutoff: float = FILTER_CUTOFF_HZ) -> float:
+    """The derivative filter's cutoff (Hz) for a record sampled at ``fs``."""
+    return min(cutoff, CUTOFF_FRACTION * fs)
+
+
 def split_blocks(n: int, fs: float, n_blocks: int = 8) -> list[tuple[int, int, str]]:
     """Contiguous blocks after the burn-in, alternately training and held out."""
     start = int(round(BURN_IN_S * fs))
@@ -80,12 +89,14 @@ def split_blocks(n: int, fs: float, n_blocks: int = 8) -> list[tuple[int, int, s
     ]
 
 
-def prepare(columns: dict[str, np.ndarray], n_blocks: int = 8, cutoff: float = 60.0) -> Data:
+def prepare(
+    columns: dict[str, np.ndarray], n_blocks: int = 8, cutoff: float = FILTER_CUTOFF_HZ
+) -> Data:
     """Prepare a record (the record format's columns) for the fits of the workflow."""
     t = np.asarray(columns["t"], float)
     fs = 1.0 / float(t[1] - t[0])
     n = len(t)
-    cutoff = min(cutoff, 0.3 * fs)
+    cutoff = filter_cutoff(fs, cutoff)
     filt = {
         name: filtered_derivatives(columns[name], fs, cutoff)
         for name in ("x_n", "phi1", "phi2", "x")
