@@ -458,7 +458,7 @@ def test_cli_names_the_effect_writes_the_model_and_generates(tmp_path) -> None:
     assert proc.returncode == 0, proc.stdout + proc.stderr
 
 
-def _record(tmp_path, **changes: object):
+def _record(tmp_path: Path, **changes: np.ndarray | None) -> Path:
     t = np.arange(0, 8.0, 1e-3)
     cols = {
         "t": t,
@@ -473,7 +473,7 @@ def _record(tmp_path, **changes: object):
         if v is None:
             del cols[k]
         else:
-            cols[k] = v  # type: ignore[assignment]
+            cols[k] = v
     path = tmp_path / "bad.csv"
     write_record(path, cols)
     return path
