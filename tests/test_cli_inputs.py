@@ -285,7 +285,7 @@ def test_check_compares_with_the_folders_own_parameters(tmp_path, capsys):
         fh.write("/* edited */\n")
     assert main(["generate", "--check", "--out", str(out)]) == 1
     captured = capsys.readouterr()
-    assert captured.out.splitlines()[1:] == ["  plant.c"]
+    assert captured.out.splitlines()[1:] == ["  plant.c (not the recorded bytes)"]
     own = out / "parameters.toml"
     command = captured.err.strip().splitlines()[-1].split(": ", 1)[1]
     assert command == f"cabledamp generate --params {own} --out {out}"
