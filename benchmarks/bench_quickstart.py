@@ -40,10 +40,12 @@ def timed(cmd: list[str], cwd: Path, env: dict[str, str]) -> tuple[float, str]:
     t0 = time.perf_counter()
     out = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True)
     dt = time.perf_counter() - t0
-    if out.returncode != 0:
-        sys.exit(f"{' '.join(cmd)} failed ({out.returncode}):\n{out.stdout[-2000:]}{out.stderr}")
     lines = (out.stdout.strip() or out.stderr.strip()).splitlines()
-    return dt, (lines[-1] if lines else "")
+    last = lines[-1] if lines else ""
+    if out.returncode != 0:
+        print(f"{' '.join(cmd)} failed ({out.returncode}):\n{out.stdout[-3000:]}{out.stderr}")
+        last = f"FAILED (exit {out.returncode}): {last}"
+    return dt, last
 
 
 def main() -> None:

@@ -114,7 +114,7 @@ def render_files(src: Sources) -> dict[str, str]:
         "recorded_x_n": f"x_n recorded = {model.recorded_x_n}",
         "ix_phi1": names.index("phi1"),
         "ix_phi2": names.index("phi2"),
-        "id_w": 2,
+        "id_w": [str(z) for z in model.disturbances].index("w"),
         "state_columns": state_columns,
         "loop_rtol": c_double(LOOP_RTOL),
         "rtol": c_double(RTOL),
