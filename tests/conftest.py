@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -56,3 +58,14 @@ def c_controller(tmp_path_factory):
         return np.array(u_c[:]), np.array(sn_c[:]), np.array(f_c[:])
 
     return step
+
+
+@pytest.fixture(scope="session")
+def fresh(tmp_path_factory) -> Path:
+    """The bundled defaults generated into a temporary folder."""
+    out = tmp_path_factory.mktemp("gen") / "generated"
+    from cabledamp.codegen.generate import generate
+
+    result = generate(load_params(), out)
+    assert result.written
+    return out
