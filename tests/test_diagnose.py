@@ -23,6 +23,7 @@ from cabledamp.diagnosis import independent_stand as stand
 from cabledamp.diagnosis import outputs, record
 from cabledamp.diagnosis.workflow import diagnose
 from cabledamp.numerics.experiments import preload_currents, sweep_experiment
+from cabledamp.numerics.record_prep import filtered_derivatives
 
 # records of the independent stand simulator (`cabledamp.diagnosis.independent_stand`:
 # hand-written right-hand side, scipy solve_ivp, other effect forms, excitations and noise);
@@ -295,7 +296,7 @@ def test_filtered_derivatives_keep_the_acceleration() -> None:
     t = np.arange(4000) / fs
     for f in (5.0, 40.0, 100.0):
         y = np.sin(2 * np.pi * f * t)
-        _, yd, ydd = record.filtered_derivatives(y, fs, cutoff)
+        _, yd, ydd = filtered_derivatives(y, fs, cutoff)
         h = 1.0 / (1.0 + (f / cutoff) ** 8)
         w = 2 * np.pi * f
         mid = slice(500, 3500)

@@ -36,6 +36,7 @@ from cabledamp.diagnosis import record, refit
 from cabledamp.diagnosis.evidence import DiscoveredTerm
 from cabledamp.diagnosis.locate import equation_residuals
 from cabledamp.diagnosis.outputs import NUMERICAL_ERRORS
+from cabledamp.numerics.record_prep import filtered_derivatives
 
 MIN_HELD_OUT_GAIN = 0.03  # a library group must lower the held-out residual by this fraction
 MAX_GROUPS = 2
@@ -56,8 +57,8 @@ _VARS_OF = {
 def _signals(data: record.Data) -> dict[str, np.ndarray]:
     f = data.filt
     cut = record.filter_cutoff(data.fs)
-    i1 = record.filtered_derivatives(data.u[:, 0], data.fs, cut, nder=0)[0]
-    i2 = record.filtered_derivatives(data.u[:, 1], data.fs, cut, nder=0)[0]
+    i1 = filtered_derivatives(data.u[:, 0], data.fs, cut, nder=0)[0]
+    i2 = filtered_derivatives(data.u[:, 1], data.fs, cut, nder=0)[0]
     return {
         "x_n": f["x_n"][0],
         "xd_n": f["x_n"][1],

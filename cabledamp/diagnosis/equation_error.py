@@ -2,7 +2,7 @@
 
 The paper's linear least squares on all three equations of Eq. (1) at once, on the training
 samples, with every column filtered by one zero-phase low-pass and the derivatives taken under
-that same filter (`cabledamp.diagnosis.record.filtered_derivatives`, so the acceleration is
+that same filter (`cabledamp.numerics.record_prep.filtered_derivatives`, so the acceleration is
 never filtered twice).  Effects whose parameters enter linearly add columns (dry friction:
 the filtered -sign(phid_i); a short current lag: -di_i/dt).  It gives the starting values of the
 output-error refit and the per-equation residuals.
@@ -20,10 +20,11 @@ import numpy as np
 from cabledamp.core.params import Params
 from cabledamp.derivation import symbols as s
 from cabledamp.derivation.model import paper_model
-from cabledamp.diagnosis.record import Data, filter_cutoff, filtered_derivatives
+from cabledamp.diagnosis.record import Data, filter_cutoff
 from cabledamp.diagnosis.refit import LOWER
 from cabledamp.identification.cable_drive import newey_west
 from cabledamp.numerics.casadi_functions import quantities
+from cabledamp.numerics.record_prep import filtered_derivatives
 from cabledamp.numerics.signals import delayed
 
 

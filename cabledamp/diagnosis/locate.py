@@ -31,6 +31,7 @@ from cabledamp.diagnosis.evidence import (
     TimeClues,
     UnexplainedRest,
 )
+from cabledamp.numerics.record_prep import filtered_derivatives
 from cabledamp.numerics.simulate import Trajectory, cable_forces
 
 # A spectrum above this fraction of the sampling rate (the top 40 % of the range up to fs/2,
@@ -82,7 +83,7 @@ def instantaneous_frequency(data: record.Data) -> np.ndarray:
     """Frequency of the varied current from its zero crossings (Hz, per sample)."""
     j = 0 if data.excited[0] else 1
     u = data.u[:, j] - np.median(data.u[:, j])
-    u = record.filtered_derivatives(u, data.fs, record.filter_cutoff(data.fs), nder=0)[0]
+    u = filtered_derivatives(u, data.fs, record.filter_cutoff(data.fs), nder=0)[0]
     cross = np.nonzero(np.diff(np.signbit(u)))[0]
     if len(cross) < 3:
         return np.zeros(len(data))

@@ -3,53 +3,33 @@
 The record is cut into contiguous blocks after a burn-in, alternately training and held out;
 the measured x_n, phi1, phi2 have the drift below 0.3 Hz removed (Sec. 2.1.2), and the signals
 the equation-error regression needs are low-passed once with their derivatives exact under the
-same filter (`filtered_derivatives`).
+same filter: the record preparation shared with identification, with the workflow's settings
+(`cabledamp.numerics.record_prep.DIAGNOSIS`).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from cabledamp.numerics import signals
+from cabledamp.numerics import record_prep
+from cabledamp.numerics.record_prep import DIAGNOSIS
 from cabledamp.numerics.signals import DRIFT_CUTOFF
 
 DRIFT_CUTOFF_HZ = DRIFT_CUTOFF  # the paper subtracts drift below 0.3 Hz (Sec. 2.1.2)
-DRIFT_ORDER = 2  # the workflow's drift filter (its thresholds are calibrated with it)
 BURN_IN_S = 0.5  # samples after the start of the simulation that are never scored
-# the low-pass under which the derivatives are taken: this cutoff, or CUTOFF_FRACTION of the
-# sampling rate when that is lower (well below the Nyquist frequency)
-FILTER_CUTOFF_HZ = 60.0
-CUTOFF_FRACTION = 0.3
+# the low-pass under which the derivatives are taken: DIAGNOSIS.cutoff, or
+# DIAGNOSIS.cutoff_fraction of the sampling rate when that is lower (below the Nyquist frequency)
+FILTER_CUTOFF_HZ = DIAGNOSIS.cutoff
 # a drive counts as excited when its current varies by more than this fraction of the more
 # varied one's (the other drive then only holds its preload)
 EXCITED_FRACTION = 0.1
 
 
-def filtered_derivatives(
-    y: np.ndarray, fs: float, cutoff: float, order: int = 4, nder: int = 2
-) -> list[np.ndarray]:
-    """[H y, H y', H y'', ...]: one zero-phase low-pass H, derivatives exact under it.
-
-    The signal is extended evenly (no jump at the period boundary), transformed once, and
-    multiplied by H(f) (jw)^k; H(f) = 1 / (1 + (f/cutoff)^(2 order)) is the magnitude of a
-    forward-backward Butterworth filter.  Repeated differentiation of an already filtered
-    signal would filter the acceleration twice and lose it near the cutoff.
-    """
-    y = np.asarray(y, float)
-    n = len(y)
-    ext = np.concatenate([y, y[::-1]])
-    spec = np.fft.rfft(ext)
-    f = np.fft.rfftfreq(2 * n, 1.0 / fs)
-    h = 1.0 / (1.0 + (f / cutoff) ** (2 * order))
-    jw = 2j * np.pi * f
-    return [np.fft.irfft(spec * h * jw**k, 2 * n)[:n] for k in range(nder + 1)]
-
-
 def remove_drift(y: np.ndarray, fs: float) -> np.ndarray:
     """The record's drift (below 0.3 Hz) removed, zero phase, along axis 0 (2nd order)."""
-    return signals.remove_drift(y, fs, DRIFT_CUTOFF_HZ, DRIFT_ORDER)
+    return record_prep.remove_drift(y, fs, DIAGNOSIS)
 
 
 @dataclass
@@ -74,9 +54,9 @@ class Data:
         return len(self.t)
 
 
-def filter_cutoff(fs: float, cutoff: float = FILTER_CUTOFF_HZ) -> float:
+def filter_cutoff(fs: float) -> float:
     """The derivative filter's cutoff (Hz) for a record sampled at ``fs``."""
-    return min(cutoff, CUTOFF_FRACTION * fs)
+    return record_prep.filter_cutoff(fs, DIAGNOSIS)
 
 
 def split_blocks(n: int, fs: float, n_blocks: int = 8) -> list[tuple[int, int, str]]:
@@ -96,14 +76,10 @@ def prepare(
     t = np.asarray(columns["t"], float)
     fs = 1.0 / float(t[1] - t[0])
     n = len(t)
-    cutoff = filter_cutoff(fs, cutoff)
-    filt = {
-        name: filtered_derivatives(columns[name], fs, cutoff)
-        for name in ("x_n", "phi1", "phi2", "x")
-    }
-    u = np.column_stack([columns["i1"], columns["i2"]])
-    w = np.asarray(columns.get("w", np.zeros(n)), float)
-    d = np.column_stack([columns["x"], filt["x"][1], w])
+    sig = record_prep.prepare_signals(columns, fs, replace(DIAGNOSIS, cutoff=cutoff))
+    filt = {name: [sig[name], sig[name + "_d"], sig[name + "_dd"]] for name in record_prep.MOTION}
+    u = np.column_stack([sig["i1"], sig["i2"]])
+    d = np.column_stack([columns["x"], filt["x"][1], sig["w"]])
     y = np.column_stack([columns["x_n"], columns["phi1"], columns["phi2"]])
     y = remove_drift(y, fs)
     blocks = split_blocks(n, fs, n_blocks)

@@ -17,9 +17,10 @@ is stacked over all samples and solved for (k_L, b_L) by least squares.  Step 2,
 xi_i, xi_i', L_i, alpha_i are the exact Eqs. (3)-(5), taken from the model value
 (`cabledamp.derivation.model.paper_model`) through its CasADi translation, never retyped.
 Derivatives come from zero-phase low-pass filtering and Savitzky-Golay differentiation
-(`cabledamp.numerics.signals`).  Every column of a least-squares problem is then high-passed at
-0.3 Hz (the paper's drift removal): the filter is linear, so the equations stay exact while the
-tracker drift, sensor offsets, the unknown encoder zeros and the static preload drop out.
+(`cabledamp.numerics.record_prep.IDENTIFICATION`).  Every column of a least-squares problem is
+then high-passed at 0.3 Hz (the paper's drift removal): the filter is linear, so the equations
+stay exact while the tracker drift, sensor offsets, the unknown encoder zeros and the static
+preload drop out.
 
 Geometry (r, r_i, y_n, y_i, dx_i) and the beam (m, k, b) come from the parameter file as
 known; its k_L, b_L and drive values are not used (the problems are linear: no start value).
@@ -30,7 +31,7 @@ weights): the filtered residuals are strongly correlated from sample to sample.
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import casadi as ca
 import numpy as np
@@ -44,11 +45,12 @@ from cabledamp.derivation.effects import param_values
 from cabledamp.derivation.model import Model, paper_model
 from cabledamp.derivation.regressors import identification_columns
 from cabledamp.numerics.casadi_functions import quantities, to_casadi
-from cabledamp.numerics.signals import derivatives, excitation_db, lowpass, nrmse, remove_drift
+from cabledamp.numerics.record_prep import IDENTIFICATION, prepare_signals, remove_drift
+from cabledamp.numerics.signals import excitation_db, nrmse
 from cabledamp.numerics.simulate import simulate, simulate_prescribed
 
 IDENTIFIED = ("k_L", "b_L", "I_1", "I_2", "b_M1", "b_M2", "k_t1", "k_t2")
-DEFAULT_CUTOFF = 50.0  # Hz: the low-pass before differentiation (the sweep ends at 30 Hz)
+DEFAULT_CUTOFF = IDENTIFICATION.cutoff  # Hz: the low-pass before differentiation
 EXCITATION_DB = 20.0  # a signal is excited when its in-band density exceeds its floor by this
 MIN_SECONDS = 10.0  # s: three periods of the 0.3 Hz drift limit
 VERIFY_CUTOFF_FACTOR = 4.0  # verification inputs: low-pass at this multiple of the cut-off
@@ -158,11 +160,7 @@ def prepare(record: Record, params: Params, cutoff: float = DEFAULT_CUTOFF) -> P
             f"record too short ({record.t[-1] - record.t[0]:.3g} s); identification needs at "
             f"least {MIN_SECONDS:g} s (three periods of the 0.3 Hz drift limit)",
         )
-    sig: dict[str, np.ndarray] = {}
-    for name in ("x_n", "phi1", "phi2", "x"):
-        sig[name], sig[name + "_d"], sig[name + "_dd"] = derivatives(record[name], fs, cutoff)
-    for name in ("i1", "i2", "w"):
-        sig[name] = lowpass(record[name], fs, cutoff)
+    sig = prepare_signals(record.columns, fs, replace(IDENTIFICATION, cutoff=cutoff))
     states = np.column_stack(
         [sig["x_n"], sig["phi1"], sig["phi2"], sig["x_n_d"], sig["phi1_d"], sig["phi2_d"]]
     )
@@ -248,7 +246,7 @@ def _hp(prep: Prepared, column: np.ndarray) -> np.ndarray:
     In this order: the start-up of the low-pass and of the derivatives at the record's ends
     is cut away before the long 0.3 Hz high-pass could spread it into the kept samples.
     """
-    return remove_drift(column[prep.keep], prep.fs)
+    return remove_drift(column[prep.keep], prep.fs, IDENTIFICATION)
 
 
 # record signal of each symbol the regressors of Eqs. (15)-(16), (20)-(21) use
@@ -511,8 +509,8 @@ def verify(
             measured[name] = rec[name][keep]
         for name in ("x_n", "phi1", "phi2"):
             measured["full_" + name] = measured[name]
-        hp = {n: remove_drift(v, prep.fs) for n, v in traces.items()}
-        mp = {n: remove_drift(v, prep.fs) for n, v in measured.items()}
+        hp = {n: remove_drift(v, prep.fs, IDENTIFICATION) for n, v in traces.items()}
+        mp = {n: remove_drift(v, prep.fs, IDENTIFICATION) for n, v in measured.items()}
         key = _record_key(rec.source, k, out)
         out[key] = {
             "t": {"t": prep.t[keep]},
