@@ -7,13 +7,13 @@ import numpy as np
 
 from cabledamp.core.params import Params
 from cabledamp.diagnosis import outputs, record
+from cabledamp.numerics.signals import nrmse
 
 
 def held_out_gap(y_sim: np.ndarray, data: record.Data, channel: int = 0) -> float:
-    """RMS(sim - meas) / RMS(meas about its mean) on the held-out samples of one channel."""
-    m = data.y[data.test, channel]
-    r = y_sim[data.test, channel] - m
-    return float(np.sqrt(np.mean(r**2)) / max(np.std(m), 1e-30))
+    """`nrmse` of one channel on the held-out samples, against the drift-free record; a
+    channel that does not vary there is divided by 1e-30 rather than scored inf."""
+    return nrmse(y_sim[data.test, channel], data.y[data.test, channel], scale_floor=1e-30)
 
 
 def channel_gaps(y_sim: np.ndarray, data: record.Data) -> dict[str, float]:

@@ -99,11 +99,17 @@ def excitation_db(
     return float(10.0 * np.log10(inside / max(above, floor)))
 
 
-def nrmse(simulated: np.ndarray, measured: np.ndarray) -> float:
-    """RMS of (simulated - measured) over the RMS of the measured signal about its mean."""
+def nrmse(simulated: np.ndarray, measured: np.ndarray, scale_floor: float | None = None) -> float:
+    """RMS of (simulated - measured) over the RMS of the measured signal about its mean.
+
+    A constant measured signal gives inf; with ``scale_floor`` the RMS is divided by at least
+    that instead (so a constant signal simulated exactly gives 0).
+    """
     meas = np.asarray(measured, float)
     scale = float(np.sqrt(np.mean((meas - meas.mean()) ** 2)))
     err = float(np.sqrt(np.mean((np.asarray(simulated, float) - meas) ** 2)))
+    if scale_floor is not None:
+        return err / max(scale, scale_floor)
     return err / scale if scale > 0 else float("inf")
 
 
