@@ -16,6 +16,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from cabledamp.codegen.sources import Options
 from cabledamp.control.linear_models import MODELS
 from cabledamp.core.params import Params
 
@@ -36,14 +37,9 @@ __all__ = [
 def load_params(path: str | Path | None = None, **overrides: float) -> Params:
     """A checked parameter set: the file ``path`` (default: the bundled paper values) with
     ``overrides`` applied, as ``--params P --set KEY=VALUE`` do (raises ``InputError``)."""
-    from cabledamp.core.params import read_table
-    from cabledamp.derivation.parameters import validate
+    from cabledamp.derivation.parameters import load_params as _load
 
-    table, source = read_table(path)
-    if overrides:
-        table = {**table, **overrides}
-        source = f"{source} with {', '.join(overrides)}"
-    return validate(table, source)
+    return _load(path, overrides)
 
 
 def build_model(params: Params | None = None) -> Any:
@@ -159,13 +155,12 @@ def identified_params(params: Params, result: Any) -> Params:
 def generate(
     params: Params | None = None,
     out: str | Path = "generated",
-    substeps: int = 2,
+    substeps: int = Options.substeps,
     force: bool = False,
 ) -> Any:
     """The generated C folder for ``params`` (``cabledamp generate --out out``); a no-op when
     it is up to date.  Returns the result: ``.out_dir``, ``.files``, ``.content_hash``."""
     from cabledamp.codegen.generate import generate as _generate
-    from cabledamp.codegen.sources import Options
 
     params = load_params() if params is None else params
     return _generate(params, Path(out), Options(substeps=substeps), force=force)

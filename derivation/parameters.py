@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -31,9 +32,19 @@ def validate(table: dict[str, Any], source: str = "<parameters>") -> Params:
     return out
 
 
-def load_params(path: str | Path | None = None) -> Params:
-    """Read and validate a parameter file; ``None`` gives the bundled defaults."""
+def load_params(
+    path: str | Path | None = None,
+    overrides: Mapping[str, Any] | None = None,
+    overrides_from: str = "",
+) -> Params:
+    """Read and validate a parameter file (``None``: the bundled defaults) with ``overrides``
+    applied; errors name the source as "FILE with [OVERRIDES_FROM ]KEY, ..." (raises
+    ``InputError``)."""
     table, source = read_table(path)
+    if overrides:
+        table = {**table, **overrides}
+        by = f"{overrides_from} " if overrides_from else ""
+        source = f"{source} with {by}{', '.join(overrides)}"
     return validate(table, source)
 
 

@@ -20,7 +20,7 @@ from typing import Any
 
 from cabledamp.core.errors import InputError
 from cabledamp.core.fileio import write_json
-from cabledamp.core.params import Params, read_table
+from cabledamp.core.params import Params
 
 __all__ = [
     "add_json_option",
@@ -114,14 +114,10 @@ def parse_set(items: Iterable[str]) -> dict[str, Any]:
 
 def params_from(args: argparse.Namespace) -> Params:
     """The parameter set named by --params (or the bundled defaults), with --set applied."""
-    from cabledamp.derivation.parameters import validate  # sympy: only when a command runs
+    from cabledamp.derivation.parameters import load_params  # sympy: only when a command runs
 
-    table, source = read_table(getattr(args, "params", None))
     overrides = parse_set(getattr(args, "set", None) or [])
-    if overrides:
-        table = {**table, **overrides}
-        source = f"{source} with --set {', '.join(overrides)}"
-    return validate(table, source)
+    return load_params(getattr(args, "params", None), overrides, overrides_from="--set")
 
 
 def _values(value: object) -> list[str]:

@@ -22,6 +22,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from cabledamp.codegen.sources import Options
 from cabledamp.commands.common import (
     OUTPUT_DIR,
     add_json_option,
@@ -31,7 +32,7 @@ from cabledamp.commands.common import (
     write_json,
 )
 
-DEFAULT_SUBSTEPS = 2  # as cabledamp.codegen.sources.Options
+DEFAULT_SUBSTEPS = Options.substeps
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -60,7 +61,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=int,
         default=None,
         metavar="N",
-        help="RK4 sub-steps per plant step (default: 2; with --check, the folder's own)",
+        help=f"RK4 sub-steps per plant step (default: {DEFAULT_SUBSTEPS}; with --check, the "
+        "folder's own)",
     )
     add_json_option(parser)
 
@@ -87,7 +89,6 @@ def run(args: argparse.Namespace) -> int:
     if args.check:
         return _check(args, out)
     from cabledamp.codegen.generate import generate
-    from cabledamp.codegen.sources import Options
 
     params = params_from(args)
     options = Options(substeps=args.substeps or DEFAULT_SUBSTEPS)
@@ -101,7 +102,6 @@ def run(args: argparse.Namespace) -> int:
 def _check(args: argparse.Namespace, out: Path) -> int:
     """--check: compare the folder with its MANIFEST for its own parameter file (or --params)."""
     from cabledamp.codegen.manifest import check_folder, folder_inputs, parameters_text
-    from cabledamp.codegen.sources import Options
 
     own, own_substeps = folder_inputs(out)
     substeps = args.substeps or own_substeps or DEFAULT_SUBSTEPS

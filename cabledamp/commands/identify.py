@@ -29,10 +29,9 @@ from cabledamp.core.errors import InputError
 from cabledamp.core.fileio import write_atomic
 from cabledamp.core.records import read_record
 from cabledamp.derivation.parameters import to_toml
+from cabledamp.numerics.record_prep import IDENTIFICATION
 
-DEFAULT_CUTOFF = (
-    50.0  # Hz, as cabledamp.identification.cable_drive.DEFAULT_CUTOFF (imported lazily)
-)
+DEFAULT_CUTOFF = IDENTIFICATION.cutoff  # Hz
 IDENTIFIED = ("k_L", "b_L", "I_1", "I_2", "b_M1", "b_M2", "k_t1", "k_t2")
 
 UNITS = {
