@@ -19,6 +19,7 @@ import sympy as sp
 from cabledamp.core.errors import InputError
 from cabledamp.core.params import EQUATION_TERM_KEY, MEASUREMENT_TERM_KEY, TERM_KEY, Key
 from cabledamp.derivation import symbols as s
+from cabledamp.derivation.calibration import FIXED_STRUCTURE_THRESHOLD, SCANNED_FAMILY_THRESHOLD
 from cabledamp.derivation.model import Model, Term, paper_model
 
 # effect parameter symbols
@@ -97,7 +98,7 @@ class FitSpec:
     ``frequency_span`` a frequency between (lo times the beam's sqrt(k/m), hi times fs),
     ``scale`` typical magnitudes (the fit's variable scaling).  ``start`` and ``absent`` name the
     workflow's start strategy and its test of "indistinguishable from absent"; ``threshold`` is
-    the least relative held-out improvement that names it (calibrated on effect-free records),
+    the least relative held-out improvement that names it (`cabledamp.derivation.calibration`),
     ``family`` says how many members its search has, ``quantity`` names what the absence
     test speaks of.  ``frees_drive``: the effect can leave a drive free (a slack cable), which
     then integrates its current sensor's drift, so a model holding it is held to the noise
@@ -155,7 +156,7 @@ EFFECTS: tuple[Effect, ...] = (
             ("tau_c1", "tau_c2"),
             start="friction_columns",
             absent="dry_friction",
-            threshold=0.06,
+            threshold=FIXED_STRUCTURE_THRESHOLD,
             family="one structure, 2 linear parameters (either drive or both)",
             quantity="both friction torques",
             lower={"tau_c1": 0.0, "tau_c2": 0.0},
@@ -177,7 +178,7 @@ EFFECTS: tuple[Effect, ...] = (
             (),
             start="active_set",
             absent="slackens",
-            threshold=0.06,
+            threshold=FIXED_STRUCTURE_THRESHOLD,
             family="one structure, no parameter",
             quantity="cable",
             frees_drive=True,
@@ -195,7 +196,7 @@ EFFECTS: tuple[Effect, ...] = (
             ("T_a1", "T_a2"),
             start="lag_scan",
             absent="time_constant",
-            threshold=0.06,
+            threshold=FIXED_STRUCTURE_THRESHOLD,
             family="a time constant per drive (scan 0-20 ms)",
             quantity="current-loop lag",
             per_drive=("T_a1", "T_a2"),
@@ -216,7 +217,7 @@ EFFECTS: tuple[Effect, ...] = (
             ("tau_d",),
             start="delay_scan",
             absent="delay",
-            threshold=0.08,
+            threshold=SCANNED_FAMILY_THRESHOLD,
             family="a continuum of delays (scan 0-20 ms)",
             quantity="delay",
             lower={"tau_d": 0.0},
@@ -238,7 +239,7 @@ EFFECTS: tuple[Effect, ...] = (
             ("m_2", "f_2", "zeta_2"),
             start="mode_scan",
             absent="significant_mass",
-            threshold=0.08,
+            threshold=SCANNED_FAMILY_THRESHOLD,
             family="a continuum of mode frequencies (scan to 0.4 fs), 3 parameters",
             quantity="modal mass",
             # Eq. (10)'s m assumes one mode: with a second one the tip's mass is refit, the

@@ -19,6 +19,7 @@ from concurrent.futures import Future, ProcessPoolExecutor
 import numpy as np
 
 from cabledamp.core.params import Params
+from cabledamp.derivation import calibration
 from cabledamp.derivation.effects import EFFECT_KEYS, EFFECT_NAMES, FIT
 from cabledamp.diagnosis import outputs, record, refit
 from cabledamp.diagnosis.absence import absent_reason
@@ -29,22 +30,19 @@ from cabledamp.diagnosis.starts import excited_band, start_values
 # Penalty per added parameter on the held-out gap (score = gap * (1 + PENALTY * n_added)).
 PENALTY = 0.01
 # A candidate is named only when its penalized held-out gap is below (1 - threshold) times
-# the current model's, the threshold its record gives (`FitSpec.threshold`).  Set from the
-# calibration family (benchmarks/bench_diagnose.py --calibrate 8, docs/diagnose.md): against a
-# model lacking nothing no wrong candidate distinguishable from absent improved x_n's gap by
-# more than +0.040 (a second mode; no wrong friction, lag or slack distinguishable from absent
-# improved it at all).  The scanned families (a delay or a mode frequency is a scan over a
-# continuum and fits noise more readily than a fixed structure) have 0.08, twice that; the
-# fixed structures 0.06.
-CALIBRATED_WRONG_IMPROVEMENT = 0.040
+# the current model's, the threshold its record gives (`FitSpec.threshold`).  The thresholds
+# and the largest improvement a wrong candidate reached are in `cabledamp.derivation.calibration`,
+# their evidence in benchmarks/results/diagnose-calibration.md (benchmarks/bench_diagnose.py
+# --calibrate 8).
+CALIBRATED_WRONG_IMPROVEMENT = calibration.WRONG_IMPROVEMENT
 
 # A candidate whose x_n gap is not worse passes too when the drive encoders' held-out gaps
 # improve by more than this (mean of the two ratios, penalized as the score): an effect seen
-# mostly in the drives.  Set from the calibration records (benchmarks/bench_diagnose.py
-# --calibrate, docs/diagnose.md).  Only while the current model leaves x_n within
+# mostly in the drives; calibrated with the thresholds (benchmarks/results/
+# diagnose-calibration.md).  Only while the current model leaves x_n within
 # UNEXPLAINED_RATIO times the record's noise floor (`encoders_open`): where x_n still shows a
 # large discrepancy, the effect that explains it must show there.
-ENCODER_THRESHOLD = 0.10
+ENCODER_THRESHOLD = calibration.ENCODER_THRESHOLD
 
 MAX_ITER = 8  # Jacobians (iterations) of every model's refit, the baseline included
 # a candidate whose first refit step lowers the training cost by less than this fraction is
