@@ -69,3 +69,27 @@ def fresh(tmp_path_factory) -> Path:
     result = generate(load_params(), out)
     assert result.written
     return out
+
+
+@pytest.fixture(scope="session")
+def alt_params():
+    """The FMU tests' stand (tests/fixtures.py), its closed loop sampled at 2 ms."""
+    from fixtures import other_stand
+
+    return other_stand(Ts=2e-3)  # controller sample time of the closed loop
+
+
+@pytest.fixture(scope="session")
+def plant_fmu(alt_params, tmp_path_factory):
+    """The plant FMU of alt_params."""
+    from cabledamp.codegen.fmu import export_fmu
+
+    return export_fmu(alt_params, tmp_path_factory.mktemp("plant") / "plant.fmu")
+
+
+@pytest.fixture(scope="session")
+def loop_fmu(alt_params, tmp_path_factory):
+    """The closed-loop FMU of alt_params."""
+    from cabledamp.codegen.fmu import export_fmu
+
+    return export_fmu(alt_params, tmp_path_factory.mktemp("loop") / "loop.fmu", closed_loop=True)
