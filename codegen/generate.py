@@ -45,9 +45,9 @@ from cabledamp.codegen.manifest import (
     parameters_text,
     read_manifest,
 )
+from cabledamp.codegen.precision import precision_context
 from cabledamp.codegen.reference_data import (
     FAULT_TEST_FORCE,
-    LOOP_RTOL,
     RTOL,
     closed_loop,
     controller_cases,
@@ -55,11 +55,11 @@ from cabledamp.codegen.reference_data import (
     initial_state,
     io_delay,
     loop_internals,
-    operating_currents,
     plant_cases,
     tip_force,
 )
 from cabledamp.codegen.render import render
+from cabledamp.codegen.single import plant_real
 from cabledamp.codegen.sources import Options, Sources, build_sources, c_double
 from cabledamp.core.fileio import write_atomic
 from cabledamp.core.params import Params, controller_setting
@@ -110,13 +110,11 @@ def render_files(src: Sources) -> dict[str, str]:
         "param_names": [str(z) for z in model.params],
         "default_p": [(str(z), c_double(v)) for z, v in zip(model.params, pv, strict=True)],
         "x0": [(n, c_double(v)) for n, v in zip(names, x0, strict=True)],
-        "s0_alloc": [c_double(v) for v in src.controller.s0] or ["0.0"],
         "recorded_x_n": f"x_n recorded = {model.recorded_x_n}",
         "ix_phi1": names.index("phi1"),
         "ix_phi2": names.index("phi2"),
         "id_w": 2,
         "state_columns": state_columns,
-        "loop_rtol": c_double(LOOP_RTOL),
         "rtol": c_double(RTOL),
         "n_plant": opt.n_points,
         "n_pvec": opt.n_param_vectors,
@@ -128,8 +126,6 @@ def render_files(src: Sources) -> dict[str, str]:
             [c_double(w[k])] + [c_double(v) for v in loop[k]] for k in range(opt.n_loop_embedded)
         ],
         "n_delay": io_delay(src),
-        "u_pre": [c_double(v) for v in operating_currents(src)],
-        "y_op": [c_double(v) for v in src.controller.info.y_op],
         "i_max": c_double(controller_setting(params, "i_max")),
         "x_n_gate_mm": f"{1e3 * fault_limits['x_n_gate']:g}",
         "stuck_travel_mm": f"{1e3 * fault_limits['stuck_travel']:g}",
@@ -146,6 +142,7 @@ def render_files(src: Sources) -> dict[str, str]:
         "effects": effects,
         "substeps": src.plant.substeps,
         "n_loop_csv": opt.n_loop,
+        **precision_context(src, loop),
     }
     files = {out: render(tpl, ctx) for tpl, out in TEMPLATES}
     files["tip_force.csv"] = csv_text(["t", "w"], np.column_stack([t, w]))
@@ -159,6 +156,7 @@ def render_files(src: Sources) -> dict[str, str]:
 def _casadi_files(src: Sources) -> dict[str, str]:
     pf, cf = src.plant, src.controller
     model = src.model
+    precision = src.options.precision
     with tempfile.TemporaryDirectory(prefix="cabledamp-gen-") as tmp:
         out = Path(tmp)
         emit_c(
@@ -184,8 +182,12 @@ def _casadi_files(src: Sources) -> dict[str, str]:
                 "CABLEDAMP_CONTROLLER_NS": str(cf.step.size1_in(1)),
                 "CABLEDAMP_CONTROLLER_NU": str(cf.step.size1_out(0)),
             },
+            precision=precision,
         )
-        return {p.name: p.read_text(encoding="utf-8") for p in sorted(out.iterdir())}
+        files = {p.name: p.read_text(encoding="utf-8") for p in sorted(out.iterdir())}
+    if precision == "single":  # the plant model stays double beside the float controller
+        files = {k: plant_real(v) if k.startswith("plant.") else v for k, v in files.items()}
+    return files
 
 
 def generate_files(src: Sources) -> tuple[str, dict[str, str]]:

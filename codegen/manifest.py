@@ -91,8 +91,10 @@ SOURCE_MODULES: tuple[tuple[str, tuple[str, ...]], ...] = (
             "emit.py",
             "generate.py",
             "manifest.py",
+            "precision.py",
             "reference_data.py",
             "render.py",
+            "single.py",
             "sources.py",
         ),
     ),
@@ -107,7 +109,7 @@ RECORDED_TOOLS: tuple[str, ...] = ("numpy", "scipy", "control", "jinja2")
 
 # the parts of the input hash besides the versions, as the check names them
 _PART_NAMES = {
-    "options": "the options (RK4 sub-steps, reference points)",
+    "options": "the options (RK4 sub-steps, reference points, precision)",
     "parameters": "the parameter set",
     "templates": "the templates",
 }
@@ -210,6 +212,7 @@ def manifest_text(chash: str, src: Sources, files: dict[str, str]) -> str:
         f"input_hash {input_hash(parts)}",
         *(f"input {k} {v}" for k, v in parts.items()),
         f"content_hash {chash}",
+        f"precision {src.options.precision}",
         f"effects {' '.join(src.model.effects) or 'none'}",
         *(f"tool {k} {v}" for k, v in tool_versions(RECORDED_TOOLS).items()),
     ]
@@ -225,11 +228,12 @@ class Manifest:
     inputs: dict[str, str]
     content_hash: str | None
     files: dict[str, str]
+    precision: str | None = None  # of the controller (None: a MANIFEST of an older cabledamp)
 
 
 def parse_manifest(text: str) -> Manifest:
     """The records of a MANIFEST's text."""
-    ihash = chash = None
+    ihash = chash = precision = None
     inputs: dict[str, str] = {}
     files: dict[str, str] = {}
     for line in text.splitlines():
@@ -241,10 +245,12 @@ def parse_manifest(text: str) -> Manifest:
             inputs[name] = value
         elif key == "content_hash":
             chash = rest
+        elif key == "precision":
+            precision = rest
         elif key == "file":
             sha, _, name = rest.partition(" ")
             files[name] = sha
-    return Manifest(ihash, inputs, chash, files)
+    return Manifest(ihash, inputs, chash, files, precision)
 
 
 def read_manifest(out_dir: Path) -> Manifest | None:
@@ -357,3 +363,9 @@ def folder_inputs(out_dir: Path) -> tuple[Path | None, int | None]:
     except (OSError, UnicodeDecodeError):
         pass
     return (own if own.is_file() else None), substeps
+
+
+def folder_precision(out_dir: Path) -> str | None:
+    """The precision a generated folder's MANIFEST records (None: none recorded)."""
+    recorded = read_manifest(out_dir)
+    return recorded.precision if recorded is not None else None

@@ -28,6 +28,7 @@ class Options:
     n_loop: int = 500  # samples of the harness's reference run
     n_loop_embedded: int = 200  # of which the C unit tests carry the first ones
     seed: int = 20220401
+    precision: str = "double"  # of the controller: "double", or "single" (float throughout)
 
 
 @dataclass(frozen=True)
@@ -48,6 +49,15 @@ def c_double(v: float) -> str:
         raise ValueError(f"cannot write a non-finite number {v!r} into C")
     text = repr(v)
     return text if any(ch in text for ch in ".en") else text + ".0"
+
+
+def c_real(v: float, precision: str) -> str:
+    """A C literal of the controller's real type: double, or the float nearest ``v``."""
+    if precision == "single":
+        from cabledamp.codegen.single import float_literal
+
+        return float_literal(c_double(v))
+    return c_double(v)
 
 
 def c_vector(values: Any) -> list[str]:

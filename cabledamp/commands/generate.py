@@ -1,8 +1,11 @@
-"""``cabledamp generate [--params P] [--out DIR] [--check [--regenerate]]``: the generated C folder.
+"""``cabledamp generate [--params P] [--out DIR] [--precision double|single] [--check
+[--regenerate]]``: the generated C folder.
 
 Writes CasADi C for plant and controller, the embedding API, the closed-loop harness, the C unit
 tests and the build files into DIR (default ``generated/`` below the current directory).  A
 no-op when DIR's MANIFEST records the input hash of these inputs and every file its sha256.
+``--precision single``: the controller computes in ``float`` throughout (the folder's README and
+MANIFEST say so; the precision is part of the input hash), the plant model stays double.
 
 ``--check`` writes and derives nothing: it recomputes the input hash (the parameter set - DIR's
 own parameters.toml, or --params/--set when given -, the options, the templates, the generator's
@@ -32,6 +35,8 @@ from cabledamp.commands.common import (
 )
 
 DEFAULT_SUBSTEPS = 2  # as cabledamp.codegen.sources.Options
+DEFAULT_PRECISION = "double"
+PRECISIONS = ("double", "single")  # as cabledamp.codegen.emit.PRECISIONS
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -62,15 +67,26 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="N",
         help="RK4 sub-steps per plant step (default: 2; with --check, the folder's own)",
     )
+    parser.add_argument(
+        "--precision",
+        choices=PRECISIONS,
+        default=None,
+        help="of the controller: double (default) or single (float throughout, for an FPU "
+        "without double such as the Cortex-M4F's); with --check, the folder's own",
+    )
     add_json_option(parser)
 
 
-def _command(params_file: str | None, out: Path, substeps: int) -> str:
+def _command(
+    params_file: str | None, out: Path, substeps: int, precision: str = DEFAULT_PRECISION
+) -> str:
     parts = ["cabledamp generate"]
     if params_file:
         parts.append(f"--params {shlex.quote(str(params_file))}")
     if substeps != DEFAULT_SUBSTEPS:
         parts.append(f"--substeps {substeps}")
+    if precision != DEFAULT_PRECISION:
+        parts.append(f"--precision {precision}")
     parts.append(f"--out {shlex.quote(str(out))}")
     return " ".join(parts)
 
@@ -90,7 +106,10 @@ def run(args: argparse.Namespace) -> int:
     from cabledamp.codegen.sources import Options
 
     params = params_from(args)
-    options = Options(substeps=args.substeps or DEFAULT_SUBSTEPS)
+    options = Options(
+        substeps=args.substeps or DEFAULT_SUBSTEPS,
+        precision=args.precision or DEFAULT_PRECISION,
+    )
     result = generate(params, out, options, force=args.force)
     write_json(args.json, result.as_dict())
     state = "written" if result.written else "already up to date"
@@ -100,12 +119,19 @@ def run(args: argparse.Namespace) -> int:
 
 def _check(args: argparse.Namespace, out: Path) -> int:
     """--check: compare the folder with its MANIFEST for its own parameter file (or --params)."""
-    from cabledamp.codegen.manifest import check_folder, folder_inputs, parameters_text
+    from cabledamp.codegen.manifest import (
+        check_folder,
+        folder_inputs,
+        folder_precision,
+        parameters_text,
+    )
     from cabledamp.codegen.sources import Options
 
     own, own_substeps = folder_inputs(out)
     substeps = args.substeps or own_substeps or DEFAULT_SUBSTEPS
-    options = Options(substeps=substeps)
+    precision = args.precision or folder_precision(out) or DEFAULT_PRECISION
+    options = Options(substeps=substeps, precision=precision)
+    args.precision = precision
     chosen = bool(args.params or args.set)
     params: Any = None
     if chosen or own is None:
@@ -124,6 +150,7 @@ def _check(args: argparse.Namespace, out: Path) -> int:
     payload = result.as_dict()
     payload["parameters_file"] = params_file or "bundled defaults"
     payload["substeps"] = substeps
+    payload["precision"] = precision
     if result.comparison is not None:
         print(result.comparison.report())
     if not result.differing:
@@ -170,15 +197,16 @@ def _report_stale(
         if load_params(own) != params_from(args):
             advice.append(
                 f"{out} was generated from another parameter set ({own}); to regenerate it "
-                f"from yours (replacing that set): {_command(args.params, out, substeps)}"
+                f"from yours (replacing that set): "
+                f"{_command(args.params, out, substeps, args.precision)}"
             )
     if own is not None:
         advice.append(
             f"to bring {out} up to date with its own parameter set: "
-            f"{_command(str(own), out, own_substeps or substeps)}"
+            f"{_command(str(own), out, own_substeps or substeps, args.precision)}"
         )
     else:
-        advice.append(f"regenerate with: {_command(params_file, out, substeps)}")
+        advice.append(f"regenerate with: {_command(params_file, out, substeps, args.precision)}")
     payload["reproduce"] = advice[-1].split(": ", 1)[1]
     write_json(args.json, payload)
     for line in advice:
