@@ -36,6 +36,9 @@ TEMPLATES: tuple[tuple[str, str], ...] = (
     ("CMakeLists.txt.j2", "CMakeLists.txt"),
     ("Makefile.j2", "Makefile"),
     ("README.md.j2", "README.md"),
+    ("arm-none-eabi.cmake.j2", "arm-none-eabi.cmake"),
+    ("target_startup.c.j2", "target_startup.c"),
+    ("target_mps2.ld.j2", "target_mps2.ld"),
 )
 
 # the cabledamp modules a generation runs (tests/test_codegen.py checks that every module a

@@ -75,8 +75,10 @@ def float_literal(text: str) -> str:
     """The float literal of a decimal floating constant's value rounded to single precision,
     in the shortest form that reads back to that float."""
     value = float(text)
+    if not abs(value) <= float(np.finfo(np.float32).max):
+        raise ValueError(f"the constant {text} does not fit single precision")
     single = np.float32(value)
-    if not np.isfinite(single) or (single == 0.0) != (value == 0.0):
+    if (single == 0.0) != (value == 0.0):
         raise ValueError(f"the constant {text} does not fit single precision")
     out = str(single)
     if not any(ch in out for ch in ".e"):
