@@ -7,6 +7,7 @@ nav:
   - Paper checks: paper-checks.md
   - Controllers: control.md
   - Generated C: generated-c.md
+  - On the target (firmware, PLC): embedded.md
   - Identification: identification.md
   - Diagnose: diagnose.md
   - Robustness: robustness.md

@@ -3,6 +3,9 @@
 #
 # In a controller project:   add_subdirectory(generated)  then  target_link_libraries(app PRIVATE cabledamp)
 # On its own:                cmake -S generated -B build && cmake --build build && ctest --test-dir build
+# On a Cortex-M under QEMU:  cmake -S generated -B build-m4 -DCMAKE_TOOLCHAIN_FILE=generated/arm-none-eabi.cmake
+#                            cmake --build build-m4 && ctest --test-dir build-m4   (or: --target cabledamp_qemu_check)
+# Precision of this folder's controller: double
 cmake_minimum_required(VERSION 3.13)
 project(cabledamp_generated VERSION 0.1.0 LANGUAGES C)
 
@@ -18,9 +21,13 @@ add_library(cabledamp STATIC plant.c controller.c cabledamp.c)
 add_library(cabledamp::cabledamp ALIAS cabledamp)
 target_include_directories(cabledamp PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 set_target_properties(cabledamp PROPERTIES C_STANDARD 99 C_STANDARD_REQUIRED ON C_EXTENSIONS OFF)
-find_library(CABLEDAMP_LIBM m)
-if(CABLEDAMP_LIBM)
-  target_link_libraries(cabledamp PUBLIC ${CABLEDAMP_LIBM})
+if(CMAKE_CROSSCOMPILING)
+  target_link_libraries(cabledamp PUBLIC m) # the toolchain's own libm (newlib)
+else()
+  find_library(CABLEDAMP_LIBM m)
+  if(CABLEDAMP_LIBM)
+    target_link_libraries(cabledamp PUBLIC ${CABLEDAMP_LIBM})
+  endif()
 endif()
 
 set(CABLEDAMP_STRICT_FLAGS)
@@ -29,7 +36,19 @@ if(CABLEDAMP_WERROR AND CMAKE_C_COMPILER_ID MATCHES "GNU|Clang")
   # CasADi's calling convention passes iw, w and mem to every function, used or not.
   set_source_files_properties(plant.c controller.c PROPERTIES COMPILE_OPTIONS -Wno-unused-parameter)
 endif()
-target_compile_options(cabledamp PRIVATE ${CABLEDAMP_STRICT_FLAGS})
+# the library converts no real implicitly (a float controller: no double arithmetic slips in)
+target_compile_options(cabledamp PRIVATE ${CABLEDAMP_STRICT_FLAGS}
+  $<$<AND:$<BOOL:${CABLEDAMP_WERROR}>,$<C_COMPILER_ID:GNU,Clang>>:-Wdouble-promotion -Wfloat-conversion>)
+
+# cross-compiled with arm-none-eabi.cmake: the tests and the harness run on QEMU (semihosting)
+set(CABLEDAMP_ON_QEMU OFF)
+if(CMAKE_CROSSCOMPILING AND DEFINED CABLEDAMP_QEMU_MACHINE)
+  set(CABLEDAMP_ON_QEMU ON)
+  find_program(CABLEDAMP_QEMU qemu-system-arm)
+  if(NOT CABLEDAMP_QEMU)
+    set(CABLEDAMP_QEMU qemu-system-arm)
+  endif()
+endif()
 
 if(CABLEDAMP_BUILD_TESTS)
   enable_testing()
@@ -40,11 +59,29 @@ if(CABLEDAMP_BUILD_TESTS)
   foreach(exe cabledamp_harness cabledamp_tests)
     set_target_properties(${exe} PROPERTIES C_STANDARD 99 C_STANDARD_REQUIRED ON C_EXTENSIONS OFF)
     target_compile_options(${exe} PRIVATE ${CABLEDAMP_STRICT_FLAGS})
+    if(CABLEDAMP_ON_QEMU)
+      target_sources(${exe} PRIVATE target_startup.c)
+      target_link_options(${exe} PRIVATE -T ${CMAKE_CURRENT_SOURCE_DIR}/target_mps2.ld --specs=rdimon.specs)
+      target_link_libraries(${exe} PRIVATE rdimon)
+      set_target_properties(${exe} PROPERTIES LINK_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/target_mps2.ld)
+    endif()
   endforeach()
-  add_test(NAME cabledamp_unit_tests COMMAND cabledamp_tests)
+  if(CABLEDAMP_ON_QEMU)
+    set(CABLEDAMP_RUN ${CABLEDAMP_QEMU} -M ${CABLEDAMP_QEMU_MACHINE} -nographic -monitor none -serial none)
+    add_test(NAME cabledamp_unit_tests
+             COMMAND ${CABLEDAMP_RUN} -semihosting -kernel $<TARGET_FILE:cabledamp_tests>)
+    add_test(NAME cabledamp_closed_loop
+             COMMAND ${CABLEDAMP_RUN} -kernel $<TARGET_FILE:cabledamp_harness>
+                     -semihosting-config enable=on,target=native,arg=cabledamp_harness,arg=${CMAKE_CURRENT_SOURCE_DIR}/tip_force.csv,arg=${CMAKE_CURRENT_BINARY_DIR}/closed_loop.csv,arg=${CMAKE_CURRENT_SOURCE_DIR}/closed_loop_reference.csv)
+    add_custom_target(cabledamp_qemu_check
+                      COMMAND ${CABLEDAMP_RUN} -semihosting -kernel $<TARGET_FILE:cabledamp_tests>
+                      DEPENDS cabledamp_tests USES_TERMINAL)
+  else()
+    add_test(NAME cabledamp_unit_tests COMMAND cabledamp_tests)
+    add_test(NAME cabledamp_closed_loop
+             COMMAND cabledamp_harness ${CMAKE_CURRENT_SOURCE_DIR}/tip_force.csv
+                     ${CMAKE_CURRENT_BINARY_DIR}/closed_loop.csv
+                     ${CMAKE_CURRENT_SOURCE_DIR}/closed_loop_reference.csv)
+  endif()
   set_tests_properties(cabledamp_unit_tests PROPERTIES PASS_REGULAR_EXPRESSION " 0 failed")
-  add_test(NAME cabledamp_closed_loop
-           COMMAND cabledamp_harness ${CMAKE_CURRENT_SOURCE_DIR}/tip_force.csv
-                   ${CMAKE_CURRENT_BINARY_DIR}/closed_loop.csv
-                   ${CMAKE_CURRENT_SOURCE_DIR}/closed_loop_reference.csv)
 endif()

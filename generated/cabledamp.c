@@ -67,11 +67,18 @@ static void copy(casadi_real *dst, const casadi_real *src, int n) {
     for (i = 0; i < n; ++i) dst[i] = src[i];
 }
 
+static void copy_plant(casadi_real *dst, const casadi_real *src, int n) {
+    int i;
+    for (i = 0; i < n; ++i) dst[i] = src[i];
+}
+
 void cabledamp_controller_init(cabledamp_controller_t *c, const casadi_real *s0) {
     copy(c->s, s0 ? s0 : cabledamp_controller_s0, CABLEDAMP_ALLOC(CABLEDAMP_CONTROLLER_NS));
     copy(c->s_next, c->s, CABLEDAMP_ALLOC(CABLEDAMP_CONTROLLER_NS));
     c->fault[0] = 0;
     c->fault[1] = 0;
+    c->fault_flag = 0;
+    c->fault_count = (int32_t)c->s[15]; /* the count s starts from */
 }
 
 int cabledamp_controller_update(cabledamp_controller_t *c, const casadi_real y[CABLEDAMP_CONTROLLER_NY],
@@ -85,13 +92,16 @@ int cabledamp_controller_update(cabledamp_controller_t *c, const casadi_real y[C
     flag = cabledamp_controller_step(c->arg, c->res, c->iw, c->w, 0);
     if (flag) return flag;
     copy(c->s, c->s_next, CABLEDAMP_CONTROLLER_NS);
+    /* exact integers: a faulty sample is one with a nonzero flag */
+    c->fault_flag = (int32_t)c->fault[0];
+    if (c->fault_flag != 0 && c->fault_count < INT32_MAX) ++c->fault_count;
     return 0;
 }
 
 void cabledamp_plant_init(cabledamp_plant_t *pl, const casadi_real *p, const casadi_real *x0) {
-    copy(pl->p, p ? p : cabledamp_default_p, CABLEDAMP_PLANT_NP);
-    copy(pl->x, x0 ? x0 : cabledamp_x0, CABLEDAMP_PLANT_NX);
-    copy(pl->x_next, pl->x, CABLEDAMP_PLANT_NX);
+    copy_plant(pl->p, p ? p : cabledamp_default_p, CABLEDAMP_PLANT_NP);
+    copy_plant(pl->x, x0 ? x0 : cabledamp_x0, CABLEDAMP_PLANT_NX);
+    copy_plant(pl->x_next, pl->x, CABLEDAMP_PLANT_NX);
 }
 
 static void plant_args(cabledamp_plant_t *pl, const casadi_real *u, const casadi_real *d) {
@@ -115,7 +125,7 @@ int cabledamp_plant_advance(cabledamp_plant_t *pl, const casadi_real u[CABLEDAMP
     pl->res[0] = pl->x_next;
     flag = cabledamp_plant_step(pl->arg, pl->res, pl->iw, pl->w, 0);
     if (flag) return flag;
-    copy(pl->x, pl->x_next, CABLEDAMP_PLANT_NX);
+    copy_plant(pl->x, pl->x_next, CABLEDAMP_PLANT_NX);
     return 0;
 }
 
@@ -148,8 +158,8 @@ void cabledamp_loop_init(cabledamp_loop_t *loop, const casadi_real *p, const cas
     cabledamp_plant_init(&loop->plant, p, x0);
     cabledamp_controller_init(&loop->controller, 0);
     for (i = 0; i < CABLEDAMP_CONTROLLER_NU; ++i) {
-        loop->u[i] = cabledamp_controller_u_pre[i];
-        for (k = 0; k < CABLEDAMP_ALLOC(CABLEDAMP_IO_DELAY); ++k) loop->u_way[k][i] = cabledamp_controller_u_pre[i];
+        loop->u[i] = (casadi_real)cabledamp_controller_u_pre[i];
+        for (k = 0; k < CABLEDAMP_ALLOC(CABLEDAMP_IO_DELAY); ++k) loop->u_way[k][i] = loop->u[i];
     }
 }
 
@@ -166,10 +176,11 @@ int cabledamp_loop_step(cabledamp_loop_t *loop, casadi_real w) {
 int cabledamp_loop_step_measured(cabledamp_loop_t *loop, casadi_real w,
                                  const casadi_real y[CABLEDAMP_CONTROLLER_NY]) {
     casadi_real d[CABLEDAMP_PLANT_ND] = {0};
-    casadi_real u_cmd[CABLEDAMP_CONTROLLER_NU];
+    casadi_real y_c[CABLEDAMP_CONTROLLER_NY], u_cmd[CABLEDAMP_CONTROLLER_NU];
     int flag, i;
     d[2] = w;
-    flag = cabledamp_controller_update(&loop->controller, y, u_cmd);
+    for (i = 0; i < CABLEDAMP_CONTROLLER_NY; ++i) y_c[i] = (casadi_real)y[i];
+    flag = cabledamp_controller_update(&loop->controller, y_c, u_cmd);
     if (flag) return flag;
 #if CABLEDAMP_IO_DELAY > 0
     {
@@ -177,11 +188,11 @@ int cabledamp_loop_step_measured(cabledamp_loop_t *loop, casadi_real w,
         for (i = 0; i < CABLEDAMP_CONTROLLER_NU; ++i) {
             loop->u[i] = loop->u_way[CABLEDAMP_IO_DELAY - 1][i];
             for (k = CABLEDAMP_IO_DELAY - 1; k > 0; --k) loop->u_way[k][i] = loop->u_way[k - 1][i];
-            loop->u_way[0][i] = u_cmd[i];
+            loop->u_way[0][i] = (casadi_real)u_cmd[i];
         }
     }
 #else
-    for (i = 0; i < CABLEDAMP_CONTROLLER_NU; ++i) loop->u[i] = u_cmd[i];
+    for (i = 0; i < CABLEDAMP_CONTROLLER_NU; ++i) loop->u[i] = (casadi_real)u_cmd[i];
 #endif
     return cabledamp_plant_advance(&loop->plant, loop->u, d);
 }

@@ -23,7 +23,10 @@
  * faulty sample costs a share of 0.8.  After 50 faulty samples in a row a lasting
  * tracker offset is accepted.
  * fault = [flag, count]: flag = sum of the CABLEDAMP_FAULT_* bits of this sample (0: valid),
- * count = faulty samples since s0.
+ * count = faulty samples since s0; cabledamp_controller_t holds both as exact integers too
+ * (fault_flag, fault_count).
+ *
+ * Precision: double - plant and controller compute in double (casadi_real = double).
  *
  * Start-up: s0 is the stand at rest at the operating point with the preload on its way; on a
  * stand at rest the first output is the preload (no step).  Start the drives at the preload,
@@ -31,6 +34,8 @@
  */
 #ifndef CABLEDAMP_H
 #define CABLEDAMP_H
+
+#include <stdint.h>
 
 #include "plant.h"
 #include "controller.h"
@@ -72,6 +77,8 @@ typedef struct {
     casadi_real s[CABLEDAMP_ALLOC(CABLEDAMP_CONTROLLER_NS)];
     casadi_real s_next[CABLEDAMP_ALLOC(CABLEDAMP_CONTROLLER_NS)];
     casadi_real fault[2]; /* [flag of the last sample, faulty samples since init] */
+    int32_t fault_flag;   /* fault[0] as an integer: the CABLEDAMP_FAULT_* bits of the last sample */
+    int32_t fault_count;  /* faulty samples since init, exact (stops at INT32_MAX) */
     const casadi_real *arg[CABLEDAMP_ALLOC(cabledamp_controller_step_SZ_ARG)];
     casadi_real *res[CABLEDAMP_ALLOC(cabledamp_controller_step_SZ_RES)];
     casadi_int iw[CABLEDAMP_ALLOC(cabledamp_controller_step_SZ_IW)];
@@ -81,7 +88,8 @@ typedef struct {
 /* s := s0 (s0 == NULL: the generated cabledamp_controller_s0). */
 void cabledamp_controller_init(cabledamp_controller_t *c, const casadi_real *s0);
 /* One sample: u = [i_1, i_2] from y = [x_n, phi1, phi2, x]; the state advances and c->fault
-   holds the sample's fault flag and count.  0 on success (a sensor fault is not an error). */
+   (c->fault_flag, c->fault_count) holds the sample's fault flag and count.  0 on success (a
+   sensor fault is not an error). */
 int cabledamp_controller_update(cabledamp_controller_t *c, const casadi_real y[CABLEDAMP_CONTROLLER_NY],
                                 casadi_real u[CABLEDAMP_CONTROLLER_NU]);
 

@@ -5,9 +5,10 @@
  * The reference vectors below were computed at generation by evaluating the same CasADi
  * functions in Python (8 random points over the operating range for 3 parameter
  * vectors, 16 controller points) and a Python closed-loop run of 200 samples.
- * Function values must agree to RTOL = 1e-12 relative, the closed loop to LOOP_RTOL = 1e-09
- * (deviation over the largest magnitude of the same output).  Prints "N passed, N failed";
- * exit status 0 only when none failed.
+ * Function values must agree to RTOL = 1e-12 relative (the controller's to CTRL_RTOL =
+ * 1e-12), the closed loop to LOOP_RTOL = 1e-09 (deviation over the largest magnitude of the
+ * same output).  Both are rounding: the C computes what Python computes.
+ * Prints "N passed, N failed"; exit status 0 only when none failed.
  */
 #include <math.h>
 #include <stdio.h>
@@ -16,6 +17,9 @@
 
 #define RTOL 1e-12
 #define LOOP_RTOL 1e-09
+#define CTRL_RTOL 1e-12
+/* currents equal to the preload within this (the controller's rounding at rest) [A] */
+#define PRELOAD_TOL 1e-9
 #define NX CABLEDAMP_PLANT_NX
 #define NU CABLEDAMP_PLANT_NU
 #define ND CABLEDAMP_PLANT_ND
@@ -42,7 +46,7 @@ static void check(tally_t *t, int ok, const char *what, int index, double detail
 }
 
 /* max_i |c_i - r_i| / max_j |r_j| (0 when both are all zero). */
-static double deviation(const casadi_real *c, const casadi_real *r, int n) {
+static double deviation(const double *c, const double *r, int n) {
     double num = 0.0, den = 0.0;
     int i;
     for (i = 0; i < n; ++i) {
@@ -54,12 +58,23 @@ static double deviation(const casadi_real *c, const casadi_real *r, int n) {
     return den > 0.0 ? num / den : num;
 }
 
+/* The controller's reals as doubles, and doubles (the plant's, the references) as its reals. */
+static void widen(double *dst, const casadi_real *src, int n) {
+    int i;
+    for (i = 0; i < n; ++i) dst[i] = (double)src[i];
+}
+
+static void to_ctrl(casadi_real *dst, const double *src, int n) {
+    int i;
+    for (i = 0; i < n; ++i) dst[i] = (casadi_real)src[i];
+}
+
 static int is_dense(const casadi_int *sp, casadi_int rows, casadi_int cols) {
     return sp[0] == rows && sp[1] == cols && sp[2] == 1;
 }
 
 /* ---- reference vectors (Python, CasADi 3.8.2) ---- */
-static const casadi_real ref_x[N_PLANT][NX] = {
+static const double ref_x[N_PLANT][NX] = {
     { -0.0016875131630771304, 0.07904718539077132, 0.034950774100449444, 0.03050688849024881, -9.014864266405647, 3.2965772033716068 },
     { 0.0013650612376506271, -0.09463133763971106, 0.019320472302912606, -0.19729259325681323, 7.658732573188747, -2.2807831766973785 },
     { 0.0017682647142850411, -0.00528011447195862, -0.023274565911495817, -0.07336396546131888, 3.441439344819186, -1.9848823131048698 },
@@ -85,7 +100,7 @@ static const casadi_real ref_x[N_PLANT][NX] = {
     { 0.0010228097785499038, 0.027510780874966168, 0.05399057207732534, -0.14922264930653004, -7.42787872622549, 0.3643249709929597 },
     { 0.0006200534952891581, 0.01847749066611921, 0.024227953672078997, 0.17644854905736343, -1.0920823730460305, -7.3182427054020565 },
 };
-static const casadi_real ref_u[N_PLANT][NU] = {
+static const double ref_u[N_PLANT][NU] = {
     { 1.29840799190027, -1.2578228973617147 },
     { 7.622201555913049, -5.267022933785238 },
     { 4.95535663622888, -9.823851282510418 },
@@ -111,7 +126,7 @@ static const casadi_real ref_u[N_PLANT][NU] = {
     { 9.466515849313671, -5.296222232796971 },
     { 7.866587676587084, -4.982768241815242 },
 };
-static const casadi_real ref_d[N_PLANT][ND] = {
+static const double ref_d[N_PLANT][ND] = {
     { -0.0008020730284538415, -0.028449052322942738, -14.016488831673858 },
     { -0.00018708849344035162, -0.03242238771648982, -11.253277959864484 },
     { -0.0009482233984451707, 0.04739570956697418, -19.068341365188143 },
@@ -137,7 +152,7 @@ static const casadi_real ref_d[N_PLANT][ND] = {
     { -0.0006643295274379281, 0.016266251981459357, -3.819260682127541 },
     { 0.0002936517697317502, -0.011809469308724108, -18.70750284544547 },
 };
-static const casadi_real ref_p[N_PLANT][NP] = {
+static const double ref_p[N_PLANT][NP] = {
     { 0.998, 4604.75, 0.63, 16432.0, 131.0, 0.000798, 0.000874, 0.035, 0.005, 0.15, 0.2, 0.02, 0.02, 0.02, 0.95, 0.35969599954835396, 0.21594612924392242, 0.42115874453066093, 0.47726850637186025 },
     { 0.998, 4604.75, 0.63, 16432.0, 131.0, 0.000798, 0.000874, 0.035, 0.005, 0.15, 0.2, 0.02, 0.02, 0.02, 0.95, 0.35969599954835396, 0.21594612924392242, 0.42115874453066093, 0.47726850637186025 },
     { 0.998, 4604.75, 0.63, 16432.0, 131.0, 0.000798, 0.000874, 0.035, 0.005, 0.15, 0.2, 0.02, 0.02, 0.02, 0.95, 0.35969599954835396, 0.21594612924392242, 0.42115874453066093, 0.47726850637186025 },
@@ -163,7 +178,7 @@ static const casadi_real ref_p[N_PLANT][NP] = {
     { 1.1672272671353638, 4866.729248530428, 0.6136229555399011, 18821.983057565325, 147.09714387466286, 0.0009202498242878114, 0.0008204933444604151, 0.03842489578778662, 0.00444374523129351, 0.1412354434982, 0.1846617541311972, 0.018370776119854267, 0.019696726865286746, 0.017440896417459863, 0.9713026396898283, 0.3144019432864854, 0.18383132575170696, 0.4966267352745403, 0.49603678787647987 },
     { 1.1672272671353638, 4866.729248530428, 0.6136229555399011, 18821.983057565325, 147.09714387466286, 0.0009202498242878114, 0.0008204933444604151, 0.03842489578778662, 0.00444374523129351, 0.1412354434982, 0.1846617541311972, 0.018370776119854267, 0.019696726865286746, 0.017440896417459863, 0.9713026396898283, 0.3144019432864854, 0.18383132575170696, 0.4966267352745403, 0.49603678787647987 },
 };
-static const casadi_real ref_xdot[N_PLANT][NX] = {
+static const double ref_xdot[N_PLANT][NX] = {
     { 0.03050688849024881, -9.014864266405647, 3.2965772033716068, -5.3329493721264205, 1034.322483088172, -493.96882716835097 },
     { -0.19729259325681323, 7.658732573188747, -2.2807831766973785, -6.944289098779272, 1546.8688889056198, -1153.7316522676347 },
     { -0.07336396546131888, 3.441439344819186, -1.9848823131048698, -45.09239327625338, 139.1539185183689, -2177.6211668580804 },
@@ -189,7 +204,7 @@ static const casadi_real ref_xdot[N_PLANT][NX] = {
     { -0.14922264930653004, -7.42787872622549, 0.3643249709929597, -10.56197355202973, 2099.507971930902, -1587.6490166746667 },
     { 0.17644854905736343, -1.0920823730460305, -7.3182427054020565, -38.52832795748323, 568.5338277129654, -1293.1149298662906 },
 };
-static const casadi_real ref_x_next[N_PLANT][NX] = {
+static const double ref_x_next[N_PLANT][NX] = {
     { -0.0016596159250444908, 0.07054377369201899, 0.03800238793661229, 0.02534201977528753, -7.997917283255914, 2.808831461722192 },
     { 0.0011645180773657967, -0.0862339890978364, 0.016490088970290594, -0.20357290237245362, 9.101555564460758, -3.3528758863374493 },
     { 0.0016738155992347345, -0.0017557963233486675, -0.026301953667851624, -0.11409075463048446, 3.6196044517771346, -4.023978851496246 },
@@ -215,7 +230,7 @@ static const casadi_real ref_x_next[N_PLANT][NX] = {
     { 0.0008688357535750781, 0.02111451498195313, 0.053586374096929165, -0.15821101193251477, -5.383262946063139, -1.1474928538468379 },
     { 0.0007777169310028596, 0.017666516396275776, 0.01629097575891555, 0.13936642744931038, -0.5329798837648185, -8.527817857736757 },
 };
-static const casadi_real ref_A[N_PLANT][NX * NX] = {
+static const double ref_A[N_PLANT][NX * NX] = {
     { 0.0, 0.0, 0.0, -17842.028658322375, -329858.74517257867, -234462.15243846487, 0.0, 0.0, 0.0, -263.40075571609697, -11373.915666121147, 0.0, 0.0, 0.0, 0.0, -205.30145090081143, 0.0, -8580.097757347921, 1.0, 0.0, 0.0, -106.16828927361297, -2626.186327613939, -1868.9255301280675, 0.0, 1.0, 0.0, -2.0998964824007245, -134.5353399858712, 0.0, 0.0, 0.0, 1.0, -1.6367143420159627, 0.0, -74.12350187874979 },
     { 0.0, 0.0, 0.0, -17854.142007645154, -329742.92566833395, -234342.0885070388, 0.0, 0.0, 0.0, -264.0235474586836, -11346.144896808324, 0.0, 0.0, 0.0, 0.0, -204.76990797162685, 0.0, -8596.421225609653, 1.0, 0.0, 0.0, -106.29005274450954, -2632.3957523169356, -1864.0867228699926, 0.0, 1.0, 0.0, -2.1048615334157468, -134.31394449049753, 0.0, 0.0, 0.0, 1.0, -1.6324767492869474, 0.0, -74.25363663667865 },
     { 0.0, 0.0, 0.0, -17879.61566671921, -329480.07567319047, -233906.81097582408, 0.0, 0.0, 0.0, -264.1046579818857, -11342.476959465339, 0.0, 0.0, 0.0, 0.0, -204.69902265010828, 0.0, -8598.576474837813, 1.0, 0.0, 0.0, -106.30565721941521, -2633.2044491123565, -1863.4414308541973, 0.0, 1.0, 0.0, -2.105508166725111, -134.28470277969353, 0.0, 0.0, 0.0, 1.0, -1.6319116338342374, 0.0, -74.2708188207639 },
@@ -241,7 +256,7 @@ static const casadi_real ref_A[N_PLANT][NX * NX] = {
     { 0.0, 0.0, 0.0, -16185.823321525797, -294365.57250075456, -229896.18750451913, 0.0, 0.0, 0.0, -232.23276842780004, -9628.484284003296, 0.0, 0.0, 0.0, 0.0, -161.17400350714578, 0.0, -7502.093197722595, 1.0, 0.0, 0.0, -94.5462982695638, -2302.0356381503843, -1791.9018495227676, 0.0, 1.0, 0.0, -1.8149403729329547, -117.00316910764727, 0.0, 0.0, 0.0, 1.0, -1.2596034918444332, 0.0, -64.04613516107506 },
     { 0.0, 0.0, 0.0, -16207.25845733981, -294514.4747622757, -229030.1220487036, 0.0, 0.0, 0.0, -232.18125554279513, -9631.325868919643, 0.0, 0.0, 0.0, 0.0, -161.23053171459017, 0.0, -7500.364266173877, 1.0, 0.0, 0.0, -94.54118375450426, -2301.525010395704, -1792.5303193582595, 0.0, 1.0, 0.0, -1.8145377905783862, -117.02537659896173, 0.0, 0.0, 0.0, 1.0, -1.2600452698355185, 0.0, -64.03262325364247 },
 };
-static const casadi_real ref_B[N_PLANT][NX * NU] = {
+static const double ref_B[N_PLANT][NX * NU] = {
     { 0.0, 0.0, 0.0, 0.0, 187.96992481203006, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 228.8329519450801 },
     { 0.0, 0.0, 0.0, 0.0, 187.96992481203006, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 228.8329519450801 },
     { 0.0, 0.0, 0.0, 0.0, 187.96992481203006, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 228.8329519450801 },
@@ -267,7 +282,7 @@ static const casadi_real ref_B[N_PLANT][NX * NU] = {
     { 0.0, 0.0, 0.0, 0.0, 153.47511053045102, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 225.0618550143599 },
     { 0.0, 0.0, 0.0, 0.0, 153.47511053045102, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 225.0618550143599 },
 };
-static const casadi_real ref_E[N_PLANT][NX * ND] = {
+static const double ref_E[N_PLANT][NX * ND] = {
     { 0.0, 0.0, 0.0, 4613.977955911823, 0.0, 0.0, 0.0, 0.0, 0.0, 0.6312625250501002, 0.0, 0.0, 0.0, 0.0, 0.0, 1.002004008016032, 0.0, 0.0 },
     { 0.0, 0.0, 0.0, 4613.977955911823, 0.0, 0.0, 0.0, 0.0, 0.0, 0.6312625250501002, 0.0, 0.0, 0.0, 0.0, 0.0, 1.002004008016032, 0.0, 0.0 },
     { 0.0, 0.0, 0.0, 4613.977955911823, 0.0, 0.0, 0.0, 0.0, 0.0, 0.6312625250501002, 0.0, 0.0, 0.0, 0.0, 0.0, 1.002004008016032, 0.0, 0.0 },
@@ -293,7 +308,7 @@ static const casadi_real ref_E[N_PLANT][NX * ND] = {
     { 0.0, 0.0, 0.0, 4169.478717263406, 0.0, 0.0, 0.0, 0.0, 0.0, 0.5257099219810627, 0.0, 0.0, 0.0, 0.0, 0.0, 0.856731185225156, 0.0, 0.0 },
     { 0.0, 0.0, 0.0, 4169.478717263406, 0.0, 0.0, 0.0, 0.0, 0.0, 0.5257099219810627, 0.0, 0.0, 0.0, 0.0, 0.0, 0.856731185225156, 0.0, 0.0 },
 };
-static const casadi_real ref_yp[N_PLANT][3] = {
+static const double ref_yp[N_PLANT][3] = {
     { -0.0016875131630771304, 0.07904718539077132, 0.034950774100449444 },
     { 0.0013650612376506271, -0.09463133763971106, 0.019320472302912606 },
     { 0.0017682647142850411, -0.00528011447195862, -0.023274565911495817 },
@@ -319,7 +334,7 @@ static const casadi_real ref_yp[N_PLANT][3] = {
     { 0.0010228097785499038, 0.027510780874966168, 0.05399057207732534 },
     { 0.0006200534952891581, 0.01847749066611921, 0.024227953672078997 },
 };
-static const casadi_real ref_y[N_CTRL][NY] = {
+static const double ref_y[N_CTRL][NY] = {
     { -0.00015352729668019743, 0.04867017946254248, -0.04918092456971816, 0.0 },
     { 0.0018469170675233292, 0.1362454383971861, -0.09432951320889332, 1.785465425486965e-05 },
     { -0.00015257235068643021, 0.04874563447726553, -0.04927237594754797, 0.0 },
@@ -337,7 +352,7 @@ static const casadi_real ref_y[N_CTRL][NY] = {
     { -0.0001618313489128542, 0.048272281572654965, -0.04992996584918679, 0.0 },
     { 0.00020724619185204455, 0.036376513402533735, -0.12229152259301271, 0.0001331227532023449 },
 };
-static const casadi_real ref_s[N_CTRL][NS_ALLOC] = {
+static const double ref_s[N_CTRL][NS_ALLOC] = {
     { 3.7335280113017466e-07, 7.694132674712235e-05, -8.648829738746615e-05, -0.0001686089848796543, -0.015105312264421189, 0.013885533076143914, 2.5308247785744975e-05, -0.004497767339612935, -0.005153244697376547, 0.0, 0.048685486634792545, -0.04919556796483937, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, -0.00015335038789602787, 0.0, 70.0 },
     { 2.096487023546091e-06, 0.00022794214474176495, -0.00036855762348526574, -7.535817445910343e-05, -0.009360762830428538, 0.030887567362156847, -0.00017972515672455073, -0.009578238090128454, -0.017371532804772487, 0.0, 0.052687395753042564, -0.05461295285163234, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.8407005536532499, -0.00011213143796024966, 0.0, 63.99193547913163 },
     { 1.3276600864768498e-06, 0.0001524345931759921, -0.00017788756336260456, -0.0001837977449919735, -0.013405986649306952, 0.023710857370731135, -0.0001401727046275586, -0.00819713082239204, -0.01007182574939236, 0.0, 0.048758231085987196, -0.049297403315326845, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, -0.00015240032307248, 0.0, 70.0 },
@@ -355,7 +370,7 @@ static const casadi_real ref_s[N_CTRL][NS_ALLOC] = {
     { -7.915970569078342e-06, -0.0003208721817735726, -0.0008354430411938788, 0.0009645930252899772, 0.06868756609912854, -0.0013331766274809259, -0.0046807611039227925, 0.02895818820742546, 0.032552393338060925, 0.0, 0.048204180087777916, -0.04992036941952298, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, -0.00016271301213867628, 0.0, 70.0 },
     { -3.882025397008927e-18, -3.401301472577247e-17, -1.528656022224667e-16, -5.021031977794964e-16, 3.515930081961334e-15, -3.8345874205699205e-14, -2.179688820340649e-13, -1.336656401161388e-14, -9.34714940525871e-15, 0.0, 0.043752172612638064, -0.07351786336667468, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.3958552176827548, -8.436046383702284e-05, 0.0, 64.71910092761931 },
 };
-static const casadi_real ref_cu[N_CTRL][NU] = {
+static const double ref_cu[N_CTRL][NU] = {
     { 2.6628519825235113, -2.0043220715026173 },
     { 0.26666666666666666, -10.0 },
     { 2.659154357474479, -2.009083739509325 },
@@ -373,7 +388,7 @@ static const casadi_real ref_cu[N_CTRL][NU] = {
     { 2.692475318020377, -1.9720676737114704 },
     { 10.0, -0.19999999999999998 },
 };
-static const casadi_real ref_s_next[N_CTRL][NS_ALLOC] = {
+static const double ref_s_next[N_CTRL][NS_ALLOC] = {
     { 2.1397817283583393e-07, 6.221108431540734e-05, -7.315922675276624e-05, -0.0001496675576211994, -0.014404598545280888, 0.012678050005363465, 2.9526111607475203e-05, -0.0038146841431556666, -0.0043220715026173195, 0.0, 0.04867017946254248, -0.04918092456971816, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, -0.00015352729668019743, 0.0, 70.0 },
     { 0.001352949193212901, 0.2448348603723552, -0.12982621568787422, 0.20071493246977345, 145.26451527910942, -81.43391564873372, 135.54156382819758, -2.4000000000000004, -8.0, 1.785465425486965e-05, 0.1362454383971861, -0.09432951320889332, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0018469170675233292, 0.0, 64.99193547913163 },
     { 1.1370633649897097e-06, 0.00013832606224719975, -0.0001555023910166977, -0.00019666943189931455, -0.014653287440837319, 0.021184367169097513, -9.646140864044694e-05, -0.007512309192188038, -0.00908373950932484, 0.0, 0.04874563447726553, -0.04927237594754797, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, -0.00015257235068643021, 0.0, 70.0 },
@@ -392,7 +407,7 @@ static const casadi_real ref_s_next[N_CTRL][NS_ALLOC] = {
     { 0.000583845172589097, -0.03475848354328158, -0.21105386929220651, 0.5007931170086297, -21.505692132367322, -132.53391828759828, 21.262494170396344, 7.333333333333333, 1.8, 0.0001331227532023449, 0.036376513402533735, -0.12229152259301271, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.00020724619185204455, 0.0, 65.71910092761931 },
 };
 /* closed loop: tip force w, then x_n, phi1, phi2, i1, i2 of each sample */
-static const casadi_real ref_loop[N_LOOP][6] = {
+static const double ref_loop[N_LOOP][6] = {
     { 0.0, -0.00015390069196034615, 0.048593222205274546, -0.04909445934542612, 2.666666666666667, -2.0 },
     { 0.0, -0.00015390069196034636, 0.04859322220527454, -0.04909445934542612, 2.666666666666671, -2.0000000000000027 },
     { 0.0, -0.00015390069196034696, 0.048593222205274525, -0.04909445934542613, 2.6666666666667034, -1.9999999999999731 },
@@ -601,7 +616,8 @@ static void test_versions(tally_t *t) {
     check(t, major == 3 && minor == 8 && patch == 2, "plant.c CasADi version", 0, major);
     cabledamp_controller_casadi_version(&major, &minor, &patch);
     check(t, major == 3 && minor == 8 && patch == 2, "controller.c CasADi version", 0, major);
-    check(t, cabledamp_plant_casadi_real_size() == (int)sizeof(double), "casadi_real is double", 0, 0);
+    check(t, cabledamp_plant_casadi_real_size() == (int)sizeof(double), "the plant computes in double", 0, 0);
+    check(t, cabledamp_controller_casadi_real_size() == (int)sizeof(double), "the controller computes in double", 0, 0);
     check(t, cabledamp_plant_casadi_int_size() == (int)sizeof(casadi_int), "casadi_int size", 0, 0);
     check(t, CABLEDAMP_TS == CABLEDAMP_PLANT_TS, "plant step and controller share T_s", 0, CABLEDAMP_TS);
 }
@@ -668,16 +684,21 @@ static void test_plant_vectors(tally_t *t) {
 
 static void test_controller_vectors(tally_t *t) {
     cabledamp_controller_t c;
-    casadi_real u[NU];
+    casadi_real u[NU], y[NY], s[NS_ALLOC];
+    double u_d[NU], s_d[NS_ALLOC];
     int k;
     for (k = 0; k < N_CTRL; ++k) {
         double dev;
-        cabledamp_controller_init(&c, ref_s[k]);
-        check(t, cabledamp_controller_update(&c, ref_y[k], u) == 0, "controller returns 0", k, 0);
-        dev = deviation(u, ref_cu[k], NU);
-        check(t, dev <= RTOL, "cabledamp_controller_step u equals Python", k, dev);
-        dev = deviation(c.s, ref_s_next[k], NS);
-        check(t, dev <= RTOL, "cabledamp_controller_step s_next equals Python", k, dev);
+        to_ctrl(s, ref_s[k], NS_ALLOC);
+        to_ctrl(y, ref_y[k], NY);
+        cabledamp_controller_init(&c, s);
+        check(t, cabledamp_controller_update(&c, y, u) == 0, "controller returns 0", k, 0);
+        widen(u_d, u, NU);
+        dev = deviation(u_d, ref_cu[k], NU);
+        check(t, dev <= CTRL_RTOL, "cabledamp_controller_step u equals Python", k, dev);
+        widen(s_d, c.s, NS);
+        dev = deviation(s_d, ref_s_next[k], NS);
+        check(t, dev <= CTRL_RTOL, "cabledamp_controller_step s_next equals Python", k, dev);
     }
 }
 
@@ -697,7 +718,7 @@ static void test_closed_loop(tally_t *t) {
     int k, j, finite = 1;
     cabledamp_loop_init(&loop, 0, 0);
     for (k = 0; k < N_LOOP; ++k) {
-        casadi_real row[5];
+        double row[5];
         const casadi_real *x = loop.plant.x;
         row[0] = x[0]; /* x_n */
         row[1] = x[1]; /* phi1 */
@@ -723,18 +744,33 @@ static void test_closed_loop(tally_t *t) {
 static int all_finite(const casadi_real *v, int n) {
     int i;
     for (i = 0; i < n; ++i) {
+        if (!(v[i] == v[i]) || fabs((double)v[i]) > 1e300) return 0;
+    }
+    return 1;
+}
+
+static int all_finite_plant(const casadi_real *v, int n) {
+    int i;
+    for (i = 0; i < n; ++i) {
         if (!(v[i] == v[i]) || fabs(v[i]) > 1e300) return 0;
     }
     return 1;
 }
 
-static int is_preload(const casadi_real *u) {
-    return fabs(u[0] - cabledamp_controller_u_pre[0]) <= 1e-12 &&
-           fabs(u[1] - cabledamp_controller_u_pre[1]) <= 1e-12;
+/* u (the controller's, or the plant's) equal to the preload: exactly, or within PRELOAD_TOL */
+static int is_preload(const double *u) {
+    return u[0] == (double)cabledamp_controller_u_pre[0] && u[1] == (double)cabledamp_controller_u_pre[1];
 }
 
 static int is_preload_near(const casadi_real *u) {
-    return fabs(u[0] - cabledamp_controller_u_pre[0]) < 1e-9 && fabs(u[1] - cabledamp_controller_u_pre[1]) < 1e-9;
+    return fabs((double)u[0] - (double)cabledamp_controller_u_pre[0]) < PRELOAD_TOL &&
+           fabs((double)u[1] - (double)cabledamp_controller_u_pre[1]) < PRELOAD_TOL;
+}
+
+static int is_preload_c(const casadi_real *u) {
+    double u_d[NU];
+    widen(u_d, u, NU);
+    return is_preload(u_d);
 }
 
 /* The stand at rest at the operating point, s = s0: the first and later outputs are the preload. */
@@ -745,22 +781,25 @@ static void test_startup(tally_t *t) {
     int k;
     cabledamp_controller_init(&c, 0);
     check(t, cabledamp_controller_update(&c, cabledamp_controller_y_op, u) == 0, "start-up returns 0", 0, 0);
-    check(t, fabs(u[0] - cabledamp_controller_u_pre[0]) < 1e-9 && fabs(u[1] - cabledamp_controller_u_pre[1]) < 1e-9,
-          "start-up: first output is the preload (no step)", 0, u[0]);
+    check(t, is_preload_near(u), "start-up: first output is the preload (no step)", 0, u[0]);
     for (k = 0; k < 100; ++k) {
+        int i;
         cabledamp_controller_update(&c, cabledamp_controller_y_op, u);
-        if (fabs(u[0] - cabledamp_controller_u_pre[0]) > worst) worst = fabs(u[0] - cabledamp_controller_u_pre[0]);
-        if (fabs(u[1] - cabledamp_controller_u_pre[1]) > worst) worst = fabs(u[1] - cabledamp_controller_u_pre[1]);
+        for (i = 0; i < NU; ++i) {
+            double e = fabs((double)u[i] - (double)cabledamp_controller_u_pre[i]);
+            if (e > worst) worst = e;
+        }
     }
-    check(t, worst < 1e-9, "start-up: at rest the output stays at the preload", 0, worst);
-    check(t, c.fault[0] == 0 && c.fault[1] == 0, "start-up: no fault at rest", 0, c.fault[1]);
+    check(t, worst < PRELOAD_TOL, "start-up: at rest the output stays at the preload", 0, worst);
+    check(t, c.fault[0] == 0 && c.fault[1] == 0 && c.fault_flag == 0 && c.fault_count == 0,
+          "start-up: no fault at rest", 0, c.fault[1]);
     /* a stand resting elsewhere (other cable stretch, tension imbalance): still no step */
     {
         casadi_real y[NY];
         for (k = 0; k < NY; ++k) y[k] = cabledamp_controller_y_op[k];
-        y[0] += 5e-4;
-        y[1] += 8e-3;
-        y[2] -= 6e-3;
+        y[0] += (casadi_real)5e-4;
+        y[1] += (casadi_real)8e-3;
+        y[2] -= (casadi_real)6e-3;
         cabledamp_controller_init(&c, 0);
         cabledamp_controller_update(&c, y, u);
         check(t, is_preload_near(u), "start-up: stand elsewhere, first output is the preload", 0, u[0]);
@@ -779,32 +818,37 @@ static void run_loop(cabledamp_loop_t *loop, int k0) {
 /* One bad measurement (component j := value) in a moving loop, then valid samples again. */
 static void fault_case(tally_t *t, const char *what, int j, double value, int bit) {
     cabledamp_loop_t loop;
-    casadi_real y[NY], u[NU], d[ND] = {0};
+    casadi_real y[NY], d[ND] = {0};
+    casadi_real y_c[NY], u[NU];
     int k, ok_u = 1, ok_s = 1, recovered = 0;
     run_loop(&loop, 200);
     cabledamp_plant_measure(&loop.plant, d, y);
     y[j] = value;
-    check(t, cabledamp_controller_update(&loop.controller, y, u) == 0, what, 0, 0);
-    check(t, is_preload(u), what, 1, u[0]);
-    check(t, ((int)loop.controller.fault[0] & bit) != 0, what, 2, loop.controller.fault[0]);
-    check(t, loop.controller.fault[1] == 1, what, 3, loop.controller.fault[1]);
+    to_ctrl(y_c, y, NY);
+    check(t, cabledamp_controller_update(&loop.controller, y_c, u) == 0, what, 0, 0);
+    check(t, is_preload_c(u), what, 1, u[0]);
+    check(t, ((int)loop.controller.fault[0] & bit) != 0 && (loop.controller.fault_flag & bit) != 0, what, 2,
+          loop.controller.fault[0]);
+    check(t, loop.controller.fault[1] == 1 && loop.controller.fault_count == 1, what, 3, loop.controller.fault[1]);
     check(t, all_finite(loop.controller.s, NS), what, 4, 0);
     cabledamp_plant_advance(&loop.plant, loop.u, d); /* the stand moves on during the fault */
     for (k = 0; k < 300; ++k) {
         cabledamp_loop_step(&loop, 0.0);
-        ok_u = ok_u && all_finite(loop.u, NU) && fabs(loop.u[0]) <= 10.0 && fabs(loop.u[1]) <= 10.0;
+        ok_u = ok_u && all_finite_plant(loop.u, NU) && fabs(loop.u[0]) <= 10.0 && fabs(loop.u[1]) <= 10.0;
         ok_s = ok_s && all_finite(loop.controller.s, NS);
         if (loop.controller.fault[0] == 0 && !is_preload(loop.u)) recovered = 1;
     }
     check(t, ok_u && ok_s, what, 5, 0);
-    check(t, recovered && loop.controller.fault[1] == 1, what, 6, loop.controller.fault[1]);
+    check(t, recovered && loop.controller.fault[1] == 1 && loop.controller.fault_count == 1, what, 6,
+          loop.controller.fault[1]);
 }
 
 static void test_faults(tally_t *t) {
     cabledamp_loop_t loop;
-    casadi_real y[NY], u[NU], d[ND] = {0};
+    casadi_real y[NY], u_p[NU], d[ND] = {0};
+    casadi_real y_c[NY], u[NU];
     double frozen;
-    int k, flagged = 0, all_preload = 1, finite = 1;
+    int k, j, flagged = 0, all_preload = 1, finite = 1;
     fault_case(t, "fault: NaN tracker sample", 0, NAN, CABLEDAMP_FAULT_RANGE);
     fault_case(t, "fault: +inf tracker sample", 0, INFINITY, CABLEDAMP_FAULT_RANGE);
     fault_case(t, "fault: -inf encoder sample", 1, -INFINITY, CABLEDAMP_FAULT_RANGE);
@@ -817,13 +861,15 @@ static void test_faults(tally_t *t) {
         d[2] = 2.0 * sin(67.9262685263354 * (200 + k) * CABLEDAMP_TS);
         cabledamp_plant_measure(&loop.plant, d, y);
         y[1] = frozen;
-        cabledamp_controller_update(&loop.controller, y, u);
-        if ((int)loop.controller.fault[0] & CABLEDAMP_FAULT_STUCK) {
+        to_ctrl(y_c, y, NY);
+        cabledamp_controller_update(&loop.controller, y_c, u);
+        if (loop.controller.fault_flag & CABLEDAMP_FAULT_STUCK) {
             ++flagged;
-            all_preload = all_preload && is_preload(u);
+            all_preload = all_preload && is_preload_c(u);
         }
         finite = finite && all_finite(u, NU) && all_finite(loop.controller.s, NS);
-        cabledamp_plant_advance(&loop.plant, u, d);
+        for (j = 0; j < NU; ++j) u_p[j] = (casadi_real)u[j];
+        cabledamp_plant_advance(&loop.plant, u_p, d);
     }
     check(t, flagged > 0, "fault: stuck encoder detected", 0, flagged);
     check(t, all_preload && finite, "fault: stuck encoder holds the preload", 0, 0);

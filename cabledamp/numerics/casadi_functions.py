@@ -107,15 +107,22 @@ def to_casadi(
         return out
 
     def walk_cond(c: sp.Basic) -> ca.SX:
+        # memoized as the expressions are: a condition that several outputs test (the fault
+        # tests of every state's update) is computed once in the C
+        if c in memo:
+            return memo[c]
         if isinstance(c, sp.And | sp.Or):
             op = ca.logic_and if isinstance(c, sp.And) else ca.logic_or
-            return reduce(op, [walk_cond(a) for a in c.args])
-        if isinstance(c, sp.Not):
-            return ca.logic_not(walk_cond(c.args[0]))
-        lhs, rhs = walk(c.args[0]), walk(c.args[1])
-        ops = {sp.StrictLessThan: ca.lt, sp.LessThan: ca.le}
-        ops.update({sp.StrictGreaterThan: ca.gt, sp.GreaterThan: ca.ge})
-        return ops[type(c)](lhs, rhs)
+            out = reduce(op, [walk_cond(a) for a in c.args])
+        elif isinstance(c, sp.Not):
+            out = ca.logic_not(walk_cond(c.args[0]))
+        else:
+            lhs, rhs = walk(c.args[0]), walk(c.args[1])
+            ops = {sp.StrictLessThan: ca.lt, sp.LessThan: ca.le}
+            ops.update({sp.StrictGreaterThan: ca.gt, sp.GreaterThan: ca.ge})
+            out = ops[type(c)](lhs, rhs)
+        memo[c] = out
+        return out
 
     return [walk(sp.sympify(e)) for e in exprs]
 
