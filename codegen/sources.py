@@ -11,6 +11,8 @@ from typing import TYPE_CHECKING, Any
 
 from cabledamp.core.params import Params
 
+PRECISIONS: tuple[str, ...] = ("double", "single")  # of the controller's arithmetic
+
 if TYPE_CHECKING:  # the derivation imports sympy and CasADi: only when a generation runs
     from cabledamp.derivation.model import Model
     from cabledamp.numerics.controller_functions import ControllerFunction
@@ -28,6 +30,7 @@ class Options:
     n_loop: int = 500  # samples of the harness's reference run
     n_loop_embedded: int = 200  # of which the C unit tests carry the first ones
     seed: int = 20220401
+    precision: str = "double"  # of the controller: "double", or "single" (float throughout)
 
 
 @dataclass(frozen=True)
@@ -48,6 +51,15 @@ def c_double(v: float) -> str:
         raise ValueError(f"cannot write a non-finite number {v!r} into C")
     text = repr(v)
     return text if any(ch in text for ch in ".en") else text + ".0"
+
+
+def c_real(v: float, precision: str) -> str:
+    """A C literal of the controller's real type: double, or the float nearest ``v``."""
+    if precision == "single":
+        from cabledamp.codegen.single import float_literal
+
+        return float_literal(c_double(v))
+    return c_double(v)
 
 
 def c_vector(values: Any) -> list[str]:
