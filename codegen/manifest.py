@@ -53,6 +53,7 @@ SOURCE_MODULES: tuple[tuple[str, tuple[str, ...]], ...] = (
         "cabledamp.derivation",
         (
             "__init__.py",
+            "calibration.py",
             "effects.py",
             "geometry.py",
             "linearize.py",

@@ -9,7 +9,7 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-from cabledamp.core.params import Params
+from cabledamp.core.params import RK4_SUBSTEPS, Params
 
 PRECISIONS: tuple[str, ...] = ("double", "single")  # of the controller's arithmetic
 
@@ -23,7 +23,7 @@ if TYPE_CHECKING:  # the derivation imports sympy and CasADi: only when a genera
 class Options:
     """Settings of the generated code and of its reference data."""
 
-    substeps: int = 2  # RK4 sub-steps per plant step
+    substeps: int = RK4_SUBSTEPS  # RK4 sub-steps per plant step
     n_points: int = 8  # reference points per parameter vector
     n_param_vectors: int = 3  # the parameter set and perturbed copies
     n_controller_points: int = 16

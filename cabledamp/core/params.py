@@ -75,6 +75,8 @@ CONTROLLER_KEYS: tuple[Key, ...] = (
 )
 DESIGN_KEYS: tuple[str, ...] = ("design_f1", "design_f2", "design_f3", "design_zeta")
 
+RK4_SUBSTEPS = 2  # classical RK4 sub-steps per plant step of T_s (generated plant, simulation)
+
 CONTROLLER_DEFAULTS: dict[str, float] = {
     "Ts": 1e-3,
     "i_max": 10.0,

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 
 import casadi as ca
 
+from cabledamp.core.params import RK4_SUBSTEPS
 from cabledamp.derivation.model import Model
 from cabledamp.numerics.casadi_functions import (
     linearization,
@@ -76,7 +77,7 @@ def plant_step(
     return rk4_step(ode, int(substeps), name, split=split, h=float(Ts))
 
 
-def plant_functions(model: Model, Ts: float, substeps: int = 2) -> PlantFunctions:
+def plant_functions(model: Model, Ts: float, substeps: int = RK4_SUBSTEPS) -> PlantFunctions:
     """``cabledamp_plant_ode``, ``cabledamp_plant_step``, ``cabledamp_plant_linearization`` and
     ``cabledamp_plant_output``."""
     ode = plant_ode(model, ODE_NAME)

@@ -20,7 +20,7 @@ import numpy as np
 import sympy as sp
 
 from cabledamp.core.errors import InputError
-from cabledamp.core.params import Params, controller_setting
+from cabledamp.core.params import RK4_SUBSTEPS, Params, controller_setting
 from cabledamp.derivation import symbols as s
 from cabledamp.derivation.effects import build_model, param_values, with_effects
 from cabledamp.derivation.model import Model, paper_model
@@ -260,7 +260,7 @@ def simulate(
     d: np.ndarray | None = None,
     x0: np.ndarray | None = None,
     model: Model | None = None,
-    substeps: int = 2,
+    substeps: int = RK4_SUBSTEPS,
 ) -> Trajectory:
     """Run the nonlinear model on the grid t with currents u (N x 2) and disturbances d (N x 3)."""
     model = build_model(params) if model is None else model
