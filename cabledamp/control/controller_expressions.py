@@ -164,13 +164,13 @@ def controller_pieces(
     v = S[layout.estimate] + y_rel + S[layout.way]
     e = [linear_expr(row, v, float(c)) for row, c in zip(*innovation_map(lin), strict=True)]
     refs = [st["x_n_ref"], st["phi1_ref"], st["phi2_ref"]]
-    innov = tuple(e[i].xreplace({y_rel[i]: y_raw[i] - refs[i]}) for i in range(3))
+    e0, e1, e2 = (e[i].xreplace({y_rel[i]: y_raw[i] - refs[i]}) for i in range(3))
     logic = fault_logic(
         FaultInputs(
             y=Y_SYMBOLS,
             states=st,
             tip_speed=S[layout.index("zhat_xd_n")],
-            innovation=innov,  # type: ignore[arg-type]
+            innovation=(e0, e1, e2),
             y_op=(float(y_op[0]), float(y_op[1]), float(y_op[2])),
             phi_gate=phi_gate,
             Ts=lin.sampled.dt,
