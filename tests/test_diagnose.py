@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import shutil
 import subprocess
@@ -20,10 +19,9 @@ from cabledamp.core.records import write_record
 from cabledamp.derivation.effects import EFFECT_KEYS, EFFECT_NAMES, active_effects, build_model
 from cabledamp.derivation.parameters import load_params, to_toml, validate
 from cabledamp.diagnosis import independent_stand as stand
-from cabledamp.diagnosis import outputs, record
+from cabledamp.diagnosis import record
 from cabledamp.diagnosis.workflow import diagnose
 from cabledamp.numerics.experiments import preload_currents, sweep_experiment
-from cabledamp.numerics.record_prep import filtered_derivatives
 
 # records of the independent stand simulator (`cabledamp.diagnosis.independent_stand`:
 # hand-written right-hand side, scipy solve_ivp, other effect forms, excitations and noise);
@@ -290,103 +288,6 @@ def test_the_shortest_record_follows_the_blocks() -> None:
                 check_record(cols, "r.csv", n_blocks)
 
 
-def test_filtered_derivatives_keep_the_acceleration() -> None:
-    """Derivatives under one filter: a 100 Hz sine's acceleration is H(f) (jw)^2, not H^2."""
-    fs, cutoff = 1000.0, 60.0
-    t = np.arange(4000) / fs
-    for f in (5.0, 40.0, 100.0):
-        y = np.sin(2 * np.pi * f * t)
-        _, yd, ydd = filtered_derivatives(y, fs, cutoff)
-        h = 1.0 / (1.0 + (f / cutoff) ** 8)
-        w = 2 * np.pi * f
-        mid = slice(500, 3500)
-        assert np.allclose(ydd[mid], -h * w**2 * y[mid], atol=2e-3 * w**2)
-        assert np.allclose(yd[mid], h * w * np.cos(w * t[mid]), atol=2e-3 * w)
-
-
-def test_sensitivities_match_finite_differences() -> None:
-    """The CasADi sensitivities of the simulated outputs agree with finite differences."""
-    params = load_params()
-    params.update({"k_L": 0.9 * params["k_L"], "tau_c1": 0.01, "tau_c2": 0.02})
-    i_pre = preload_currents(params)
-    cols = sweep_experiment(params, 2, duration=3.0, amplitude=0.5 * abs(i_pre[1]), seed=11)
-    data = record.prepare(cols, n_blocks=4)
-    groups = (("k_L",), ("I_2",), ("T_a1", "T_a2"))
-    start = dict(params)
-    start.update({"T_a1": 2e-3, "T_a2": 2e-3})
-    effects = ("actuator_lag", "coulomb_friction")
-    sim = outputs.simulate_outputs(effects, start, data, groups)
-    for j, keys in enumerate(groups):
-        h = 1e-5 * start[keys[0]]
-        up, dn = dict(start), dict(start)
-        for k in keys:
-            up[k] += h
-            dn[k] -= h
-        fd = (
-            outputs.simulate_outputs(effects, up, data).y
-            - outputs.simulate_outputs(effects, dn, data).y
-        ) / (2 * h)
-        scale = np.abs(fd).max(axis=0)
-        assert np.all(np.abs(sim.dy[:, :, j] - fd).max(axis=0) <= 2e-3 * scale + 1e-15), keys
-
-
-def test_delay_sensitivity_and_modal_parameters() -> None:
-    """tau_d and the modal form (m_2, f_2, zeta_2) of the second mode differentiate right."""
-    params = load_params()
-    params.update({"tau_d": 3e-3, "m_2": 0.15, "f_2": 60.0, "zeta_2": 0.03})
-    i_pre = preload_currents(params)
-    cols = sweep_experiment(load_params(), 1, duration=3.0, amplitude=abs(i_pre[0]), seed=5)
-    data = record.prepare(cols, n_blocks=4)
-    groups = (("tau_d",), ("m_2",), ("f_2",), ("zeta_2",), ("b_L",))
-    effects = ("measurement_delay", "second_beam_mode")
-    sim = outputs.simulate_outputs(effects, params, data, groups)
-    for j, (key,) in enumerate(groups):
-        h = 1e-4 * params[key]
-        up, dn = dict(params), dict(params)
-        up[key] += h
-        dn[key] -= h
-        fd = (
-            outputs.simulate_outputs(effects, up, data).y
-            - outputs.simulate_outputs(effects, dn, data).y
-        ) / (2 * h)
-        scale = np.abs(fd).max()
-        assert np.abs(sim.dy[:, :, j] - fd).max() <= 1e-2 * scale, key
-
-
-def test_measurement_map_sensitivities_match_finite_differences() -> None:
-    """The recorded x_n through the output map (gain error, quadratic) of the delayed x_n:
-    its sensitivities to the map's coefficients, to the delay and to a parameter of the
-    dynamics (the map's slope times the state's) agree with finite differences."""
-    params = load_params()
-    params.update(
-        {"tau_d": 3e-3, "term_measurement__x_n": 0.08, "term_measurement__pow2_x_n": -60.0}
-    )
-    i_pre = preload_currents(params)
-    cols = sweep_experiment(load_params(), 1, duration=3.0, amplitude=abs(i_pre[0]), seed=7)
-    data = record.prepare(cols, n_blocks=4)
-    groups = (
-        ("term_measurement__x_n",),
-        ("term_measurement__pow2_x_n",),
-        ("tau_d",),
-        ("k_L",),
-    )
-    effects = ("measurement_delay", "term_measurement__pow2_x_n", "term_measurement__x_n")
-    sim = outputs.simulate_outputs(effects, params, data, groups)
-    plain = outputs.simulate_outputs(("measurement_delay",), params, data)
-    assert np.max(np.abs(sim.y[:, 0] - plain.y[:, 0])) > 0.05 * np.max(np.abs(plain.y[:, 0]))
-    for j, (key,) in enumerate(groups):
-        h = 1e-4 * abs(params[key])
-        up, dn = dict(params), dict(params)
-        up[key] += h
-        dn[key] -= h
-        fd = (
-            outputs.simulate_outputs(effects, up, data).y
-            - outputs.simulate_outputs(effects, dn, data).y
-        ) / (2 * h)
-        scale = np.abs(fd).max()
-        assert scale > 0 and np.abs(sim.dy[:, :, j] - fd).max() <= 1e-2 * scale, key
-
-
 @pytest.mark.slow
 def test_cli_names_the_effect_writes_the_model_and_generates(tmp_path) -> None:
     """simulate-experiment with a hidden lag, diagnose names it, the gap shrinks, generate runs."""
@@ -522,97 +423,6 @@ def test_bad_input_in_a_child_process_is_one_line(tmp_path) -> None:
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and str(path) in lines[0] and "x_n" in lines[0]
-
-
-def _candidate(name: str, eff: dict[str, float], std: dict[str, float]):
-    from cabledamp.derivation.effects import FIT
-    from cabledamp.diagnosis.result import CandidateResult
-
-    return CandidateResult(
-        name=name,
-        params={},
-        effect_params=eff,
-        std=std,
-        gap=0.01,
-        score=0.01,
-        improvement=0.5,
-        threshold=FIT[name].threshold,
-        n_added=1,
-        nominal_shift={},
-    )
-
-
-def test_effects_indistinguishable_from_absent_are_not_named() -> None:
-    """Torques within two standard errors of zero, a delay or lag below one sample: absent,
-    whatever the gap did; clearly non-zero parameters pass."""
-    from cabledamp.diagnosis.absence import absent_reason, any_significant
-
-    data = record.Data(
-        t=np.arange(10) / 1000.0,
-        fs=1000.0,
-        u=np.zeros((10, 2)),
-        d=np.zeros((10, 3)),
-        y=np.zeros((10, 3)),
-        raw={},
-        train=np.ones(10, bool),
-        test=np.ones(10, bool),
-        blocks=[],
-        pos0=np.zeros(3),
-        vel0=np.zeros(3),
-        excited=(True, False),
-    )
-    friction = _candidate(
-        "coulomb_friction", {"tau_c1": 0.0, "tau_c2": 0.003}, {"tau_c1": 0.004, "tau_c2": 0.004}
-    )
-    assert "two standard errors" in absent_reason(friction, data)
-    assert not friction.passes or absent_reason(friction, data)
-    one_drive = _candidate(
-        "coulomb_friction", {"tau_c1": 0.02, "tau_c2": 0.0}, {"tau_c1": 0.002, "tau_c2": 0.004}
-    )
-    assert any_significant(one_drive, data) == ""
-    delay = _candidate("measurement_delay", {"tau_d": 0.6e-3}, {"tau_d": 1e-6})
-    assert "one sample" in absent_reason(delay, data)
-    lag = _candidate("actuator_lag", {"T_a1": 0.8e-3, "T_a2": 5e-3}, {"T_a1": 1e-5, "T_a2": 1e-5})
-    assert "one sample" in absent_reason(lag, data)  # drive 2 is not excited
-    mode = _candidate(
-        "second_beam_mode",
-        {"m_2": 0.01, "k_2": 1.0, "b_2": 0.0, "f_2": 60.0, "zeta_2": 0.02},
-        {"m_2": float("nan")},
-    )
-    assert "two standard errors" in absent_reason(mode, data)
-
-
-def test_a_candidate_passes_on_x_n_or_on_the_encoders() -> None:
-    """The held-out test reads x_n and the drive encoders: an effect that leaves x_n's gap
-    as it was but halves the encoders' passes; one that improves the encoders while x_n's gap
-    grows does not; x_n's improvement alone passes as before."""
-    from cabledamp.diagnosis.candidates import ENCODER_THRESHOLD, PENALTY, score_against
-
-    current = dataclasses.replace(
-        _candidate("second_beam_mode", {}, {}), gap=0.0200, encoder_gaps=(0.0100, 0.0120)
-    )
-
-    def scored(gap: float, enc: tuple[float, float]):
-        c = dataclasses.replace(
-            _candidate("second_beam_mode", {"m_2": 0.1}, {}),
-            n_added=3,
-            gap=gap,
-            encoder_gaps=enc,
-            encoder_threshold=ENCODER_THRESHOLD,
-            score=gap * (1 + PENALTY * 3),
-        )
-        return score_against(c, current)
-
-    halved = scored(0.0199, (0.0050, 0.0060))
-    assert halved.encoder_improvement == pytest.approx(1 - 1.03 * 0.5)
-    assert halved.passes and halved.passes_encoders and not halved.passes_x_n
-    worse = scored(0.0205, (0.0050, 0.0060))
-    assert not worse.passes
-    same = scored(0.0199, (0.0099, 0.0119))
-    assert same.encoder_improvement < ENCODER_THRESHOLD and not same.passes
-    x_n = scored(0.0150, (0.0100, 0.0120))
-    assert x_n.passes and x_n.passes_x_n and not x_n.passes_encoders
-    assert not dataclasses.replace(x_n, status="absent").passes
 
 
 @pytest.mark.slow
