@@ -32,7 +32,6 @@ from cabledamp.derivation.parameters import to_toml
 from cabledamp.numerics.record_prep import IDENTIFICATION
 
 DEFAULT_CUTOFF = IDENTIFICATION.cutoff  # Hz
-IDENTIFIED = ("k_L", "b_L", "I_1", "I_2", "b_M1", "b_M2", "k_t1", "k_t2")
 
 UNITS = {
     "k_L": "N",
@@ -131,7 +130,7 @@ def run(args: argparse.Namespace) -> int:
         verification = {} if args.no_verify else verify(params, result, records)
 
     print(f"{'parameter':<10} {'identified':>12} {'std error':>11} {'rel':>8}  unit     file value")
-    for n in IDENTIFIED:
+    for n in result.parameters:  # in the order of cable_drive.IDENTIFIED
         v, e = result.parameters[n], result.std_errors[n]
         rel = "-" if e is None or v == 0 else f"{100 * e / abs(v):.2f} %"
         flag = "  (not identified)" if n in result.not_identified else ""
