@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 import cabledamp
+from cabledamp.codegen.controller_api import controller_api_context
 from cabledamp.codegen.emit import CASADI_VERSION, check_casadi_version, emit_c
 from cabledamp.codegen.manifest import (
     MANIFEST,
@@ -143,6 +144,7 @@ def render_files(src: Sources) -> dict[str, str]:
         "substeps": src.plant.substeps,
         "n_loop_csv": opt.n_loop,
         **precision_context(src, loop),
+        **controller_api_context(src.controller),
     }
     files = {out: render(tpl, ctx) for tpl, out in TEMPLATES}
     files["tip_force.csv"] = csv_text(["t", "w"], np.column_stack([t, w]))

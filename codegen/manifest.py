@@ -31,6 +31,8 @@ PARAMETERS_HEADER = "parameter set of this folder (cabledamp generate) - do not 
 TEMPLATES: tuple[tuple[str, str], ...] = (
     ("cabledamp.h.j2", "cabledamp.h"),
     ("cabledamp.c.j2", "cabledamp.c"),
+    ("cabledamp_controller.h.j2", "cabledamp_controller.h"),
+    ("cabledamp_controller.c.j2", "cabledamp_controller.c"),
     ("harness.c.j2", "harness.c"),
     ("test_cabledamp.c.j2", "test_cabledamp.c"),
     ("CMakeLists.txt.j2", "CMakeLists.txt"),
@@ -92,6 +94,7 @@ SOURCE_MODULES: tuple[tuple[str, tuple[str, ...]], ...] = (
         "cabledamp.codegen",
         (
             "__init__.py",
+            "controller_api.py",
             "emit.py",
             "generate.py",
             "manifest.py",

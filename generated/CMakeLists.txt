@@ -2,6 +2,7 @@
 # The generated plant and controller as a C library.
 #
 # In a controller project:   add_subdirectory(generated)  then  target_link_libraries(app PRIVATE cabledamp)
+#                            (or cabledamp_controller: the controller alone, no plant, no trigonometry)
 # On its own:                cmake -S generated -B build && cmake --build build && ctest --test-dir build
 # On a Cortex-M under QEMU:  cmake -S generated -B build-m4 -DCMAKE_TOOLCHAIN_FILE=generated/arm-none-eabi.cmake
 #                            cmake --build build-m4 && ctest --test-dir build-m4   (or: --target cabledamp_qemu_check)
@@ -17,16 +18,23 @@ endif()
 option(CABLEDAMP_BUILD_TESTS "build the harness and the C unit tests (ctest)" ${CABLEDAMP_TOP_LEVEL})
 option(CABLEDAMP_WERROR "build with -std=c99 -Wall -Wextra -pedantic -Werror" ${CABLEDAMP_TOP_LEVEL})
 
-add_library(cabledamp STATIC plant.c controller.c cabledamp.c)
+# the controller alone (controller.c and its API cabledamp_controller.c): a firmware image
+add_library(cabledamp_controller STATIC controller.c cabledamp_controller.c)
+add_library(cabledamp::controller ALIAS cabledamp_controller)
+# plant, closed loop and the controller (links cabledamp_controller)
+add_library(cabledamp STATIC plant.c cabledamp.c)
 add_library(cabledamp::cabledamp ALIAS cabledamp)
-target_include_directories(cabledamp PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
-set_target_properties(cabledamp PROPERTIES C_STANDARD 99 C_STANDARD_REQUIRED ON C_EXTENSIONS OFF)
+target_link_libraries(cabledamp PUBLIC cabledamp_controller)
+foreach(lib cabledamp_controller cabledamp)
+  target_include_directories(${lib} PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+  set_target_properties(${lib} PROPERTIES C_STANDARD 99 C_STANDARD_REQUIRED ON C_EXTENSIONS OFF)
+endforeach()
 if(CMAKE_CROSSCOMPILING)
-  target_link_libraries(cabledamp PUBLIC m) # the toolchain's own libm (newlib)
+  target_link_libraries(cabledamp_controller PUBLIC m) # the toolchain's own libm (newlib)
 else()
   find_library(CABLEDAMP_LIBM m)
   if(CABLEDAMP_LIBM)
-    target_link_libraries(cabledamp PUBLIC ${CABLEDAMP_LIBM})
+    target_link_libraries(cabledamp_controller PUBLIC ${CABLEDAMP_LIBM})
   endif()
 endif()
 
@@ -37,8 +45,10 @@ if(CABLEDAMP_WERROR AND CMAKE_C_COMPILER_ID MATCHES "GNU|Clang")
   set_source_files_properties(plant.c controller.c PROPERTIES COMPILE_OPTIONS -Wno-unused-parameter)
 endif()
 # the library converts no real implicitly (a float controller: no double arithmetic slips in)
-target_compile_options(cabledamp PRIVATE ${CABLEDAMP_STRICT_FLAGS}
-  $<$<AND:$<BOOL:${CABLEDAMP_WERROR}>,$<C_COMPILER_ID:GNU,Clang>>:-Wdouble-promotion -Wfloat-conversion>)
+foreach(lib cabledamp_controller cabledamp)
+  target_compile_options(${lib} PRIVATE ${CABLEDAMP_STRICT_FLAGS}
+    $<$<AND:$<BOOL:${CABLEDAMP_WERROR}>,$<C_COMPILER_ID:GNU,Clang>>:-Wdouble-promotion -Wfloat-conversion>)
+endforeach()
 
 # cross-compiled with arm-none-eabi.cmake: the tests and the harness run on QEMU (semihosting)
 set(CABLEDAMP_ON_QEMU OFF)

@@ -2,6 +2,8 @@
 # Plain Makefile for the generated C (no cmake needed).
 #
 #   make            library libcabledamp.a, harness and unit tests (objects in $(O), default: here)
+#   make controller libcabledamp_controller.a: the controller alone (controller.c,
+#                   cabledamp_controller.c; no plant, no trigonometry) for a firmware image
 #   make check      run the unit tests and the closed-loop harness against the Python reference
 #   make O=/tmp/b   build out of tree (the folder is created)
 CC ?= cc
@@ -13,16 +15,23 @@ CASADI_FLAGS = -Wno-unused-parameter
 LDLIBS = -lm
 SRC_DIR := $(dir $(lastword $(MAKEFILE_LIST)))
 
-HEADERS = $(SRC_DIR)plant.h $(SRC_DIR)controller.h $(SRC_DIR)cabledamp.h
-LIB_OBJS = $(O)/plant.o $(O)/controller.o $(O)/cabledamp.o
+CONTROLLER_HEADERS = $(SRC_DIR)controller.h $(SRC_DIR)cabledamp_controller.h
+HEADERS = $(SRC_DIR)plant.h $(CONTROLLER_HEADERS) $(SRC_DIR)cabledamp.h
+CONTROLLER_OBJS = $(O)/controller.o $(O)/cabledamp_controller.o
+LIB_OBJS = $(O)/plant.o $(CONTROLLER_OBJS) $(O)/cabledamp.o
 
-all: $(O)/libcabledamp.a $(O)/cabledamp_harness $(O)/cabledamp_tests
+all: $(O)/libcabledamp.a $(O)/libcabledamp_controller.a $(O)/cabledamp_harness $(O)/cabledamp_tests
+
+controller: $(O)/libcabledamp_controller.a
 
 $(O)/plant.o: $(SRC_DIR)plant.c $(SRC_DIR)plant.h | $(O)
 	$(CC) $(STRICT) $(CASADI_FLAGS) $(CFLAGS) -c $(SRC_DIR)plant.c -o $@
 
 $(O)/controller.o: $(SRC_DIR)controller.c $(SRC_DIR)controller.h | $(O)
 	$(CC) $(STRICT) $(CASADI_FLAGS) $(CFLAGS) -c $(SRC_DIR)controller.c -o $@
+
+$(O)/cabledamp_controller.o: $(SRC_DIR)cabledamp_controller.c $(CONTROLLER_HEADERS) | $(O)
+	$(CC) $(STRICT) $(CFLAGS) -c $(SRC_DIR)cabledamp_controller.c -o $@
 
 $(O)/cabledamp.o: $(SRC_DIR)cabledamp.c $(HEADERS) | $(O)
 	$(CC) $(STRICT) $(CFLAGS) -c $(SRC_DIR)cabledamp.c -o $@
@@ -32,6 +41,9 @@ $(O):
 
 $(O)/libcabledamp.a: $(LIB_OBJS)
 	$(AR) rcs $@ $(LIB_OBJS)
+
+$(O)/libcabledamp_controller.a: $(CONTROLLER_OBJS)
+	$(AR) rcs $@ $(CONTROLLER_OBJS)
 
 $(O)/cabledamp_harness: $(SRC_DIR)harness.c $(HEADERS) $(O)/libcabledamp.a
 	$(CC) $(STRICT) $(CFLAGS) $(LDFLAGS) $(SRC_DIR)harness.c $(O)/libcabledamp.a $(LDLIBS) -o $@
@@ -44,6 +56,6 @@ check: $(O)/cabledamp_harness $(O)/cabledamp_tests
 	$(O)/cabledamp_harness $(SRC_DIR)tip_force.csv $(O)/closed_loop.csv $(SRC_DIR)closed_loop_reference.csv
 
 clean:
-	rm -f $(LIB_OBJS) $(O)/libcabledamp.a $(O)/cabledamp_harness $(O)/cabledamp_tests $(O)/closed_loop.csv
+	rm -f $(LIB_OBJS) $(O)/libcabledamp.a $(O)/libcabledamp_controller.a $(O)/cabledamp_harness $(O)/cabledamp_tests $(O)/closed_loop.csv
 
-.PHONY: all check clean
+.PHONY: all controller check clean

@@ -33,69 +33,9 @@ const casadi_real cabledamp_x0[CABLEDAMP_PLANT_NX] = {
     0.0, /* phid2 */
 };
 
-const casadi_real cabledamp_controller_s0[CABLEDAMP_ALLOC(CABLEDAMP_CONTROLLER_NS)] = {
-    0.0,
-    0.0,
-    0.0,
-    0.0,
-    0.0,
-    0.0,
-    0.0,
-    0.0,
-    0.0,
-    0.0,
-    0.048593222205274546,
-    -0.04909445934542612,
-    0.0,
-    0.0,
-    0.0,
-    0.0,
-    0.0,
-    0.0,
-    0.0,
-    0.0,
-    -0.00015390069196034615,
-    0.0,
-    70.0,
-};
-
-const casadi_real cabledamp_controller_u_pre[CABLEDAMP_CONTROLLER_NU] = { 2.666666666666667, -2.0 };
-const casadi_real cabledamp_controller_y_op[CABLEDAMP_CONTROLLER_NY] = { -0.00015390069196034615, 0.048593222205274546, -0.04909445934542612, 0.0 };
-
-static void copy(casadi_real *dst, const casadi_real *src, int n) {
-    int i;
-    for (i = 0; i < n; ++i) dst[i] = src[i];
-}
-
 static void copy_plant(casadi_real *dst, const casadi_real *src, int n) {
     int i;
     for (i = 0; i < n; ++i) dst[i] = src[i];
-}
-
-void cabledamp_controller_init(cabledamp_controller_t *c, const casadi_real *s0) {
-    copy(c->s, s0 ? s0 : cabledamp_controller_s0, CABLEDAMP_ALLOC(CABLEDAMP_CONTROLLER_NS));
-    copy(c->s_next, c->s, CABLEDAMP_ALLOC(CABLEDAMP_CONTROLLER_NS));
-    c->fault[0] = 0;
-    c->fault[1] = 0;
-    c->fault_flag = 0;
-    c->fault_count = (int32_t)c->s[15]; /* the count s starts from */
-}
-
-int cabledamp_controller_update(cabledamp_controller_t *c, const casadi_real y[CABLEDAMP_CONTROLLER_NY],
-                                casadi_real u[CABLEDAMP_CONTROLLER_NU]) {
-    int flag;
-    c->arg[0] = y;
-    c->arg[1] = c->s;
-    c->res[0] = u;
-    c->res[1] = c->s_next;
-    c->res[2] = c->fault;
-    flag = cabledamp_controller_step(c->arg, c->res, c->iw, c->w, 0);
-    if (flag) return flag;
-    copy(c->s, c->s_next, CABLEDAMP_CONTROLLER_NS);
-    /* exact integers: a faulty sample is one with a nonzero flag */
-    c->fault_flag = (int32_t)c->fault[0];
-    if (c->fault_flag != 0 && c->fault_count < INT32_MAX) ++c->fault_count;
-    return 0;
 }
 
 void cabledamp_plant_init(cabledamp_plant_t *pl, const casadi_real *p, const casadi_real *x0) {

@@ -39,13 +39,12 @@
 
 #include "plant.h"
 #include "controller.h"
+#include "cabledamp_controller.h"
 
 #ifdef __cplusplus
 extern "C" {
 #endif
 
-/* An array length that is valid C even when the size is zero. */
-#define CABLEDAMP_ALLOC(n) ((n) > 0 ? (n) : 1)
 #define CABLEDAMP_MAX(a, b) ((a) > (b) ? (a) : (b))
 
 /* Work sizes of plant.c: the largest over its three functions. */
@@ -58,41 +57,6 @@ extern "C" {
 extern const casadi_real cabledamp_default_p[CABLEDAMP_PLANT_NP];
 /* Plant state the closed loop starts from: rest under the preload currents. */
 extern const casadi_real cabledamp_x0[CABLEDAMP_PLANT_NX];
-/* Initial controller state s0. */
-extern const casadi_real cabledamp_controller_s0[CABLEDAMP_ALLOC(CABLEDAMP_CONTROLLER_NS)];
-/* Preload currents (the output on a fault) and the measurement y at the operating point. */
-extern const casadi_real cabledamp_controller_u_pre[CABLEDAMP_CONTROLLER_NU];
-extern const casadi_real cabledamp_controller_y_op[CABLEDAMP_CONTROLLER_NY];
-
-/* Samples from the controller's output to the drives the design assumes. */
-#define CABLEDAMP_IO_DELAY 1
-/* Fault flag bits (fault[0]). */
-#define CABLEDAMP_FAULT_RANGE 1 /* a measurement not finite or out of range */
-#define CABLEDAMP_FAULT_JUMP 2  /* the tracker jumped against the prediction */
-#define CABLEDAMP_FAULT_STUCK 4 /* an encoder is stuck */
-#define CABLEDAMP_FAULT_FROZEN 8 /* the tracker stopped updating */
-
-/* The discrete-time controller: its state and CasADi's work arrays. */
-typedef struct {
-    casadi_real s[CABLEDAMP_ALLOC(CABLEDAMP_CONTROLLER_NS)];
-    casadi_real s_next[CABLEDAMP_ALLOC(CABLEDAMP_CONTROLLER_NS)];
-    casadi_real fault[2]; /* [flag of the last sample, faulty samples since init] */
-    int32_t fault_flag;   /* fault[0] as an integer: the CABLEDAMP_FAULT_* bits of the last sample */
-    int32_t fault_count;  /* faulty samples since init, exact (stops at INT32_MAX) */
-    const casadi_real *arg[CABLEDAMP_ALLOC(cabledamp_controller_step_SZ_ARG)];
-    casadi_real *res[CABLEDAMP_ALLOC(cabledamp_controller_step_SZ_RES)];
-    casadi_int iw[CABLEDAMP_ALLOC(cabledamp_controller_step_SZ_IW)];
-    casadi_real w[CABLEDAMP_ALLOC(cabledamp_controller_step_SZ_W)];
-} cabledamp_controller_t;
-
-/* s := s0 (s0 == NULL: the generated cabledamp_controller_s0). */
-void cabledamp_controller_init(cabledamp_controller_t *c, const casadi_real *s0);
-/* One sample: u = [i_1, i_2] from y = [x_n, phi1, phi2, x]; the state advances and c->fault
-   (c->fault_flag, c->fault_count) holds the sample's fault flag and count.  0 on success (a
-   sensor fault is not an error). */
-int cabledamp_controller_update(cabledamp_controller_t *c, const casadi_real y[CABLEDAMP_CONTROLLER_NY],
-                                casadi_real u[CABLEDAMP_CONTROLLER_NU]);
-
 /* The plant model: state, parameters and CasADi's work arrays. */
 typedef struct {
     casadi_real x[CABLEDAMP_PLANT_NX];

@@ -22,7 +22,7 @@ from cabledamp.core.params import Params
 
 STRICT = ("-std=c99", "-Wall", "-Wextra", "-pedantic", "-Werror")
 CASADI_FILES = ("plant.c", "controller.c")
-LIB_SOURCES = ("plant.c", "controller.c", "cabledamp.c")
+LIB_SOURCES = ("plant.c", "controller.c", "cabledamp_controller.c", "cabledamp.c")
 PROGRAMS = (("cabledamp_harness", "harness.c"), ("cabledamp_tests", "test_cabledamp.c"))
 
 

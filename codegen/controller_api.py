@@ -1,0 +1,98 @@
+"""What the controller-only header ``cabledamp_controller.h`` states: the design's limits, fault
+thresholds, operating point and state layout as C macros, and the indices its API functions
+(fault reset, hand-over) address the state by.
+
+Every number comes from the design's `ControllerInfo`; nothing is retyped here.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from cabledamp.codegen.sources import c_double
+from cabledamp.numerics.controller_functions import ControllerFunction
+
+# the fault thresholds of `ControllerInfo.fault_limits`, with their unit and meaning
+FAULT_LIMIT_TEXT: dict[str, str] = {
+    "x_n_range": "m, |x_n - y_op| above this is out of range",
+    "phi_range": "rad, |phi_i - y_op| above this is out of range",
+    "x_range": "m, |x| above this is out of range",
+    "x_n_gate": "m, a tracker jump against the prediction above this is a fault",
+    "reacquire": "faulty samples in a row after which a lasting tracker offset is accepted",
+    "stuck_rate": "m/s, estimated tip speed above which an unchanged encoder counts as stuck",
+    "stuck_eps": "rad, an encoder change at most this is 'unchanged'",
+    "stuck_travel": "m, estimated tip travel with an unchanged encoder that makes it stuck",
+    "frozen_eps": "m, a tracker change at most this is a repeated reading",
+    "frozen_time": "s, a tracker repeating its reading this long while an encoder moves",
+    "frozen_dphi": "rad, encoder change per sample that counts as moving",
+    "settle_decay": "per sample, decay of the stuck-travel accumulator",
+    "outage_full": "faulty samples after which the feedback returns from the full hold",
+}
+
+Y_UNITS: tuple[tuple[str, str], ...] = (
+    ("X_N", "m"),
+    ("PHI1", "rad"),
+    ("PHI2", "rad"),
+    ("X", "m"),
+)
+
+
+def _macro(name: str) -> str:
+    return "CABLEDAMP_" + name.upper()
+
+
+def limit_macros(ctrl: ControllerFunction) -> list[tuple[str, str, str]]:
+    """(macro, value, comment) of the current limits, the preload and the operating point."""
+    info = ctrl.info
+    out = [
+        ("CABLEDAMP_I_MAX", c_double(info.i_max), "A, |i_1|, |i_2| at most this"),
+        ("CABLEDAMP_I1_FLOOR", c_double(info.i1_floor), "A, i_1 at least this (cable 1 taut)"),
+        (
+            "CABLEDAMP_I2_CEILING",
+            c_double(info.i2_ceiling),
+            "A, i_2 at most this (cable 2 taut; drive 2 pulls with negative current)",
+        ),
+        ("CABLEDAMP_I1_PRE", c_double(info.u_pre[0]), "A, preload current of drive 1"),
+        ("CABLEDAMP_I2_PRE", c_double(info.u_pre[1]), "A, preload current of drive 2"),
+        ("CABLEDAMP_F_PRE", c_double(info.F_pre), "N, cable preload"),
+    ]
+    for (name, unit), v in zip(Y_UNITS, info.y_op, strict=True):
+        out.append((f"CABLEDAMP_Y_OP_{name}", c_double(v), f"{unit}, y at the operating point"))
+    return out
+
+
+def fault_macros(ctrl: ControllerFunction) -> list[tuple[str, str, str]]:
+    """(macro, value, comment) of the fault thresholds, the jump gates and the recovery."""
+    info = ctrl.info
+    rec = info.recovery
+    out = [
+        (_macro(f"fault_{k}"), c_double(v), FAULT_LIMIT_TEXT.get(k, ""))
+        for k, v in sorted(info.fault_limits.items())
+    ]
+    out += [
+        ("CABLEDAMP_FAULT_PHI1_GATE", c_double(info.phi_gate[0]), "rad, x_n_gate / r_1"),
+        ("CABLEDAMP_FAULT_PHI2_GATE", c_double(info.phi_gate[1]), "rad, x_n_gate / r_2"),
+        ("CABLEDAMP_RECOVERY_HOLD", str(rec.hold), "samples at the preload after an outage"),
+        ("CABLEDAMP_RECOVERY_RAMP", str(rec.ramp), "samples over which the feedback returns"),
+        ("CABLEDAMP_RECOVERY_DROP", c_double(rec.drop), "fall of s[recover] per faulty sample"),
+    ]
+    return out
+
+
+def controller_api_context(ctrl: ControllerFunction) -> dict[str, Any]:
+    """Template values of ``cabledamp_controller.h`` and ``cabledamp_controller.c``."""
+    info = ctrl.info
+    layout = info.layout
+    bits = sorted(info.fault_bits.items(), key=lambda kv: kv[1])
+    return {
+        "limit_macros": limit_macros(ctrl),
+        "fault_macros": fault_macros(ctrl),
+        "fault_bit_macros": [(_macro(f"fault_{k}"), str(v)) for k, v in bits],
+        "layout_macros": [(_macro(f"s_{n}"), i) for i, n in enumerate(layout.names)],
+        "s_names": list(layout.names),
+        "ix_way_newest": layout.index("u_way1_1") if layout.n_delay else -1,
+        "n_way": 2 * layout.n_delay,
+        "ix_recover": layout.index("recover"),
+        "ix_n_consec": layout.index("n_consec"),
+        "handover_samples": info.recovery.ramp,
+    }
