@@ -19,13 +19,13 @@ FAULT_LIMIT_TEXT: dict[str, str] = {
     "x_range": "m, |x| above this is out of range",
     "x_n_gate": "m, a tracker jump against the prediction above this is a fault",
     "reacquire": "faulty samples in a row after which a lasting tracker offset is accepted",
-    "stuck_rate": "m/s, estimated tip speed above which an unchanged encoder counts as stuck",
+    "stuck_rate": "m/s, estimated tip speed counted as motion",
     "stuck_eps": "rad, an encoder change at most this is 'unchanged'",
     "stuck_travel": "m, estimated tip travel with an unchanged encoder that makes it stuck",
     "frozen_eps": "m, a tracker change at most this is a repeated reading",
     "frozen_time": "s, a tracker repeating its reading this long while an encoder moves",
     "frozen_dphi": "rad, encoder change per sample that counts as moving",
-    "settle_decay": "per sample, decay of the stuck-travel accumulator",
+    "settle_decay": "observer error fraction the hold after an outage waits for",
     "outage_full": "faulty samples after which the feedback returns from the full hold",
 }
 
@@ -35,6 +35,11 @@ Y_UNITS: tuple[tuple[str, str], ...] = (
     ("PHI2", "rad"),
     ("X", "m"),
 )
+
+
+def _value(text: str) -> str:
+    """A macro body that stays one number in any expression (a negative one in parentheses)."""
+    return f"({text})" if text.startswith("-") else text
 
 
 def _macro(name: str) -> str:
@@ -58,7 +63,7 @@ def limit_macros(ctrl: ControllerFunction) -> list[tuple[str, str, str]]:
     ]
     for (name, unit), v in zip(Y_UNITS, info.y_op, strict=True):
         out.append((f"CABLEDAMP_Y_OP_{name}", c_double(v), f"{unit}, y at the operating point"))
-    return out
+    return [(name, _value(v), text) for name, v, text in out]
 
 
 def fault_macros(ctrl: ControllerFunction) -> list[tuple[str, str, str]]:
@@ -76,7 +81,7 @@ def fault_macros(ctrl: ControllerFunction) -> list[tuple[str, str, str]]:
         ("CABLEDAMP_RECOVERY_RAMP", str(rec.ramp), "samples over which the feedback returns"),
         ("CABLEDAMP_RECOVERY_DROP", c_double(rec.drop), "fall of s[recover] per faulty sample"),
     ]
-    return out
+    return [(name, _value(v), text) for name, v, text in out]
 
 
 def controller_api_context(ctrl: ControllerFunction) -> dict[str, Any]:

@@ -56,13 +56,13 @@ extern "C" {
 /* Current limits, preload and operating point (the design's numbers). */
 #define CABLEDAMP_I_MAX 10.0 /* A, |i_1|, |i_2| at most this */
 #define CABLEDAMP_I1_FLOOR 0.26666666666666666 /* A, i_1 at least this (cable 1 taut) */
-#define CABLEDAMP_I2_CEILING -0.19999999999999998 /* A, i_2 at most this (cable 2 taut; drive 2 pulls with negative current) */
+#define CABLEDAMP_I2_CEILING (-0.19999999999999998) /* A, i_2 at most this (cable 2 taut; drive 2 pulls with negative current) */
 #define CABLEDAMP_I1_PRE 2.666666666666667 /* A, preload current of drive 1 */
-#define CABLEDAMP_I2_PRE -2.0 /* A, preload current of drive 2 */
+#define CABLEDAMP_I2_PRE (-2.0) /* A, preload current of drive 2 */
 #define CABLEDAMP_F_PRE 20.0 /* N, cable preload */
-#define CABLEDAMP_Y_OP_X_N -0.00015390069196034615 /* m, y at the operating point */
+#define CABLEDAMP_Y_OP_X_N (-0.00015390069196034615) /* m, y at the operating point */
 #define CABLEDAMP_Y_OP_PHI1 0.048593222205274546 /* rad, y at the operating point */
-#define CABLEDAMP_Y_OP_PHI2 -0.04909445934542612 /* rad, y at the operating point */
+#define CABLEDAMP_Y_OP_PHI2 (-0.04909445934542612) /* rad, y at the operating point */
 #define CABLEDAMP_Y_OP_X 0.0 /* m, y at the operating point */
 
 /* Fault flag bits (fault[0], fault_flag). */
@@ -78,9 +78,9 @@ extern "C" {
 #define CABLEDAMP_FAULT_OUTAGE_FULL 10.0 /* faulty samples after which the feedback returns from the full hold */
 #define CABLEDAMP_FAULT_PHI_RANGE 3.0 /* rad, |phi_i - y_op| above this is out of range */
 #define CABLEDAMP_FAULT_REACQUIRE 50.0 /* faulty samples in a row after which a lasting tracker offset is accepted */
-#define CABLEDAMP_FAULT_SETTLE_DECAY 0.05 /* per sample, decay of the stuck-travel accumulator */
+#define CABLEDAMP_FAULT_SETTLE_DECAY 0.05 /* observer error fraction the hold after an outage waits for */
 #define CABLEDAMP_FAULT_STUCK_EPS 1e-12 /* rad, an encoder change at most this is 'unchanged' */
-#define CABLEDAMP_FAULT_STUCK_RATE 0.001 /* m/s, estimated tip speed above which an unchanged encoder counts as stuck */
+#define CABLEDAMP_FAULT_STUCK_RATE 0.001 /* m/s, estimated tip speed counted as motion */
 #define CABLEDAMP_FAULT_STUCK_TRAVEL 0.0001 /* m, estimated tip travel with an unchanged encoder that makes it stuck */
 #define CABLEDAMP_FAULT_X_N_GATE 0.003 /* m, a tracker jump against the prediction above this is a fault */
 #define CABLEDAMP_FAULT_X_N_RANGE 0.02 /* m, |x_n - y_op| above this is out of range */

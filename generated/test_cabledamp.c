@@ -69,6 +69,11 @@ static void to_ctrl(casadi_real *dst, const double *src, int n) {
     for (i = 0; i < n; ++i) dst[i] = (casadi_real)src[i];
 }
 
+static void copy_state(casadi_real *dst, const casadi_real *src) {
+    int i;
+    for (i = 0; i < NS_ALLOC; ++i) dst[i] = src[i];
+}
+
 static int is_dense(const casadi_int *sp, casadi_int rows, casadi_int cols) {
     return sp[0] == rows && sp[1] == cols && sp[2] == 1;
 }
@@ -925,6 +930,107 @@ static void test_dropouts(tally_t *t) {
     dropout_case(t, "dropout: tracker stops updating, moving", 0, 300, 1, 2.0, CABLEDAMP_FAULT_FROZEN);
 }
 
+/* cabledamp_controller.h: the macros state the design's numbers and the state layout. */
+static void test_controller_header(tally_t *t) {
+    int i;
+    check(t, CABLEDAMP_I_MAX == 10.0, "CABLEDAMP_I_MAX", 0, CABLEDAMP_I_MAX);
+    check(t, CABLEDAMP_I1_FLOOR == 0.26666666666666666, "CABLEDAMP_I1_FLOOR", 0, CABLEDAMP_I1_FLOOR);
+    check(t, CABLEDAMP_I2_CEILING == -0.19999999999999998, "CABLEDAMP_I2_CEILING", 0, CABLEDAMP_I2_CEILING);
+    check(t, (casadi_real)CABLEDAMP_I1_PRE == cabledamp_controller_u_pre[0] &&
+             (casadi_real)CABLEDAMP_I2_PRE == cabledamp_controller_u_pre[1], "CABLEDAMP_I*_PRE", 0, CABLEDAMP_I1_PRE);
+    check(t, (casadi_real)CABLEDAMP_Y_OP_X_N == cabledamp_controller_y_op[0] &&
+             (casadi_real)CABLEDAMP_Y_OP_PHI1 == cabledamp_controller_y_op[1] &&
+             (casadi_real)CABLEDAMP_Y_OP_PHI2 == cabledamp_controller_y_op[2] &&
+             (casadi_real)CABLEDAMP_Y_OP_X == cabledamp_controller_y_op[3], "CABLEDAMP_Y_OP_*", 0, CABLEDAMP_Y_OP_PHI1);
+    check(t, 1e3 * CABLEDAMP_FAULT_X_N_GATE == 3 && 1e3 * CABLEDAMP_FAULT_FROZEN_TIME == 5 &&
+             CABLEDAMP_FAULT_REACQUIRE == 50, "fault threshold macros", 0, CABLEDAMP_FAULT_X_N_GATE);
+    check(t, CABLEDAMP_RECOVERY_HOLD == 70 && CABLEDAMP_RECOVERY_RAMP == 70,
+          "recovery macros", 0, CABLEDAMP_RECOVERY_HOLD);
+    check(t, CABLEDAMP_FAULT_RANGE == 1 && CABLEDAMP_FAULT_JUMP == 2 && CABLEDAMP_FAULT_STUCK == 4 &&
+             CABLEDAMP_FAULT_FROZEN == 8, "fault bits", 0, 0);
+    i = 0;
+    check(t, CABLEDAMP_S_ZHAT_X_N == 0, "CABLEDAMP_S_ZHAT_X_N", i++, CABLEDAMP_S_ZHAT_X_N);
+    check(t, CABLEDAMP_S_ZHAT_PHI1 == 1, "CABLEDAMP_S_ZHAT_PHI1", i++, CABLEDAMP_S_ZHAT_PHI1);
+    check(t, CABLEDAMP_S_ZHAT_PHI2 == 2, "CABLEDAMP_S_ZHAT_PHI2", i++, CABLEDAMP_S_ZHAT_PHI2);
+    check(t, CABLEDAMP_S_ZHAT_XD_N == 3, "CABLEDAMP_S_ZHAT_XD_N", i++, CABLEDAMP_S_ZHAT_XD_N);
+    check(t, CABLEDAMP_S_ZHAT_PHID1 == 4, "CABLEDAMP_S_ZHAT_PHID1", i++, CABLEDAMP_S_ZHAT_PHID1);
+    check(t, CABLEDAMP_S_ZHAT_PHID2 == 5, "CABLEDAMP_S_ZHAT_PHID2", i++, CABLEDAMP_S_ZHAT_PHID2);
+    check(t, CABLEDAMP_S_WHAT == 6, "CABLEDAMP_S_WHAT", i++, CABLEDAMP_S_WHAT);
+    check(t, CABLEDAMP_S_U_WAY1_1 == 7, "CABLEDAMP_S_U_WAY1_1", i++, CABLEDAMP_S_U_WAY1_1);
+    check(t, CABLEDAMP_S_U_WAY1_2 == 8, "CABLEDAMP_S_U_WAY1_2", i++, CABLEDAMP_S_U_WAY1_2);
+    check(t, CABLEDAMP_S_X_PREV == 9, "CABLEDAMP_S_X_PREV", i++, CABLEDAMP_S_X_PREV);
+    check(t, CABLEDAMP_S_PHI1_PREV == 10, "CABLEDAMP_S_PHI1_PREV", i++, CABLEDAMP_S_PHI1_PREV);
+    check(t, CABLEDAMP_S_PHI2_PREV == 11, "CABLEDAMP_S_PHI2_PREV", i++, CABLEDAMP_S_PHI2_PREV);
+    check(t, CABLEDAMP_S_STUCK1 == 12, "CABLEDAMP_S_STUCK1", i++, CABLEDAMP_S_STUCK1);
+    check(t, CABLEDAMP_S_STUCK2 == 13, "CABLEDAMP_S_STUCK2", i++, CABLEDAMP_S_STUCK2);
+    check(t, CABLEDAMP_S_N_CONSEC == 14, "CABLEDAMP_S_N_CONSEC", i++, CABLEDAMP_S_N_CONSEC);
+    check(t, CABLEDAMP_S_N_FAULTS == 15, "CABLEDAMP_S_N_FAULTS", i++, CABLEDAMP_S_N_FAULTS);
+    check(t, CABLEDAMP_S_X_N_REF == 16, "CABLEDAMP_S_X_N_REF", i++, CABLEDAMP_S_X_N_REF);
+    check(t, CABLEDAMP_S_PHI1_REF == 17, "CABLEDAMP_S_PHI1_REF", i++, CABLEDAMP_S_PHI1_REF);
+    check(t, CABLEDAMP_S_PHI2_REF == 18, "CABLEDAMP_S_PHI2_REF", i++, CABLEDAMP_S_PHI2_REF);
+    check(t, CABLEDAMP_S_STARTED == 19, "CABLEDAMP_S_STARTED", i++, CABLEDAMP_S_STARTED);
+    check(t, CABLEDAMP_S_X_N_PREV == 20, "CABLEDAMP_S_X_N_PREV", i++, CABLEDAMP_S_X_N_PREV);
+    check(t, CABLEDAMP_S_FROZEN == 21, "CABLEDAMP_S_FROZEN", i++, CABLEDAMP_S_FROZEN);
+    check(t, CABLEDAMP_S_RECOVER == 22, "CABLEDAMP_S_RECOVER", i++, CABLEDAMP_S_RECOVER);
+    check(t, i == NS, "every state named", 0, i);
+    check(t, cabledamp_controller_s0[CABLEDAMP_S_RECOVER] == (casadi_real)CABLEDAMP_RECOVERY_RAMP &&
+             cabledamp_controller_s0[CABLEDAMP_S_PHI1_PREV] == cabledamp_controller_y_op[1] &&
+             cabledamp_controller_s0[CABLEDAMP_S_X_N_PREV] == cabledamp_controller_y_op[0],
+          "s0 at the named indices", 0, 0);
+}
+
+/* The fault reset zeroes the count and keeps the observer's estimate. */
+static void test_fault_reset(tally_t *t) {
+    cabledamp_controller_t c;
+    casadi_real u[NU], y[NY], keep[NS_ALLOC];
+    int i, k, same = 1;
+    cabledamp_controller_init(&c, 0);
+    for (k = 0; k < 20; ++k) cabledamp_controller_update(&c, cabledamp_controller_y_op, u);
+    for (i = 0; i < NY; ++i) y[i] = cabledamp_controller_y_op[i];
+    y[0] = (casadi_real)(CABLEDAMP_Y_OP_X_N + 10.0 * CABLEDAMP_FAULT_X_N_RANGE); /* out of range */
+    for (k = 0; k < 5; ++k) cabledamp_controller_update(&c, y, u);
+    check(t, cabledamp_controller_fault_count(&c) == 5 && cabledamp_controller_fault_flag(&c) == CABLEDAMP_FAULT_RANGE,
+          "fault flag and count as integers", 0, cabledamp_controller_fault_count(&c));
+    c.s[CABLEDAMP_S_ZHAT_X_N] = (casadi_real)1e-4; /* an estimate to keep */
+    copy_state(keep, c.s);
+    cabledamp_controller_fault_reset(&c);
+    for (i = 0; i < NS; ++i)
+        if (i != CABLEDAMP_S_N_FAULTS && i != CABLEDAMP_S_N_CONSEC && c.s[i] != keep[i]) same = 0;
+    check(t, same, "fault reset keeps the estimate and the rest of the state", 0, 0);
+    check(t, c.s[CABLEDAMP_S_N_FAULTS] == 0 && c.s[CABLEDAMP_S_N_CONSEC] == 0 && cabledamp_controller_fault_count(&c) == 0 &&
+             cabledamp_controller_fault_flag(&c) == 0, "fault reset zeroes the counters", 0, c.s[CABLEDAMP_S_N_FAULTS]);
+    cabledamp_controller_update(&c, cabledamp_controller_y_op, u);
+    check(t, cabledamp_controller_fault_count(&c) == 0 && c.fault[1] == 0, "after the reset the count restarts at 0", 0, c.fault[1]);
+}
+
+/* Hand-over from another controller: the first output is the given current, no step after. */
+static void test_handover(tally_t *t) {
+    cabledamp_loop_t loop;
+    casadi_real i_given[NU];
+    double worst = 0.0, prev[NU];
+    int i, k, finite = 1;
+    i_given[0] = (casadi_real)(CABLEDAMP_I1_PRE + 0.5);
+    i_given[1] = (casadi_real)(CABLEDAMP_I2_PRE - 0.4);
+    cabledamp_loop_init(&loop, 0, 0);
+    for (i = 0; i < NU; ++i) loop.u[i] = loop.u_way[0][i] = (double)i_given[i]; /* on its way */
+    cabledamp_controller_start(&loop.controller, i_given);
+    check(t, cabledamp_loop_step(&loop, 0.0) == 0, "hand-over: the step returns 0", 0, 0);
+    for (i = 0; i < NU; ++i) {
+        prev[i] = (double)loop.u_way[0][i];
+        check(t, fabs(prev[i] - (double)i_given[i]) < PRELOAD_TOL, "hand-over: first output is the given current", i, prev[i]);
+    }
+    for (k = 0; k < 1000; ++k) {
+        cabledamp_loop_step(&loop, 0.0);
+        for (i = 0; i < NU; ++i) {
+            double u = (double)loop.u_way[0][i], e = fabs(u - prev[i]);
+            if (!isfinite(u)) finite = 0;
+            if (e > worst) worst = e;
+            prev[i] = u;
+        }
+    }
+    check(t, finite && worst <= 1.0, "hand-over: no step above 1 A after", 0, worst);
+}
+
 int main(void) {
     tally_t t = {0, 0};
     test_versions(&t);
@@ -936,6 +1042,9 @@ int main(void) {
     test_startup(&t);
     test_faults(&t);
     test_dropouts(&t);
+    test_controller_header(&t);
+    test_fault_reset(&t);
+    test_handover(&t);
     printf("%d passed, %d failed\n", t.passed, t.failed);
     return t.failed == 0 ? 0 : 1;
 }
