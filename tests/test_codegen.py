@@ -27,7 +27,7 @@ CHECKED_IN = ROOT / "generated"
 CC = os.environ.get("CC", "cc")
 STRICT = ["-std=c99", "-Wall", "-Wextra", "-pedantic", "-Werror"]
 CASADI_FILES = {"plant.c", "controller.c"}
-LIB_SOURCES = ["plant.c", "controller.c", "cabledamp.c"]
+LIB_SOURCES = ["plant.c", "controller.c", "cabledamp_controller.c", "cabledamp.c"]
 
 
 def compile_folder(src: Path, build: Path, extra: list[str]) -> dict[str, Path]:

@@ -101,13 +101,13 @@ def test_single_controller_has_no_double_constant_or_call(folders):
 @pytest.mark.skipif(shutil.which(CC) is None, reason=f"no C compiler ({CC})")
 def test_single_folder_is_float_clean_and_passes_its_tests_under_sanitizers(folders, tmp_path):
     src = folders["single"]
-    for name in ("controller.c", "cabledamp.c", "plant.c"):
-        extra = ["-Wno-unused-parameter"] if name != "cabledamp.c" else []
+    for name in ("controller.c", "cabledamp_controller.c", "cabledamp.c", "plant.c"):
+        extra = ["-Wno-unused-parameter"] if name in ("controller.c", "plant.c") else []
         proc = _run([CC, *FLOAT_STRICT, *extra, "-O2", "-c", str(src / name), "-o", "/dev/null"])
         assert proc.returncode == 0, proc.stderr
     san = ["-O1", "-g", "-fsanitize=address,undefined", "-fno-sanitize-recover=all"]
     exe = tmp_path / "tests"
-    sources = [str(src / n) for n in ("test_cabledamp.c", "plant.c", "controller.c", "cabledamp.c")]
+    sources = [str(src / n) for n in ("test_cabledamp.c", "plant.c", "controller.c", "cabledamp_controller.c", "cabledamp.c")]
     proc = _run([CC, *STRICT, "-Wno-unused-parameter", *san, *sources, "-lm", "-o", str(exe)])
     assert proc.returncode == 0, proc.stderr
     proc = _run([str(exe)], timeout=300)
@@ -118,7 +118,7 @@ def test_single_folder_is_float_clean_and_passes_its_tests_under_sanitizers(fold
 def _harness(folder: Path, build: Path) -> Path:
     build.mkdir(parents=True, exist_ok=True)
     exe = build / "harness"
-    names = ("harness.c", "plant.c", "controller.c", "cabledamp.c")
+    names = ("harness.c", "plant.c", "controller.c", "cabledamp_controller.c", "cabledamp.c")
     proc = _run([CC, *STRICT, "-Wno-unused-parameter", "-O2", *(str(folder / n) for n in names),
                  "-lm", "-o", str(exe)])  # fmt: skip
     assert proc.returncode == 0, proc.stderr
