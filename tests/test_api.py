@@ -250,7 +250,10 @@ def _c_gain(folder: Path, build: Path, n: int, nd: int) -> np.ndarray:
     """
     build.mkdir()
     lib = build / "libcabledamp.so"
-    sources = [str(folder / f) for f in ("plant.c", "controller.c", "cabledamp_controller.c", "cabledamp.c")]
+    sources = [
+        str(folder / f)
+        for f in ("plant.c", "controller.c", "cabledamp_controller.c", "cabledamp.c")
+    ]
     cc = os.environ.get("CC", "cc")
     subprocess.run(
         [cc, "-std=c99", "-O1", "-shared", "-fPIC", *sources, "-lm", "-o", str(lib)],

@@ -107,7 +107,16 @@ def test_single_folder_is_float_clean_and_passes_its_tests_under_sanitizers(fold
         assert proc.returncode == 0, proc.stderr
     san = ["-O1", "-g", "-fsanitize=address,undefined", "-fno-sanitize-recover=all"]
     exe = tmp_path / "tests"
-    sources = [str(src / n) for n in ("test_cabledamp.c", "plant.c", "controller.c", "cabledamp_controller.c", "cabledamp.c")]
+    sources = [
+        str(src / n)
+        for n in (
+            "test_cabledamp.c",
+            "plant.c",
+            "controller.c",
+            "cabledamp_controller.c",
+            "cabledamp.c",
+        )
+    ]
     proc = _run([CC, *STRICT, "-Wno-unused-parameter", *san, *sources, "-lm", "-o", str(exe)])
     assert proc.returncode == 0, proc.stderr
     proc = _run([str(exe)], timeout=300)
