@@ -2,7 +2,9 @@
 /*
  * cabledamp embedding API: plant and controller of the cable-damping stand in C.
  *
- * A thin layer over the CasADi functions of plant.c and controller.c.  No heap, no mutable
+ * A thin layer over the CasADi functions of plant.c and controller.c; the controller's own API
+ * (cabledamp_controller_t, init, update, fault reset, hand-over, the design's macros) is in
+ * cabledamp_controller.h, which this header includes.  No heap, no mutable
  * globals: every object lives in a struct the caller owns (a static, a stack variable or a
  * member of the caller's own state), and the CasADi work arrays inside it are sized at compile
  * time from the generated *_SZ_* macros.  All functions are reentrant.
