@@ -201,6 +201,7 @@ def compile_folder(folder: Path, out: Path, cc: str, flags: list[str] | None = N
     for name, extra in (
         ("plant.c", ["-Wno-unused-parameter"]),
         ("controller.c", ["-Wno-unused-parameter"]),
+        ("cabledamp_controller.c", []),
         ("cabledamp.c", []),
     ):
         obj = out / (name[:-2] + ".o")

@@ -6,7 +6,7 @@ single folder of the bundled defaults into a temporary folder and writes
 benchmarks/results/targets.md (docs/embedded.md quotes the table) with, per target:
 
 * .text: arm-none-eabi-size (size on x86-64) of controller.o plus the controller's functions
-  of cabledamp.o (cabledamp_controller_init, cabledamp_controller_update, by nm -S), -O2;
+  of cabledamp_controller.o (cabledamp_controller_init, cabledamp_controller_update, by nm -S), -O2;
 * stack: -fstack-usage of cabledamp_controller_update plus what it calls (the CasADi step
   and its body), the deepest chain of the step;
 * instructions per step: on QEMU (mps2-an386 for the M4F, mps2-an500 for the M7) with
@@ -128,24 +128,24 @@ def sh(cmd: list[str], **kw) -> str:
 
 
 def compile_objects(folder: Path, build: Path, cpu: str | None) -> dict[str, Path]:
-    """controller.o, cabledamp.o, plant.o at -O2 with stack usage files."""
+    """controller.o, cabledamp_controller.o, cabledamp.o, plant.o at -O2 with stack usage files."""
     cc = "arm-none-eabi-gcc" if cpu else "cc"
     flags = [*(CPU[cpu] if cpu else []), "-std=c99", "-O2", "-ffunction-sections",
              "-fdata-sections", "-fstack-usage", "-Wno-unused-parameter"]  # fmt: skip
     build.mkdir(parents=True, exist_ok=True)
     out = {}
-    for name in ("controller", "cabledamp", "plant"):
+    for name in ("controller", "cabledamp_controller", "cabledamp", "plant"):
         out[name] = build / f"{name}.o"
         sh([cc, *flags, "-c", str(folder / f"{name}.c"), "-o", str(out[name])])
     return out
 
 
 def text_size(objs: dict[str, Path], cpu: str | None) -> int:
-    """.text of controller.o plus the controller functions of cabledamp.o."""
+    """.text of controller.o plus the controller functions of cabledamp_controller.o."""
     prefix = "arm-none-eabi-" if cpu else ""
     line = sh([f"{prefix}size", str(objs["controller"])]).splitlines()[1]
     text = int(line.split()[0])
-    for row in sh([f"{prefix}nm", "-S", str(objs["cabledamp"])]).splitlines():
+    for row in sh([f"{prefix}nm", "-S", str(objs["cabledamp_controller"])]).splitlines():
         parts = row.split()
         if len(parts) == 4 and parts[3] in CONTROLLER_API and parts[2] in "tT":
             text += int(parts[1], 16)
@@ -168,7 +168,7 @@ def instructions_qemu(folder: Path, build: Path, objs: dict[str, Path], cpu: str
     elf = build / "bench.elf"
     sh(["arm-none-eabi-gcc", *CPU[cpu], "-std=c99", "-O2", "-DCABLEDAMP_BENCH_SYSTICK",
         f"-DN_STEPS={N_STEPS}", f"-DN_CAL={N_CAL}", f"-I{folder}", str(build / "bench.c"),
-        *(str(objs[n]) for n in ("controller", "cabledamp", "plant")),
+        *(str(objs[n]) for n in ("controller", "cabledamp_controller", "cabledamp", "plant")),
         str(folder / "target_startup.c"), "-T", str(folder / "target_mps2.ld"),
         "--specs=rdimon.specs", "-Wl,--gc-sections", "-lm", "-lrdimon",
         "-o", str(elf)])  # fmt: skip
@@ -187,7 +187,7 @@ def instructions_host(folder: Path, build: Path, objs: dict[str, Path]) -> float
     (build / "bench.c").write_text(DRIVER)
     exe = build / "bench"
     sh(["cc", "-std=c99", "-O2", f"-DN_STEPS={N_STEPS}", f"-I{folder}", str(build / "bench.c"),
-        *(str(objs[n]) for n in ("controller", "cabledamp", "plant")),
+        *(str(objs[n]) for n in ("controller", "cabledamp_controller", "cabledamp", "plant")),
         "-lm", "-o", str(exe)])  # fmt: skip
     out_file = build / "callgrind.out"
     sh(["valgrind", "--tool=callgrind", f"--callgrind-out-file={out_file}",
@@ -233,7 +233,8 @@ def main() -> int:
         "",
         f"-O2, arm-none-eabi-gcc {sh(['arm-none-eabi-gcc', '-dumpversion']).strip()}, "
         f"{sh(['qemu-system-arm', '--version']).splitlines()[0]}. .text: controller.o and the "
-        "controller functions of cabledamp.o; stack: -fstack-usage of the step's call chain; "
+        "controller functions of cabledamp_controller.o; stack: -fstack-usage of the step's "
+        "call chain; "
         f"instructions: {N_STEPS} steps on QEMU with -icount shift=0 against a calibration loop "
         "of known length (the ARM targets), callgrind (x86-64); see the script's docstring.",
     ]
