@@ -10,14 +10,10 @@ loop without the fault, whether a current reached a bound, the largest step betw
 
 from __future__ import annotations
 
-import os
-import platform
-import sys
-from pathlib import Path
+import results_file
 
 from cabledamp.control import embedded as em
-from cabledamp.control import robustness as rb
-from cabledamp.control.faults import Fault, fault_response
+from cabledamp.control.faults import STUDY_STANDS, Fault, fault_response, study_stand
 from cabledamp.derivation.parameters import load_params
 
 FAULTS = [
@@ -34,23 +30,6 @@ FAULTS = [
     Fault("x_n", "frozen", 300),
     Fault("phi2", "frozen", 300),
 ]
-CORNERS = {
-    "nominal": None,
-    "combined": rb.Case("combined", 1, 2e-3, (0.015, 0.015), -0.2, (0.2, 0.2), (-0.1, -0.1)),
-    "stiff": rb.Case("stiff", 1, 2e-3, (0.015, 0.015), 0.2, (-0.2, -0.2), (0.1, 0.1)),
-}
-
-
-def machine() -> str:
-    cpu = platform.processor() or "?"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"{cpu}, {os.cpu_count()} cores, Python {sys.version.split()[0]}"
 
 
 def main() -> None:
@@ -58,9 +37,6 @@ def main() -> None:
     ctrl = em.design_embedded_controller(params)
     rec = ctrl.info.recovery
     lines = [
-        "# Sensor faults in the nonlinear loop",
-        "",
-        f"`.venv/bin/python benchmarks/bench_faults.py` on {machine()}.",
         f"Recovery: hold {rec.hold} samples, ramp {rec.ramp} samples, drop {rec.drop:g} a fault.",
         "",
         "| stand | motion | fault | max dev [A] | at a bound | max step [A] (no fault) "
@@ -68,9 +44,8 @@ def main() -> None:
         "| --- | --- | --- | ---: | --- | ---: | ---: | ---: |",
     ]
     worst = {"dev": 0.0, "step_moving": 0.0, "back": 0.0, "bound": False}
-    for name, case in CORNERS.items():
-        stand = params if case is None else case.stand(params)
-        delay = None if case is None else ctrl.n_delay + case.extra_delay
+    for name, case in STUDY_STANDS.items():
+        stand, delay = study_stand(params, ctrl, case)
         for moving in (True, False):
             amp = 2.0 if moving else 0.0
             for f in FAULTS:
@@ -94,9 +69,7 @@ def main() -> None:
         f"Worst: deviation {worst['dev']:.3f} A, step while moving {worst['step_moving']:.3f} A, "
         f"back after {worst['back']:.3f} s, a bound reached: {'yes' if worst['bound'] else 'no'}.",
     ]
-    out = Path(__file__).resolve().parent / "results" / "faults.md"
-    out.parent.mkdir(exist_ok=True)
-    out.write_text("\n".join(lines) + "\n")
+    out = results_file.write("faults", "Sensor faults in the nonlinear loop", lines)
     print("\n".join(lines[-1:]))
     print(f"written {out}")
 

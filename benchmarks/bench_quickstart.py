@@ -12,27 +12,14 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+import results_file
 
-
-def machine() -> str:
-    """CPU model, cores and Python of this machine."""
-    cpu = platform.processor() or "?"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"{cpu}, {os.cpu_count()} cores, Python {sys.version.split()[0]}"
+ROOT = results_file.ROOT
 
 
 def timed(cmd: list[str], cwd: Path, env: dict[str, str]) -> tuple[float, str]:
@@ -72,23 +59,15 @@ def main() -> None:
                 *timed(["bash", "scripts/test.sh"], clone, env),
             )
         )
-    head = subprocess.run(
-        ["git", "rev-parse", "--short", "HEAD"], cwd=clone, capture_output=True, text=True
-    )
     lines = [
-        "# Quick start on a fresh clone",
-        "",
-        f"`.venv/bin/python benchmarks/bench_quickstart.py` at {head.stdout.strip()},",
-        f"on {machine()}; fresh clone, fresh HOME, one run each.",
+        "A fresh clone of this commit, a fresh HOME, one run each.",
         "",
         "| command | wall time [s] | last line |",
         "| --- | ---: | --- |",
     ]
     lines += [f"| `{cmd}` | {dt:.0f} | {last[:80]} |" for cmd, dt, last in rows]
-    out = ROOT / "benchmarks" / "results" / "quickstart.md"
-    out.parent.mkdir(exist_ok=True)
-    out.write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    out = results_file.write("quickstart", "Quick start on a fresh clone", lines)
+    print(out.read_text())
 
 
 if __name__ == "__main__":

@@ -66,3 +66,12 @@ def at_grid(result, t, name):
 
 def rel_err(a, b, scale):
     return float(np.max(np.abs(np.asarray(a) - np.asarray(b))) / scale)
+
+
+def model_exchange(path: object, **options: object) -> np.ndarray:
+    """FMPy's Model Exchange run with CVode at ``ME_RTOL`` (the other options as given)."""
+    from fmpy import simulate_fmu
+
+    return simulate_fmu(
+        str(path), fmi_type="ModelExchange", solver="CVode", relative_tolerance=ME_RTOL, **options
+    )

@@ -15,19 +15,18 @@ import numpy as np
 import pytest
 
 from cabledamp.control import embedded as em
-from cabledamp.control import robustness as rb
-from cabledamp.control.faults import Fault, FaultResponse, fault_response
+from cabledamp.control.faults import (
+    STUDY_STANDS,
+    Fault,
+    FaultResponse,
+    fault_response,
+    study_stand,
+)
 
 STEP_LIMIT_A = 1.0
 BACK_WITHIN_S = 1.0
 NOISE_STEP_MARGIN_A = 0.15  # the fault's addition to the noise-driven largest step
 FORCE_N = 2.0
-
-CORNERS = {
-    "nominal": None,
-    "combined": rb.Case("combined", 1, 2e-3, (0.015, 0.015), -0.2, (0.2, 0.2), (-0.1, -0.1)),
-    "stiff": rb.Case("stiff", 1, 2e-3, (0.015, 0.015), 0.2, (-0.2, -0.2), (0.1, 0.1)),
-}
 
 
 @pytest.fixture(scope="module")
@@ -38,9 +37,7 @@ def ctrl():
 
 
 def _response(ctrl, params, fault, corner, moving):
-    case = CORNERS[corner]
-    stand = params if case is None else case.stand(params)
-    delay = None if case is None else ctrl.n_delay + case.extra_delay
+    stand, delay = study_stand(params, ctrl, STUDY_STANDS[corner])
     amp = FORCE_N if moving else 0.0
     return fault_response(params, ctrl, fault, amp, stand=stand, io_delay=delay, noisy=not moving)
 
@@ -52,7 +49,7 @@ def _assert_recovers(r: FaultResponse, moving: bool) -> None:
     assert r.back_after_s <= BACK_WITHIN_S, r
 
 
-@pytest.mark.parametrize("corner", list(CORNERS))
+@pytest.mark.parametrize("corner", list(STUDY_STANDS))
 @pytest.mark.parametrize("moving", [True, False], ids=["moving", "rest"])
 @pytest.mark.parametrize("samples", [20, 100, 500])
 def test_tracker_dropout(ctrl, params, samples, moving, corner):
@@ -138,9 +135,7 @@ def _c_loop(ctrl, c_step, stand, n, w, delay, override):
 @pytest.mark.parametrize("corner", ["nominal", "combined"])
 @pytest.mark.parametrize("samples", [20, 100, 500])
 def test_generated_library_recovers_from_a_dropout(ctrl, params, c_controller, samples, corner):
-    case = CORNERS[corner]
-    stand = params if case is None else case.stand(params)
-    delay = ctrl.n_delay + (0 if case is None else case.extra_delay)
+    stand, delay = study_stand(params, ctrl, STUDY_STANDS[corner])
     wb = np.sqrt(params["k"] / params["m"])
 
     def w(t):

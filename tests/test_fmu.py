@@ -38,6 +38,7 @@ from fmu_support import (
     H,
     at_grid,
     held_reference,
+    model_exchange,
     plant_signals,
     rel_err,
     table,
@@ -171,11 +172,8 @@ def test_model_exchange_cvode_matches_python_simulation(alt_params, plant_fmu):
     # FMPy's CVode loop applies continuous inputs only at output points without a solver
     # restart; as steps (input events) the inputs are held exactly as in the reference
     tab = table(t, [*u.T, *d.T], PLANT_INPUTS, steps=True)
-    me = simulate_fmu(
-        str(plant_fmu.path),
-        fmi_type="ModelExchange",
-        solver="CVode",
-        relative_tolerance=ME_RTOL,
+    me = model_exchange(
+        plant_fmu.path,
         stop_time=T_PLANT,
         input=tab,
         output_interval=H,
@@ -287,11 +285,8 @@ def test_closed_loop_matches_python_loop(alt_params, loop_fmu):
     assert rel_err(cs["x_n"], X[:, 0], scale) < CS_TOL
     assert rel_err(cs["i1"][:-1], U[:, 0], np.max(np.abs(U[:, 0]))) < CS_TOL
     # Model Exchange: the samples are time events, u and the controller state discrete
-    me = simulate_fmu(
-        str(loop_fmu.path),
-        fmi_type="ModelExchange",
-        solver="CVode",
-        relative_tolerance=ME_RTOL,
+    me = model_exchange(
+        loop_fmu.path,
         stop_time=t[-1],
         input=table(t, [w, x, xd], ["w", "x", "xd"], steps=True),
         output_interval=Ts,

@@ -11,13 +11,13 @@ from fmpy import read_model_description, simulate_fmu
 from fmpy.validation import validate_fmu
 from fmu_support import (
     CS_TOL,
-    ME_RTOL,
     ME_TOL,
     PLANT_INPUTS,
     T_PLANT,
     H,
     at_grid,
     held_reference,
+    model_exchange,
     plant_signals,
     rel_err,
     table,
@@ -116,11 +116,8 @@ def test_model_exchange_with_coulomb_friction_matches_rk4(friction_params, frict
     t = np.arange(0.0, T_PLANT + H / 2, H)
     u, d = reversing_sweep(t)
     tab = table(t, [*u.T, *d.T], PLANT_INPUTS, steps=True)
-    me = simulate_fmu(
-        str(friction_fmu.path),
-        fmi_type="ModelExchange",
-        solver="CVode",
-        relative_tolerance=ME_RTOL,
+    me = model_exchange(
+        friction_fmu.path,
         stop_time=T_PLANT,
         input=tab,
         output_interval=H,
@@ -178,11 +175,8 @@ def test_model_exchange_locates_cable_slack(alt_params, tmp_path):
     ref = held_reference(p, t, u, d, x0)
     F = cable_forces(p, Trajectory(t, ref, tuple(str(z) for z in model.states)), model)
     assert 0.1 < np.mean(F[:, 0] <= 0.0) < 0.9 and 0.1 < np.mean(F[:, 1] <= 0.0) < 0.9
-    me = simulate_fmu(
-        str(fmu.path),
-        fmi_type="ModelExchange",
-        solver="CVode",
-        relative_tolerance=ME_RTOL,
+    me = model_exchange(
+        fmu.path,
         stop_time=T_PLANT,
         input=table(t, [*u.T, *d.T], PLANT_INPUTS, steps=True),
         output_interval=H,
@@ -212,11 +206,8 @@ def test_closed_loop_with_friction_at_rest_runs_in_model_exchange(friction_param
     md = read_model_description(str(fmu.path))
     assert md.numberOfEventIndicators == 2
     assert validate_fmu(str(fmu.path)) == []
-    res = simulate_fmu(
-        str(fmu.path),
-        fmi_type="ModelExchange",
-        solver="CVode",
-        relative_tolerance=ME_RTOL,
+    res = model_exchange(
+        fmu.path,
         stop_time=0.3,
         output_interval=fmu.ts,
         output=["phid1", "phid2", "i1"],

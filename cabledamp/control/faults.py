@@ -16,12 +16,28 @@ import numpy as np
 
 from cabledamp.control import closed_loop as cl
 from cabledamp.control.embedded import Y_NAMES, EmbeddedController
+from cabledamp.control.robustness import Case
 from cabledamp.core.params import Params
 
 FAULT_KINDS: tuple[str, ...] = ("nan", "inf", "-inf", "range", "jump", "frozen")
 JUMP_M = 0.01  # m, the tracker's jump of a "jump" fault
 BACK_TOL_A = 0.02  # A, currents within this of the loop without the fault count as back
 LIMIT_TOL_A = 1e-6  # A, a current within this of a bound is at it
+
+# the stands the faults are studied on: nominal and two corners of the default box (one more
+# sample of delay, 2 ms current lag, full friction; soft/heavy/weak and stiff/light/strong)
+STUDY_STANDS: dict[str, Case | None] = {
+    "nominal": None,
+    "combined": Case("combined", 1, 2e-3, (0.015, 0.015), -0.2, (0.2, 0.2), (-0.1, -0.1)),
+    "stiff": Case("stiff", 1, 2e-3, (0.015, 0.015), 0.2, (-0.2, -0.2), (0.1, 0.1)),
+}
+
+
+def study_stand(params: Params, ctrl: EmbeddedController, case: Case | None) -> tuple[Params, int]:
+    """The stand's parameter set and the I/O delay of a box case (None: the nominal stand)."""
+    if case is None:
+        return params, ctrl.n_delay
+    return case.stand(params), ctrl.n_delay + case.extra_delay
 
 
 @dataclass(frozen=True)
