@@ -11,6 +11,7 @@ nav:
   - Identification: identification.md
   - Diagnose: diagnose.md
   - Robustness: robustness.md
+  - Sensor faults and start-up: faults.md
   - FMU export: fmu.md
   - Python API and examples: python-api.md
   - Layout: layout.md

@@ -1,7 +1,7 @@
 """Sensor faults in the nonlinear loop: what the embedded controller's currents do.
 
 Run: .venv/bin/python benchmarks/bench_faults.py
-Writes benchmarks/results/faults.md (docs/robustness.md quotes its summary): for each fault,
+Writes benchmarks/results/faults.md (docs/faults.md quotes its summary): for each fault,
 stand (nominal and two corners of the box) and motion (2 N sine at the beam's resonance with
 noise-free sensors, or at rest with the design's sensor noise) the largest deviation from the
 loop without the fault, whether a current reached a bound, the largest step between samples

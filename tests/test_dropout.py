@@ -1,7 +1,7 @@
 """Sensor dropouts and faults of 1 to 500 samples: the loop comes back without a bang.
 
 Each case runs the nonlinear loop (Eqs. (1)-(6), with the box corner's effects) with and
-without the fault (`cabledamp.control.faults`) and asks what docs/robustness.md states: no
+without the fault (`cabledamp.control.faults`) and asks what docs/faults.md states: no
 current reaches the drive limit or the tension floor because of the fault, no step between
 samples above 1 A, and 1 s after the fault the currents are back on the fault-free loop's.
 Moving stand: a 2 N sine at the beam's resonance, noise-free sensors, so every step is the
