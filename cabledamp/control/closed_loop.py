@@ -23,7 +23,6 @@ The tip force and cart motion are given as functions of time, w(t) and x(t) (vec
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import casadi as ca
@@ -31,15 +30,18 @@ import numpy as np
 
 from cabledamp.control import design as cd
 from cabledamp.control.embedded import EmbeddedController
+from cabledamp.control.embedded_loop import (
+    MeasurementChanges,
+    Signal,
+    disturbance_grid,
+    embedded_loop,
+)
 from cabledamp.control.models import PositionModel
 from cabledamp.core.params import Params
 from cabledamp.derivation.effects import build_model, param_values
 from cabledamp.derivation.model import Model
-from cabledamp.numerics.casadi_functions import plant_ode, recorded_map, rk4_step
-from cabledamp.numerics.controller_functions import controller_function
+from cabledamp.numerics.casadi_functions import plant_ode, rk4_step
 from cabledamp.numerics.simulate import Trajectory, cable_forces, equilibrium
-
-Signal = Callable[[np.ndarray], np.ndarray]
 
 
 @dataclass(frozen=True)
@@ -63,39 +65,8 @@ class LoopResult:
         return self.traj["x_n"]
 
 
-def _d_grid(t0: np.ndarray, h: float, n_sub: int, w: Signal, x_cart: Signal | None) -> np.ndarray:
-    """Disturbances [x, xd, w] at every substep midpoint: shape (3 n_sub, N)."""
-    mids = t0[None, :] + (np.arange(n_sub)[:, None] + 0.5) * h
-    flat = mids.T.ravel()
-    wv = np.asarray(w(flat), float)
-    if x_cart is None:
-        xv = np.zeros_like(flat)
-        xdv = np.zeros_like(flat)
-    else:
-        eps = 1e-6 * h
-        xv = np.asarray(x_cart(flat), float)
-        xdv = (np.asarray(x_cart(flat + eps)) - np.asarray(x_cart(flat - eps))) / (2 * eps)
-    d = np.stack([xv, xdv, wv], axis=1).reshape(len(t0), n_sub * 3)
-    return d.T
-
-
 def _rest_state(model: Model, params: Params, u0: np.ndarray) -> np.ndarray:
     return equilibrium(model, params, u0)
-
-
-_STEP_CACHE: dict[int, tuple[EmbeddedController, ca.Function]] = {}
-
-
-def _controller_step(ctrl: EmbeddedController) -> ca.Function:
-    """The controller's CasADi step, translated once per controller (a few kept)."""
-    hit = _STEP_CACHE.get(id(ctrl))
-    if hit is not None and hit[0] is ctrl:
-        return hit[1]
-    if len(_STEP_CACHE) >= 8:
-        _STEP_CACHE.pop(next(iter(_STEP_CACHE)))
-    fn = controller_function(ctrl).step
-    _STEP_CACHE[id(ctrl)] = (ctrl, fn)
-    return fn
 
 
 def simulate_embedded(
@@ -121,80 +92,17 @@ def simulate_embedded(
     ``LoopResult.u`` holds the currents the drives receive.
     """
     model = build_model(params) if model is None else model
-    nio = ctrl.n_delay if io_delay is None else int(io_delay)
-    Ts = ctrl.Ts
-    nx, ns = len(model.states), len(ctrl.s)
-    tau = float(params[str(model.output_delays["x_n"])]) if "x_n" in model.output_delays else 0.0
-    D = tau / Ts
-    n0 = int(np.floor(D))
-    frac = D - n0
-    nb = n0 + 1 if tau > 0 else 0  # past x_n samples kept for the delayed measurement
-
-    ode = plant_ode(model)
-    step1 = rk4_step(ode, 1)
-    ctl = _controller_step(ctrl)
-    X = ca.SX.sym("X", nx + ns + nb + 2 * nio)
-    dk = ca.SX.sym("dk", 3 * substeps)
-    xk = ca.SX.sym("xk")
-    nk = ca.SX.sym("nk", 3)
-    ov = ca.SX.sym("ov", 4)  # measurement overrides
-    om = ca.SX.sym("om", 4)  # 1 where the override applies
-    p = ca.SX.sym("p", len(model.params))
-    xp, s = X[:nx], X[nx : nx + ns]
-    buf, way = X[nx + ns : nx + ns + nb], X[nx + ns + nb :]
-    if nb:
-        hist = ca.vertcat(xp[0], buf)
-        xn_meas = (1 - frac) * hist[n0] + frac * hist[n0 + 1]
-    else:
-        xn_meas = xp[0]
-    # the tracker's reading: the output map of the (delayed) tip position, then its noise
-    xn_meas = recorded_map(model, xn_meas, p)
-    y_true = ca.vertcat(xn_meas + nk[0], xp[1] + nk[1], xp[2] + nk[2], xk)
-    y = ca.vertcat(*[ca.if_else(om[i] > 0.5, ov[i], y_true[i]) for i in range(4)])
-    u_cmd, s_next = ctl(y, s)
-    u = way[2 * (nio - 1) :] if nio else u_cmd
-    way_next = ca.vertcat(u_cmd, way[: 2 * (nio - 1)]) if nio else ca.SX(0, 1)
-    h = Ts / substeps
-    z = xp
-    for j in range(substeps):
-        z = step1(z, u, dk[3 * j : 3 * j + 3], p, h)
-    buf_next = ca.vertcat(xp[0], buf[: nb - 1]) if nb else ca.SX(0, 1)
-    F = ca.Function(
-        "loop", [X, dk, xk, nk, ov, om, p], [ca.vertcat(z, s_next, buf_next, way_next), u]
-    )
-    sim = F.mapaccum("loop_sim", n_samples - 1)
-
-    t = np.arange(n_samples) * Ts
-    u_pre = np.asarray(ctrl.u_pre, float)
-    x0 = _rest_state(model, params, u_pre)
-    X0 = np.concatenate([x0, np.asarray(ctrl.s0, float), np.full(nb, x0[0]), np.tile(u_pre, nio)])
-    dgrid = _d_grid(t[:-1], h, substeps, w, x_cart)
-    xc = np.zeros(n_samples - 1) if x_cart is None else np.asarray(x_cart(t[:-1]), float)
-    pv = np.array(param_values(model, params))
-    noise = np.zeros((n_samples, 3)) if meas_noise is None else np.asarray(meas_noise, float)
-    ovals, omask = np.zeros((n_samples, 4)), np.zeros((n_samples, 4))
-    if meas_override is not None:
-        omask = np.asarray(meas_override[1], float)
-        ovals = np.where(omask > 0.5, np.asarray(meas_override[0], float), 0.0)
-    Xs, us = sim(
-        X0,
-        dgrid,
-        xc[None, :],
-        noise[:-1].T,
-        ovals[:-1].T,
-        omask[:-1].T,
-        np.tile(pv[:, None], (1, n_samples - 1)),
-    )
-    Xs = np.vstack([X0[None, :], np.array(Xs).T])
-    us = np.array(us).T
-    us = np.vstack([us, us[-1:]])
-    traj = Trajectory(t, Xs[:, :nx], tuple(str(q) for q in model.states))
+    loop = embedded_loop(model, ctrl, params, substeps, io_delay)
+    values, mask = (None, None) if meas_override is None else meas_override
+    run = loop.run(params, n_samples, w, x_cart, MeasurementChanges(meas_noise, values, mask))
+    t = np.arange(n_samples) * loop.Ts
+    traj = Trajectory(t, run.x, tuple(str(q) for q in model.states))
     return LoopResult(
         traj=traj,
-        u=us,
+        u=run.u,
         forces=cable_forces(params, traj, model),
         w=np.asarray(w(t), float),
-        s=Xs[:, nx : nx + ns],
+        s=run.s,
     )
 
 
@@ -306,14 +214,14 @@ def simulate_state_feedback(
         z = step1(z, ca.DM(uref), dk[3 * j : 3 * j + 3], p, h)
     F = ca.Function("cl", [X, dk, p], [z])
     sim = F.mapaccum("cl_sim", n_samples - 1)
-    dgrid = _d_grid(t[:-1], h, substeps, w, x_cart)
+    dgrid = disturbance_grid(t[:-1], h, substeps, w, x_cart)
     Xs = sim(x0, dgrid, np.tile(pv[:, None], (1, n_samples - 1)))
     Xs = np.vstack([x0[None, :], np.array(Xs).T])
     if des.mode == "torque":
         states = Xs
         u = np.array(ufun.map(n_samples)(Xs.T, np.tile(uref[:, None], (1, n_samples)))).T
     else:
-        d_at = _d_grid(t, 0.0, 1, w, x_cart)  # disturbances at the sample instants
+        d_at = disturbance_grid(t, 0.0, 1, w, x_cart)  # disturbances at the sample instants
         pp = ufun.map(n_samples)(
             Xs.T, np.tile(uref[:, None], (1, n_samples)), d_at, np.tile(pv[:, None], (1, n_samples))
         )

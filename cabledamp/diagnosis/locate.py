@@ -32,6 +32,7 @@ from cabledamp.diagnosis.evidence import (
     UnexplainedRest,
 )
 from cabledamp.numerics.record_prep import filtered_derivatives
+from cabledamp.numerics.signals import white_level
 from cabledamp.numerics.simulate import Trajectory, cable_forces
 
 # A spectrum above this fraction of the sampling rate (the top 40 % of the range up to fs/2,
@@ -230,15 +231,6 @@ def ratio_limit(effects: tuple[str, ...]) -> float:
     return FREE_DRIVE_RATIO if frees else UNEXPLAINED_RATIO
 
 
-def _white_level(signal: np.ndarray, fs: float) -> float:
-    """Variance of the white part of a signal: the median of its spectrum in the top 40 %
-    of the frequency range (robust against a peak there), times the bandwidth."""
-    x = np.asarray(signal, float) - float(np.mean(signal))
-    f, p = welch(x, fs=fs, nperseg=int(min(len(x) // 8, 1024)))
-    sel = f >= WHITE_FROM * fs
-    return float(np.median(p[sel]) * fs / 2.0) if sel.any() else 0.0
-
-
 def noise_floor(data: record.Data, final: Any, band: tuple[float, float]) -> NoiseFloor:
     """The held-out gap measurement noise alone would leave, from the record itself.
 
@@ -251,8 +243,8 @@ def noise_floor(data: record.Data, final: Any, band: tuple[float, float]) -> Noi
     from cabledamp.diagnosis.scores import held_out_gap
 
     sig = float(np.std(data.y[data.test, 0]))
-    var_x = _white_level(data.raw["x_n"], data.fs)
-    sig_u = [np.sqrt(_white_level(data.u[:, j], data.fs)) for j in range(2)]
+    var_x = white_level(data.raw["x_n"], data.fs, WHITE_FROM)
+    sig_u = [np.sqrt(white_level(data.u[:, j], data.fs, WHITE_FROM)) for j in range(2)]
     var_resp = 0.0
     if final.fit is not None and max(sig_u) > 0:
         rng = np.random.default_rng(CURRENT_NOISE_SEED)

@@ -99,6 +99,17 @@ def excitation_db(
     return float(10.0 * np.log10(inside / max(above, floor)))
 
 
+def white_level(signal: np.ndarray, fs: float, from_fraction: float = 0.3) -> float:
+    """Variance of the white part of a signal: the median of its spectrum above
+    ``from_fraction`` of the sampling rate (robust against a peak there), times the bandwidth."""
+    from scipy.signal import welch
+
+    x = np.asarray(signal, float) - float(np.mean(signal))
+    f, p = welch(x, fs=fs, nperseg=int(min(len(x) // 8, 1024)))
+    sel = f >= from_fraction * fs
+    return float(np.median(p[sel]) * fs / 2.0) if sel.any() else 0.0
+
+
 def nrmse(simulated: np.ndarray, measured: np.ndarray, scale_floor: float | None = None) -> float:
     """RMS of (simulated - measured) over the RMS of the measured signal about its mean.
 
