@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
@@ -110,6 +110,7 @@ class EmbeddedLoop:
     io_delay: int
     n_hist: int  # past x_n samples kept (0 without a measurement delay)
     step: ca.Function
+    _runs: dict[int, ca.Function] = field(default_factory=dict, compare=False, repr=False)
 
     @property
     def Ts(self) -> float:
@@ -143,7 +144,9 @@ class EmbeddedLoop:
         omask = np.asarray(omask, float)
         ovals = np.zeros((n_samples, 4)) if changes.values is None else changes.values
         ovals = np.where(omask > 0.5, np.asarray(ovals, float), 0.0)
-        sim = self.step.mapaccum("loop_sim", m)
+        if m not in self._runs:
+            self._runs[m] = self.step.mapaccum("loop_sim", m)
+        sim = self._runs[m]
         Xs, us = sim(
             X0,
             dgrid,

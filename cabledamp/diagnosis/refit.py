@@ -56,7 +56,7 @@ def bounds(key: str, start: Params, fs: float) -> tuple[float, float]:
     return lo, spec.upper.get(key, np.inf)
 
 
-def _scale(key: str, value: float) -> float:
+def typical_scale(key: str, value: float) -> float:
     """A parameter's size (its record's typical magnitude where larger): the standard errors
     are formed in parameters divided by it."""
     spec = _spec_of(key)
@@ -251,7 +251,7 @@ def output_error_fit(
     """
     lo = np.array([bounds(g[0], start, data.fs)[0] for g in groups], float)
     hi = np.array([bounds(g[0], start, data.fs)[1] for g in groups], float)
-    scales = np.array([_scale(g[0], start[g[0]]) for g in groups])
+    scales = np.array([typical_scale(g[0], start[g[0]]) for g in groups])
     x0 = _inside(np.array([start[g[0]] for g in groups], float), lo, hi)
     refit = _Refit(
         effects, start, data, groups, weights, _Stops(max_iter, tol, early_stop, reference)

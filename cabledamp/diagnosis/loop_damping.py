@@ -1,0 +1,76 @@
+"""The damping a closed-loop record shows and a model predicts: |x_n / w| as in Fig. 16.
+
+The H1 estimate G_wx / G_ww (`control.sweep.h1_estimate`) of the tip position over the
+measured tip force, from the record and from each model's closed-loop run driven by that same
+force, on the samples after the lead-in.  Two numbers summarize it: the peak of |x_n/w| inside
+the swept band (dB re 1 m/N, and where it lies) and its mean over 2-15 Hz, the band in which
+the paper reads the damping off Fig. 16 (Sec. 4).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from cabledamp.control.sweep import h1_estimate
+from cabledamp.diagnosis.loop_record import LEAD_IN_S
+from cabledamp.diagnosis.loop_workflow import LoopDiagnosis
+
+SWEPT_BAND_HZ = (0.5, 20.0)  # the shaker sweep of Sec. 4
+MEAN_BAND_HZ = (2.0, 15.0)
+SEGMENT_S = 4.0  # Welch segments: 0.25 Hz resolution
+
+
+@dataclass(frozen=True)
+class Damping:
+    """|x_n/w| of one record or model: the curve in the swept band and its summary."""
+
+    label: str
+    f: np.ndarray  # Hz
+    magnitude_db: np.ndarray  # dB re 1 m/N
+    peak_db: float
+    peak_hz: float
+    mean_db: float  # over MEAN_BAND_HZ
+
+    def as_json(self) -> dict[str, float]:
+        """The summary for --json."""
+        return {"peak_db": self.peak_db, "peak_hz": self.peak_hz, "mean_2_15_db": self.mean_db}
+
+
+def damping(label: str, w: np.ndarray, x_n: np.ndarray, fs: float, skip: int) -> Damping:
+    """The H1 magnitude of x_n over w (samples from ``skip`` on) and its summary."""
+    nper = int(min(SEGMENT_S * fs, (len(w) - skip) // 4))
+    est = h1_estimate(w[skip:], x_n[skip:], fs, nper)
+    band = (est.f >= SWEPT_BAND_HZ[0]) & (est.f <= SWEPT_BAND_HZ[1])
+    mag = 20 * np.log10(np.maximum(np.abs(est.H[band]), 1e-300))
+    f = est.f[band]
+    mean_sel = (f >= MEAN_BAND_HZ[0]) & (f <= MEAN_BAND_HZ[1])
+    k = int(np.argmax(mag))
+    return Damping(label, f, mag, float(mag[k]), float(f[k]), float(np.mean(mag[mean_sel])))
+
+
+def damping_curves(diag: LoopDiagnosis) -> list[Damping]:
+    """|x_n/w| of the record, of the model before and after the added effects (the same
+    controller, the measured force)."""
+    rec = diag.record
+    skip = int(round(LEAD_IN_S * rec.fs))
+    xn = rec.raw["x_n"]
+    curves = [damping("record", rec.w, xn, rec.fs, skip)]
+    curves.append(damping("model before", rec.w, diag.baseline.outputs[:, 0], rec.fs, skip))
+    added = " + ".join(diag.final.effects) or "nothing added"
+    curves.append(damping(f"model after ({added})", rec.w, diag.final.outputs[:, 0], rec.fs, skip))
+    return curves
+
+
+def redesigned(diag: LoopDiagnosis) -> Damping:
+    """The damping a controller designed for the corrected model (`design_embedded_controller`
+    on the extended parameter set) is predicted to reach on that model, same force."""
+    from cabledamp.control.embedded import design_embedded_controller
+    from cabledamp.diagnosis.loop_fit import LoopSimulator
+
+    rec = diag.record
+    ctrl = design_embedded_controller(diag.parameters)
+    out = LoopSimulator(ctrl, rec).outputs(diag.final.params)
+    skip = int(round(LEAD_IN_S * rec.fs))
+    return damping("re-designed controller, after", rec.w, out[:, 0], rec.fs, skip)

@@ -1,0 +1,232 @@
+"""The model in closed loop with the controller that ran, against a closed-loop record.
+
+`LoopSimulator` runs a parameter set (Eqs. (1)-(6) with its effects) in closed loop with the
+embedded controller -- the same translated step at its T_s, with its I/O delay -- driven by
+the measured tip force, the controller seeing the recorded cart position and the model's own
+sensors.  The outputs are the recorded channels x_n, phi1, phi2, i1, i2, drift removed like the
+record's.  `fit_loop` refits a parameter subset by least squares on the training blocks, every
+channel divided by the noise its sensor leaves there (`noise_model`), so that a perfect model
+scores 1 per channel on held-out data.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from cabledamp.control.embedded import EmbeddedController
+from cabledamp.control.embedded_loop import (
+    MAX_DELAY_SAMPLES,
+    EmbeddedLoop,
+    MeasurementChanges,
+    embedded_loop,
+)
+from cabledamp.core.params import Params
+from cabledamp.derivation.effects import active_effects, build_model
+from cabledamp.derivation.model import Model
+from cabledamp.diagnosis import refit
+from cabledamp.diagnosis.loop_record import CHANNELS, LoopRecord, compared
+from cabledamp.diagnosis.outputs import NUMERICAL_ERRORS, modal_to_physical
+from cabledamp.numerics.signals import white_level
+from cabledamp.numerics.simulate import Trajectory, cable_forces, measured_x_n
+
+NOISE_SEEDS = (101, 202)  # the realizations of sensor noise the noise model averages
+MAX_FIT_RUNS = 120  # closed-loop runs one fit may take (finite-difference Jacobians)
+
+
+class LoopSimulator:
+    """Closed-loop runs of one controller on one record, a loop function per effect set."""
+
+    def __init__(self, ctrl: EmbeddedController, rec: LoopRecord, io_delay: int | None = None):
+        self.ctrl = ctrl
+        self.rec = rec
+        self.io_delay = io_delay
+        self._loops: dict[tuple[str, ...], tuple[Model, EmbeddedLoop]] = {}
+        self.runs = 0
+
+    def _loop(self, params: Params) -> tuple[Model, EmbeddedLoop]:
+        key = active_effects(params)
+        if key not in self._loops:
+            model = build_model(params)
+            self._loops[key] = (
+                model,
+                embedded_loop(model, self.ctrl, params, io_delay=self.io_delay, compile_c=True),
+            )
+        return self._loops[key]
+
+    def _run(
+        self, params: Params, sensor_noise: np.ndarray | None
+    ) -> tuple[Model, Trajectory, np.ndarray]:
+        model, loop = self._loop(params)
+        rec = self.rec
+        n = len(rec)
+        mask = np.zeros((n, 4))
+        mask[:, 3] = 1.0
+        values = np.zeros((n, 4))
+        values[:, 3] = rec.x
+
+        def force(tt: np.ndarray) -> np.ndarray:
+            return np.interp(tt, rec.t - rec.t[0], rec.w)
+
+        run = loop.run(params, n, force, None, MeasurementChanges(sensor_noise, values, mask))
+        self.runs += 1
+        traj = Trajectory(rec.t - rec.t[0], run.x, tuple(str(s) for s in model.states))
+        return model, traj, run.u
+
+    def channels(self, params: Params, sensor_noise: np.ndarray | None = None) -> np.ndarray:
+        """The recorded channels the model gives (N x 5, CHANNELS), drift not yet removed;
+        ``sensor_noise`` (N x 3) is what the controller's x_n, phi1, phi2 readings carry."""
+        model, traj, u = self._run(params, sensor_noise)
+        out = np.column_stack(
+            [measured_x_n(model, params, traj), traj["phi1"], traj["phi2"], u[:, 0], u[:, 1]]
+        )
+        if not np.all(np.isfinite(out)):
+            raise FloatingPointError("the closed loop does not stay finite")
+        return out
+
+    def tensions(self, params: Params) -> np.ndarray:
+        """The cable tensions F_1, F_2 (N x 2) of the model in this record's loop."""
+        model, traj, _ = self._run(params, None)
+        return cable_forces(params, traj, model)
+
+    def outputs(self, params: Params) -> np.ndarray:
+        """`channels` as compared with the record."""
+        return compared(self.channels(params), self.rec.fs)
+
+
+@dataclass(frozen=True)
+class NoiseModel:
+    """What each channel's sensors leave between a right model and the record (held out).
+
+    ``sensor_rms``: the white noise on x_n, phi1, phi2 (fed back through the loop) and on the
+    current readings (not fed back), estimated from the record's spectrum; ``residual_rms``:
+    the RMS a model without error leaves per channel, from the model run with that much noise
+    in its sensors (the average of `NOISE_SEEDS`); ``gap_floor``: that as a gap (over the
+    record's RMS)."""
+
+    sensor_rms: np.ndarray
+    residual_rms: np.ndarray
+    gap_floor: np.ndarray
+
+
+def noise_model(sim: LoopSimulator, params: Params, clean: np.ndarray) -> NoiseModel:
+    """The noise model of the record with the model ``params`` (its clean outputs ``clean``)."""
+    rec = sim.rec
+    n = len(rec)
+    sensor = rec.white_rms.copy()
+    squares = []
+    for seed in NOISE_SEEDS:
+        rng = np.random.default_rng(seed)
+        fed = rng.standard_normal((n, 3)) * sensor[None, :3]
+        noisy = sim.channels(params, fed)
+        if seed == NOISE_SEEDS[0]:
+            for j in (3, 4):  # the current sensor's own part of the currents' white level
+                fed_white = white_level(noisy[:, j], rec.fs)
+                sensor[j] = np.sqrt(max(sensor[j] ** 2 - fed_white, (0.05 * sensor[j]) ** 2))
+        reading = noisy.copy()
+        reading[:, :3] += fed
+        reading[:, 3:] += rng.standard_normal((n, 2)) * sensor[None, 3:]
+        diff = compared(reading, rec.fs) - clean
+        squares.append(np.mean(diff[rec.test] ** 2, axis=0))
+    resid = np.sqrt(np.mean(squares, axis=0))
+    return NoiseModel(sensor, resid, resid / np.maximum(rec.scale(), 1e-30))
+
+
+@dataclass(frozen=True)
+class LoopFit:
+    """A parameter set fitted in closed loop, its outputs and scores."""
+
+    effects: tuple[str, ...]
+    params: Params
+    free: tuple[str, ...]
+    outputs: np.ndarray  # N x 5, drift removed
+    score: float  # held-out mean squared residual in noise units (1: the noise floor)
+    channel_scores: dict[str, float]
+    gaps: dict[str, float]  # held-out RMS(sim - record) / RMS(record) per channel
+    std: dict[str, float] = field(default_factory=dict)  # standard errors of the free keys
+
+    @property
+    def gap(self) -> float:
+        """The x_n gap on held-out blocks."""
+        return self.gaps["x_n"]
+
+
+def score(
+    rec: LoopRecord,
+    noise: NoiseModel,
+    outputs: np.ndarray,
+    effects: tuple[str, ...],
+    params: Params,
+    free: tuple[str, ...] = (),
+    std: dict[str, float] | None = None,
+) -> LoopFit:
+    """Held-out scores of a model's outputs."""
+    r = (outputs - rec.measured)[rec.test] / noise.residual_rms[None, :]
+    per = np.mean(r**2, axis=0)
+    rms = np.sqrt(np.mean((outputs - rec.measured)[rec.test] ** 2, axis=0))
+    gaps = rms / np.maximum(rec.scale(), 1e-30)
+    return LoopFit(
+        effects=effects,
+        params=params,
+        free=free,
+        outputs=outputs,
+        score=float(np.mean(per)),
+        channel_scores={c: float(v) for c, v in zip(CHANNELS, per, strict=True)},
+        gaps={c: float(v) for c, v in zip(CHANNELS, gaps, strict=True)},
+        std=std or {},
+    )
+
+
+def _bounds(key: str, start: Params, fs: float) -> tuple[float, float]:
+    lo, hi = refit.bounds(key, start, fs)
+    if key == "tau_d":  # the loop keeps MAX_DELAY_SAMPLES past samples
+        hi = min(hi, (MAX_DELAY_SAMPLES - 1) / fs)
+    if key in refit.NOMINAL_FREE or key == "m":
+        lo, hi = max(lo, 0.2 * start[key]), min(hi, 5.0 * start[key])
+    return lo, hi
+
+
+def fit_loop(
+    sim: LoopSimulator,
+    noise: NoiseModel,
+    start: Params,
+    free: tuple[str, ...],
+    effects: tuple[str, ...],
+    max_runs: int = MAX_FIT_RUNS,
+) -> LoopFit:
+    """Least squares of the noise-weighted training residuals over the ``free`` keys."""
+    rec = sim.rec
+    scales = np.array([refit.typical_scale(k, start[k]) for k in free])
+    lo, hi = np.array([[*_bounds(k, start, rec.fs)] for k in free]).T
+    theta0 = np.clip(np.array([start[k] for k in free]), lo, hi) / scales
+
+    def params_of(theta: np.ndarray) -> Params:
+        return modal_to_physical({**start, **dict(zip(free, theta * scales, strict=True))})
+
+    def residual(theta: np.ndarray) -> np.ndarray:
+        try:
+            out = sim.outputs(params_of(theta))
+        except NUMERICAL_ERRORS:
+            return np.full(int(rec.train.sum()) * len(CHANNELS), 1e3)
+        r = (out - rec.measured)[rec.train] / noise.residual_rms[None, :]
+        return r.ravel() / np.sqrt(r.size)
+
+    sol = least_squares(
+        residual,
+        theta0,
+        bounds=(lo / scales, hi / scales),
+        diff_step=1e-3,
+        max_nfev=max(2, max_runs // (len(free) + 1)),
+        x_scale=1.0,
+    )
+    params = params_of(sol.x)
+    std: dict[str, float] = {}
+    try:
+        J = sol.jac * np.sqrt(sol.fun.size)
+        cov = np.linalg.pinv(J.T @ J) * max(2 * sol.cost, 1e-30)
+        std = {k: float(np.sqrt(max(cov[i, i], 0.0)) * scales[i]) for i, k in enumerate(free)}
+    except np.linalg.LinAlgError:
+        std = {}
+    return score(rec, noise, sim.outputs(params), effects, params, free, std)

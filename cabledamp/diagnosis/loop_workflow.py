@@ -1,0 +1,235 @@
+"""The discrepancy workflow on a closed-loop record: the controller that ran, in the model's loop.
+
+For the Sec. 4 test (the embedded controller running, a shaker force at the tip) the model is
+run in closed loop with that controller from the measured force (`loop_fit.LoopSimulator`), and
+every sensor channel is compared in its own noise units (`loop_fit.noise_model`: the sensor
+noise fed back through the loop), so a model without error scores about 1.
+
+1. Baseline: the nominal parameters the record identifies (``refit.NOMINAL_FREE``) refit in
+   closed loop; the noise model is formed again with the refit model.
+2. Candidates: each named effect added to the current model, started from a scan of its
+   parameter (`CLOSED_LOOP_STARTS`), fitted alone, then together with the nominal parameters.
+   It passes when its held-out score falls by at least `MIN_IMPROVEMENT` of the current one
+   and its parameters are distinguishable from absent (more than `MIN_SIGMAS` standard errors,
+   a lag or delay of at least half a sample).  ``cable_slack`` is tested only where the model's
+   cables come within `SLACK_MARGIN` of slackening: the controller keeps them taut.
+3. Forward selection: the best passing effect is added and the rest tested again with it,
+   for at most `MAX_ROUNDS` rounds.  A final score above `UNEXPLAINED_SCORE` ends the list
+   with "unexplained".
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from cabledamp.control.embedded import EmbeddedController
+from cabledamp.core.params import Params
+from cabledamp.derivation.effects import EFFECT_KEYS, EFFECT_NAMES, EFFECTS
+from cabledamp.diagnosis import refit
+from cabledamp.diagnosis.loop_fit import LoopFit, LoopSimulator, NoiseModel, fit_loop, noise_model
+from cabledamp.diagnosis.loop_fit import score as score_outputs
+from cabledamp.diagnosis.loop_record import LoopRecord, prepare_loop_record
+from cabledamp.diagnosis.outputs import MODAL_KEYS, NUMERICAL_ERRORS, modal_to_physical
+
+MIN_IMPROVEMENT = 0.15  # least relative fall of the held-out score that names an effect
+MIN_SIGMAS = 2.0  # a fitted effect parameter this many standard errors from zero
+UNEXPLAINED_SCORE = 3.0  # a final held-out score above this: a rest noise does not explain
+MAX_ROUNDS = 3
+SLACK_MARGIN = 0.1  # cable_slack tested where a tension falls below this share of the preload
+CANDIDATE_RUNS = 40  # closed-loop runs a candidate's own fit may take
+
+Progress = Callable[[str], None]
+
+
+def closed_loop_starts(name: str, start: Params, fs: float) -> list[Params]:
+    """Starting values of an effect's parameters (a scan where the family is a continuum)."""
+    if name == "coulomb_friction":
+        return [{"tau_c1": v, "tau_c2": v} for v in (2e-3, 5e-3, 1e-2, 2e-2)]
+    if name == "actuator_lag":
+        return [{"T_a1": v, "T_a2": v} for v in (1e-3, 2e-3, 4e-3, 8e-3) if v > 0.6 / fs]
+    if name == "measurement_delay":
+        return [{"tau_d": v} for v in (1e-3, 2e-3, 4e-3, 8e-3, 16e-3) if v < 24 / fs]
+    if name == "second_beam_mode":
+        lo, hi = refit.bounds("f_2", start, fs)
+        return [
+            {"m_2": 0.1 * start["m"], "f_2": float(f), "zeta_2": 0.03}
+            for f in np.geomspace(1.05 * lo, min(0.95 * hi, 150.0), 5)
+        ]
+    return [{"cable_slack": 1.0}]
+
+
+def _free(name: str) -> tuple[str, ...]:
+    spec = next(e.fit for e in EFFECTS if e.name == name)
+    return tuple(spec.fitted) + tuple(spec.also_free)
+
+
+@dataclass(frozen=True)
+class LoopCandidate:
+    """One effect tried against the current model."""
+
+    name: str
+    fit: LoopFit | None
+    improvement: float  # relative fall of the held-out score
+    passes: bool
+    note: str = ""
+
+
+@dataclass(frozen=True)
+class LoopRound:
+    """The candidates tried against one model, and which of them was added."""
+
+    effects: tuple[str, ...]
+    score: float
+    ranking: tuple[LoopCandidate, ...]
+    added: str | None
+
+
+@dataclass(frozen=True)
+class LoopDiagnosis:
+    """What the closed-loop record says the model lacks."""
+
+    missing_effects: list[str]
+    baseline: LoopFit
+    final: LoopFit
+    rounds: list[LoopRound]
+    noise: NoiseModel
+    parameters: Params
+    record: LoopRecord
+    start: Params
+    ctrl: EmbeddedController
+    source: str
+
+    @property
+    def gap_before(self) -> float:
+        """Held-out x_n gap of the baseline."""
+        return self.baseline.gap
+
+    @property
+    def gap_after(self) -> float:
+        """Held-out x_n gap of the final model."""
+        return self.final.gap
+
+
+def _distinct(name: str, fit: LoopFit, fs: float) -> str:
+    """Why a fitted effect is indistinguishable from absent ("" when it is not)."""
+    keys = [k for k in _free(name) if k in EFFECT_KEYS[name] or k in MODAL_KEYS[:1]]
+    if name in ("actuator_lag", "measurement_delay"):
+        if max(fit.params[k] for k in keys) < 0.5 / fs:
+            return "below half a sample"
+    for k in keys:
+        sd = fit.std.get(k, np.inf)
+        if fit.params[k] > MIN_SIGMAS * sd:
+            return ""
+    return f"within {MIN_SIGMAS:g} standard errors of zero"
+
+
+def _slack_possible(sim: LoopSimulator, params: Params) -> bool:
+    """Whether the model's cables come near slackening in this record's loop."""
+    forces = sim.tensions(params)
+    pre = float(np.mean(forces[: max(1, int(0.3 * sim.rec.fs))]))
+    return bool(forces.min() < SLACK_MARGIN * pre)
+
+
+def try_effect(sim: LoopSimulator, noise: NoiseModel, current: LoopFit, name: str) -> LoopCandidate:
+    """Fit one effect on top of the current model (its nominal parameters held) and judge it."""
+    rec = sim.rec
+    base = {**current.params}
+    effects = (*current.effects, name)
+    try:
+        scored = []
+        for s in closed_loop_starts(name, base, rec.fs):
+            q = modal_to_physical({**base, **s})
+            scored.append(score_outputs(rec, noise, sim.outputs(q), effects, {**base, **s}))
+        first = min(scored, key=lambda f: f.score)
+        fit = first
+        if name != "cable_slack":
+            fit = fit_loop(sim, noise, first.params, _free(name), effects, CANDIDATE_RUNS)
+            fit = fit if fit.score <= first.score else first
+    except NUMERICAL_ERRORS as err:
+        return LoopCandidate(name, None, float("nan"), False, f"failed: {err}")
+    gain = 1.0 - fit.score / current.score
+    why = "" if name == "cable_slack" else _distinct(name, fit, rec.fs)
+    if gain < MIN_IMPROVEMENT:
+        why = why or f"improves the score by less than {MIN_IMPROVEMENT:.0%}"
+    return LoopCandidate(name, fit, gain, not why, why)
+
+
+def _with_nominal(sim: LoopSimulator, noise: NoiseModel, fit: LoopFit) -> LoopFit:
+    """An added effect refit together with the nominal parameters (kept when it scores
+    better on held-out data)."""
+    name = fit.effects[-1]
+    free = () if name == "cable_slack" else _free(name)
+    try:
+        both = fit_loop(sim, noise, fit.params, free + refit.NOMINAL_FREE, fit.effects)
+    except NUMERICAL_ERRORS:
+        return fit
+    return both if both.score < fit.score else fit
+
+
+def _baseline(sim: LoopSimulator, start: Params, progress: Progress) -> tuple[LoopFit, NoiseModel]:
+    progress("closed loop: the nominal parameters refit, the noise model of the record")
+    noise = noise_model(sim, start, sim.outputs(start))
+    base = fit_loop(sim, noise, start, refit.NOMINAL_FREE, ())
+    noise = noise_model(sim, base.params, base.outputs)
+    return score_outputs(sim.rec, noise, base.outputs, (), base.params, base.free, base.std), noise
+
+
+def select_loop_effects(
+    sim: LoopSimulator, noise: NoiseModel, base: LoopFit, progress: Progress
+) -> tuple[LoopFit, list[LoopRound]]:
+    """Forward selection of the named effects against the closed-loop record."""
+    current, rounds = base, []
+    for _ in range(MAX_ROUNDS):
+        names = [e for e in EFFECT_NAMES if e not in current.effects]
+        ranking = []
+        for name in names:
+            if name == "cable_slack" and not _slack_possible(sim, current.params):
+                ranking.append(LoopCandidate(name, None, 0.0, False, "the cables stay taut"))
+                continue
+            progress(f"closed loop: {name} added to {' + '.join(current.effects) or 'the model'}")
+            ranking.append(try_effect(sim, noise, current, name))
+        ranking.sort(key=lambda c: -c.improvement if np.isfinite(c.improvement) else np.inf)
+        best = next((c for c in ranking if c.passes), None)
+        rounds.append(
+            LoopRound(current.effects, current.score, tuple(ranking), best.name if best else None)
+        )
+        if best is None or best.fit is None:
+            break
+        progress(f"closed loop: {best.name} refit with the nominal parameters")
+        current = _with_nominal(sim, noise, best.fit)
+    return current, rounds
+
+
+def diagnose_closed_loop(
+    columns: dict[str, np.ndarray],
+    start: Params,
+    ctrl: EmbeddedController,
+    source: str = "<record>",
+    progress: Progress = lambda _msg: None,
+    n_blocks: int = 8,
+) -> LoopDiagnosis:
+    """The workflow on a closed-loop record with the controller ``ctrl`` that ran."""
+    start = {k: v for k, v in start.items() if not any(k in ks for ks in EFFECT_KEYS.values())}
+    rec = prepare_loop_record(columns, float(ctrl.Ts), source, n_blocks)
+    sim = LoopSimulator(ctrl, rec)
+    base, noise = _baseline(sim, start, progress)
+    final, rounds = select_loop_effects(sim, noise, base, progress)
+    missing = [r.added for r in rounds if r.added is not None]
+    if final.score > UNEXPLAINED_SCORE:
+        missing.append("unexplained")
+    params = {k: v for k, v in final.params.items() if k not in ("f_2", "zeta_2")}
+    return LoopDiagnosis(
+        missing_effects=missing,
+        baseline=base,
+        final=replace(final),
+        rounds=rounds,
+        noise=noise,
+        parameters=params,
+        record=rec,
+        start=start,
+        ctrl=ctrl,
+        source=source,
+    )
