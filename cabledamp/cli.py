@@ -15,6 +15,7 @@ import os
 import re
 import sys
 from collections.abc import Sequence
+from typing import Any
 
 from cabledamp import __version__
 from cabledamp.core.errors import InputError
@@ -52,10 +53,17 @@ class _Formatter(argparse.ArgumentDefaultsHelpFormatter):
         return text + " (default: %(default)s)"
 
 
-def _parser(**kwargs: object) -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(formatter_class=_Formatter, **kwargs)  # type: ignore[arg-type]
-    parser._negative_number_matcher = _NEGATIVE_NUMBER  # type: ignore[attr-defined]
-    return parser
+class _Parser(argparse.ArgumentParser):
+    """A parser that takes "-70e9" for a value; its subparsers are of this class too.
+
+    argparse has no public setting for what counts as a negative number: the pattern is the
+    (typed) attribute its ``__init__`` sets, replaced here once for every parser.
+    """
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("formatter_class", _Formatter)
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = _NEGATIVE_NUMBER
 
 
 def _command_in(argv: Sequence[str]) -> str | None:
@@ -65,7 +73,7 @@ def _command_in(argv: Sequence[str]) -> str | None:
 
 def build_parser(only: str | None = None, all_commands: bool = False) -> argparse.ArgumentParser:
     """The argument parser; subcommand options are added for ``only`` (or every command)."""
-    parser = _parser(
+    parser = _Parser(
         prog="cabledamp",
         description="Model, check and code-generate active cable damping of slender "
         "machine-tool structures (Neusser et al. 2022).",
@@ -75,8 +83,7 @@ def build_parser(only: str | None = None, all_commands: bool = False) -> argpars
     parser.add_argument("--version", action="version", version=f"cabledamp {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, module, help_text in COMMANDS:
-        p = sub.add_parser(name, help=help_text, description=help_text, formatter_class=_Formatter)
-        p._negative_number_matcher = _NEGATIVE_NUMBER  # type: ignore[attr-defined]
+        p = sub.add_parser(name, help=help_text, description=help_text)
         if all_commands or name == only:
             mod = importlib.import_module(f"cabledamp.commands.{module}")
             if mod.__doc__:

@@ -110,12 +110,12 @@ def test_verification_tells_the_right_model_from_a_wrong_one(params):
     result = identify(records, {**params, **GEOMETRY["asymmetric"]})
     good = verify({**params, **GEOMETRY["asymmetric"]}, result, records)
     for check in good.values():
-        assert max(check["nrmse"].values()) < 0.05
+        assert max(check.nrmse.values()) < 0.05
     result.parameters["k_L"] *= 1.3  # a wrong cable stiffness
     bad = verify({**params, **GEOMETRY["asymmetric"]}, result, records)
     for key in good:
-        assert bad[key]["nrmse"]["x_n"] > 5 * good[key]["nrmse"]["x_n"]
-        assert bad[key]["nrmse"]["full_x_n"] > 3 * good[key]["nrmse"]["full_x_n"]
+        assert bad[key].nrmse["x_n"] > 5 * good[key].nrmse["x_n"]
+        assert bad[key].nrmse["full_x_n"] > 3 * good[key].nrmse["full_x_n"]
 
 
 def _cli(*args: str) -> subprocess.CompletedProcess[str]:

@@ -143,7 +143,7 @@ def run(args: argparse.Namespace) -> int:
         )
     )
     for key, check in verification.items():
-        print(f"NRMSE {key}: " + ", ".join(f"{n} {v:.3g}" for n, v in check["nrmse"].items()))
+        print(f"NRMSE {key}: " + ", ".join(f"{n} {v:.3g}" for n, v in check.nrmse.items()))
     for note in result.notes:
         print(f"note: {note}")
 
@@ -159,30 +159,26 @@ def run(args: argparse.Namespace) -> int:
             args.save_params,
             to_toml(new, header=f"identified by cabledamp identify from {', '.join(args.data)}"),
         )
-    write_json(
-        args.json,
-        finite(
-            {
-                "parameters": result.parameters,
-                "std_errors": result.std_errors,
-                "condition_numbers": result.condition_numbers,
-                "condition_numbers_scaled": {
-                    k: p.condition_number_scaled for k, p in result.problems.items()
-                },
-                "nrmse": {k: c["nrmse"] for k, c in verification.items()},
-                "problems": {k: p.as_dict() for k, p in result.problems.items()},
-                "printed_eq21": result.printed_eq21,
-                "notes": result.notes,
-                "not_identified": result.not_identified,
-                "excitation_db": result.excitation,
-                "records": list(args.data),
-                "cutoff_hz": args.cutoff,
-                "known_from_params": {
-                    n: params[n]
-                    for n in ("m", "k", "b", "r", "r_1", "r_2", "y_n", "y_1", "y_2", "dx_1", "dx_2")
-                },
-                "plots": paths,
-            }
-        ),  # type: ignore[arg-type]
-    )
+    summary = {
+        "parameters": result.parameters,
+        "std_errors": result.std_errors,
+        "condition_numbers": result.condition_numbers,
+        "condition_numbers_scaled": {
+            k: p.condition_number_scaled for k, p in result.problems.items()
+        },
+        "nrmse": {k: c.nrmse for k, c in verification.items()},
+        "problems": {k: p.as_dict() for k, p in result.problems.items()},
+        "printed_eq21": result.printed_eq21,
+        "notes": result.notes,
+        "not_identified": result.not_identified,
+        "excitation_db": result.excitation,
+        "records": list(args.data),
+        "cutoff_hz": args.cutoff,
+        "known_from_params": {
+            n: params[n]
+            for n in ("m", "k", "b", "r", "r_1", "r_2", "y_n", "y_1", "y_2", "dx_1", "dx_2")
+        },
+        "plots": paths,
+    }
+    write_json(args.json, {k: finite(v) for k, v in summary.items()})
     return 0

@@ -31,6 +31,7 @@ weights): the filtered residuals are strongly correlated from sample to sample.
 from __future__ import annotations
 
 import functools
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 
 import casadi as ca
@@ -117,6 +118,21 @@ class Identification:
     def condition_numbers(self) -> dict[str, float]:
         """Condition number of each least-squares problem as posed."""
         return {k: p.condition_number for k, p in self.problems.items()}
+
+
+@dataclass(frozen=True)
+class RecordCheck:
+    """The verification of one record: drift-removed traces on the kept samples, their NRMSE.
+
+    ``simulated``, ``measured`` and ``nrmse`` are keyed by trace: ``x_n``, ``phi1``, ``phi2``
+    (the sub-models) and ``full_x_n``, ``full_phi1``, ``full_phi2`` (the whole model driven by
+    the measured currents).
+    """
+
+    t: np.ndarray
+    simulated: dict[str, np.ndarray]
+    measured: dict[str, np.ndarray]
+    nrmse: dict[str, float]
 
 
 # --- geometry from the model value -----------------------------------------------------------
@@ -317,11 +333,11 @@ def drive_columns(
 
 
 def _stack(
-    preps: list[Prepared], build: object
-) -> tuple[np.ndarray, np.ndarray]:  # build: Prepared -> (U, V)
+    preps: list[Prepared], build: Callable[[Prepared], tuple[np.ndarray, np.ndarray]]
+) -> tuple[np.ndarray, np.ndarray]:
     Us, Vs = [], []
     for prep in preps:
-        U, V = build(prep)  # type: ignore[operator]
+        U, V = build(prep)
         Us.append(_hp(prep, U))
         Vs.append(np.column_stack([_hp(prep, V[:, c]) for c in range(V.shape[1])]))
     return np.concatenate(Us), np.vstack(Vs)
@@ -378,8 +394,9 @@ def identify(
     for drive in (1, 2):
         j = str(drive)
         names = (f"k_t{j}", f"I_{j}", f"b_M{j}")
-        U, V = _stack(preps, lambda p, d=drive: drive_columns(p, params, k_L, b_L, d))
-        _, Vp = _stack(preps, lambda p, d=drive: drive_columns(p, params, k_L, b_L, d, True))
+        columns = functools.partial(drive_columns, params=params, k_L=k_L, b_L=b_L, drive=drive)
+        U, V = _stack(preps, columns)
+        _, Vp = _stack(preps, functools.partial(columns, printed=True))
         printed[f"drive{j}"] = printed_eq21_rank(Vp)
         current = any(excited(p, f"i{j}") for p in preps)
         motion = any(excited(p, f"phi{j}") for p in preps)
@@ -460,9 +477,7 @@ def simulate_submodel(
     return out[:, 0]
 
 
-def verify(
-    params: Params, result: Identification, records: list[Record]
-) -> dict[str, dict[str, dict[str, np.ndarray] | float]]:
+def verify(params: Params, result: Identification, records: list[Record]) -> dict[str, RecordCheck]:
     """Simulate the identified model with each record's inputs; traces and NRMSE per record.
 
     For each record: the cable check (x_n from Eq. (14) with measured phi1, phi2, x), the drive
@@ -474,7 +489,7 @@ def verify(
     (as Figs. 6-11).
     """
     p = identified_params(params, result)
-    out: dict[str, dict[str, dict[str, np.ndarray] | float]] = {}
+    out: dict[str, RecordCheck] = {}
     for k, rec in enumerate(records):
         prep = prepare(rec, params, min(VERIFY_CUTOFF_FACTOR * result.cutoff, 0.4 * rec.fs))
         prep.sig["i1"], prep.sig["i2"] = rec["i1"], rec["i2"]
@@ -512,16 +527,16 @@ def verify(
         hp = {n: remove_drift(v, prep.fs, IDENTIFICATION) for n, v in traces.items()}
         mp = {n: remove_drift(v, prep.fs, IDENTIFICATION) for n, v in measured.items()}
         key = _record_key(rec.source, k, out)
-        out[key] = {
-            "t": {"t": prep.t[keep]},
-            "simulated": hp,
-            "measured": mp,
-            "nrmse": {n: nrmse(hp[n], mp[n]) for n in hp},  # type: ignore[dict-item]
-        }
+        out[key] = RecordCheck(
+            t=prep.t[keep],
+            simulated=hp,
+            measured=mp,
+            nrmse={n: nrmse(hp[n], mp[n]) for n in hp},
+        )
     return out
 
 
-def _record_key(source: str, index: int, taken: dict[str, object]) -> str:
+def _record_key(source: str, index: int, taken: Mapping[str, object]) -> str:
     from pathlib import Path
 
     key = Path(source).stem or f"record{index + 1}"

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import matplotlib
 
@@ -19,6 +20,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from cabledamp.numerics.signals import magnitude_spectrum  # noqa: E402
+
+if TYPE_CHECKING:
+    from cabledamp.identification.cable_drive import RecordCheck
 
 SCALE = {"x_n": (1e3, "mm"), "phi1": (1.0, "rad"), "phi2": (1.0, "rad")}
 LABEL = {"x_n": "beam tip x_n", "phi1": "drive 1 angle phi1", "phi2": "drive 2 angle phi2"}
@@ -32,13 +36,15 @@ def _save(fig: plt.Figure, path: Path) -> Path:
     return path
 
 
-def _trace(ax_sig: plt.Axes, ax_err: plt.Axes, t: np.ndarray, check: dict, name: str) -> None:
+def _trace(
+    ax_sig: plt.Axes, ax_err: plt.Axes, t: np.ndarray, check: RecordCheck, name: str
+) -> None:
     scale, unit = SCALE[name]
-    meas, sim = check["measured"][name] * scale, check["simulated"][name] * scale
+    meas, sim = check.measured[name] * scale, check.simulated[name] * scale
     ax_sig.plot(t, meas, lw=0.6, label="measured")
     ax_sig.plot(t, sim, lw=0.6, ls="--", label="simulated")
     ax_sig.set_ylabel(f"{name} [{unit}]")
-    ax_sig.set_title(f"{LABEL[name]}: NRMSE {check['nrmse'][name]:.3g}", fontsize=9)
+    ax_sig.set_title(f"{LABEL[name]}: NRMSE {check.nrmse[name]:.3g}", fontsize=9)
     ax_sig.legend(loc="upper left", fontsize=7)
     ax_sig.grid(alpha=0.3)
     ax_err.plot(t, np.abs(meas - sim), lw=0.6, color="C3")
@@ -48,14 +54,14 @@ def _trace(ax_sig: plt.Axes, ax_err: plt.Axes, t: np.ndarray, check: dict, name:
 
 
 def write_plots(
-    out_dir: str | Path, verification: dict[str, dict], max_freq: float = 50.0
+    out_dir: str | Path, verification: dict[str, RecordCheck], max_freq: float = 50.0
 ) -> list[Path]:
     """Write the three PNGs per record into ``out_dir``; return their paths."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths: list[Path] = []
     for key, check in verification.items():
-        t = check["t"]["t"]
+        t = check.t
         fs = 1.0 / float(t[1] - t[0])
 
         fig, axes = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True, height_ratios=[2, 1])
@@ -75,15 +81,15 @@ def write_plots(
         for ax, name in zip(axes, ("x_n", "phi1", "phi2"), strict=True):
             scale, unit = SCALE[name]
             for label, sig, ls in (
-                ("measured", check["measured"][name], "-"),
-                ("simulated (sub-model)", check["simulated"][name], "--"),
-                ("whole model from currents", check["simulated"]["full_" + name], ":"),
+                ("measured", check.measured[name], "-"),
+                ("simulated (sub-model)", check.simulated[name], "--"),
+                ("whole model from currents", check.simulated["full_" + name], ":"),
             ):
                 f, amp = magnitude_spectrum(sig * scale, fs)
                 sel = (f >= 0.3) & (f <= max_freq)
                 ax.semilogy(f[sel], amp[sel], lw=0.8, ls=ls, label=label)
             ax.set_title(
-                f"{LABEL[name]} (whole model NRMSE {check['nrmse']['full_' + name]:.3g})",
+                f"{LABEL[name]} (whole model NRMSE {check.nrmse['full_' + name]:.3g})",
                 fontsize=9,
             )
             ax.set_xlabel("f [Hz]")
