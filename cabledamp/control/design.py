@@ -44,26 +44,22 @@ from cabledamp.derivation.modes import modes_of_eigenvalues
 from cabledamp.numerics.casadi_functions import linearization
 from cabledamp.numerics.simulate import equilibrium, preload_currents
 
+
 # Sec. 3 and 4: the three designs of the paper (frequencies in Hz, common damping ratio)
-DESIGNS: dict[str, dict[str, object]] = {
-    "K_place1": {
-        "mode": "position",
-        "f_hz": (30.0,),
-        "zeta": 0.8,
-        "where": "Sec. 3.1 (34)",
-    },
-    "K_place2": {
-        "mode": "torque",
-        "f_hz": (30.0, 80.0, 90.0),
-        "zeta": 0.8,
-        "where": "Sec. 3.2 (38)",
-    },
-    "experiment": {
-        "mode": "torque",
-        "f_hz": (30.0, 35.0, 40.0),
-        "zeta": 0.5,
-        "where": "Sec. 4",
-    },
+@dataclass(frozen=True)
+class DesignSpec:
+    """One of the paper's designs as stated: its model, pole frequencies and damping ratio."""
+
+    mode: str  # "position" (31) or "torque" (35)
+    f_hz: tuple[float, ...]
+    zeta: float
+    where: str
+
+
+DESIGNS: dict[str, DesignSpec] = {
+    "K_place1": DesignSpec(mode="position", f_hz=(30.0,), zeta=0.8, where="Sec. 3.1 (34)"),
+    "K_place2": DesignSpec(mode="torque", f_hz=(30.0, 80.0, 90.0), zeta=0.8, where="Sec. 3.2 (38)"),
+    "experiment": DesignSpec(mode="torque", f_hz=(30.0, 35.0, 40.0), zeta=0.5, where="Sec. 4"),
 }
 
 STATE_NAMES: tuple[str, ...] = ("x_n", "phi1", "phi2", "xd_n", "phid1", "phid2")
@@ -205,11 +201,21 @@ class Placement:
         return self.rel_error <= POLE_TOL
 
 
-def _place_yt(A: np.ndarray, B: np.ndarray, poles: np.ndarray) -> tuple[object, list[str]]:
+@dataclass(frozen=True)
+class _YT:
+    """What `place` uses of scipy's place_poles result (YT method)."""
+
+    gain_matrix: np.ndarray
+    rtol: float
+    nb_iter: int
+
+
+def _place_yt(A: np.ndarray, B: np.ndarray, poles: np.ndarray) -> tuple[_YT, list[str]]:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         res = sig.place_poles(A, B, poles, method="YT", rtol=1e-6, maxiter=100)
-    return res, [str(w.message).replace("\n", " ") for w in caught]
+    yt = _YT(res.gain_matrix, float(res.rtol), int(res.nb_iter))
+    return yt, [str(w.message).replace("\n", " ") for w in caught]
 
 
 def place(A: np.ndarray, B: np.ndarray, poles: np.ndarray) -> Placement:
@@ -242,7 +248,7 @@ def place(A: np.ndarray, B: np.ndarray, poles: np.ndarray) -> Placement:
         Q = U[:, :rank]
         R = sv[:rank, None] * Vt[:rank]
 
-    def finish(KQ: np.ndarray, balanced: bool, scale: np.ndarray, res: object) -> Placement:
+    def finish(KQ: np.ndarray, balanced: bool, scale: np.ndarray, res: _YT) -> Placement:
         K = np.linalg.pinv(R) @ KQ
         achieved = np.linalg.eigvals(A - B @ K)
         return Placement(
@@ -253,15 +259,15 @@ def place(A: np.ndarray, B: np.ndarray, poles: np.ndarray) -> Placement:
             rank_B=rank,
             balanced=balanced,
             scaling=scale,
-            rtol=float(res.rtol),  # type: ignore[attr-defined]
-            nb_iter=int(res.nb_iter),  # type: ignore[attr-defined]
+            rtol=res.rtol,
+            nb_iter=res.nb_iter,
             traps=tuple(traps),
         )
 
     raw = None
     try:
         res, msgs = _place_yt(A, Q, poles)
-        raw = finish(res.gain_matrix, False, np.ones(A.shape[0]), res)  # type: ignore[attr-defined]
+        raw = finish(res.gain_matrix, False, np.ones(A.shape[0]), res)
     except (ValueError, np.linalg.LinAlgError) as exc:
         msgs = [f"failed: {exc}"]
     if raw is not None and raw.ok and not msgs:
@@ -270,7 +276,7 @@ def place(A: np.ndarray, B: np.ndarray, poles: np.ndarray) -> Placement:
     Ab = A / scale[:, None] * scale[None, :]
     Qb = Q / scale[:, None]
     res_b, msgs_b = _place_yt(Ab, Qb, poles)
-    bal = finish(res_b.gain_matrix / scale[None, :], True, scale, res_b)  # type: ignore[attr-defined]
+    bal = finish(res_b.gain_matrix / scale[None, :], True, scale, res_b)
     raw_note = (
         f"raw YT: {'; '.join(msgs) or 'converged'}"
         + (f", worst pole error {raw.rel_error:.2g}" if raw is not None else "")
@@ -329,16 +335,16 @@ def design(
     if name not in DESIGNS:
         raise InputError("<design>", name, f"unknown design; choose one of {', '.join(DESIGNS)}")
     spec = DESIGNS[name]
-    f = tuple(spec["f_hz"]) if f_hz is None else tuple(f_hz)  # type: ignore[arg-type]
-    z = float(spec["zeta"]) if zeta is None else float(zeta)  # type: ignore[arg-type]
+    f = tuple(spec.f_hz) if f_hz is None else tuple(f_hz)
+    z = float(spec.zeta) if zeta is None else float(zeta)
     torque = torque_mode(params, op)
-    model = position_mode(torque) if spec["mode"] == "position" else torque
+    model = position_mode(torque) if spec.mode == "position" else torque
     placement = place(model.A, model.B, design_poles(f, z))
     if not placement.ok:
         raise RuntimeError(
             f"{name}: placed poles miss the request by {placement.rel_error:.3g} (relative)"
         )
-    return Design(name, str(spec["mode"]), str(spec["where"]), f, z, model, placement)
+    return Design(name, spec.mode, spec.where, f, z, model, placement)
 
 
 def all_designs(params: Params, op: OperatingPoint | None = None) -> dict[str, Design]:
