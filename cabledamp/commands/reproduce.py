@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from cabledamp.commands.common import add_json_option, add_params_option, params_from, write_json
-from cabledamp.reports.claims import all_claims
+from cabledamp.reports.claims import Claim, all_claims
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -14,14 +14,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_json_option(parser)
 
 
-def format_table(rows: list[dict[str, object]]) -> str:
+def format_table(claims: list[Claim]) -> str:
     """A plain-text table of claims."""
     head = f"{'where':<16} {'quantity':<38} {'paper':>14} {'reproduced':>16} {'unit':<7} status"
     lines = [head, "-" * len(head)]
-    for r in rows:
+    for c in claims:
         lines.append(
-            f"{r['where']!s:<16} {r['quantity']!s:<38} {r['paper']!s:>14} "
-            f"{float(r['reproduced']):>16.6g} {r['unit']!s:<7} {r['status']}"  # type: ignore[arg-type]
+            f"{c.where!s:<16} {c.quantity!s:<38} {c.paper!s:>14} "
+            f"{float(c.reproduced):>16.6g} {c.unit!s:<7} {c.status}"
         )
     return "\n".join(lines)
 
@@ -29,8 +29,9 @@ def format_table(rows: list[dict[str, object]]) -> str:
 def run(args: argparse.Namespace) -> int:
     """Print the table; --json writes {"claims": [...], "summary": {...}}."""
     params = params_from(args)
-    rows = [c.as_dict() for c in all_claims(params)]
-    print(format_table(rows))
+    claims = all_claims(params)
+    rows = [c.as_dict() for c in claims]
+    print(format_table(claims))
     n_match = sum(r["status"] == "match" for r in rows)
     print(f"\n{n_match} of {len(rows)} stated numbers reproduced")
     write_json(args.json, {"claims": rows, "summary": {"match": n_match, "total": len(rows)}})

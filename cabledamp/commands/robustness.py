@@ -12,9 +12,13 @@ import json
 import math
 import tomllib
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from cabledamp.commands.common import add_json_option, add_params_option, params_from, write_json
 from cabledamp.core.errors import InputError
+
+if TYPE_CHECKING:
+    from cabledamp.control.robustness import Box
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -52,7 +56,7 @@ def _amplitudes(text: str | None) -> tuple[float, ...]:
     return amps
 
 
-def _box(path: str | None) -> object:
+def _box(path: str | None) -> Box:
     from cabledamp.control import robustness as rb
 
     if path is None:
@@ -87,16 +91,16 @@ def run(args: argparse.Namespace) -> int:
             raise InputError(args.from_identify, None, f"cannot read the file ({exc.strerror})")
         except json.JSONDecodeError as exc:
             raise InputError(args.from_identify, None, f"not valid JSON ({exc})")
-        box = rb.box_from_identification(ident, box, source=args.from_identify)  # type: ignore[arg-type]
+        box = rb.box_from_identification(ident, box, source=args.from_identify)
     ctrl = em.design_embedded_controller(params)
     console = Console(stderr=True)
     with Progress(console=console, transient=True) as bar:
-        task = bar.add_task("box cases", total=len(rb.corners(box)) + args.draws)  # type: ignore[arg-type]
+        task = bar.add_task("box cases", total=len(rb.corners(box)) + args.draws)
 
         def step(done: int, total: int, name: str) -> None:
             bar.update(task, completed=done, description=name[:40])
 
-        result = rb.run_box(ctrl, params, box, args.draws, args.seed, step, amplitudes)  # type: ignore[arg-type]
+        result = rb.run_box(ctrl, params, box, args.draws, args.seed, step, amplitudes)
     print(markdown(result, ctrl, None))
     summary = result.summary()
     write_json(args.json, json.loads(json.dumps(summary, default=float)))

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import math
+from typing import TYPE_CHECKING
 
 from cabledamp.commands.common import (
     OUTPUT_FILE,
@@ -24,12 +25,15 @@ from cabledamp.core.params import PARAMETER_NAMES, controller_setting
 from cabledamp.core.records import write_record
 from cabledamp.derivation.effects import active_effects
 
+if TYPE_CHECKING:
+    import numpy as np
+
 
 def doubts(
     params: dict[str, float],
     drive: int,
-    t: object,
-    u: object,
+    t: np.ndarray,
+    u: np.ndarray,
     effects: list[str],
     amplitude: float,
     check_cables: bool,
@@ -51,7 +55,7 @@ def doubts(
     if not (check_cables or "cable_slack" in effects):
         return out
     base = {k: v for k, v in params.items() if k in PARAMETER_NAMES or k == "F_pre"}
-    forces = cable_forces(base, simulate(base, t, u))  # type: ignore[arg-type]
+    forces = cable_forces(base, simulate(base, t, u))
     low = forces.min(axis=0)
     f_pre = float(np.mean(forces[0]))
     worst = int(np.argmin(low))

@@ -22,6 +22,7 @@ holding the drives leaves the position mode, Eq. (31)).
 from __future__ import annotations
 
 import itertools
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import control as ct
@@ -496,7 +497,7 @@ def run_box(
     box: Box,
     n_draws: int = 0,
     seed: int = 0,
-    progress: object = None,
+    progress: Callable[[int, int, str], None] | None = None,
     amplitudes: tuple[float, ...] = SINE_AMPLITUDES,
 ) -> BoxRun:
     """Margins, every corner and n_draws random draws on the nonlinear model, the sines at

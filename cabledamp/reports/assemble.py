@@ -50,17 +50,18 @@ def run_section(
 
 def claims_markdown(params: Params) -> tuple[str, list[dict[str, object]]]:
     """The reproduce table as Markdown, and its rows."""
-    rows = [c.as_dict() for c in all_claims(params)]
+    claims = all_claims(params)
     lines = [
         "| where | quantity | paper | reproduced | unit | status |",
         "| --- | --- | ---: | ---: | --- | --- |",
     ]
-    for r in rows:
+    for c in claims:
         lines.append(
-            f"| {r['where']} | {r['quantity']} | {r['paper']} | {float(r['reproduced']):.6g} "  # type: ignore[arg-type]
-            f"| {r['unit']} | {r['status']} |"
+            f"| {c.where} | {c.quantity} | {c.paper} | {float(c.reproduced):.6g} "
+            f"| {c.unit} | {c.status} |"
         )
-    n = sum(r["status"] == "match" for r in rows)
+    n = sum(c.status == "match" for c in claims)
+    rows = [c.as_dict() for c in claims]
     lines.append(f"\n{n} of {len(rows)} stated numbers reproduced.")
     return "\n".join(lines), rows
 

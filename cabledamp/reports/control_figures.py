@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -75,7 +76,7 @@ def discrete_vs_continuous_figure(
     ctrl: EmbeddedController,
     des: cd.Design,
     stem: Path,
-    sweeps: list[SweepResult] = (),  # type: ignore[assignment]
+    sweeps: Sequence[SweepResult] = (),
 ) -> list[Path]:
     """The 1 kHz observer-based loop beside the ideal continuous state feedback, both designs."""
     f = np.unique(np.concatenate([np.geomspace(0.5, 100.0, 600), [fr.beam_resonance_hz(params)]]))

@@ -65,11 +65,11 @@ def bode_figure(
     fig, (ax_m, ax_p) = plt.subplots(2, 1, sharex=True, figsize=(8.0, 6.4))
     for c in curves:
         style = {"lw": 1.6, **c.style}
-        ax_m.semilogx(c.f, db(c.H), label=c.label, **style)  # type: ignore[arg-type]
+        ax_m.semilogx(c.f, db(c.H), label=c.label, **style)
         ph = phase_deg(c.H)
         # bring the phase to (-360, 0] at its first point so curves are comparable
         ph = ph - 360.0 * np.ceil(ph[0] / 360.0) if len(ph) else ph
-        ax_p.semilogx(c.f, ph, **style)  # type: ignore[arg-type]
+        ax_p.semilogx(c.f, ph, **style)
     for f0, text in marks:
         for ax in (ax_m, ax_p):
             ax.axvline(f0, color="0.6", lw=0.8, ls="--")
@@ -97,7 +97,7 @@ def traces_figure(
     axes = np.atleast_1d(axes)
     for ax, (ylabel, lines) in zip(axes, panels, strict=True):
         for y, label, style in lines:
-            ax.plot(t, y, label=label, **{"lw": 1.0, **style})  # type: ignore[arg-type]
+            ax.plot(t, y, label=label, **{"lw": 1.0, **style})
         ax.set_ylabel(ylabel)
         ax.grid(True, alpha=0.3)
         if any(label for _, label, _ in lines):
