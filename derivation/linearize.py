@@ -266,14 +266,14 @@ def slopes(convention: geometry.Convention = geometry.WRAP_CONVENTION) -> Slopes
     def d(expr: sp.Expr, var: sp.Symbol = s.x_n) -> sp.Expr:
         return to_operating_point(sp.diff(expr, var).xreplace(at0))
 
-    dL = tuple(d(geometry.free_length(i)) for i in (1, 2))
-    da = tuple(d(geometry.cable_angle(i)) for i in (1, 2))
-    dxi = tuple(d(geometry.extension(i, convention)) for i in (1, 2))
+    dL = (d(geometry.free_length(1)), d(geometry.free_length(2)))
+    da = (d(geometry.cable_angle(1)), d(geometry.cable_angle(2)))
+    dxi = (d(geometry.extension(1, convention)), d(geometry.extension(2, convention)))
     dphi = (
         d(geometry.extension(1, convention), s.phi1),
         d(geometry.extension(2, convention), s.phi2),
     )
-    return Slopes(dL, da, dxi, dphi)  # type: ignore[arg-type]
+    return Slopes(dL, da, dxi, dphi)
 
 
 def operating_point_values(params: dict[str, float]) -> dict[str, float]:

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import sympy as sp
 
@@ -121,9 +122,9 @@ class Model:
         """A defined quantity (e.g. the cable force F_1) expanded to states and parameters."""
         return self.expand(sym)
 
-    def with_changes(self, **changes: object) -> Model:
+    def with_changes(self, **changes: Any) -> Model:
         """A copy with some fields replaced (used by effects)."""
-        return replace(self, **changes)  # type: ignore[arg-type]
+        return replace(self, **changes)
 
 
 @functools.cache

@@ -14,7 +14,9 @@ from cabledamp.derivation import symbols as s
 from cabledamp.derivation.model import paper_model
 
 
-def identification_columns(tip_force: bool = False) -> dict[str, dict[str, sp.Expr]]:
+def identification_columns(
+    tip_force: bool = False,
+) -> dict[str, dict[str, sp.Expr | sp.Matrix]]:
     """U and the regressor columns of Eqs. (14)-(17) and (19)-(22), derived from the model value.
 
     Each equation of (1) is written as residual R = mass * acceleration - generalized force,
@@ -33,7 +35,7 @@ def identification_columns(tip_force: bool = False) -> dict[str, dict[str, sp.Ex
             g = g.xreplace({s.w: 0})
         return sp.expand(mass * acc[q] - g)
 
-    out: dict[str, dict[str, sp.Expr]] = {}
+    out: dict[str, dict[str, sp.Expr | sp.Matrix]] = {}
     theta = (s.k_L, s.b_L)
     R = residual(s.x_n)
     out["eq16"] = {
@@ -48,5 +50,5 @@ def identification_columns(tip_force: bool = False) -> dict[str, dict[str, sp.Ex
         Rq = residual(q)
         us.append(Rq.xreplace({t: 0 for t in theta2}))
         rows.append([-sp.diff(Rq, t) for t in theta2])
-    out["eq21"] = {"U": sp.Matrix(us), "V": sp.Matrix(rows)}  # type: ignore[dict-item]
+    out["eq21"] = {"U": sp.Matrix(us), "V": sp.Matrix(rows)}
     return out

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import ast
 import io
+import os
 import re
 import tokenize
 from pathlib import Path
@@ -27,7 +28,14 @@ _JUSTIFIED = re.compile(r"^\[[\w-]+(,\s*[\w-]+)*\]\s+#\s*\S")
 
 
 def _sources(folder: Path) -> list[Path]:
-    return sorted(folder.rglob("*.py"))
+    """Every .py file under folder; the symbolic links (cabledamp/derivation, cabledamp/codegen)
+    are followed, which Path.rglob does not do before Python 3.13."""
+    return sorted(
+        Path(top, name)
+        for top, _, names in os.walk(folder, followlinks=True)
+        for name in names
+        if name.endswith(".py")
+    )
 
 
 def _rel(path: Path) -> str:
@@ -70,7 +78,8 @@ def _benchmark_imports(path: Path) -> list[str]:
 
 
 def test_the_tree_is_found():
-    assert len(_sources(PACKAGE)) > 50
+    found = {p.relative_to(PACKAGE).parts[0] for p in _sources(PACKAGE)}
+    assert {"derivation", "codegen", "control", "commands", "reports"} <= found
     assert (TESTS / "conftest.py").exists()
 
 
