@@ -51,6 +51,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--blocks", type=int, default=8, metavar="N", help="contiguous blocks, alternately held out"
     )
+    parser.add_argument(
+        "--controller",
+        metavar="DIR",
+        help="the generated folder whose controller ran (a closed-loop shaker record, Sec. 4): "
+        "the model is run in closed loop with it; --params defaults to DIR's parameter set",
+    )
     declare_paths(parser, inputs=["data"], files=["out_params"], dirs=["report", "generate"])
 
 
@@ -111,10 +117,32 @@ def run_generate(params_file: Path, out: str) -> None:
     print(proc.stdout.strip())
 
 
+def generate_extended(args: argparse.Namespace, params: dict, header: str) -> None:
+    """``--generate DIR``: the code of the extended model (from --out-params when written)."""
+    if args.out_params:
+        run_generate(Path(args.out_params), args.generate)
+        return
+    fd, tmp = tempfile.mkstemp(suffix=".toml", prefix="cabledamp-extended-")
+    os.close(fd)
+    try:
+        Path(tmp).write_text(to_toml(params, header=header), encoding="utf-8")
+        run_generate(Path(tmp), args.generate)
+    finally:
+        Path(tmp).unlink(missing_ok=True)
+
+
 def run(args: argparse.Namespace) -> int:
     """Diagnose the record; print the ranking and the result."""
     if args.blocks < 4 or args.blocks % 2:
         raise InputError("--blocks", "blocks", "must be an even number >= 4")
+    if args.controller:
+        from cabledamp.commands.diagnose_loop import run_closed_loop
+
+        update, stop = _progress()
+        try:
+            return run_closed_loop(args, update)
+        finally:
+            stop()
     params = params_from(args)
     record = read_record(args.data)
     update, stop = _progress()
@@ -185,16 +213,7 @@ def _report(args: argparse.Namespace, diag: Diagnosis, seconds: float) -> int:
         result["report"] = str(write_report(diag, args.report))
         print(f"report: {result['report']}")
     if args.generate:
-        if args.out_params:
-            run_generate(Path(args.out_params), args.generate)
-        else:
-            fd, tmp = tempfile.mkstemp(suffix=".toml", prefix="cabledamp-extended-")
-            os.close(fd)
-            try:
-                Path(tmp).write_text(to_toml(diag.parameters, header=header), encoding="utf-8")
-                run_generate(Path(tmp), args.generate)
-            finally:
-                Path(tmp).unlink(missing_ok=True)
+        generate_extended(args, diag.parameters, header)
         result["generated"] = args.generate
     write_json(args.json, result)
     return 0

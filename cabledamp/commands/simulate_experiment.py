@@ -75,28 +75,83 @@ def doubts(
     return out
 
 
+def shaker_record(
+    args: argparse.Namespace, params: dict[str, float]
+) -> tuple[dict[str, np.ndarray], dict[str, object]]:
+    """The Sec. 4 record: the controller of --controller DIR (else designed for --params)."""
+    from cabledamp.control.embedded import design_embedded_controller
+    from cabledamp.control.shaker import ShakerTest, shaker_experiment
+
+    if args.controller:
+        from cabledamp.commands.controller_folder import load_controller_folder
+
+        folder = load_controller_folder(args.controller)
+        for note in folder.notes:
+            warn(args, note)
+        ctrl = folder.ctrl
+    else:
+        ctrl = design_embedded_controller(params)
+    fs = 1.0 / float(ctrl.Ts)
+    if args.fs is not None and abs(args.fs - fs) > 1e-6 * fs:
+        raise InputError(
+            "--fs", None, f"the shaker test samples at the controller's rate, {fs:g} Hz; drop --fs"
+        )
+    test = ShakerTest(
+        duration=args.duration or 24.0,
+        amplitude=1.5 if args.amplitude is None else args.amplitude,
+        f0=args.f0,
+        f1=20.0 if args.f1 is None else args.f1,
+    )
+    rec = shaker_experiment(params, ctrl, test, noise=args.noise, seed=args.seed)
+    info: dict[str, object] = {
+        "fs": fs,
+        "amplitude_n": test.amplitude,
+        "f0": test.f0,
+        "f1": test.f1,
+        "lead_in_s": test.lead_in,
+        "controller": args.controller or "designed for --params",
+    }
+    return rec, info
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of the command."""
     add_params_option(parser)
     parser.add_argument(
-        "--experiment", required=True, choices=("drive1", "drive2", "decay"), help="which test"
+        "--experiment",
+        required=True,
+        choices=("drive1", "drive2", "decay", "shaker"),
+        help="which test (shaker: Sec. 4, the embedded controller running, a tip force sweep)",
     )
     add_path_option(
         parser, "--out", OUTPUT_FILE, required=True, metavar="D.csv", help="record to write (CSV)"
     )
-    parser.add_argument("--duration", type=float, help="seconds (default 60 sweep, 10 decay)")
-    parser.add_argument("--fs", type=float, default=1000.0, help="sampling rate, Hz")
+    parser.add_argument(
+        "--duration", type=float, help="seconds (default 60 sweep, 10 decay, 24 shaker)"
+    )
+    parser.add_argument(
+        "--fs", type=float, help="sampling rate, Hz (default 1000; shaker: the controller's)"
+    )
     parser.add_argument("--seed", type=int, default=0, help="noise seed")
     parser.add_argument("--noise", type=float, default=1.0, help="noise scale, 0 = clean")
     parser.add_argument("--f0", type=float, default=0.5, help="sweep start frequency, Hz")
-    parser.add_argument("--f1", type=float, default=30.0, help="sweep end frequency, Hz")
+    parser.add_argument(
+        "--f1", type=float, help="sweep end frequency, Hz (default 30; shaker 20, Sec. 4)"
+    )
     parser.add_argument(
         "--sweep", choices=("logarithmic", "linear"), default="logarithmic", help="sweep law"
     )
     parser.add_argument(
         "--amplitude",
         type=float,
-        help="sweep current amplitude, A (default: the largest that keeps both cables taut)",
+        help="sweep current amplitude, A (default: the largest that keeps both cables taut); "
+        "shaker: the tip force amplitude, N (default 1.5)",
+    )
+    parser.add_argument(
+        "--controller",
+        metavar="DIR",
+        help="shaker: the generated folder whose controller runs (default: the controller "
+        "'cabledamp generate' makes for --params)",
     )
     parser.add_argument(
         "--preload",
@@ -125,11 +180,16 @@ def run(args: argparse.Namespace) -> int:
     params = params_from(args)
     effects = list(active_effects(params))
     info: dict[str, object] = {"experiment": args.experiment, "out": args.out}
-    if args.experiment == "decay":
+    fs = args.fs or 1000.0
+    if args.experiment == "shaker":
+        rec, more = shaker_record(args, params)
+        info.update(more)
+        fs = float(more["fs"])
+    elif args.experiment == "decay":
         rec = decay_experiment(
             params,
             duration=args.duration or 10.0,
-            fs=args.fs,
+            fs=fs,
             noise=args.noise,
             seed=args.seed,
             offset=args.offset,
@@ -140,14 +200,11 @@ def run(args: argparse.Namespace) -> int:
         amplitude = args.amplitude
         if amplitude is not None and not (math.isfinite(amplitude) and amplitude > 0):
             raise InputError("--amplitude", None, "must be a positive current in A")
-        grid = sample_grid(duration, args.fs)
+        grid = sample_grid(duration, fs)
+        f1 = 30.0 if args.f1 is None else args.f1
         if amplitude is None:
-            amplitude = taut_amplitude(
-                params, drive, grid, args.f0, args.f1, args.preload, args.sweep
-            )
-        u = sweep_currents(
-            params, drive, grid, args.f0, args.f1, amplitude, args.preload, args.sweep
-        )
+            amplitude = taut_amplitude(params, drive, grid, args.f0, f1, args.preload, args.sweep)
+        u = sweep_currents(params, drive, grid, args.f0, f1, amplitude, args.preload, args.sweep)
         warnings = doubts(
             params, drive, grid, u, effects, amplitude, check_cables=args.amplitude is not None
         )
@@ -155,9 +212,9 @@ def run(args: argparse.Namespace) -> int:
             params,
             drive,
             duration=duration,
-            fs=args.fs,
+            fs=fs,
             f0=args.f0,
-            f1=args.f1,
+            f1=f1,
             amplitude=amplitude,
             preload=args.preload,
             noise=args.noise,
@@ -171,7 +228,7 @@ def run(args: argparse.Namespace) -> int:
                 "preload_currents": list(i_pre),
                 "amplitude": amplitude,
                 "f0": args.f0,
-                "f1": args.f1,
+                "f1": f1,
                 "sweep": args.sweep,
                 "warnings": warnings,
             }
@@ -182,7 +239,7 @@ def run(args: argparse.Namespace) -> int:
     info.update(
         {
             "samples": len(rec["t"]),
-            "fs": args.fs,
+            "fs": fs,
             "noise": args.noise,
             "seed": args.seed,
             "effects": effects,
@@ -190,7 +247,7 @@ def run(args: argparse.Namespace) -> int:
         }
     )
     print(
-        f"wrote {args.out}: {args.experiment}, {len(rec['t'])} samples at {args.fs:g} Hz, "
+        f"wrote {args.out}: {args.experiment}, {len(rec['t'])} samples at {fs:g} Hz, "
         f"noise x{args.noise:g}, effects: {', '.join(effects) or 'none'}"
     )
     write_json(args.json, info)

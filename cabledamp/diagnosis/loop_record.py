@@ -2,9 +2,9 @@
 
 The model is run in closed loop from the measured tip force, so every sensor is an output to
 explain: x_n, phi1, phi2 and the currents the controller computed from them.  Each channel is
-compared inside the band the shaker excites: the drift below 0.3 Hz (and any offset) removed
-(Sec. 2.1.2) and the sensor noise above `COMPARED_UP_TO_HZ` filtered out, zero phase, from record
-and simulation alike; the samples after the lead-in are cut into contiguous blocks,
+compared inside the band the shaker excites, `COMPARED_FROM_HZ`-`COMPARED_UP_TO_HZ`: the drift
+(below 0.3 Hz, Sec. 2.1.2) and the offsets below it, the sensor noise above it, filtered out
+zero phase from record and simulation alike; the samples after the lead-in are cut into
 alternately for training and held out.
 """
 
@@ -15,14 +15,17 @@ from dataclasses import dataclass
 import numpy as np
 
 from cabledamp.core.errors import InputError
-from cabledamp.diagnosis import record
 from cabledamp.numerics.signals import white_level
 
 CHANNELS = ("x_n", "phi1", "phi2", "i1", "i2")  # compared, in this order
 NEEDED = ("t", "i1", "i2", "phi1", "phi2", "x_n", "w")
 SAMPLE_TIME_RTOL = 1e-3  # the record's sampling may differ this much from the controller's
 LEAD_IN_S = 0.5  # never scored: the controller takes its references and settles
+TAIL_S = 1.5  # nor the end, where the band filter's edge transients sit
 MIN_DURATION_S = 8.0
+# the drift (below 0.3 Hz) moves the currents through the loop (the controller sees the
+# tracker's drift), so the compared band starts above it, inside the 0.5-20 Hz sweep
+COMPARED_FROM_HZ = 1.0
 COMPARED_UP_TO_HZ = 50.0  # above the 20 Hz sweep and its harmonics; the rest is sensor noise
 WHITE_FROM = 0.3  # the white noise level from the spectrum above this fraction of fs
 
@@ -51,12 +54,17 @@ class LoopRecord:
 
 
 def compared(y: np.ndarray, fs: float) -> np.ndarray:
-    """Channels (N x k) as compared: drift removed, low-passed at `COMPARED_UP_TO_HZ`."""
-    from cabledamp.numerics.signals import lowpass
+    """Channels (N x k) as compared: the band `COMPARED_FROM_HZ`-`COMPARED_UP_TO_HZ` (zero
+    phase, 4th-order Butterworth edges; the noise is removed first, so that the high-pass
+    starts from a smooth signal at the record's ends)."""
+    from cabledamp.numerics.signals import highpass, lowpass
 
-    band = record.remove_drift(y, fs)
+    top = min(COMPARED_UP_TO_HZ, 0.4 * fs)
     return np.column_stack(
-        [lowpass(band[:, j], fs, min(COMPARED_UP_TO_HZ, 0.4 * fs)) for j in range(band.shape[1])]
+        [
+            highpass(lowpass(y[:, j], fs, top), fs, COMPARED_FROM_HZ, order=4)
+            for j in range(y.shape[1])
+        ]
     )
 
 
@@ -94,7 +102,7 @@ def prepare_loop_record(
     n = len(t)
     measured = compared(np.column_stack([raw[c] for c in CHANNELS]), fs)
     start = int(round(LEAD_IN_S * fs))
-    edges = np.linspace(start, n, n_blocks + 1).astype(int)
+    edges = np.linspace(start, n - int(round(TAIL_S * fs)), n_blocks + 1).astype(int)
     train = np.zeros(n, bool)
     test = np.zeros(n, bool)
     for j in range(n_blocks):

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
@@ -31,7 +32,7 @@ from cabledamp.derivation.effects import EFFECT_KEYS, EFFECT_NAMES, EFFECTS
 from cabledamp.diagnosis import refit
 from cabledamp.diagnosis.loop_fit import LoopFit, LoopSimulator, NoiseModel, fit_loop, noise_model
 from cabledamp.diagnosis.loop_fit import score as score_outputs
-from cabledamp.diagnosis.loop_record import LoopRecord, prepare_loop_record
+from cabledamp.diagnosis.loop_record import CHANNELS, LoopRecord, prepare_loop_record
 from cabledamp.diagnosis.outputs import MODAL_KEYS, NUMERICAL_ERRORS, modal_to_physical
 
 MIN_IMPROVEMENT = 0.15  # least relative fall of the held-out score that names an effect
@@ -111,6 +112,45 @@ class LoopDiagnosis:
     def gap_after(self) -> float:
         """Held-out x_n gap of the final model."""
         return self.final.gap
+
+    def as_json(self) -> dict[str, Any]:
+        """The ``--json`` result: the diagnose keys, and the closed-loop evidence."""
+        floor = dict(zip(CHANNELS, map(float, self.noise.gap_floor), strict=True))
+        return {
+            "missing_effect": self.missing_effects[0] if self.missing_effects else "none",
+            "missing_effects": list(self.missing_effects),
+            "gap_before": self.gap_before,
+            "gap_after": self.gap_after,
+            "parameters": dict(self.parameters),
+            "closed_loop": {
+                "sample_time_s": float(self.ctrl.Ts),
+                "io_delay_samples": int(self.ctrl.n_delay),
+                "score_before": self.baseline.score,
+                "score_after": self.final.score,
+                "unexplained_above": UNEXPLAINED_SCORE,
+                "channel_gaps_before": self.baseline.gaps,
+                "channel_gaps_after": self.final.gaps,
+                "noise_floor_gaps": floor,
+                "rounds": [
+                    {
+                        "effects": list(r.effects),
+                        "score": r.score,
+                        "added": r.added,
+                        "candidates": [
+                            {
+                                "name": c.name,
+                                "score": c.fit.score if c.fit else None,
+                                "improvement": c.improvement if c.fit else None,
+                                "passes": c.passes,
+                                "note": c.note,
+                            }
+                            for c in r.ranking
+                        ],
+                    }
+                    for r in self.rounds
+                ],
+            },
+        }
 
 
 def _distinct(name: str, fit: LoopFit, fs: float) -> str:
