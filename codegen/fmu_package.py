@@ -28,6 +28,7 @@ from typing import Any
 
 from cabledamp import __version__
 from cabledamp.codegen.emit import CASADI_VERSION, emit_c
+from cabledamp.codegen.fmu_controller import controller_context, controller_fmu
 from cabledamp.codegen.fmu_spec import DEFAULT_CS_MAX_STEP, FmuSpec, fmu_spec
 from cabledamp.codegen.fmu_units import base_units
 from cabledamp.codegen.render import TEMPLATE_PACKAGE, render
@@ -71,7 +72,10 @@ def _xml_number(v: float) -> str:
 def _render_files(spec: FmuSpec, guid: str, casadi_files: dict[str, bytes]) -> dict[str, bytes]:
     base = _casadi_basename(spec)
     wrapper = f"{spec.model_identifier}.c"
-    source_files = [wrapper, f"{base}.c"]
+    if wrapper in casadi_files:
+        raise ValueError(f"the model identifier {spec.model_identifier} names a model file")
+    source_files = [wrapper, *sorted(n for n in casadi_files if n.endswith(".c"))]
+    reals = [v for v in spec.variables if v.type == "Real"]
     ctx: dict[str, Any] = {
         "model_identifier": spec.model_identifier,
         "model_name": spec.model_name,
@@ -80,15 +84,17 @@ def _render_files(spec: FmuSpec, guid: str, casadi_files: dict[str, bytes]) -> d
         "version": __version__,
         "generation_tool": f"cabledamp {__version__} (CasADi {CASADI_VERSION})",
         "closed_loop": spec.closed_loop,
-        "casadi_header": f"{base}.h",
+        "controller_only": spec.controller_only,
+        "model_exchange": not spec.controller_only,
+        "casadi_header": "cabledamp_controller.h" if spec.controller_only else f"{base}.h",
         "nx": spec.nx,
         "np": spec.np_,
         "ns": spec.ns,
-        "n_real": len(spec.variables),
+        "n_real": len(reals),
         "off": spec.offsets,
         "fn": spec.fn_names,
         "functions": [f.name() for f in spec.functions],
-        "variables": spec.variables,
+        "variables": reals,
         "nominals": [repr(float(v)) for v in spec.nominals],
         "y_vr": spec.y_vr,
         "nz": len(spec.switches),
@@ -105,12 +111,14 @@ def _render_files(spec: FmuSpec, guid: str, casadi_files: dict[str, bytes]) -> d
         "stop_time": "1",
         "tolerance": "1e-08",
         "step_size": _xml_number(spec.ts if spec.ts is not None else 1e-3),
+        **(controller_context(spec) if spec.controller_only else {}),
     }
     xml_vars = []
     for v in spec.variables:
         xml_vars.append(
             {
                 "name": v.name,
+                "type": v.type,
                 "vr": v.vr,
                 "description": v.description,
                 "causality": v.causality,
@@ -118,7 +126,7 @@ def _render_files(spec: FmuSpec, guid: str, casadi_files: dict[str, bytes]) -> d
                 "initial": v.initial,
                 "unit": v.unit,
                 "nominal": _xml_number(v.nominal) if v.nominal is not None else None,
-                "start": _xml_number(v.start) if v.start is not None else None,
+                "start": v.start_xml,
                 "derivative": v.derivative,
             }
         )
@@ -170,11 +178,20 @@ class FmuSources:
 
 
 def fmu_sources(
-    params: Params, closed_loop: bool = False, cs_max_step: float = DEFAULT_CS_MAX_STEP
+    params: Params,
+    closed_loop: bool = False,
+    cs_max_step: float = DEFAULT_CS_MAX_STEP,
+    controller: bool = False,
 ) -> FmuSources:
-    """Render modelDescription.xml, the sources and buildDescription.xml (deterministic)."""
-    spec = fmu_spec(params, closed_loop, cs_max_step)
-    casadi_files = _emit_casadi(spec)
+    """Render modelDescription.xml, the sources and buildDescription.xml (deterministic): of
+    the plant, the closed loop, or (``controller``) the controller alone."""
+    if controller and closed_loop:
+        raise ValueError("an FMU is of the closed loop or of the controller, not both")
+    if controller:
+        spec, casadi_files = controller_fmu(params)
+    else:
+        spec = fmu_spec(params, closed_loop, cs_max_step)
+        casadi_files = _emit_casadi(spec)
     guid = content_guid(_render_files(spec, "", casadi_files))
     return FmuSources(spec, guid, _render_files(spec, guid, casadi_files))
 
@@ -276,6 +293,12 @@ class FmuExport:
     sha256_sources: str
     notes: tuple[str, ...]
     ts: float | None
+    controller: bool = False  # the controller alone (Co-Simulation only)
+
+    @property
+    def fmi_types(self) -> tuple[str, ...]:
+        """The FMI 2.0 interfaces the FMU has."""
+        return ("CoSimulation",) if self.controller else ("ModelExchange", "CoSimulation")
 
 
 def export_fmu(
@@ -284,9 +307,11 @@ def export_fmu(
     closed_loop: bool = False,
     cs_max_step: float = DEFAULT_CS_MAX_STEP,
     cc: str | None = None,
+    controller: bool = False,
 ) -> FmuExport:
-    """Write the FMU (sources, modelDescription.xml and a Linux x86-64 binary) to ``out``."""
-    src = fmu_sources(params, closed_loop, cs_max_step)
+    """Write the FMU (sources, modelDescription.xml and a Linux x86-64 binary) to ``out``: of
+    the plant, of plant and controller (``closed_loop``) or of the controller (``controller``)."""
+    src = fmu_sources(params, closed_loop, cs_max_step, controller)
     ident = src.spec.model_identifier
     with tempfile.TemporaryDirectory(prefix="cabledamp-fmu-") as tmp:
         sdir = Path(tmp) / "sources"
@@ -315,4 +340,5 @@ def export_fmu(
         sha256_sources=h.hexdigest(),
         notes=tuple(src.spec.notes),
         ts=src.spec.ts,
+        controller=controller,
     )

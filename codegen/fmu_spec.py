@@ -120,6 +120,7 @@ class FmuSpec:
     switches: list[Switch] = field(default_factory=list)
     params: Params = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    controller_only: bool = False  # the controller FMU (Co-Simulation only, no plant)
 
     def by_name(self, name: str) -> Variable:
         """The variable with this name."""
@@ -295,8 +296,9 @@ def _cs_max_step_rows(cs_max_step: float) -> Rows:
     ]
 
 
-def _controller_blocks(ctrl: Any, ctrl_design: Any) -> list[tuple[str, Rows]]:
-    """The controller's discrete states and its sample time (closed loop only)."""
+def controller_blocks(ctrl: Any, names: list[str]) -> list[tuple[str, Rows]]:
+    """The controller's discrete states (named ``names``) and its sample time: the closed
+    loop's and the controller FMU's."""
     states = [
         _row(
             f"controller.{n}",
@@ -307,7 +309,7 @@ def _controller_blocks(ctrl: Any, ctrl_design: Any) -> list[tuple[str, Rows]]:
             start=float(ctrl.s0[j]),
             description=f"controller state {n} (updated at each sample)",
         )
-        for j, n in enumerate(str(z) for z in ctrl_design.s)
+        for j, n in enumerate(names)
     ]
     ts = _row(
         "controller.Ts",
@@ -344,7 +346,7 @@ def _blocks(
         ("hmax", _cs_max_step_rows(cs_max_step)),
     ]
     if closed:
-        blocks += _controller_blocks(ctrl, ctrl_design)
+        blocks += controller_blocks(ctrl, [str(z) for z in ctrl_design.s])
     return blocks
 
 
@@ -397,7 +399,7 @@ def _plant_functions(model: Model, prefix: str, notes: list[str]) -> _PlantFunct
     return _PlantFunctions(ode, forces, functions, fn_names, switches)
 
 
-def _variables(blocks: list[tuple[str, Rows]]) -> tuple[list[Variable], dict[str, int]]:
+def number_variables(blocks: list[tuple[str, Rows]]) -> tuple[list[Variable], dict[str, int]]:
     """The variables numbered in block order, and the offset of each block."""
     variables: list[Variable] = []
     off: dict[str, int] = {}
@@ -461,7 +463,7 @@ def fmu_spec(
         fn_names["controller"] = ctrl.step.name()
     x0 = np.asarray(equilibrium(model, params, u0, np.zeros(3)), float)
     nominals = _nominals(model, params, x0, u0)
-    variables, off = _variables(
+    variables, off = number_variables(
         _blocks(model, params, x0, nominals, cs_max_step, ctrl, ctrl_design)
     )
     ns, ts, y_vr = _sampling(ctrl, ctrl_design, variables)

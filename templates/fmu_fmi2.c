@@ -10,16 +10,27 @@
  * (split at the controller's sample instants in a closed loop, CD_CLOSED_LOOP).  Model Exchange
  * has CD_NZ event indicators when the model has sign/max nodes (see the configuration).
  *
+ * CD_CONTROLLER_ONLY (the controller FMU, Co-Simulation only): no plant; the inputs are the
+ * measurements y, and fmi2DoStep runs the generated controller API (cabledamp_controller.h) once
+ * per Ts of the communication step, the inputs held; a step that is not a whole multiple of Ts
+ * is refused.  The API's integer fault flag and count are Integer outputs, its fault reset a
+ * Boolean input.
+ *
  * No heap allocation of its own: the instance and its work arrays come from the host's
  * allocateMemory callback and go back through freeMemory.
  */
 #include <math.h>
 #include <stddef.h>
+#include <stdio.h>
 #include <string.h>
 
 #include "fmi2Functions.h"
 /* the model: its CasADi header, sizes, value references, start values, kinds and nominals */
 #include "cabledamp_fmu_config.h"
+
+#ifndef CD_NONFINITE_INPUTS
+#define CD_NONFINITE_INPUTS 0 /* 1: an input may be set to NaN or +-inf (a sensor fault) */
+#endif
 
 typedef int (*cd_casadi_fn)(const casadi_real **arg, casadi_real **res, casadi_int *iw,
                             casadi_real *w, int mem);
@@ -51,6 +62,10 @@ typedef struct {
 #ifdef CD_NZ
     double mode[CD_NZ]; /* Model Exchange: the switches' modes, changed only at events */
 #endif
+#ifdef CD_CONTROLLER_ONLY
+    cabledamp_controller_t ctl; /* the controller API's state (its arg/res are set per call) */
+    fmi2Boolean fault_reset;    /* input: reset the fault count before each fmi2DoStep */
+#endif
 } cd_data;
 
 typedef struct {
@@ -66,8 +81,10 @@ typedef struct {
     casadi_real **res;
     casadi_int *iw;
     casadi_real *w;
+#ifndef CD_CONTROLLER_ONLY
     double xtmp[CD_NX];
     double tmp[CD_NX];
+#endif
 } cd_instance;
 
 static void cd_log(cd_instance *c, fmi2Status status, const char *category, const char *msg)
@@ -84,6 +101,7 @@ static fmi2Status cd_fail(cd_instance *c, const char *msg)
     return fmi2Error;
 }
 
+#ifndef CD_CONTROLLER_ONLY
 static int cd_call(cd_instance *c, cd_casadi_fn f)
 {
     return f(c->arg, c->res, c->iw, c->w, 0);
@@ -253,6 +271,27 @@ static fmi2Status cd_refresh(cd_instance *c)
     if (cd_forces(c)) return cd_fail(c, "output evaluation failed");
     return fmi2OK;
 }
+#else /* CD_CONTROLLER_ONLY */
+
+/* one sample of the controller API on the held inputs y = r[CD_Y ..]: u and s into r */
+static int cd_sample(cd_instance *c)
+{
+    casadi_real u[CABLEDAMP_CONTROLLER_NU];
+    int i;
+    if (cabledamp_controller_update(&c->d.ctl, c->d.r + CD_Y, u)) return 1;
+    for (i = 0; i < CABLEDAMP_CONTROLLER_NU; ++i) c->d.r[CD_U + i] = u[i];
+    for (i = 0; i < CABLEDAMP_CONTROLLER_NS; ++i) c->d.r[CD_S + i] = c->d.ctl.s[i];
+    c->d.k_next += 1;
+    return 0;
+}
+
+/* the outputs change only in fmi2DoStep */
+static fmi2Status cd_refresh(cd_instance *c)
+{
+    (void)c;
+    return fmi2OK;
+}
+#endif /* CD_CONTROLLER_ONLY */
 
 static void cd_defaults(cd_instance *c)
 {
@@ -266,6 +305,10 @@ static void cd_defaults(cd_instance *c)
         int k;
         for (k = 0; k < CD_NZ; ++k) c->d.mode[k] = 1.0;
     }
+#endif
+#ifdef CD_CONTROLLER_ONLY
+    cabledamp_controller_init(&c->d.ctl, c->d.r + CD_S);
+    c->d.fault_reset = fmi2False;
 #endif
 }
 
@@ -398,7 +441,12 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component comp)
     if (!c) return fmi2Error;
     if (c->d.phase != PH_INIT)
         return cd_fail(c, "fmi2ExitInitializationMode: not in initialization mode");
+#ifdef CD_CONTROLLER_ONLY
+    if (c->type != fmi2CoSimulation) return cd_fail(c, "the controller FMU is Co-Simulation only");
+    cabledamp_controller_init(&c->d.ctl, c->d.r + CD_S); /* from the states' start values */
+#else
     if (!(c->d.r[CD_HMAX] > 0.0)) return cd_fail(c, "cs_max_step must be positive");
+#endif
     status = cd_refresh(c); /* fixes the initial controller output (closed loop) */
     if (status != fmi2OK) return status;
 #ifdef CD_NZ
@@ -470,14 +518,79 @@ fmi2Status fmi2SetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t
         if (vr[i] >= CD_NR) return cd_fail(c, "fmi2SetReal: unknown value reference");
         if (!cd_settable(c, cd_kind[vr[i]]))
             return cd_fail(c, "fmi2SetReal: this variable cannot be set now");
-        if (!isfinite(value[i])) return cd_fail(c, "fmi2SetReal: value is not finite");
+        if (!isfinite(value[i]) && !(CD_NONFINITE_INPUTS && cd_kind[vr[i]] == K_INPUT))
+            return cd_fail(c, "fmi2SetReal: value is not finite");
     }
     for (i = 0; i < nvr; ++i) c->d.r[vr[i]] = value[i];
     return fmi2OK;
 }
 
+#ifdef CD_CONTROLLER_ONLY
+/* Integer outputs: the controller API's fault flag and count; Boolean input: the fault reset */
 fmi2Status fmi2GetInteger(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
                           fmi2Integer value[])
+{
+    cd_instance *c = (cd_instance *)comp;
+    size_t i;
+    if (!c) return fmi2Error;
+    if (nvr > 0 && (!vr || !value)) return cd_fail(c, "fmi2GetInteger: null argument");
+    for (i = 0; i < nvr; ++i) {
+        if (vr[i] == CD_VR_FAULT_FLAG) value[i] = (fmi2Integer)cabledamp_controller_fault_flag(&c->d.ctl);
+        else if (vr[i] == CD_VR_FAULT_COUNT) value[i] = (fmi2Integer)cabledamp_controller_fault_count(&c->d.ctl);
+        else return cd_fail(c, "fmi2GetInteger: unknown value reference");
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetInteger(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
+                          const fmi2Integer value[])
+{
+    (void)vr;
+    (void)value;
+    if (!comp) return fmi2Error;
+    return nvr == 0 ? fmi2OK : cd_fail((cd_instance *)comp, "the Integer variables are outputs");
+}
+
+fmi2Status fmi2GetBoolean(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
+                          fmi2Boolean value[])
+{
+    cd_instance *c = (cd_instance *)comp;
+    size_t i;
+    if (!c) return fmi2Error;
+    if (nvr > 0 && (!vr || !value)) return cd_fail(c, "fmi2GetBoolean: null argument");
+    for (i = 0; i < nvr; ++i) {
+        if (vr[i] != CD_VR_FAULT_RESET) return cd_fail(c, "fmi2GetBoolean: unknown value reference");
+        value[i] = c->d.fault_reset;
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetBoolean(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
+                          const fmi2Boolean value[])
+{
+    cd_instance *c = (cd_instance *)comp;
+    size_t i;
+    if (!c) return fmi2Error;
+    if (nvr > 0 && (!vr || !value)) return cd_fail(c, "fmi2SetBoolean: null argument");
+    for (i = 0; i < nvr; ++i) {
+        if (vr[i] != CD_VR_FAULT_RESET) return cd_fail(c, "fmi2SetBoolean: unknown value reference");
+        if (!cd_settable(c, K_INPUT)) return cd_fail(c, "fmi2SetBoolean: this variable cannot be set now");
+    }
+    for (i = 0; i < nvr; ++i) c->d.fault_reset = value[i] ? fmi2True : fmi2False;
+    return fmi2OK;
+}
+#else
+fmi2Status fmi2GetInteger(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
+                          fmi2Integer value[])
+{
+    (void)vr;
+    (void)value;
+    if (!comp) return fmi2Error;
+    return nvr == 0 ? fmi2OK : cd_fail((cd_instance *)comp, "the FMU has no Integer variables");
+}
+
+fmi2Status fmi2SetInteger(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
+                          const fmi2Integer value[])
 {
     (void)vr;
     (void)value;
@@ -494,24 +607,6 @@ fmi2Status fmi2GetBoolean(fmi2Component comp, const fmi2ValueReference vr[], siz
     return nvr == 0 ? fmi2OK : cd_fail((cd_instance *)comp, "the FMU has no Boolean variables");
 }
 
-fmi2Status fmi2GetString(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
-                         fmi2String value[])
-{
-    (void)vr;
-    (void)value;
-    if (!comp) return fmi2Error;
-    return nvr == 0 ? fmi2OK : cd_fail((cd_instance *)comp, "the FMU has no String variables");
-}
-
-fmi2Status fmi2SetInteger(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
-                          const fmi2Integer value[])
-{
-    (void)vr;
-    (void)value;
-    if (!comp) return fmi2Error;
-    return nvr == 0 ? fmi2OK : cd_fail((cd_instance *)comp, "the FMU has no Integer variables");
-}
-
 fmi2Status fmi2SetBoolean(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
                           const fmi2Boolean value[])
 {
@@ -519,6 +614,16 @@ fmi2Status fmi2SetBoolean(fmi2Component comp, const fmi2ValueReference vr[], siz
     (void)value;
     if (!comp) return fmi2Error;
     return nvr == 0 ? fmi2OK : cd_fail((cd_instance *)comp, "the FMU has no Boolean variables");
+}
+#endif
+
+fmi2Status fmi2GetString(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
+                         fmi2String value[])
+{
+    (void)vr;
+    (void)value;
+    if (!comp) return fmi2Error;
+    return nvr == 0 ? fmi2OK : cd_fail((cd_instance *)comp, "the FMU has no String variables");
 }
 
 fmi2Status fmi2SetString(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
@@ -608,6 +713,7 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component comp, const fmi2ValueRefer
 }
 
 /* ---------------------------------------------------------------- Model Exchange */
+#ifndef CD_CONTROLLER_ONLY
 
 fmi2Status fmi2EnterEventMode(fmi2Component comp)
 {
@@ -746,6 +852,8 @@ fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component comp, fmi2Real x_nomi
     return fmi2OK;
 }
 
+#endif /* CD_CONTROLLER_ONLY */
+
 /* ---------------------------------------------------------------- Co-Simulation */
 
 fmi2Status fmi2SetRealInputDerivatives(fmi2Component comp, const fmi2ValueReference vr[],
@@ -771,6 +879,7 @@ fmi2Status fmi2GetRealOutputDerivatives(fmi2Component comp, const fmi2ValueRefer
                     : cd_fail((cd_instance *)comp, "output derivatives are not provided (maxOutputDerivativeOrder=0)");
 }
 
+#ifndef CD_CONTROLLER_ONLY
 /* integrate r[CD_X] over dt in equal RK4 substeps no longer than r[CD_HMAX] */
 static fmi2Status cd_integrate(cd_instance *c, double dt)
 {
@@ -787,6 +896,28 @@ static fmi2Status cd_integrate(cd_instance *c, double dt)
     }
     return fmi2OK;
 }
+#else
+/* a communication step of n Ts (n >= 0 whole, to within CD_STEP_RTOL of Ts): n controller
+   samples on the held inputs; with fault_reset true, the fault reset comes first */
+static fmi2Status cd_controller_steps(cd_instance *c, double h)
+{
+    double ratio = h / CD_TS;
+    double n = floor(ratio + 0.5);
+    long k;
+    if (fabs(ratio - n) > CD_STEP_RTOL) {
+        char msg[200];
+        snprintf(msg, sizeof msg,
+                 "fmi2DoStep: communication step %.17g s is not a whole multiple of the "
+                 "controller's sample time Ts = %.17g s (controller.Ts)", h, CD_TS);
+        return cd_fail(c, msg);
+    }
+    if (c->d.fault_reset) cabledamp_controller_fault_reset(&c->d.ctl);
+    for (k = 0; k < (long)n; ++k) {
+        if (cd_sample(c)) return cd_fail(c, "controller evaluation failed");
+    }
+    return fmi2OK;
+}
+#endif
 
 fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real currentCommunicationPoint,
                       fmi2Real communicationStepSize,
@@ -821,6 +952,9 @@ fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real currentCommunicationPoint,
         if (status != fmi2OK) return status;
         c->d.time = t_seg;
     }
+#elif defined(CD_CONTROLLER_ONLY)
+    status = cd_controller_steps(c, communicationStepSize);
+    if (status != fmi2OK) return status;
 #else
     status = cd_integrate(c, communicationStepSize);
     if (status != fmi2OK) return status;
