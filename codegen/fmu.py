@@ -13,7 +13,9 @@ The parts, one module each:
 * `codegen.fmu_spec`: the variable table and the functions (`fmu_spec`, `FmuSpec`);
 * `codegen.fmu_units`: unit strings as FMI units (`base_units`, `per_second`);
 * `codegen.fmu_structure`: the ``ModelStructure`` (`model_structure`);
-* `codegen.fmu_package`: rendering, GUID, binary and zip (`fmu_sources`, `export_fmu`).
+* `codegen.fmu_package`: rendering, GUID, binary and zip (`fmu_sources`, `export_fmu`);
+* `codegen.fmu_controller`: the controller FMU (``export-fmu --controller``): the generated
+  controller C alone, Co-Simulation, one controller sample per ``Ts`` (`controller_fmu`).
 
 Model Exchange event indicators: one per ``sign`` and ``Max`` node of ``model.rhs()``
 (`cabledamp.derivation.switches.model_switches`; coulomb_friction: phid1, phid2; cable_slack:
@@ -25,6 +27,7 @@ ODE and the switching function (g, a, b) are CasADi functions of the same model 
 
 from __future__ import annotations
 
+from cabledamp.codegen.fmu_controller import CONTROLLER_ID, STEP_RTOL, controller_fmu
 from cabledamp.codegen.fmu_package import (
     BINARY_DIR,
     CASADI_EXTRA_FLAGS,
@@ -57,9 +60,11 @@ __all__ = [
     "BINARY_DIR",
     "CASADI_EXTRA_FLAGS",
     "CLOSED_LOOP_ID",
+    "CONTROLLER_ID",
     "DEFAULT_CS_MAX_STEP",
     "FMI_HEADERS",
     "PLANT_ID",
+    "STEP_RTOL",
     "STRICT_FLAGS",
     "SW_MAX",
     "SW_SIGN",
@@ -74,6 +79,7 @@ __all__ = [
     "build_binary",
     "build_commands",
     "content_guid",
+    "controller_fmu",
     "export_fmu",
     "fmi_include_dir",
     "fmu_sources",

@@ -2,7 +2,9 @@
 
 Of the plant (inputs i1, i2, x, xd, w; outputs x_n, phi1, phi2, F_1, F_2), or with
 ``--closed-loop`` of plant and embedded discrete controller (inputs x, xd, w; outputs x_n,
-phi1, phi2, i1, i2, F_1, F_2).  The FMU carries its sources and a Linux x86-64 binary.
+phi1, phi2, i1, i2, F_1, F_2), or with ``--controller`` of the embedded controller alone
+(Co-Simulation; inputs x_n, phi1, phi2, x; outputs i1, i2, fault_flag, fault_count).  The FMU
+carries its sources and a Linux x86-64 binary.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from pathlib import Path
 
 from cabledamp.codegen.fmu import (
     CLOSED_LOOP_ID,
+    CONTROLLER_ID,
     DEFAULT_CS_MAX_STEP,
     PLANT_ID,
     FmuBuildError,
@@ -37,12 +40,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="plant and the embedded discrete controller together (inputs x, xd, w)",
     )
+    parser.add_argument(
+        "--controller",
+        action="store_true",
+        help="the embedded controller alone, Co-Simulation, one sample per Ts "
+        "(inputs x_n, phi1, phi2, x; outputs i1, i2, fault_flag, fault_count); "
+        "not with --closed-loop",
+    )
     add_path_option(
         parser,
         "--out",
         OUTPUT_FILE,
         metavar="FILE.fmu",
-        help=f"output file (default: {PLANT_ID}.fmu or {CLOSED_LOOP_ID}.fmu here)",
+        help=f"output file (default: {PLANT_ID}.fmu, {CLOSED_LOOP_ID}.fmu or "
+        f"{CONTROLLER_ID}.fmu here)",
     )
     parser.add_argument(
         "--cs-max-step",
@@ -56,8 +67,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Write the FMU; --json writes its GUID, files, variables and notes."""
+    if args.controller and args.closed_loop:
+        raise InputError(
+            "<command line>",
+            "--controller",
+            "is the controller alone and --closed-loop plant and controller: give one of them",
+        )
     params = params_from(args)
-    default = f"{CLOSED_LOOP_ID if args.closed_loop else PLANT_ID}.fmu"
+    ident = CONTROLLER_ID if args.controller else CLOSED_LOOP_ID if args.closed_loop else PLANT_ID
+    default = f"{ident}.fmu"
     out = Path(args.out or default)
     if out.suffix.lower() != ".fmu":
         raise InputError(str(out), "--out", "the output file name must end in .fmu")
@@ -66,12 +84,21 @@ def run(args: argparse.Namespace) -> int:
     if not (args.cs_max_step > 0.0 and args.cs_max_step < float("inf")):
         raise InputError("<command line>", "--cs-max-step", "must be a positive number of s")
     try:
-        result = export_fmu(params, out, closed_loop=args.closed_loop, cs_max_step=args.cs_max_step)
+        result = export_fmu(
+            params,
+            out,
+            closed_loop=args.closed_loop,
+            cs_max_step=args.cs_max_step,
+            controller=args.controller,
+        )
     except FmuBuildError as exc:
         print(f"cabledamp export-fmu: {exc}", file=sys.stderr)
         return 1
-    kind = "closed loop (plant + controller)" if result.closed_loop else "plant"
-    print(f"wrote {result.path} ({kind}, FMI 2.0 ME + CS, {result.n_states} states)")
+    if result.controller:
+        print(f"wrote {result.path} (controller, FMI 2.0 CS, one sample per communication Ts)")
+    else:
+        kind = "closed loop (plant + controller)" if result.closed_loop else "plant"
+        print(f"wrote {result.path} ({kind}, FMI 2.0 ME + CS, {result.n_states} states)")
     print(f"  GUID {result.guid}")
     if result.ts is not None:
         print(f"  controller sample time {result.ts:g} s")
@@ -84,8 +111,9 @@ def run(args: argparse.Namespace) -> int:
             "guid": result.guid,
             "model_identifier": result.model_identifier,
             "closed_loop": result.closed_loop,
+            "controller": result.controller,
             "fmi_version": "2.0",
-            "fmi_types": ["ModelExchange", "CoSimulation"],
+            "fmi_types": list(result.fmi_types),
             "n_states": result.n_states,
             "Ts": result.ts,
             "files": list(result.files),
