@@ -44,14 +44,15 @@ def tip_force(t: np.ndarray, Ts: float) -> np.ndarray:
 
 
 class Slave:
-    """A Co-Simulation FMU instance, its variables by name."""
+    """A Co-Simulation FMU instance (an .fmu file, or an unzipped one's folder), its variables
+    by name."""
 
     def __init__(self, fmu: str | Path, work: Path, start: dict[str, float] | None = None):
         md = read_model_description(str(fmu))
         self.vr = {v.name: v.valueReference for v in md.modelVariables}
         self.fmu = FMU2Slave(
             guid=md.guid,
-            unzipDirectory=extract(str(fmu), str(work)),
+            unzipDirectory=str(fmu) if Path(fmu).is_dir() else extract(str(fmu), str(work)),
             modelIdentifier=md.coSimulation.modelIdentifier,
             instanceName=md.coSimulation.modelIdentifier,
         )

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from cabledamp.core.params import Params
@@ -29,35 +28,10 @@ def other_params() -> Params:
 @pytest.fixture(scope="session")
 def c_controller(tmp_path_factory):
     """generated/controller.c compiled as a shared library, called through ctypes."""
-    import ctypes
-    import os
-    import subprocess
-    from pathlib import Path
+    from fmu_support import compiled_controller
 
     src = Path(__file__).resolve().parents[1] / "generated" / "controller.c"
-    lib = tmp_path_factory.mktemp("cctrl") / "libcontroller.so"
-    cc = os.environ.get("CC", "cc")
-    subprocess.run(
-        [cc, "-std=c99", "-O2", "-fPIC", "-shared", str(src), "-o", str(lib), "-lm"], check=True
-    )
-    dll = ctypes.CDLL(str(lib))
-    ll, dbl = ctypes.c_longlong, ctypes.c_double
-    sz = [ll() for _ in range(4)]
-    dll.cabledamp_controller_step_work(*[ctypes.byref(v) for v in sz])
-    n_arg, n_res, n_iw, n_w = (max(int(v.value), 1) for v in sz)
-    PD = ctypes.POINTER(dbl)
-
-    def step(y, s):
-        y_c = (dbl * 4)(*y)
-        s_c = (dbl * len(s))(*s)
-        u_c, sn_c, f_c = (dbl * 2)(), (dbl * len(s))(), (dbl * 2)()
-        arg = (PD * n_arg)(ctypes.cast(y_c, PD), ctypes.cast(s_c, PD))
-        res = (PD * n_res)(ctypes.cast(u_c, PD), ctypes.cast(sn_c, PD), ctypes.cast(f_c, PD))
-        iw, w = (ll * n_iw)(), (dbl * n_w)()
-        assert dll.cabledamp_controller_step(arg, res, iw, w, 0) == 0
-        return np.array(u_c[:]), np.array(sn_c[:]), np.array(f_c[:])
-
-    return step
+    return compiled_controller(src, tmp_path_factory.mktemp("cctrl") / "libcontroller.so")
 
 
 @pytest.fixture(scope="session")
@@ -93,3 +67,11 @@ def loop_fmu(alt_params, tmp_path_factory):
     from cabledamp.codegen.fmu import export_fmu
 
     return export_fmu(alt_params, tmp_path_factory.mktemp("loop") / "loop.fmu", closed_loop=True)
+
+
+@pytest.fixture(scope="session")
+def ctrl_fmu(alt_params, tmp_path_factory):
+    """The controller FMU of alt_params (export-fmu --controller)."""
+    from cabledamp.codegen.fmu import export_fmu
+
+    return export_fmu(alt_params, tmp_path_factory.mktemp("ctrl") / "ctrl.fmu", controller=True)

@@ -3,6 +3,8 @@ tolerances' reasons)."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from cabledamp.derivation.effects import build_model
@@ -75,3 +77,34 @@ def model_exchange(path: object, **options: object) -> np.ndarray:
     return simulate_fmu(
         str(path), fmi_type="ModelExchange", solver="CVode", relative_tolerance=ME_RTOL, **options
     )
+
+
+def compiled_controller(src: Path, lib: Path):
+    """A controller.c (CasADi's ``cabledamp_controller_step``) compiled as a shared library:
+    step(y, s) -> (u, s_next, fault), called through ctypes."""
+    import ctypes
+    import os
+    import subprocess
+
+    cc = os.environ.get("CC", "cc")
+    subprocess.run(
+        [cc, "-std=c99", "-O2", "-fPIC", "-shared", str(src), "-o", str(lib), "-lm"], check=True
+    )
+    dll = ctypes.CDLL(str(lib))
+    ll, dbl = ctypes.c_longlong, ctypes.c_double
+    sz = [ll() for _ in range(4)]
+    dll.cabledamp_controller_step_work(*[ctypes.byref(v) for v in sz])
+    n_arg, n_res, n_iw, n_w = (max(int(v.value), 1) for v in sz)
+    PD = ctypes.POINTER(dbl)
+
+    def step(y, s):
+        y_c = (dbl * 4)(*y)
+        s_c = (dbl * len(s))(*s)
+        u_c, sn_c, f_c = (dbl * 2)(), (dbl * len(s))(), (dbl * 2)()
+        arg = (PD * n_arg)(ctypes.cast(y_c, PD), ctypes.cast(s_c, PD))
+        res = (PD * n_res)(ctypes.cast(u_c, PD), ctypes.cast(sn_c, PD), ctypes.cast(f_c, PD))
+        iw, w = (ll * n_iw)(), (dbl * n_w)()
+        assert dll.cabledamp_controller_step(arg, res, iw, w, 0) == 0
+        return np.array(u_c[:]), np.array(sn_c[:]), np.array(f_c[:])
+
+    return step
