@@ -98,28 +98,26 @@ def _current_rows(u_pre: tuple[float, ...]) -> Rows:
     ]
 
 
+def _integer_output(name: str, description: str) -> dict[str, Any]:
+    """A discrete Integer output starting at 0."""
+    return _row(
+        name,
+        "output",
+        "discrete",
+        "exact",
+        K_CALC,
+        start=0,
+        type="Integer",
+        description=description,
+    )
+
+
 def _fault_rows() -> Rows:
     """fault_flag, fault_count (Integer outputs) and fault_reset (Boolean input)."""
-    flag = _row(
-        "fault_flag",
-        "output",
-        "discrete",
-        "exact",
-        K_CALC,
-        start=0,
-        type="Integer",
-        description="fault bits of the last sample (1 range, 2 jump, 4 stuck, 8 frozen; 0: valid)",
+    flag = _integer_output(
+        "fault_flag", "fault bits of the last sample (1 range, 2 jump, 4 stuck, 8 frozen; 0: valid)"
     )
-    count = _row(
-        "fault_count",
-        "output",
-        "discrete",
-        "exact",
-        K_CALC,
-        start=0,
-        type="Integer",
-        description="faulty samples since the start or the last fault reset",
-    )
+    count = _integer_output("fault_count", "faulty samples since the start or the last fault reset")
     reset = _row(
         "fault_reset",
         "input",

@@ -108,3 +108,19 @@ def compiled_controller(src: Path, lib: Path):
         return np.array(u_c[:]), np.array(sn_c[:]), np.array(f_c[:])
 
     return step
+
+
+def rebuilt_by_fmpy(fmu: Path, model_identifier: str, work: Path) -> tuple[Path, Path]:
+    """The FMU unzipped into work/fmu with its binary rebuilt from sources/ by FMPy's CMake
+    build: (unzipped folder, the rebuilt binary)."""
+    from fmpy import extract
+    from fmpy.build import build_platform_binary
+
+    unzipped = work / "fmu"
+    extract(str(fmu), str(unzipped))
+    binary = unzipped / "binaries" / "linux64" / f"{model_identifier}.so"
+    binary.unlink()
+    (work / "build").mkdir()
+    build_platform_binary(str(unzipped), build_dir=work / "build")
+    assert binary.is_file()
+    return unzipped, binary

@@ -40,6 +40,7 @@ from fmu_support import (
     held_reference,
     model_exchange,
     plant_signals,
+    rebuilt_by_fmpy,
     rel_err,
     table,
 )
@@ -213,15 +214,7 @@ def test_parameter_change_through_start_values(alt_params, plant_fmu, fmi_type):
 
 def test_rebuilt_from_its_own_sources_gives_the_same_results(plant_fmu, tmp_path):
     """FMPy's CMake build from sources/ and the wrapper's strict build both reproduce the FMU."""
-    from fmpy.build import build_platform_binary
-
-    unzipped = tmp_path / "fmu"
-    extract(str(plant_fmu.path), str(unzipped))
-    binary = unzipped / "binaries" / "linux64" / f"{plant_fmu.model_identifier}.so"
-    binary.unlink()
-    (tmp_path / "build").mkdir()
-    build_platform_binary(str(unzipped), build_dir=tmp_path / "build")
-    assert binary.is_file()
+    unzipped, binary = rebuilt_by_fmpy(plant_fmu.path, plant_fmu.model_identifier, tmp_path)
     start = {"w": 0.8, "i1": 0.6, "i2": -0.4, "b_L": 60.0}
     kwargs = dict(stop_time=0.2, output_interval=H, start_values=start, output=["x_n", "F_2"])
     original = simulate_fmu(str(plant_fmu.path), fmi_type="CoSimulation", **kwargs)

@@ -23,10 +23,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from fmpy import extract, read_model_description
+from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
-from fmu_support import compiled_controller
+from fmu_support import compiled_controller, rebuilt_by_fmpy
 
 from cabledamp.cli import main
 from cabledamp.codegen.fmu import CONTROLLER_ID, build_binary
@@ -186,16 +186,8 @@ def test_steps_of_several_ts_and_a_step_that_is_not_a_multiple(ctrl_fmu, tmp_pat
 
 
 def test_rebuilt_from_its_sources_by_fmpy_and_the_strict_flags(ctrl_fmu, tmp_path):
-    from fmpy.build import build_platform_binary
-
     y = _trajectory_short(ctrl_fmu, tmp_path)
-    unzipped = tmp_path / "fmu"
-    extract(str(ctrl_fmu.path), str(unzipped))
-    binary = unzipped / "binaries" / "linux64" / f"{CONTROLLER_ID}.so"
-    binary.unlink()
-    (tmp_path / "build").mkdir()
-    build_platform_binary(str(unzipped), build_dir=tmp_path / "build")
-    assert binary.is_file()
+    unzipped, binary = rebuilt_by_fmpy(ctrl_fmu.path, CONTROLLER_ID, tmp_path)
     original = _replay(ctrl_fmu.path, y, ctrl_fmu.ts, tmp_path / "o")
     rebuilt = _replay(unzipped, y, ctrl_fmu.ts, tmp_path / "r")
     np.testing.assert_array_equal(rebuilt, original)
