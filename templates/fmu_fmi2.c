@@ -535,9 +535,12 @@ fmi2Status fmi2GetInteger(fmi2Component comp, const fmi2ValueReference vr[], siz
     if (!c) return fmi2Error;
     if (nvr > 0 && (!vr || !value)) return cd_fail(c, "fmi2GetInteger: null argument");
     for (i = 0; i < nvr; ++i) {
-        if (vr[i] == CD_VR_FAULT_FLAG) value[i] = (fmi2Integer)cabledamp_controller_fault_flag(&c->d.ctl);
-        else if (vr[i] == CD_VR_FAULT_COUNT) value[i] = (fmi2Integer)cabledamp_controller_fault_count(&c->d.ctl);
-        else return cd_fail(c, "fmi2GetInteger: unknown value reference");
+        if (vr[i] == CD_VR_FAULT_FLAG)
+            value[i] = (fmi2Integer)cabledamp_controller_fault_flag(&c->d.ctl);
+        else if (vr[i] == CD_VR_FAULT_COUNT)
+            value[i] = (fmi2Integer)cabledamp_controller_fault_count(&c->d.ctl);
+        else
+            return cd_fail(c, "fmi2GetInteger: unknown value reference");
     }
     return fmi2OK;
 }
@@ -559,7 +562,8 @@ fmi2Status fmi2GetBoolean(fmi2Component comp, const fmi2ValueReference vr[], siz
     if (!c) return fmi2Error;
     if (nvr > 0 && (!vr || !value)) return cd_fail(c, "fmi2GetBoolean: null argument");
     for (i = 0; i < nvr; ++i) {
-        if (vr[i] != CD_VR_FAULT_RESET) return cd_fail(c, "fmi2GetBoolean: unknown value reference");
+        if (vr[i] != CD_VR_FAULT_RESET)
+            return cd_fail(c, "fmi2GetBoolean: unknown value reference");
         value[i] = c->d.fault_reset;
     }
     return fmi2OK;
@@ -573,8 +577,10 @@ fmi2Status fmi2SetBoolean(fmi2Component comp, const fmi2ValueReference vr[], siz
     if (!c) return fmi2Error;
     if (nvr > 0 && (!vr || !value)) return cd_fail(c, "fmi2SetBoolean: null argument");
     for (i = 0; i < nvr; ++i) {
-        if (vr[i] != CD_VR_FAULT_RESET) return cd_fail(c, "fmi2SetBoolean: unknown value reference");
-        if (!cd_settable(c, K_INPUT)) return cd_fail(c, "fmi2SetBoolean: this variable cannot be set now");
+        if (vr[i] != CD_VR_FAULT_RESET)
+            return cd_fail(c, "fmi2SetBoolean: unknown value reference");
+        if (!cd_settable(c, K_INPUT))
+            return cd_fail(c, "fmi2SetBoolean: this variable cannot be set now");
     }
     for (i = 0; i < nvr; ++i) c->d.fault_reset = value[i] ? fmi2True : fmi2False;
     return fmi2OK;
