@@ -138,7 +138,7 @@ def test_help_is_quick_and_shows_defaults():
         capture_output=True,
         text=True,
     )
-    assert "(default: 1000.0)" in proc.stdout
+    assert "(default 1000; shaker: the controller" in " ".join(proc.stdout.split())
 
 
 # ---------------------------------------------------------------------------------------

@@ -27,13 +27,23 @@ from cabledamp.core.params import Params
 from cabledamp.derivation.effects import active_effects, build_model
 from cabledamp.derivation.model import Model
 from cabledamp.diagnosis import refit
-from cabledamp.diagnosis.loop_record import CHANNELS, LoopRecord, compared
+from cabledamp.diagnosis.loop_record import (
+    CHANNELS,
+    COMPARED_FROM_HZ,
+    COMPARED_UP_TO_HZ,
+    LoopRecord,
+    compared,
+)
 from cabledamp.diagnosis.outputs import NUMERICAL_ERRORS, modal_to_physical
 from cabledamp.numerics.signals import white_level
 from cabledamp.numerics.simulate import Trajectory, cable_forces, measured_x_n
 
+CURRENT_SENSOR_SHARE = 0.1  # the current readings' own noise: at most this share of their white RMS
 NOISE_SEEDS = (101, 202)  # the realizations of sensor noise the noise model averages
 MAX_FIT_RUNS = 120  # closed-loop runs one fit may take (finite-difference Jacobians)
+# the spread of the nominal parameters about the parameter file's values (relative, 1 sigma):
+# the file's are identified on the stand (Sec. 2.1), the closed-loop record refines them
+PRIOR_SPREAD = 0.15
 
 
 class LoopSimulator:
@@ -112,19 +122,26 @@ class NoiseModel:
 
 
 def noise_model(sim: LoopSimulator, params: Params, clean: np.ndarray) -> NoiseModel:
-    """The noise model of the record with the model ``params`` (its clean outputs ``clean``)."""
+    """The noise model of the record with the model ``params`` (its clean outputs ``clean``).
+
+    The current readings' own noise cannot be told apart from the much larger noise the loop
+    feeds into them (their white levels differ by a fraction of a percent of either); it is
+    taken as the part of their white level the loop does not explain, at most
+    `CURRENT_SENSOR_SHARE` of it."""
     rec = sim.rec
     n = len(rec)
     sensor = rec.white_rms.copy()
-    squares = []
+    runs = []
     for seed in NOISE_SEEDS:
         rng = np.random.default_rng(seed)
         fed = rng.standard_normal((n, 3)) * sensor[None, :3]
-        noisy = sim.channels(params, fed)
-        if seed == NOISE_SEEDS[0]:
-            for j in (3, 4):  # the current sensor's own part of the currents' white level
-                fed_white = white_level(noisy[:, j], rec.fs)
-                sensor[j] = np.sqrt(max(sensor[j] ** 2 - fed_white, (0.05 * sensor[j]) ** 2))
+        runs.append((rng, fed, sim.channels(params, fed)))
+    for j in (3, 4):
+        fed_white = float(np.mean([white_level(noisy[:, j], rec.fs) for _, _, noisy in runs]))
+        own = min(max(sensor[j] ** 2 - fed_white, 0.0), (CURRENT_SENSOR_SHARE * sensor[j]) ** 2)
+        sensor[j] = np.sqrt(own)
+    squares = []
+    for rng, fed, noisy in runs:
         reading = noisy.copy()
         reading[:, :3] += fed
         reading[:, 3:] += rng.standard_normal((n, 2)) * sensor[None, 3:]
@@ -179,13 +196,18 @@ def score(
     )
 
 
-def _bounds(key: str, start: Params, fs: float) -> tuple[float, float]:
-    lo, hi = refit.bounds(key, start, fs)
+def _bounds(key: str, around: Params, fs: float) -> tuple[float, float]:
+    lo, hi = refit.bounds(key, around, fs)
     if key == "tau_d":  # the loop keeps MAX_DELAY_SAMPLES past samples
         hi = min(hi, (MAX_DELAY_SAMPLES - 1) / fs)
     if key in refit.NOMINAL_FREE or key == "m":
-        lo, hi = max(lo, 0.2 * start[key]), min(hi, 5.0 * start[key])
+        lo, hi = max(lo, 0.2 * around[key]), min(hi, 5.0 * around[key])
     return lo, hi
+
+
+def correlation_samples(fs: float) -> float:
+    """Samples per independent one of a residual in the compared band (fs / (2 bandwidth))."""
+    return max(1.0, fs / (2.0 * (min(COMPARED_UP_TO_HZ, 0.4 * fs) - COMPARED_FROM_HZ)))
 
 
 def fit_loop(
@@ -194,24 +216,39 @@ def fit_loop(
     start: Params,
     free: tuple[str, ...],
     effects: tuple[str, ...],
+    prior: Params | None = None,
     max_runs: int = MAX_FIT_RUNS,
 ) -> LoopFit:
-    """Least squares of the noise-weighted training residuals over the ``free`` keys."""
+    """Least squares of the noise-weighted training residuals over the ``free`` keys.
+
+    ``prior``: the parameter file's values of the nominal keys, which an identification of
+    the stand (Sec. 2.1) measured; each free nominal key is held to them with a spread of
+    `PRIOR_SPREAD` (a MAP estimate), and its range is set around them.  The residuals of
+    the band-limited record are correlated over `correlation_samples`, which weights the
+    prior against them and widens the standard errors."""
     rec = sim.rec
+    around = {**start, **(prior or {})}
     scales = np.array([refit.typical_scale(k, start[k]) for k in free])
-    lo, hi = np.array([[*_bounds(k, start, rec.fs)] for k in free]).T
+    lo, hi = np.array([[*_bounds(k, around, rec.fs)] for k in free]).T
     theta0 = np.clip(np.array([start[k] for k in free]), lo, hi) / scales
+    held = [i for i, k in enumerate(free) if prior is not None and k in refit.NOMINAL_FREE]
+    centre = np.array([around[free[i]] for i in held]) / scales[held]
+    spread = PRIOR_SPREAD * np.abs(centre)
+    n_data = int(rec.train.sum()) * len(CHANNELS)
+    corr = correlation_samples(rec.fs)
+    prior_weight = np.sqrt(corr / n_data)
 
     def params_of(theta: np.ndarray) -> Params:
         return modal_to_physical({**start, **dict(zip(free, theta * scales, strict=True))})
 
     def residual(theta: np.ndarray) -> np.ndarray:
+        pull = prior_weight * (theta[held] - centre) / spread
         try:
             out = sim.outputs(params_of(theta))
         except NUMERICAL_ERRORS:
-            return np.full(int(rec.train.sum()) * len(CHANNELS), 1e3)
+            return np.concatenate([np.full(n_data, 1e3), pull])
         r = (out - rec.measured)[rec.train] / noise.residual_rms[None, :]
-        return r.ravel() / np.sqrt(r.size)
+        return np.concatenate([r.ravel() / np.sqrt(n_data), pull])
 
     sol = least_squares(
         residual,
@@ -224,8 +261,8 @@ def fit_loop(
     params = params_of(sol.x)
     std: dict[str, float] = {}
     try:
-        J = sol.jac * np.sqrt(sol.fun.size)
-        cov = np.linalg.pinv(J.T @ J) * max(2 * sol.cost, 1e-30)
+        J = sol.jac * np.sqrt(n_data)
+        cov = np.linalg.pinv(J.T @ J) * max(2 * sol.cost, 1e-30) * corr
         std = {k: float(np.sqrt(max(cov[i, i], 0.0)) * scales[i]) for i, k in enumerate(free)}
     except np.linalg.LinAlgError:
         std = {}

@@ -8,7 +8,8 @@ noise fed back through the loop), so a model without error scores about 1.
 1. Baseline: the nominal parameters the record identifies (``refit.NOMINAL_FREE``) refit in
    closed loop; the noise model is formed again with the refit model.
 2. Candidates: each named effect added to the current model, started from a scan of its
-   parameter (`CLOSED_LOOP_STARTS`), fitted alone, then together with the nominal parameters.
+   parameter (`closed_loop_starts`), refit together with the nominal parameters (in worker
+   processes, `candidates.workers`).
    It passes when its held-out score falls by at least `MIN_IMPROVEMENT` of the current one
    and its parameters are distinguishable from absent (more than `MIN_SIGMAS` standard errors,
    a lag or delay of at least half a sample).  ``cable_slack`` is tested only where the model's
@@ -21,7 +22,9 @@ noise fed back through the loop), so a model without error scores about 1.
 from __future__ import annotations
 
 from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
+from multiprocessing import get_context
 from typing import Any
 
 import numpy as np
@@ -30,6 +33,7 @@ from cabledamp.control.embedded import EmbeddedController
 from cabledamp.core.params import Params
 from cabledamp.derivation.effects import EFFECT_KEYS, EFFECT_NAMES, EFFECTS
 from cabledamp.diagnosis import refit
+from cabledamp.diagnosis.candidates import workers as default_workers
 from cabledamp.diagnosis.loop_fit import LoopFit, LoopSimulator, NoiseModel, fit_loop, noise_model
 from cabledamp.diagnosis.loop_fit import score as score_outputs
 from cabledamp.diagnosis.loop_record import CHANNELS, LoopRecord, prepare_loop_record
@@ -40,7 +44,6 @@ MIN_SIGMAS = 2.0  # a fitted effect parameter this many standard errors from zer
 UNEXPLAINED_SCORE = 3.0  # a final held-out score above this: a rest noise does not explain
 MAX_ROUNDS = 3
 SLACK_MARGIN = 0.1  # cable_slack tested where a tension falls below this share of the preload
-CANDIDATE_RUNS = 40  # closed-loop runs a candidate's own fit may take
 
 Progress = Callable[[str], None]
 
@@ -173,21 +176,28 @@ def _slack_possible(sim: LoopSimulator, params: Params) -> bool:
     return bool(forces.min() < SLACK_MARGIN * pre)
 
 
-def try_effect(sim: LoopSimulator, noise: NoiseModel, current: LoopFit, name: str) -> LoopCandidate:
-    """Fit one effect on top of the current model (its nominal parameters held) and judge it."""
+def try_effect(
+    sim: LoopSimulator, noise: NoiseModel, current: LoopFit, start: Params, name: str
+) -> LoopCandidate:
+    """One effect added to the current model, refit with the nominal parameters, judged.
+
+    The effect's starts are scored with the current model's nominal parameters and with the
+    parameter file's (a baseline refit can have bent them towards the missing effect); the
+    best start is refit together with the nominal parameters."""
     rec = sim.rec
-    base = {**current.params}
     effects = (*current.effects, name)
+    file_nominal = {k: start[k] for k in refit.NOMINAL_FREE}
     try:
         scored = []
-        for s in closed_loop_starts(name, base, rec.fs):
-            q = modal_to_physical({**base, **s})
-            scored.append(score_outputs(rec, noise, sim.outputs(q), effects, {**base, **s}))
+        for nominal in ({}, file_nominal):
+            for s in closed_loop_starts(name, current.params, rec.fs):
+                q = {**current.params, **nominal, **s}
+                scored.append(
+                    score_outputs(rec, noise, sim.outputs(modal_to_physical(q)), effects, q)
+                )
         first = min(scored, key=lambda f: f.score)
-        fit = first
-        if name != "cable_slack":
-            fit = fit_loop(sim, noise, first.params, _free(name), effects, CANDIDATE_RUNS)
-            fit = fit if fit.score <= first.score else first
+        free = () if name == "cable_slack" else _free(name)
+        fit = fit_loop(sim, noise, first.params, free + refit.NOMINAL_FREE, effects, start)
     except NUMERICAL_ERRORS as err:
         return LoopCandidate(name, None, float("nan"), False, f"failed: {err}")
     gain = 1.0 - fit.score / current.score
@@ -197,40 +207,45 @@ def try_effect(sim: LoopSimulator, noise: NoiseModel, current: LoopFit, name: st
     return LoopCandidate(name, fit, gain, not why, why)
 
 
-def _with_nominal(sim: LoopSimulator, noise: NoiseModel, fit: LoopFit) -> LoopFit:
-    """An added effect refit together with the nominal parameters (kept when it scores
-    better on held-out data)."""
-    name = fit.effects[-1]
-    free = () if name == "cable_slack" else _free(name)
-    try:
-        both = fit_loop(sim, noise, fit.params, free + refit.NOMINAL_FREE, fit.effects)
-    except NUMERICAL_ERRORS:
-        return fit
-    return both if both.score < fit.score else fit
-
-
 def _baseline(sim: LoopSimulator, start: Params, progress: Progress) -> tuple[LoopFit, NoiseModel]:
     progress("closed loop: the nominal parameters refit, the noise model of the record")
     noise = noise_model(sim, start, sim.outputs(start))
-    base = fit_loop(sim, noise, start, refit.NOMINAL_FREE, ())
+    base = fit_loop(sim, noise, start, refit.NOMINAL_FREE, (), start)
     noise = noise_model(sim, base.params, base.outputs)
     return score_outputs(sim.rec, noise, base.outputs, (), base.params, base.free, base.std), noise
 
 
+@dataclass(frozen=True)
+class _Round:
+    """What every candidate of a round needs (sent to the worker processes)."""
+
+    sim: LoopSimulator
+    noise: NoiseModel
+    current: LoopFit
+    start: Params
+
+    def __call__(self, name: str) -> LoopCandidate:
+        if name == "cable_slack" and not _slack_possible(self.sim, self.current.params):
+            return LoopCandidate(name, None, 0.0, False, "the cables stay taut")
+        return try_effect(self.sim, self.noise, self.current, self.start, name)
+
+
 def select_loop_effects(
-    sim: LoopSimulator, noise: NoiseModel, base: LoopFit, progress: Progress
+    sim: LoopSimulator,
+    noise: NoiseModel,
+    base: LoopFit,
+    start: Params,
+    progress: Progress,
+    pool: ProcessPoolExecutor | None = None,
 ) -> tuple[LoopFit, list[LoopRound]]:
     """Forward selection of the named effects against the closed-loop record."""
     current, rounds = base, []
     for _ in range(MAX_ROUNDS):
         names = [e for e in EFFECT_NAMES if e not in current.effects]
-        ranking = []
-        for name in names:
-            if name == "cable_slack" and not _slack_possible(sim, current.params):
-                ranking.append(LoopCandidate(name, None, 0.0, False, "the cables stay taut"))
-                continue
-            progress(f"closed loop: {name} added to {' + '.join(current.effects) or 'the model'}")
-            ranking.append(try_effect(sim, noise, current, name))
+        label = " + ".join(current.effects) or "the model"
+        progress(f"closed loop: {len(names)} effects tried on {label}")
+        job = _Round(sim, noise, current, start)
+        ranking = list(pool.map(job, names) if pool is not None else map(job, names))
         ranking.sort(key=lambda c: -c.improvement if np.isfinite(c.improvement) else np.inf)
         best = next((c for c in ranking if c.passes), None)
         rounds.append(
@@ -238,8 +253,7 @@ def select_loop_effects(
         )
         if best is None or best.fit is None:
             break
-        progress(f"closed loop: {best.name} refit with the nominal parameters")
-        current = _with_nominal(sim, noise, best.fit)
+        current = best.fit
     return current, rounds
 
 
@@ -250,13 +264,22 @@ def diagnose_closed_loop(
     source: str = "<record>",
     progress: Progress = lambda _msg: None,
     n_blocks: int = 8,
+    workers: int | None = None,
 ) -> LoopDiagnosis:
     """The workflow on a closed-loop record with the controller ``ctrl`` that ran."""
     start = {k: v for k, v in start.items() if not any(k in ks for ks in EFFECT_KEYS.values())}
     rec = prepare_loop_record(columns, float(ctrl.Ts), source, n_blocks)
     sim = LoopSimulator(ctrl, rec)
     base, noise = _baseline(sim, start, progress)
-    final, rounds = select_loop_effects(sim, noise, base, progress)
+    n_workers = default_workers() if workers is None else workers
+    pool = None
+    if n_workers > 1:
+        pool = ProcessPoolExecutor(max_workers=n_workers, mp_context=get_context("fork"))
+    try:
+        final, rounds = select_loop_effects(sim, noise, base, start, progress, pool)
+    finally:
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)
     missing = [r.added for r in rounds if r.added is not None]
     if final.score > UNEXPLAINED_SCORE:
         missing.append("unexplained")
