@@ -11,7 +11,8 @@ scores 1 per channel on held-out data.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -39,8 +40,13 @@ from cabledamp.numerics.signals import white_level
 from cabledamp.numerics.simulate import Trajectory, cable_forces, measured_x_n
 
 CURRENT_SENSOR_SHARE = 0.1  # the current readings' own noise: at most this share of their white RMS
-NOISE_SEEDS = (101, 202)  # the realizations of sensor noise the noise model averages
+NOISE_SEEDS = (101, 202)
+# RK4 sub-steps per sample of the fits' loop: against 4 the outputs differ by < 0.1 % of the
+# noise floor (bundled stand, with a current-loop lag, with a 46 Hz second mode), at 0.4 of
+# the run time; 2 keep a second mode up to 0.4 fs and a lag down to 0.6 samples stable
+LOOP_SUBSTEPS = 2  # the realizations of sensor noise the noise model averages
 MAX_FIT_RUNS = 120  # closed-loop runs one fit may take (finite-difference Jacobians)
+FD_STEP = 1e-3  # the finite-difference step in scaled parameters
 # the spread of the nominal parameters about the parameter file's values (relative, 1 sigma):
 # the file's are identified on the stand (Sec. 2.1), the closed-loop record refines them
 PRIOR_SPREAD = 0.15
@@ -62,7 +68,9 @@ class LoopSimulator:
             model = build_model(params)
             self._loops[key] = (
                 model,
-                embedded_loop(model, self.ctrl, params, io_delay=self.io_delay, compile_c=True),
+                embedded_loop(
+                    model, self.ctrl, params, LOOP_SUBSTEPS, self.io_delay, compile_c=True
+                ),
             )
         return self._loops[key]
 
@@ -163,6 +171,8 @@ class LoopFit:
     channel_scores: dict[str, float]
     gaps: dict[str, float]  # held-out RMS(sim - record) / RMS(record) per channel
     std: dict[str, float] = field(default_factory=dict)  # standard errors of the free keys
+    # d(training residuals)/d(key) at the fit, per free key (what later fits may reuse)
+    slopes: dict[str, np.ndarray] = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def gap(self) -> float:
@@ -210,6 +220,40 @@ def correlation_samples(fs: float) -> float:
     return max(1.0, fs / (2.0 * (min(COMPARED_UP_TO_HZ, 0.4 * fs) - COMPARED_FROM_HZ)))
 
 
+class _Problem:
+    """The fit's residuals and their Jacobian: finite differences for the keys not held in
+    ``frozen`` (slopes of an earlier fit, reused: a later fit then costs one run per
+    iteration and per fresh key instead of one per key)."""
+
+    def __init__(self, residual: Callable[[np.ndarray], np.ndarray], frozen: np.ndarray | None):
+        self.residual = residual
+        self.frozen = frozen  # columns (nan where computed afresh), in theta units
+        self._last: tuple[np.ndarray, np.ndarray] | None = None
+
+    def __call__(self, theta: np.ndarray) -> np.ndarray:
+        f = self.residual(theta)
+        self._last = (theta.copy(), f)
+        return f
+
+    def jac(self, theta: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        if self._last is not None and np.array_equal(self._last[0], theta):
+            f0 = self._last[1]
+        else:
+            f0 = self(theta)
+        J = np.empty((f0.size, theta.size))
+        for i in range(theta.size):
+            if self.frozen is not None and np.all(np.isfinite(self.frozen[:, i])):
+                J[:, i] = self.frozen[:, i]
+                continue
+            h = FD_STEP * max(1.0, abs(theta[i]))
+            if theta[i] + h > hi[i]:
+                h = -h
+            step = theta.copy()
+            step[i] += h
+            J[:, i] = (self.residual(step) - f0) / h
+        return J
+
+
 def fit_loop(
     sim: LoopSimulator,
     noise: NoiseModel,
@@ -218,6 +262,7 @@ def fit_loop(
     effects: tuple[str, ...],
     prior: Params | None = None,
     max_runs: int = MAX_FIT_RUNS,
+    reuse: dict[str, np.ndarray] | None = None,
 ) -> LoopFit:
     """Least squares of the noise-weighted training residuals over the ``free`` keys.
 
@@ -225,12 +270,14 @@ def fit_loop(
     the stand (Sec. 2.1) measured; each free nominal key is held to them with a spread of
     `PRIOR_SPREAD` (a MAP estimate), and its range is set around them.  The residuals of
     the band-limited record are correlated over `correlation_samples`, which weights the
-    prior against them and widens the standard errors."""
+    prior against them and widens the standard errors.  ``reuse``: slopes of an earlier fit
+    (`LoopFit.slopes`) for the keys it held."""
     rec = sim.rec
     around = {**start, **(prior or {})}
     scales = np.array([refit.typical_scale(k, start[k]) for k in free])
     lo, hi = np.array([[*_bounds(k, around, rec.fs)] for k in free]).T
-    theta0 = np.clip(np.array([start[k] for k in free]), lo, hi) / scales
+    lo, hi = lo / scales, hi / scales
+    theta0 = np.clip(np.array([start[k] for k in free]) / scales, lo, hi)
     held = [i for i, k in enumerate(free) if prior is not None and k in refit.NOMINAL_FREE]
     centre = np.array([around[free[i]] for i in held]) / scales[held]
     spread = PRIOR_SPREAD * np.abs(centre)
@@ -250,20 +297,34 @@ def fit_loop(
         r = (out - rec.measured)[rec.train] / noise.residual_rms[None, :]
         return np.concatenate([r.ravel() / np.sqrt(n_data), pull])
 
+    frozen = None
+    if reuse:
+        frozen = np.full((n_data + len(held), len(free)), np.nan)
+        for i, k in enumerate(free):
+            if k in reuse:
+                frozen[:n_data, i] = reuse[k] * scales[i]
+                frozen[n_data:, i] = 0.0
+                if i in held:
+                    frozen[n_data + held.index(i), i] = prior_weight / spread[held.index(i)]
+    problem = _Problem(residual, frozen)
+    fresh = sum(1 for i in range(len(free)) if frozen is None or np.isnan(frozen[0, i]))
     sol = least_squares(
-        residual,
+        problem,
         theta0,
-        bounds=(lo / scales, hi / scales),
-        diff_step=1e-3,
-        max_nfev=max(2, max_runs // (len(free) + 1)),
+        jac=lambda th: problem.jac(th, lo, hi),
+        bounds=(lo, hi),
+        max_nfev=max(2, max_runs // (fresh + 1)),
         x_scale=1.0,
     )
     params = params_of(sol.x)
+    J = np.asarray(sol.jac)
+    slopes = {k: J[:n_data, i] / scales[i] for i, k in enumerate(free)}
     std: dict[str, float] = {}
     try:
-        J = sol.jac * np.sqrt(n_data)
-        cov = np.linalg.pinv(J.T @ J) * max(2 * sol.cost, 1e-30) * corr
+        cov = np.linalg.pinv((J * np.sqrt(n_data)).T @ (J * np.sqrt(n_data)))
+        cov *= max(2 * sol.cost, 1e-30) * corr
         std = {k: float(np.sqrt(max(cov[i, i], 0.0)) * scales[i]) for i, k in enumerate(free)}
     except np.linalg.LinAlgError:
         std = {}
-    return score(rec, noise, sim.outputs(params), effects, params, free, std)
+    fit = score(rec, noise, sim.outputs(params), effects, params, free, std)
+    return replace(fit, slopes=slopes)

@@ -39,11 +39,14 @@ from cabledamp.diagnosis.loop_fit import score as score_outputs
 from cabledamp.diagnosis.loop_record import CHANNELS, LoopRecord, prepare_loop_record
 from cabledamp.diagnosis.outputs import MODAL_KEYS, NUMERICAL_ERRORS, modal_to_physical
 
-MIN_IMPROVEMENT = 0.15  # least relative fall of the held-out score that names an effect
+MIN_IMPROVEMENT = 0.10  # least relative fall of the held-out score that names an effect
 MIN_SIGMAS = 2.0  # a fitted effect parameter this many standard errors from zero
 UNEXPLAINED_SCORE = 3.0  # a final held-out score above this: a rest noise does not explain
 MAX_ROUNDS = 3
 SLACK_MARGIN = 0.1  # cable_slack tested where a tension falls below this share of the preload
+# closed-loop runs a candidate's fit may take: the nominal keys' slopes come from the model it
+# extends, so an iteration costs one run per effect parameter and one for the step
+CANDIDATE_RUNS = 40
 
 Progress = Callable[[str], None]
 
@@ -197,7 +200,18 @@ def try_effect(
                 )
         first = min(scored, key=lambda f: f.score)
         free = () if name == "cable_slack" else _free(name)
-        fit = fit_loop(sim, noise, first.params, free + refit.NOMINAL_FREE, effects, start)
+        fit = fit_loop(
+            sim,
+            noise,
+            first.params,
+            free + refit.NOMINAL_FREE,
+            effects,
+            start,
+            CANDIDATE_RUNS,
+            reuse=current.slopes,
+        )
+        if fit.score > first.score:  # the start held out better: keep it, with the fit's errors
+            fit = replace(first, free=fit.free, std=fit.std, slopes=fit.slopes)
     except NUMERICAL_ERRORS as err:
         return LoopCandidate(name, None, float("nan"), False, f"failed: {err}")
     gain = 1.0 - fit.score / current.score
@@ -211,8 +225,7 @@ def _baseline(sim: LoopSimulator, start: Params, progress: Progress) -> tuple[Lo
     progress("closed loop: the nominal parameters refit, the noise model of the record")
     noise = noise_model(sim, start, sim.outputs(start))
     base = fit_loop(sim, noise, start, refit.NOMINAL_FREE, (), start)
-    noise = noise_model(sim, base.params, base.outputs)
-    return score_outputs(sim.rec, noise, base.outputs, (), base.params, base.free, base.std), noise
+    return _renoised(sim, base)
 
 
 @dataclass(frozen=True)
@@ -230,6 +243,13 @@ class _Round:
         return try_effect(self.sim, self.noise, self.current, self.start, name)
 
 
+def _renoised(sim: LoopSimulator, fit: LoopFit) -> tuple[LoopFit, NoiseModel]:
+    """A model's noise model (the sensor noise through its own loop) and its score in it."""
+    noise = noise_model(sim, fit.params, fit.outputs)
+    again = score_outputs(sim.rec, noise, fit.outputs, fit.effects, fit.params, fit.free, fit.std)
+    return replace(again, slopes=fit.slopes), noise
+
+
 def select_loop_effects(
     sim: LoopSimulator,
     noise: NoiseModel,
@@ -237,8 +257,9 @@ def select_loop_effects(
     start: Params,
     progress: Progress,
     pool: ProcessPoolExecutor | None = None,
-) -> tuple[LoopFit, list[LoopRound]]:
-    """Forward selection of the named effects against the closed-loop record."""
+) -> tuple[LoopFit, list[LoopRound], NoiseModel]:
+    """Forward selection of the named effects against the closed-loop record; each added
+    effect's model gets its own noise model, in which the next round is scored."""
     current, rounds = base, []
     for _ in range(MAX_ROUNDS):
         names = [e for e in EFFECT_NAMES if e not in current.effects]
@@ -253,8 +274,8 @@ def select_loop_effects(
         )
         if best is None or best.fit is None:
             break
-        current = best.fit
-    return current, rounds
+        current, noise = _renoised(sim, best.fit)
+    return current, rounds, noise
 
 
 def diagnose_closed_loop(
@@ -276,7 +297,7 @@ def diagnose_closed_loop(
     if n_workers > 1:
         pool = ProcessPoolExecutor(max_workers=n_workers, mp_context=get_context("fork"))
     try:
-        final, rounds = select_loop_effects(sim, noise, base, start, progress, pool)
+        final, rounds, noise = select_loop_effects(sim, noise, base, start, progress, pool)
     finally:
         if pool is not None:
             pool.shutdown(wait=True, cancel_futures=True)
