@@ -90,6 +90,7 @@ def _render_files(spec: FmuSpec, guid: str, casadi_files: dict[str, bytes]) -> d
         "nx": spec.nx,
         "np": spec.np_,
         "ns": spec.ns,
+        "n_delay": spec.io_delay,
         "n_real": len(reals),
         "off": spec.offsets,
         "fn": spec.fn_names,

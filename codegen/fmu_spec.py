@@ -15,8 +15,14 @@ disturbances d        x, xd, w (inputs)
 parameters p          the parameter file's 19 base keys, then effect keys (tunable parameters)
 calculated outputs    F_1, F_2 (Eq. (2)), x_n_recorded (the output map of the x_n measurement)
 cs_max_step           largest RK4 substep of fmi2DoStep (fixed parameter)
-controller (closed)   controller.<state> (discrete, local), controller.Ts (constant)
+controller (closed)   controller.<state> (discrete, local), then io_delay.i1_<j>, io_delay.i2_<j>
+                      (the commands of j samples before, on their way to the drives; discrete,
+                      local), controller.Ts (constant)
 ====================  ==========================================================================
+
+The closed loop's controller step is `with_io_delay` of the design's: the currents reach the
+drives ``n_delay`` samples (the design's) after the measurement they are computed from, the
+preload until the first arrives -- the loop of `cabledamp.control.closed_loop.simulate_embedded`.
 """
 
 from __future__ import annotations
@@ -47,7 +53,11 @@ from cabledamp.numerics.casadi_functions import (
     quantities,
     rk4_step,
 )
-from cabledamp.numerics.controller_functions import ControllerFunction, controller_function
+from cabledamp.numerics.controller_functions import (
+    ControllerFunction,
+    controller_function,
+    with_io_delay,
+)
 from cabledamp.numerics.simulate import equilibrium
 from cabledamp.numerics.switching import switch_functions
 
@@ -121,6 +131,7 @@ class FmuSpec:
     params: Params = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
     controller_only: bool = False  # the controller FMU (Co-Simulation only, no plant)
+    io_delay: int = 0  # closed loop: samples from a measurement to the drives (the design's)
 
     def by_name(self, name: str) -> Variable:
         """The variable with this name."""
@@ -296,9 +307,12 @@ def _cs_max_step_rows(cs_max_step: float) -> Rows:
     ]
 
 
-def controller_blocks(ctrl: Any, names: list[str]) -> list[tuple[str, Rows]]:
-    """The controller's discrete states (named ``names``) and its sample time: the closed
-    loop's and the controller FMU's."""
+def controller_blocks(
+    ctrl: Any, names: list[str], delayed: Rows | None = None
+) -> list[tuple[str, Rows]]:
+    """The controller's discrete states (named ``names``; the first ``len(names)`` of
+    ``ctrl.s0``), the ``delayed`` commands after them, and its sample time: the closed loop's
+    and the controller FMU's."""
     states = [
         _row(
             f"controller.{n}",
@@ -321,7 +335,27 @@ def controller_blocks(ctrl: Any, names: list[str]) -> list[tuple[str, Rows]]:
         unit="s",
         description="sample time of the controller (its gains are designed for it)",
     )
-    return [("s", states), ("ts", [ts])]
+    return [("s", states + list(delayed or [])), ("ts", [ts])]
+
+
+def io_delay_rows(ctrl: ControllerFunction, n_states: int) -> Rows:
+    """The commands on their way to the drives (`with_io_delay`'s u_way, newest first): the
+    entries of ``ctrl.s0`` after the controller's ``n_states``."""
+    way = ctrl.s0[n_states:]
+    return [
+        _row(
+            f"io_delay.{name}_{j // 2 + 1}",
+            "local",
+            "discrete",
+            "exact",
+            K_DSTATE,
+            start=float(v),
+            unit="A",
+            description=f"current {name} commanded {j // 2 + 1} sample(s) before, on its way "
+            "to the drive (I/O delay; the preload until the first command arrives)",
+        )
+        for j, (name, v) in enumerate(zip(("i1", "i2") * (len(way) // 2), way, strict=True))
+    ]
 
 
 def _blocks(
@@ -346,7 +380,8 @@ def _blocks(
         ("hmax", _cs_max_step_rows(cs_max_step)),
     ]
     if closed:
-        blocks += controller_blocks(ctrl, [str(z) for z in ctrl_design.s])
+        names = [str(z) for z in ctrl_design.s]
+        blocks += controller_blocks(ctrl, names, io_delay_rows(ctrl, len(names)))
     return blocks
 
 
@@ -412,19 +447,20 @@ def number_variables(blocks: list[tuple[str, Rows]]) -> tuple[list[Variable], di
 def _controller(
     params: Params, prefix: str, closed_loop: bool
 ) -> tuple[ControllerFunction | None, Any, np.ndarray]:
-    """(controller function, embedded design, operating currents); no controller for the plant
-    alone, whose currents are then zero."""
+    """(controller function behind the design's I/O delay, embedded design, operating
+    currents); no controller for the plant alone, whose currents are then zero."""
     if not closed_loop:
         return None, None, np.zeros(2)
     ctrl_design = design_embedded_controller(params)
-    ctrl = controller_function(ctrl_design, name=f"{prefix}_controller_step")
+    ctrl = with_io_delay(controller_function(ctrl_design, name=f"{prefix}_controller_step"))
     return ctrl, ctrl_design, np.asarray(ctrl_design.info.u_pre, float)
 
 
 def _sampling(
     ctrl: ControllerFunction | None, ctrl_design: Any, variables: list[Variable]
 ) -> tuple[int, float | None, list[int]]:
-    """(number of controller states, sample time, value references of the measurements y)."""
+    """(number of controller states -- the commands on their way included --, sample time,
+    value references of the measurements y)."""
     if ctrl is None or ctrl_design is None:
         return 0, None, []
     y_names = list(ctrl_design.info.y_names)
@@ -432,13 +468,14 @@ def _sampling(
     return len(ctrl.s0), float(ctrl.Ts), y_vr
 
 
-def _description(model: Model, closed_loop: bool, ts: float | None) -> str:
+def _description(model: Model, closed_loop: bool, ts: float | None, io_delay: int) -> str:
     """The modelDescription's description attribute."""
     return (
         "Cable-damping stand (Neusser et al. 2022): nonlinear Eqs. (1)-(6) with exact geometry"
         + (f", effects: {', '.join(model.effects)}" if model.effects else "")
         + (
-            f"; with the embedded discrete controller at Ts = {ts:g} s"
+            f"; with the embedded discrete controller at Ts = {ts:g} s, its currents reaching "
+            f"the drives {io_delay} sample(s) later"
             if closed_loop
             else "; inputs: drive currents, cart motion, tip force"
         )
@@ -467,6 +504,7 @@ def fmu_spec(
         _blocks(model, params, x0, nominals, cs_max_step, ctrl, ctrl_design)
     )
     ns, ts, y_vr = _sampling(ctrl, ctrl_design, variables)
+    io_delay = int(ctrl_design.info.n_delay) if ctrl_design is not None else 0
     outputs, derivatives, initial = model_structure(
         model,
         variables,
@@ -482,7 +520,7 @@ def fmu_spec(
     return FmuSpec(
         model_identifier=ident,
         model_name="cabledamp closed loop" if closed_loop else "cabledamp plant",
-        description=_description(model, closed_loop, ts),
+        description=_description(model, closed_loop, ts, io_delay),
         closed_loop=closed_loop,
         variables=variables,
         offsets=off,
@@ -500,4 +538,5 @@ def fmu_spec(
         switches=plant.switches,
         params=dict(params),
         notes=notes,
+        io_delay=io_delay,
     )

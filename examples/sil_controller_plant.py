@@ -13,13 +13,16 @@ The order of the two ``doStep`` calls decides the I/O delay:
 * ``io_delay=1`` (the default, what the design assumes, as a PLC task runs it): both FMUs step
   from the same instant (Jacobi); the current the controller computes from the sample y_k
   reaches the plant one step later, over [t_{k+1}, t_{k+2}]; before the first arrives the
-  drives carry the preload (the controller's start output).  The reference is
-  `cabledamp.control.closed_loop.simulate_embedded` with ``io_delay=1``.
+  drives carry the preload (the controller's start output).  This is the loop of
+  `cabledamp.control.closed_loop.simulate_embedded` (default ``io_delay``, the design's) and of
+  the closed-loop FMU (its controller step holds the command on its way, ``io_delay.*``); the
+  SIL reproduces both.
 * ``io_delay=0`` (Gauss-Seidel: the controller first, its output to the plant in the same step):
-  the current acts at once, over [t_k, t_{k+1}].  This is what the closed-loop FMU computes
-  (its controller's current acts at the sample); the SIL reproduces it.
+  the current acts at once, over [t_k, t_{k+1}]: `simulate_embedded` with ``io_delay=0``; the
+  closed-loop FMU, one sample later, differs (by ~5e-2 of the range of x_n).
 
-It prints the largest differences of x_n and of the currents against both references.
+It prints the largest differences of x_n and of the currents against the closed-loop FMU and
+against the Python loop of the same delay.
 """
 
 from __future__ import annotations
@@ -121,7 +124,8 @@ def run_sil(
 
 
 def run_closed_loop(loop: str | Path, n_steps: int, Ts: float) -> dict[str, np.ndarray]:
-    """The closed-loop FMU with the same tip force, in steps of Ts (same rows as `run_sil`)."""
+    """The closed-loop FMU with the same tip force, in steps of Ts (same rows as `run_sil`; its
+    currents over [t_k, t_{k+1}] are the controller's command of the sample before)."""
     with tempfile.TemporaryDirectory(prefix="sil-") as tmp:
         f = Slave(loop, Path(tmp) / "loop")
         t = np.arange(n_steps) * Ts
@@ -221,10 +225,14 @@ def main(argv: list[str] | None = None) -> dict[str, dict[str, float]]:
         fmus = export_all(params, args.out or Path(tmp))
         result = compare(params, fmus, args.duration, args.io_delay)
     print(f"SIL (plant FMU + controller FMU), io_delay = {args.io_delay}, {args.duration:g} s:")
-    for name in ("closed_loop_fmu", "python_loop"):
+    labels = {
+        "closed_loop_fmu": "the closed-loop FMU (the design's delay)",
+        "python_loop": f"simulate_embedded (io_delay={args.io_delay})",
+    }
+    for name, label in labels.items():
         d = result[name]
         print(
-            f"  vs {name:16s} max |dx_n| / range(x_n) = {d['x_n_rel']:.3g}, "
+            f"  vs {label}: max |dx_n| / range(x_n) = {d['x_n_rel']:.3g}, "
             f"max |di1| = {d['i1']:.3g} A, max |di2| = {d['i2']:.3g} A"
         )
     return result

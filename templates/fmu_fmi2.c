@@ -222,7 +222,9 @@ static int cd_forces(cd_instance *c)
 #ifdef CD_CLOSED_LOOP
 
 /* the controller: u = first output for the measured y and the state s; with update != 0 also
-   s <- s_next and the sample counter advances past the current time */
+   s <- s_next and the sample counter advances past the current time.  The closed loop's
+   controller function includes the I/O delay: s ends with the commands on their way to the
+   drives and u is the oldest of them, so u does not depend on y */
 static int cd_controller(cd_instance *c, int update)
 {
     double y[CD_NY];

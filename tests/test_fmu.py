@@ -14,6 +14,11 @@ Tolerances:
   on this model is measured at ~5e-7 of the peak; the Python reference (RK4 at 1e-4 s, |lambda| h
   <= 0.02) is exact to ~1e-9.  The bound is 1e-5 of the peak: 20x the measured error, 10^4x below
   a wrong input hold (one step of lag gives ~1e-2).
+* The closed loop (its controller's current reaching the drives one sample later, the design's
+  I/O delay) against `cabledamp.control.closed_loop.simulate_embedded` and against a loop
+  written out in the test: the same controller step and RK4 substeps, so the Co-Simulation
+  bound is again 1e-9 (measured ~3e-15); one sample more or less of delay moves x_n by ~5e-2 of
+  its range.
 """
 
 from __future__ import annotations
@@ -55,6 +60,7 @@ from cabledamp.codegen.fmu import (
     fmi_include_dir,
     fmu_sources,
 )
+from cabledamp.control.closed_loop import simulate_embedded
 from cabledamp.control.embedded import design_embedded_controller
 from cabledamp.core.params import PARAMETER_KEYS
 from cabledamp.derivation.effects import build_model
@@ -115,6 +121,17 @@ def test_model_description_variables(alt_params, plant_fmu, loop_fmu):
         assert (lv[name].causality, lv[name].variability) == ("output", "discrete")
     assert lv["x_n"].causality == "output"
     assert float(lv["controller.Ts"].start) == loop_fmu.ts
+    # the commands on their way to the drives (the design's one sample of I/O delay) are
+    # discrete states that start at the preload; the current then depends on no input or state
+    u_pre = design_embedded_controller(alt_params).info.u_pre
+    delayed = [x for x in lmd.modelVariables if x.name.startswith("io_delay.")]
+    assert [x.name for x in delayed] == ["io_delay.i1_1", "io_delay.i2_1"]
+    for x, u in zip(delayed, u_pre, strict=True):
+        assert (x.causality, x.variability, x.unit) == ("local", "discrete", "A")
+        assert float(x.start) == u
+    for out in lmd.outputs:
+        if out.variable.name in ("i1", "i2"):
+            assert out.dependencies == []
 
 
 def test_binary_allocates_nothing_itself(plant_fmu, loop_fmu, tmp_path):
@@ -233,17 +250,23 @@ def test_rebuilt_from_its_own_sources_gives_the_same_results(plant_fmu, tmp_path
 
 
 def loop_reference(params, t, w, x, xd):
-    """Controller at t_k on y(t_k) (the codegen's CasADi controller), plant by `simulate`."""
+    """Controller at t_k on y(t_k) (the codegen's CasADi controller), its current reaching the
+    drives n_delay samples later (the preload until then), plant by `simulate`: written out
+    here, independent of the loop functions."""
     des = design_embedded_controller(params)
     ctrl = controller_function(des)
     model = build_model(params)
     substeps = int(np.ceil(ctrl.Ts / DEFAULT_CS_MAX_STEP - 1e-9))  # the FMU's RK4 substeps
-    xs = [equilibrium(model, params, np.asarray(des.info.u_pre, float))]
+    u_pre = np.asarray(des.info.u_pre, float)
+    xs = [equilibrium(model, params, u_pre)]
     s = np.asarray(ctrl.s0, float)
+    way = [u_pre] * int(des.info.n_delay)  # commands on their way, oldest first
     us = []
     for k in range(len(t) - 1):
         y = np.array([xs[-1][0], xs[-1][1], xs[-1][2], x[k]])
-        uk, s = (np.array(v).ravel() for v in ctrl.step(y, s))
+        u_cmd, s = (np.array(v).ravel() for v in ctrl.step(y, s))
+        way.append(u_cmd)
+        uk = way.pop(0)
         us.append(uk)
         dk = np.vstack([[x[k], xd[k], w[k]]] * 2)
         tr = simulate(
@@ -251,6 +274,55 @@ def loop_reference(params, t, w, x, xd):
         )
         xs.append(tr.states[-1])
     return np.array(xs), np.array(us), ctrl.Ts
+
+
+def test_closed_loop_reproduces_simulate_embedded(alt_params, loop_fmu):
+    """Co-Simulation against `simulate_embedded` (the design's I/O delay): the same CasADi
+    controller step behind the same delay line, the same RK4 in the same substeps, w and the
+    cart position held over each sample (so xd = 0): they differ by rounding (measured ~3e-15
+    of the range of x_n and ~2e-13 A; one sample more or less of delay gives ~5e-2)."""
+    des = design_embedded_controller(alt_params)
+    Ts = float(des.Ts)
+    assert Ts == loop_fmu.ts and des.info.n_delay == 1
+    n = int(round(0.3 / Ts))
+    t = np.arange(n + 1) * Ts
+
+    def held(f):
+        return lambda tt: f(np.floor(np.asarray(tt, float) / Ts + 1e-9) * Ts)
+
+    w = held(lambda tt: 1.0 + 2.0 * np.sin(2 * np.pi * 20 * tt))
+    x = held(lambda tt: 2e-4 * np.sin(2 * np.pi * 3 * tt))
+    substeps = int(np.ceil(Ts / DEFAULT_CS_MAX_STEP - 1e-9))  # the FMU's RK4 substeps
+    ref = simulate_embedded(alt_params, des, n + 1, w, x, substeps=substeps)
+    scale = float(np.ptp(ref.x_n))
+    assert scale > 1e-6  # the loop is excited
+    out = ["x_n", "phi1", "i1", "i2", "io_delay.i1_1", "io_delay.i2_1"]
+    cs = simulate_fmu(
+        str(loop_fmu.path),
+        fmi_type="CoSimulation",
+        stop_time=t[-1],
+        input=table(t, [w(t), x(t), 0.0 * t], ["w", "x", "xd"]),
+        output_interval=Ts,
+        output=out,
+    )
+    assert rel_err(cs["x_n"], ref.x_n, scale) < CS_TOL
+    assert rel_err(cs["phi1"], ref.traj["phi1"], float(np.ptp(ref.traj["phi1"]))) < CS_TOL
+    for j, name in enumerate(("i1", "i2")):
+        # the preload over the first sample, then the command of the sample before
+        assert cs[name][0] == des.info.u_pre[j]
+        assert rel_err(cs[name][:-1], ref.u[:-1, j], np.max(np.abs(ref.u[:, j]))) < CS_TOL
+        # one sample of delay: the command on its way is the current of the coming sample
+        assert np.array_equal(cs[f"io_delay.{name}_1"], cs[name])
+    # the command on its way is a state: a start value of it is the first sample's current
+    started = simulate_fmu(
+        str(loop_fmu.path),
+        fmi_type="CoSimulation",
+        stop_time=2 * Ts,
+        start_values={"io_delay.i1_1": 1.25},
+        output_interval=Ts,
+        output=["i1"],
+    )
+    assert started["i1"][0] == 1.25 and started["i1"][1] == pytest.approx(ref.u[1, 0], rel=1e-9)
 
 
 @pytest.mark.slow
@@ -286,7 +358,7 @@ def test_closed_loop_matches_python_loop(alt_params, loop_fmu):
         output=out,
     )
     assert rel_err(at_grid(me, t, "x_n"), X[:, 0], scale) < ME_TOL
-    # after each sample's event the held current is the controller's output
+    # after each sample's event the held current is the command of the sample before
     after = [int(np.flatnonzero(np.isclose(me["time"], tk, rtol=0, atol=1e-12))[-1]) for tk in t]
     i2 = np.asarray(me["i2"])[after][:-1]
     assert rel_err(i2, U[:, 1], np.max(np.abs(U[:, 1]))) < ME_TOL

@@ -9,8 +9,9 @@ virtual machine against the compiled code).
 The software-in-the-loop example (plant FMU + controller FMU, examples/sil_controller_plant.py)
 is held to 1e-9 of the response and 1e-9 A: both sides evaluate the same CasADi expressions
 with the same RK4 in the same substeps, so only rounding separates them (measured: 0 against the
-Python loop, ~1e-14 of the range against the closed-loop FMU); a step taken in the wrong order
-(one sample more or less of I/O delay) moves x_n by ~3e-2 of its range.
+Python loop, ~1e-14 of the range against the closed-loop FMU, both with the design's one
+sample of I/O delay); a step taken in the wrong order (one sample more or less of I/O delay)
+moves x_n by ~5e-2 of its range.
 """
 
 from __future__ import annotations
@@ -235,12 +236,12 @@ def test_cli_controller_and_the_bad_combination(alt_params, ctrl_fmu, tmp_path, 
 
 def test_sil_example_reproduces_the_loops(alt_params, plant_fmu, loop_fmu, ctrl_fmu):
     """Plant FMU + controller FMU at Ts: with one sample of I/O delay (the design's) the
-    Python loop of that delay; with none, the closed-loop FMU (whose current acts at once)."""
+    closed-loop FMU and the Python loop of that delay; with none, the Python loop without."""
     fmus = {"plant": plant_fmu.path, "controller": ctrl_fmu.path, "closed_loop": loop_fmu.path}
     delayed = SIL.compare(alt_params, fmus, 0.3, io_delay=1)
     at_once = SIL.compare(alt_params, fmus, 0.3, io_delay=0)
     assert delayed["response"]["x_n_range"] > 1e-6 and delayed["response"]["faults"] == 0
-    for d in (delayed["python_loop"], at_once["python_loop"], at_once["closed_loop_fmu"]):
+    for d in (delayed["python_loop"], delayed["closed_loop_fmu"], at_once["python_loop"]):
         assert d["x_n_rel"] < 1e-9 and d["i1"] < 1e-9 and d["i2"] < 1e-9, d
-    # the sample of delay matters: the closed-loop FMU has none
-    assert delayed["closed_loop_fmu"]["x_n_rel"] > 1e-3
+    # the sample of delay matters: the closed-loop FMU has the design's
+    assert at_once["closed_loop_fmu"]["x_n_rel"] > 1e-3

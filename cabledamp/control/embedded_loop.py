@@ -6,7 +6,8 @@ values: the parameters are an input.  At t_k the controller sees y = [x_n, phi1,
 measured -- x_n as recorded (the model's output map of the tip position, delayed by the
 measurement delay where the model has one, linearly interpolated between the kept past
 samples), plus sensor noise, or replaced by an override -- and takes one step; its command
-reaches the drives ``io_delay`` samples later and is held (ZOH) while the plant takes
+reaches the drives ``io_delay`` samples later (`with_io_delay`, the controller step the
+closed-loop FMU runs too) and is held (ZOH) while the plant takes
 ``substeps`` RK4 steps of Eqs. (1)-(6) (with the model's effects), the disturbances
 [x, xd, w] given at each substep's midpoint.
 """
@@ -26,7 +27,11 @@ from cabledamp.derivation.effects import param_values
 from cabledamp.derivation.model import Model
 from cabledamp.numerics.casadi_functions import plant_ode, recorded_map, rk4_step
 from cabledamp.numerics.compiled import compiled
-from cabledamp.numerics.controller_functions import controller_function
+from cabledamp.numerics.controller_functions import (
+    ControllerFunction,
+    controller_function,
+    with_io_delay,
+)
 from cabledamp.numerics.simulate import equilibrium
 
 Signal = Callable[[np.ndarray], np.ndarray]
@@ -74,19 +79,20 @@ class MeasurementChanges:
     mask: np.ndarray | None = None
 
 
-_STEP_CACHE: dict[int, tuple[EmbeddedController, ca.Function]] = {}
+_STEP_CACHE: dict[int, tuple[EmbeddedController, ControllerFunction]] = {}
 
 
-def _controller_step(ctrl: EmbeddedController) -> ca.Function:
-    """The controller's CasADi step, translated once per controller (a few kept)."""
+def _controller_step(ctrl: EmbeddedController, io_delay: int) -> ControllerFunction:
+    """The controller's CasADi step behind ``io_delay`` samples of I/O delay
+    (`with_io_delay`), the translation kept for a few controllers."""
     hit = _STEP_CACHE.get(id(ctrl))
     if hit is not None and hit[0] is ctrl:
-        return hit[1]
+        return with_io_delay(hit[1], io_delay)
     if len(_STEP_CACHE) >= 8:
         _STEP_CACHE.pop(next(iter(_STEP_CACHE)))
-    fn = controller_function(ctrl).step
+    fn = controller_function(ctrl)
     _STEP_CACHE[id(ctrl)] = (ctrl, fn)
-    return fn
+    return with_io_delay(fn, io_delay)
 
 
 def _delayed(model: Model, xp: ca.SX, buf: ca.SX, p: ca.SX, Ts: float) -> ca.SX:
@@ -110,6 +116,7 @@ class EmbeddedLoop:
     io_delay: int
     n_hist: int  # past x_n samples kept (0 without a measurement delay)
     step: ca.Function
+    s0: np.ndarray  # controller states, then the commands on their way (the preload)
     _runs: dict[int, ca.Function] = field(default_factory=dict, compare=False, repr=False)
 
     @property
@@ -127,14 +134,11 @@ class EmbeddedLoop:
     ) -> LoopRun:
         """The loop from rest (the preload on the drives, s0 in the controller) for n_samples."""
         changes = MeasurementChanges() if changes is None else changes
-        ctrl, nio, Ts = self.ctrl, self.io_delay, self.Ts
+        ctrl, Ts = self.ctrl, self.Ts
         nx = len(self.model.states)
         t = np.arange(n_samples) * Ts
-        u_pre = np.asarray(ctrl.u_pre, float)
-        x0 = equilibrium(self.model, params, u_pre)
-        X0 = np.concatenate(
-            [x0, np.asarray(ctrl.s0, float), np.full(self.n_hist, x0[0]), np.tile(u_pre, nio)]
-        )
+        x0 = equilibrium(self.model, params, np.asarray(ctrl.u_pre, float))
+        X0 = np.concatenate([x0, self.s0, np.full(self.n_hist, x0[0])])
         m = n_samples - 1
         dgrid = disturbance_grid(t[:-1], Ts / self.substeps, self.substeps, w, x_cart)
         xc = np.zeros(m) if x_cart is None else np.asarray(x_cart(t[:-1]), float)
@@ -180,29 +184,29 @@ def embedded_loop(
     if "x_n" in model.output_delays:
         lag = float(params[str(model.output_delays["x_n"])]) / Ts
         nb = max(MAX_DELAY_SAMPLES, math.floor(lag) + 1)
-    nx, ns = len(model.states), len(ctrl.s)
+    nx = len(model.states)
+    delayed = _controller_step(ctrl, nio)
+    nz = len(delayed.s0)  # controller states and the commands on their way
     step1 = rk4_step(plant_ode(model), 1)
-    X = ca.SX.sym("X", nx + ns + nb + 2 * nio)
+    X = ca.SX.sym("X", nx + nz + nb)
     dk = ca.SX.sym("dk", 3 * substeps)
     xk = ca.SX.sym("xk")
     nk = ca.SX.sym("nk", 3)
     ov = ca.SX.sym("ov", 4)  # measurement overrides
     om = ca.SX.sym("om", 4)  # 1 where the override applies
     p = ca.SX.sym("p", len(model.params))
-    xp, s = X[:nx], X[nx : nx + ns]
-    buf, way = X[nx + ns : nx + ns + nb], X[nx + ns + nb :]
+    xp, z_ctrl, buf = X[:nx], X[nx : nx + nz], X[nx + nz :]
     xn_meas = _delayed(model, xp, buf, p, Ts)
     y_true = ca.vertcat(xn_meas + nk[0], xp[1] + nk[1], xp[2] + nk[2], xk)
     y = ca.vertcat(*[ca.if_else(om[i] > 0.5, ov[i], y_true[i]) for i in range(4)])
-    u_cmd, s_next = _controller_step(ctrl)(y, s)
-    u = way[2 * (nio - 1) :] if nio else u_cmd
-    way_next = ca.vertcat(u_cmd, way[: 2 * (nio - 1)]) if nio else ca.SX(0, 1)
+    u, z_next = delayed.step(y, z_ctrl)
     h = Ts / substeps
     z = xp
     for j in range(substeps):
         z = step1(z, u, dk[3 * j : 3 * j + 3], p, h)
     buf_next = ca.vertcat(xp[0], buf[: nb - 1]) if nb else ca.SX(0, 1)
     fn = ca.Function(
-        "cabledamp_loop", [X, dk, xk, nk, ov, om, p], [ca.vertcat(z, s_next, buf_next, way_next), u]
+        "cabledamp_loop", [X, dk, xk, nk, ov, om, p], [ca.vertcat(z, z_next, buf_next), u]
     )
-    return EmbeddedLoop(model, ctrl, substeps, nio, nb, compiled(fn) if compile_c else fn)
+    step = compiled(fn) if compile_c else fn
+    return EmbeddedLoop(model, ctrl, substeps, nio, nb, step, np.asarray(delayed.s0, float))

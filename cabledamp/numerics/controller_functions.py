@@ -6,14 +6,18 @@ currents ``u`` (two expressions of y and s, preload, limits and fault handling i
 ``s_next`` (the state update over one sample of ``Ts`` seconds) and ``fault`` ([flag of the
 sample, faulty samples so far]).  It is translated with
 `codegen.casadi_functions.to_casadi`, never retyped.  Two CasADi functions: ``step`` (y, s) ->
-(u, s_next), which the FMU's closed loop calls (the fault counter is part of s, so the fault
-handling is in it too), and ``step_fault`` (y, s) -> (u, s_next, fault), the generated C's
-``cabledamp_controller_step``.
+(u, s_next) (the fault counter is part of s, so the fault handling is in it too), and
+``step_fault`` (y, s) -> (u, s_next, fault), the generated C's ``cabledamp_controller_step``.
+
+`with_io_delay` puts the I/O delay behind ``step``: the currents reach the drives ``n_delay``
+samples after the measurement they are computed from, held over each sample, the preload until
+the first arrives.  The closed loops of `cabledamp.control.embedded_loop` (``simulate_embedded``,
+the fits) and the closed-loop FMU both run that one function.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import casadi as ca
@@ -77,3 +81,45 @@ def controller_function(design: Any, name: str = CONTROLLER_NAME) -> ControllerF
     )
     info = design.info
     return ControllerFunction(f, Ts, s0, fingerprint + repr((Ts, s0)), info, f3)
+
+
+def with_io_delay(
+    ctrl: ControllerFunction, n_delay: int | None = None, name: str | None = None
+) -> ControllerFunction:
+    """The controller as the drives see it: (y, [s; u_way]) -> (u, [s_next; u_way_next]).
+
+    ``u_way`` holds the ``n_delay`` (default the design's) commands on their way to the drives,
+    newest first, [i1, i2] each; ``u`` is the oldest, the current the drives receive over the
+    coming sample, and the command of this sample enters ``u_way``.  ``s0`` gains the preload
+    ``u_pre`` per delayed sample (what the drives carry until the first command arrives).  No
+    delay: ``ctrl`` itself.  ``step_fault`` is not carried over (the fault flag is of the
+    controller, not of the line to the drives)."""
+    nio = int(ctrl.info.n_delay) if n_delay is None else int(n_delay)
+    if nio < 0:
+        raise ValueError(f"the I/O delay is a number of samples >= 0, got {nio}")
+    if nio == 0:
+        return ctrl
+    ns, nu = len(ctrl.s0), ctrl.step.size1_out(0)
+    y = ca.SX.sym("y", ctrl.step.size1_in(0))
+    z = ca.SX.sym("s", ns + nu * nio)
+    way = z[ns:]
+    u_cmd, s_next = ctrl.step(y, z[:ns])
+    u = way[nu * (nio - 1) :]
+    way_next = ca.vertcat(u_cmd, way[: nu * (nio - 1)])
+    f = ca.Function(
+        name or ctrl.step.name(),
+        [y, z],
+        [u, ca.vertcat(s_next, way_next)],
+        ["y", "s"],
+        ["u", "s_next"],
+    )
+    u_pre = tuple(float(v) for v in ctrl.info.u_pre)
+    if len(u_pre) != nu:
+        raise ValueError(f"the preload has {len(u_pre)} currents, the controller commands {nu}")
+    return replace(
+        ctrl,
+        step=f,
+        s0=ctrl.s0 + u_pre * nio,
+        fingerprint=ctrl.fingerprint + repr(("io_delay", nio, u_pre)),
+        step_fault=None,
+    )
