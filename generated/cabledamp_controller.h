@@ -80,7 +80,8 @@ extern "C" {
 #define CABLEDAMP_FAULT_REACQUIRE 50.0 /* faulty samples in a row after which a lasting tracker offset is accepted */
 #define CABLEDAMP_FAULT_SETTLE_DECAY 0.05 /* observer error fraction the hold after an outage waits for */
 #define CABLEDAMP_FAULT_STUCK_EPS 1e-12 /* rad, an encoder change at most this is 'unchanged' */
-#define CABLEDAMP_FAULT_STUCK_TRAVEL 0.0001 /* m, tip displacement with an unchanged encoder that makes it stuck */
+#define CABLEDAMP_FAULT_STUCK_RATE 0.001 /* m/s, estimated tip speed counted as motion */
+#define CABLEDAMP_FAULT_STUCK_TRAVEL 0.0001 /* m, estimated tip travel with an unchanged encoder that makes it stuck */
 #define CABLEDAMP_FAULT_X_N_GATE 0.003 /* m, a tracker jump against the prediction above this is a fault */
 #define CABLEDAMP_FAULT_X_N_RANGE 0.02 /* m, |x_n - y_op| above this is out of range */
 #define CABLEDAMP_FAULT_X_RANGE 1.0 /* m, |x| above this is out of range */

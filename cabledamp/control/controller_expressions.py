@@ -169,6 +169,7 @@ def controller_pieces(
         FaultInputs(
             y=Y_SYMBOLS,
             states=st,
+            tip_speed=S[layout.index("zhat_xd_n")],
             innovation=(e0, e1, e2),
             y_op=(float(y_op[0]), float(y_op[1]), float(y_op[2])),
             phi_gate=phi_gate,
@@ -209,8 +210,6 @@ def initial_states(layout: StateLayout, y_op: np.ndarray, rec: Recovery) -> tupl
     s0[layout.index("phi1_prev")] = float(y_op[1])
     s0[layout.index("phi2_prev")] = float(y_op[2])
     s0[layout.index("x_n_prev")] = float(y_op[0])
-    s0[layout.index("stuck1")] = float(y_op[0])  # the tip where the encoders last changed
-    s0[layout.index("stuck2")] = float(y_op[0])
     s0[layout.index("recover")] = rec.cap
     s_op = list(s0)
     s_op[layout.index("started")] = 1.0

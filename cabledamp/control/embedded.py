@@ -42,8 +42,8 @@ sympy expressions (`EmbeddedController`) that the code generator translates to C
    out of range (|x_n - x_n_op|, |phi_i - phi_i_op|, |x| beyond their bounds; the tests
    |v| < bound are false for NaN and +-inf), when the tracker's innovation jumps by more than
    the gate x_n_gate in one sample (an encoder's by more than x_n_gate / r_i), when an encoder
-   is stuck (its reading unchanged while the tracker's tip moves by more than stuck_travel
-   from where it was at the encoder's last change), or when the tracker repeats its
+   is stuck (its reading unchanged while the estimated tip travels more than stuck_travel,
+   counting only samples with a tip speed above stuck_rate), or when the tracker repeats its
    reading for frozen_time while an encoder moves (it stopped updating).  On a fault the
    controller commands the preload, skips the measurement update (the observer predicts on),
    holds the previous cart position and counts; after ``reacquire`` consecutive faults the

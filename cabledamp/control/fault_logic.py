@@ -25,11 +25,11 @@ FAULT_LIMITS: dict[str, float] = {
     "x_n_gate": 3e-3,  # m, largest tracker innovation in one sample, and largest encoder
     # innovation as cable length r_i * phi_i (beyond: a jump)
     "reacquire": 50.0,  # consecutive faulty samples after which the jump gate opens
+    "stuck_rate": 1e-3,  # m/s, estimated tip speed counted as motion
     "stuck_eps": 1e-12,  # rad, an encoder reading changed by less than this is unchanged
-    "stuck_travel": 1e-4,  # m, tip displacement (tracker) with an encoder reading unchanged
-    # that makes the encoder stuck (the cables tie the drives to the tip: 0.1 mm is ~5 mrad of
-    # drive travel, 50 counts of a 16-bit encoder; a drive held by dry friction lets the tip
-    # move a few um only)
+    "stuck_travel": 1e-4,  # m, estimated tip travel with an encoder reading unchanged that
+    # makes the encoder stuck (the cables tie the drives to the tip: 0.1 mm is ~5 mrad of
+    # drive travel; a drive held by dry friction lets the tip move a few um only)
     "frozen_eps": 1e-12,  # m, a tracker reading changed by less than this is unchanged
     "frozen_time": 5e-3,  # s, time the tracker may repeat its reading while an encoder's
     # reading changes (a tracker that stopped updating; a live one never repeats its noise)
@@ -41,7 +41,6 @@ FAULT_LIMITS: dict[str, float] = {
     "outage_full": 10.0,  # faulty samples in a row after which the whole hold and ramp apply
 }
 FAULT_BITS: dict[str, int] = {"range": 1, "jump": 2, "stuck": 4, "frozen": 8}
-STUCK_LATCH_M = 1.0  # m, the anchor's shift that latches a stuck encoder (50 x_n_range)
 
 ONE, ZERO = sp.Float(1.0), sp.Float(0.0)
 
@@ -64,6 +63,7 @@ class FaultInputs:
 
     y: tuple[sp.Symbol, ...]  # raw [x_n, phi1, phi2, x]
     states: dict[str, sp.Symbol]  # the internal state by name (`StateLayout.names`)
+    tip_speed: sp.Expr  # the estimated tip speed (zhat of xd_n)
     innovation: tuple[sp.Expr, sp.Expr, sp.Expr]  # y - prediction, [x_n, phi1, phi2]
     y_op: tuple[float, float, float]  # [x_n, phi1, phi2] at the operating point
     phi_gate: tuple[float, float]  # encoder jump gates [rad]
@@ -78,37 +78,31 @@ class FaultLogic:
     valid: sp.Basic  # in range and no jump
     stuck: sp.Basic  # an encoder stuck or the tracker frozen
     flag: sp.Expr  # sum of `FAULT_BITS` of this sample
-    next_states: dict[str, sp.Expr]  # phi_prev, stuck anchors, x_n_prev, frozen
+    next_states: dict[str, sp.Expr]  # phi_prev, stuck travel, x_n_prev, frozen
 
     def pick(self, ok: sp.Expr, faulty: sp.Expr) -> sp.Expr:
         """``ok`` on a valid sample, ``faulty`` on a fault (NaN-safe order, no negation)."""
         return sp.Piecewise((faulty, self.stuck), (ok, self.valid), (faulty, True))
 
 
-def _stuck_encoders(f: FaultInputs, range_ok: sp.Basic) -> tuple[list[sp.Expr], list[sp.Basic]]:
-    """The tracker's reading when each encoder's last changed, and whether the tip has since
-    moved so far that the encoder must have changed (it is stuck).
-
-    The tip's net displacement is measured, not a sum of |speed|: a quiet stand whose encoder
-    holds its count (a 16-bit encoder at rest) sees the tracker's noise, microns, never
-    `stuck_travel`."""
+def _stuck_encoders(f: FaultInputs) -> tuple[list[sp.Expr], list[sp.Basic]]:
+    """Tip travel with an unchanged encoder reading, and whether it makes the encoder stuck."""
     L, st = FAULT_LIMITS, f.states
-    anchors_next, bad = [], []
+    travel_next, bad = [], []
     for i in (1, 2):
         same = _small(f.y[i] - st[f"phi{i}_prev"], L["stuck_eps"])
-        anchor = st[f"stuck{i}"]
-        moved = sp.Abs(f.y[0] - anchor) >= sp.Float(L["stuck_travel"])
-        stuck = sp.And(same, range_ok, moved)
-        # once stuck, the anchor moves out of the tracker's range: stuck until the reading changes
-        held = sp.And(same, sp.Abs(f.y[0] - anchor) >= sp.Float(STUCK_LATCH_M / 2))
-        latched = anchor + sp.Float(STUCK_LATCH_M)
-        anchors_next.append(
-            sp.Piecewise(
-                (anchor, held), (latched, stuck), (anchor, same), (f.y[0], range_ok), (anchor, True)
+        moving = sp.Abs(f.tip_speed) > sp.Float(L["stuck_rate"])
+        travel = st[f"stuck{i}"] + sp.Float(f.Ts) * sp.Abs(f.tip_speed)
+        travel_next.append(
+            sp.Piecewise((travel, sp.And(same, moving)), (st[f"stuck{i}"], same), (ZERO, True))
+        )
+        bad.append(
+            sp.Or(
+                sp.And(same, moving, travel >= sp.Float(L["stuck_travel"])),
+                sp.And(same, st[f"stuck{i}"] >= sp.Float(L["stuck_travel"])),
             )
         )
-        bad.append(sp.Or(held, stuck))
-    return anchors_next, bad
+    return travel_next, bad
 
 
 def _frozen_tracker(f: FaultInputs, range_ok: sp.Basic) -> tuple[sp.Expr, sp.Basic]:
@@ -144,7 +138,7 @@ def fault_logic(f: FaultInputs) -> FaultLogic:
         st["n_consec"] >= sp.Float(L["reacquire"]),
         st["started"] < sp.Float(0.5),
     )
-    travel_next, stuck_bad = _stuck_encoders(f, range_ok)
+    travel_next, stuck_bad = _stuck_encoders(f)
     frozen_next, frozen_bad = _frozen_tracker(f, range_ok)
     stuck_enc = sp.Or(*stuck_bad)
     flag = (

@@ -120,7 +120,7 @@ def controller_linear(params: dict[str, float]) -> tuple[Linear, Any]:
 
     Kept: the states of the linear controller, the observer (zhat, what), the commands on their
     way and the previous cart position; the fault and start-up bookkeeping after them (previous
-    encoder readings, stuck-encoder anchors, fault counters, start-up references, started) is
+    encoder readings, stuck-encoder travel, fault counters, start-up references, started) is
     held at its running value, which is exact to first order: each held state is either
     constant (the references, their deviation zero) or has no first-order effect on u and on
     the kept states (checked here).
