@@ -50,6 +50,9 @@ FD_STEP = 1e-3  # the finite-difference step in scaled parameters
 # the spread of the nominal parameters about the parameter file's values (relative, 1 sigma):
 # the file's are identified on the stand (Sec. 2.1), the closed-loop record refines them
 PRIOR_SPREAD = 0.15
+# and the range they may take about them: a missing effect is not absorbed by an implausible
+# inertia or damping (a dry friction by a five-fold rotor inertia)
+NOMINAL_RANGE = (0.5, 2.0)
 
 
 class LoopSimulator:
@@ -211,7 +214,7 @@ def _bounds(key: str, around: Params, fs: float) -> tuple[float, float]:
     if key == "tau_d":  # the loop keeps MAX_DELAY_SAMPLES past samples
         hi = min(hi, (MAX_DELAY_SAMPLES - 1) / fs)
     if key in refit.NOMINAL_FREE or key == "m":
-        lo, hi = max(lo, 0.2 * around[key]), min(hi, 5.0 * around[key])
+        lo, hi = max(lo, NOMINAL_RANGE[0] * around[key]), min(hi, NOMINAL_RANGE[1] * around[key])
     return lo, hi
 
 

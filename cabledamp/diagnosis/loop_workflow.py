@@ -9,11 +9,12 @@ noise fed back through the loop), so a model without error scores about 1.
    closed loop; the noise model is formed again with the refit model.
 2. Candidates: each named effect added to the current model, started from a scan of its
    parameter (`closed_loop_starts`), refit together with the nominal parameters (in worker
-   processes, `candidates.workers`).
+   processes, `candidates.workers`; dry friction, not smooth in its torque, by a profile).
    It passes when its held-out score falls by at least `MIN_IMPROVEMENT` of the current one
-   and its parameters are distinguishable from absent (more than `MIN_SIGMAS` standard errors,
-   a lag or delay of at least half a sample).  ``cable_slack`` is tested only where the model's
-   cables come within `SLACK_MARGIN` of slackening: the controller keeps them taut.
+   and by `MIN_SCORE_FALL`, and its parameters are distinguishable from absent
+   (`_distinct`).  Each added effect's model gets its own noise model, in which the next
+   round is scored.  ``cable_slack`` is tested only where the model's cables come within
+   `SLACK_MARGIN` of slackening: the controller keeps them taut.
 3. Forward selection: the best passing effect is added and the rest tested again with it,
    for at most `MAX_ROUNDS` rounds.  A final score above `UNEXPLAINED_SCORE` ends the list
    with "unexplained".
@@ -37,10 +38,15 @@ from cabledamp.diagnosis.candidates import workers as default_workers
 from cabledamp.diagnosis.loop_fit import LoopFit, LoopSimulator, NoiseModel, fit_loop, noise_model
 from cabledamp.diagnosis.loop_fit import score as score_outputs
 from cabledamp.diagnosis.loop_record import CHANNELS, LoopRecord, prepare_loop_record
-from cabledamp.diagnosis.outputs import MODAL_KEYS, NUMERICAL_ERRORS, modal_to_physical
+from cabledamp.diagnosis.outputs import NUMERICAL_ERRORS, modal_to_physical
 
 MIN_IMPROVEMENT = 0.10  # least relative fall of the held-out score that names an effect
-MIN_SIGMAS = 2.0  # a fitted effect parameter this many standard errors from zero
+# and least absolute fall, in units of the record's noise: near the noise floor an effect must
+# explain a good part of a noise's worth, not the rest a biased fit leaves (dry friction's
+# stick-slip is not reproduced sample by sample, and its output-error fit underestimates it)
+MIN_SCORE_FALL = 0.3
+MIN_TORQUE = 2e-3  # N m: a dry-friction torque below this counts as absent
+FRICTION_REFINE = (0.6, 0.8, 1.25, 1.6)  # each drive's torque tried at these factors
 UNEXPLAINED_SCORE = 3.0  # a final held-out score above this: a rest noise does not explain
 MAX_ROUNDS = 3
 SLACK_MARGIN = 0.1  # cable_slack tested where a tension falls below this share of the preload
@@ -54,7 +60,7 @@ Progress = Callable[[str], None]
 def closed_loop_starts(name: str, start: Params, fs: float) -> list[Params]:
     """Starting values of an effect's parameters (a scan where the family is a continuum)."""
     if name == "coulomb_friction":
-        return [{"tau_c1": v, "tau_c2": v} for v in (2e-3, 5e-3, 1e-2, 2e-2)]
+        return [{"tau_c1": v, "tau_c2": v} for v in (2e-3, 4e-3, 7e-3, 1e-2, 1.5e-2, 2e-2, 3e-2)]
     if name == "actuator_lag":
         return [{"T_a1": v, "T_a2": v} for v in (1e-3, 2e-3, 4e-3, 8e-3) if v > 0.6 / fs]
     if name == "measurement_delay":
@@ -160,16 +166,42 @@ class LoopDiagnosis:
 
 
 def _distinct(name: str, fit: LoopFit, fs: float) -> str:
-    """Why a fitted effect is indistinguishable from absent ("" when it is not)."""
-    keys = [k for k in _free(name) if k in EFFECT_KEYS[name] or k in MODAL_KEYS[:1]]
+    """Why a fitted effect is indistinguishable from absent ("" when it is not): a lag or a
+    delay below half a sample, a friction torque below `MIN_TORQUE`, a second mode without
+    mass or at the edge of its band.  (Its parameters' standard errors are reported, not
+    tested: a second mode's mass trades against the tip's, which widens its error while the
+    held-out score still tells the mode apart.)"""
+    p = fit.params
     if name in ("actuator_lag", "measurement_delay"):
-        if max(fit.params[k] for k in keys) < 0.5 / fs:
+        keys = EFFECT_KEYS[name]
+        if max(p[k] for k in keys) < 0.5 / fs:
             return "below half a sample"
-    for k in keys:
-        sd = fit.std.get(k, np.inf)
-        if fit.params[k] > MIN_SIGMAS * sd:
-            return ""
-    return f"within {MIN_SIGMAS:g} standard errors of zero"
+    if name == "coulomb_friction" and max(p["tau_c1"], p["tau_c2"]) < MIN_TORQUE:
+        return f"below {MIN_TORQUE * 1e3:g} mN m"
+    if name == "second_beam_mode":
+        hi = refit.bounds("f_2", p, fs)[1]
+        if p["m_2"] <= 2 * refit.bounds("m_2", p, fs)[0] or p["f_2"] >= 0.95 * hi:
+            return "no modal mass inside the band"
+    return ""
+
+
+def _profile_friction(
+    sim: LoopSimulator, noise: NoiseModel, first: LoopFit, start: Params, reuse: dict
+) -> LoopFit:
+    """Dry friction, whose torque is not smooth in the fit's parameters: the nominal keys refit
+    with the best torques of the scan held, then each drive's torque refined on a grid."""
+    rec, effects = sim.rec, first.effects
+    fit = fit_loop(
+        sim, noise, first.params, refit.NOMINAL_FREE, effects, start, CANDIDATE_RUNS, reuse=reuse
+    )
+    best = fit if fit.score <= first.score else first
+    for key in ("tau_c1", "tau_c2"):
+        for factor in FRICTION_REFINE:
+            q = {**best.params, key: best.params[key] * factor}
+            trial = score_outputs(rec, noise, sim.outputs(q), effects, q)
+            if trial.score < best.score:
+                best = trial
+    return replace(best, free=("tau_c1", "tau_c2", *refit.NOMINAL_FREE), std=fit.std)
 
 
 def _slack_possible(sim: LoopSimulator, params: Params) -> bool:
@@ -199,6 +231,9 @@ def try_effect(
                     score_outputs(rec, noise, sim.outputs(modal_to_physical(q)), effects, q)
                 )
         first = min(scored, key=lambda f: f.score)
+        if name == "coulomb_friction":
+            fit = _profile_friction(sim, noise, first, start, current.slopes)
+            return _judged(name, fit, current, rec.fs)
         free = () if name == "cable_slack" else _free(name)
         fit = fit_loop(
             sim,
@@ -214,10 +249,17 @@ def try_effect(
             fit = replace(first, free=fit.free, std=fit.std, slopes=fit.slopes)
     except NUMERICAL_ERRORS as err:
         return LoopCandidate(name, None, float("nan"), False, f"failed: {err}")
+    return _judged(name, fit, current, rec.fs)
+
+
+def _judged(name: str, fit: LoopFit, current: LoopFit, fs: float) -> LoopCandidate:
+    """A fitted candidate passes on its held-out improvement and its distinctness."""
     gain = 1.0 - fit.score / current.score
-    why = "" if name == "cable_slack" else _distinct(name, fit, rec.fs)
+    why = "" if name == "cable_slack" else _distinct(name, fit, fs)
     if gain < MIN_IMPROVEMENT:
         why = why or f"improves the score by less than {MIN_IMPROVEMENT:.0%}"
+    if current.score - fit.score < MIN_SCORE_FALL:
+        why = why or f"lowers the score by less than {MIN_SCORE_FALL:g} (noise units)"
     return LoopCandidate(name, fit, gain, not why, why)
 
 
