@@ -10,6 +10,7 @@ nav:
   - On the target (firmware, PLC): embedded.md
   - Identification: identification.md
   - Diagnose: diagnose.md
+  - Diagnose a closed-loop test: diagnose-closed-loop.md
   - Robustness: robustness.md
   - Sensor faults and start-up: faults.md
   - FMU export: fmu.md
