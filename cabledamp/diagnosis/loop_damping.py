@@ -2,7 +2,8 @@
 
 The H1 estimate G_wx / G_ww (`control.sweep.h1_estimate`) of the tip position over the
 measured tip force, from the record and from each model's closed-loop run driven by that same
-force, on the samples after the lead-in.  Two numbers summarize it: the peak of |x_n/w| inside
+force, on the samples after the lead-in, in the bins where the record's x_n is coherent with
+the force.  Two numbers summarize it: the peak of |x_n/w| inside
 the swept band (dB re 1 m/N, and where it lies) and its mean over 2-15 Hz, the band in which
 the paper reads the damping off Fig. 16 (Sec. 4).
 """
@@ -20,6 +21,7 @@ from cabledamp.diagnosis.loop_workflow import LoopDiagnosis
 SWEPT_BAND_HZ = (0.5, 20.0)  # the shaker sweep of Sec. 4
 MEAN_BAND_HZ = (2.0, 15.0)
 SEGMENT_S = 4.0  # Welch segments: 0.25 Hz resolution
+MIN_COHERENCE = 0.8  # the record's bins compared
 
 
 @dataclass(frozen=True)
@@ -38,16 +40,28 @@ class Damping:
         return {"peak_db": self.peak_db, "peak_hz": self.peak_hz, "mean_2_15_db": self.mean_db}
 
 
-def damping(label: str, w: np.ndarray, x_n: np.ndarray, fs: float, skip: int) -> Damping:
-    """The H1 magnitude of x_n over w (samples from ``skip`` on) and its summary."""
+def damping(
+    label: str, w: np.ndarray, x_n: np.ndarray, fs: float, skip: int, keep: np.ndarray | None = None
+) -> Damping:
+    """The H1 magnitude of x_n over w (samples from ``skip`` on) and its summary, on the swept
+    band's bins where ``keep`` (default: all) is true."""
     nper = int(min(SEGMENT_S * fs, (len(w) - skip) // 4))
     est = h1_estimate(w[skip:], x_n[skip:], fs, nper)
     band = (est.f >= SWEPT_BAND_HZ[0]) & (est.f <= SWEPT_BAND_HZ[1])
+    if keep is not None:
+        band &= keep
     mag = 20 * np.log10(np.maximum(np.abs(est.H[band]), 1e-300))
     f = est.f[band]
     mean_sel = (f >= MEAN_BAND_HZ[0]) & (f <= MEAN_BAND_HZ[1])
     k = int(np.argmax(mag))
     return Damping(label, f, mag, float(mag[k]), float(f[k]), float(np.mean(mag[mean_sel])))
+
+
+def coherent_bins(w: np.ndarray, x_n: np.ndarray, fs: float, skip: int) -> np.ndarray:
+    """The bins where the record's x_n is coherent with w (`MIN_COHERENCE`): elsewhere its
+    H1 is the tracker's noise over a force the sweep hardly put there."""
+    nper = int(min(SEGMENT_S * fs, (len(w) - skip) // 4))
+    return h1_estimate(w[skip:], x_n[skip:], fs, nper).coherence >= MIN_COHERENCE
 
 
 def damping_curves(diag: LoopDiagnosis) -> list[Damping]:
@@ -56,10 +70,13 @@ def damping_curves(diag: LoopDiagnosis) -> list[Damping]:
     rec = diag.record
     skip = int(round(LEAD_IN_S * rec.fs))
     xn = rec.raw["x_n"]
-    curves = [damping("record", rec.w, xn, rec.fs, skip)]
-    curves.append(damping("model before", rec.w, diag.baseline.outputs[:, 0], rec.fs, skip))
+    keep = coherent_bins(rec.w, xn, rec.fs, skip)
+    curves = [damping("record", rec.w, xn, rec.fs, skip, keep)]
+    before = diag.baseline.outputs[:, 0]
+    curves.append(damping("model before", rec.w, before, rec.fs, skip, keep))
     added = " + ".join(diag.final.effects) or "nothing added"
-    curves.append(damping(f"model after ({added})", rec.w, diag.final.outputs[:, 0], rec.fs, skip))
+    after = diag.final.outputs[:, 0]
+    curves.append(damping(f"model after ({added})", rec.w, after, rec.fs, skip, keep))
     return curves
 
 
@@ -73,4 +90,5 @@ def redesigned(diag: LoopDiagnosis) -> Damping:
     ctrl = design_embedded_controller(diag.parameters)
     out = LoopSimulator(ctrl, rec).outputs(diag.final.params)
     skip = int(round(LEAD_IN_S * rec.fs))
-    return damping("re-designed controller, after", rec.w, out[:, 0], rec.fs, skip)
+    keep = coherent_bins(rec.w, rec.raw["x_n"], rec.fs, skip)
+    return damping("re-designed controller, after", rec.w, out[:, 0], rec.fs, skip, keep)
