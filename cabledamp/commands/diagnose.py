@@ -117,6 +117,26 @@ def run_generate(params_file: Path, out: str) -> None:
     print(proc.stdout.strip())
 
 
+def write_outputs(
+    args: argparse.Namespace,
+    parameters: dict,
+    header: str,
+    result: dict,
+    report: Callable[[Path], Path],
+) -> None:
+    """--out-params, --report (written by ``report``), --generate and --json of a diagnosis."""
+    if args.out_params:
+        write_atomic(args.out_params, to_toml(parameters, header=header))
+        result["parameter_file"] = args.out_params
+    if args.report:
+        result["report"] = str(report(Path(args.report)))
+        print(f"report: {result['report']}")
+    if args.generate:
+        generate_extended(args, parameters, header)
+        result["generated"] = args.generate
+    write_json(args.json, result)
+
+
 def generate_extended(args: argparse.Namespace, params: dict, header: str) -> None:
     """``--generate DIR``: the code of the extended model (from --out-params when written)."""
     if args.out_params:
@@ -204,16 +224,7 @@ def _report(args: argparse.Namespace, diag: Diagnosis, seconds: float) -> int:
         f"cabledamp diagnose --data {args.data}: missing effects {names}, "
         f"held-out gap {diag.gap_before:.4f} -> {diag.gap_after:.4f}"
     )
-    if args.out_params:
-        write_atomic(args.out_params, to_toml(diag.parameters, header=header))
-        result["parameter_file"] = args.out_params
-    if args.report:
-        from cabledamp.reports.diagnosis import write_report
+    from cabledamp.reports.diagnosis import write_report
 
-        result["report"] = str(write_report(diag, args.report))
-        print(f"report: {result['report']}")
-    if args.generate:
-        generate_extended(args, diag.parameters, header)
-        result["generated"] = args.generate
-    write_json(args.json, result)
+    write_outputs(args, diag.parameters, header, result, lambda out: write_report(diag, out))
     return 0

@@ -13,15 +13,12 @@ from __future__ import annotations
 import argparse
 import time
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
-from cabledamp.commands.common import params_from, warn, write_json
+from cabledamp.commands.common import params_from, warn
 from cabledamp.commands.controller_folder import ControllerFolder, load_controller_folder
 from cabledamp.core.errors import InputError
-from cabledamp.core.fileio import write_atomic
 from cabledamp.core.records import read_record
-from cabledamp.derivation.parameters import to_toml
 from cabledamp.diagnosis.loop_damping import Damping
 from cabledamp.diagnosis.loop_record import CHANNELS
 from cabledamp.diagnosis.loop_workflow import LoopDiagnosis
@@ -131,18 +128,10 @@ def _write(
         f"cabledamp diagnose --data {args.data} --controller {args.controller}: missing "
         f"effects {names}, held-out gap {diag.gap_before:.4f} -> {diag.gap_after:.4f}"
     )
-    if args.out_params:
-        write_atomic(args.out_params, to_toml(diag.parameters, header=header))
-        result["parameter_file"] = args.out_params
-    if args.report:
-        from cabledamp.reports.loop_diagnosis import write_loop_report
+    from cabledamp.commands.diagnose import write_outputs
+    from cabledamp.reports.loop_diagnosis import write_loop_report
 
-        result["report"] = str(write_loop_report(diag, curves, Path(args.report)))
-        print(f"report: {result['report']}")
-    if args.generate:
-        from cabledamp.commands.diagnose import generate_extended
-
-        generate_extended(args, diag.parameters, header)
-        result["generated"] = args.generate
-    write_json(args.json, result)
+    write_outputs(
+        args, diag.parameters, header, result, lambda out: write_loop_report(diag, curves, out)
+    )
     return 0

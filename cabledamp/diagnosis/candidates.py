@@ -13,8 +13,10 @@ from __future__ import annotations
 
 import dataclasses
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from concurrent.futures import Future, ProcessPoolExecutor
+from contextlib import contextmanager
+from multiprocessing import get_context
 
 import numpy as np
 
@@ -239,6 +241,19 @@ def collected(fut: Future, name: str, base: CandidateResult) -> CandidateResult:
         return fut.result()
     except Exception as err:  # noqa: BLE001 - a lost worker fails its refit only
         return failed_candidate(name, base, err)
+
+
+@contextmanager
+def worker_pool(n_workers: int | None = None) -> Iterator[ProcessPoolExecutor | None]:
+    """Forked worker processes for the refits (`workers` of them by default), None for one;
+    shut down, pending work cancelled, on leaving."""
+    n = workers() if n_workers is None else n_workers
+    pool = ProcessPoolExecutor(max_workers=n, mp_context=get_context("fork")) if n > 1 else None
+    try:
+        yield pool
+    finally:
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)
 
 
 def workers() -> int:

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cabledamp.control.sweep import h1_estimate
+from cabledamp.diagnosis.loop_fit import LoopSimulator
 from cabledamp.diagnosis.loop_record import LEAD_IN_S
 from cabledamp.diagnosis.loop_workflow import LoopDiagnosis
 
@@ -72,10 +73,11 @@ def damping_curves(diag: LoopDiagnosis) -> list[Damping]:
     xn = rec.raw["x_n"]
     keep = coherent_bins(rec.w, xn, rec.fs, skip)
     curves = [damping("record", rec.w, xn, rec.fs, skip, keep)]
-    before = diag.baseline.outputs[:, 0]
+    sim = LoopSimulator(diag.ctrl, rec)  # the models' x_n as recorded, not band-passed
+    before = sim.channels(diag.baseline.params)[:, 0]
     curves.append(damping("model before", rec.w, before, rec.fs, skip, keep))
     added = " + ".join(diag.final.effects) or "nothing added"
-    after = diag.final.outputs[:, 0]
+    after = sim.channels(diag.final.params)[:, 0]
     curves.append(damping(f"model after ({added})", rec.w, after, rec.fs, skip, keep))
     return curves
 
@@ -84,11 +86,10 @@ def redesigned(diag: LoopDiagnosis) -> Damping:
     """The damping a controller designed for the corrected model (`design_embedded_controller`
     on the extended parameter set) is predicted to reach on that model, same force."""
     from cabledamp.control.embedded import design_embedded_controller
-    from cabledamp.diagnosis.loop_fit import LoopSimulator
 
     rec = diag.record
     ctrl = design_embedded_controller(diag.parameters)
-    out = LoopSimulator(ctrl, rec).outputs(diag.final.params)
+    out = LoopSimulator(ctrl, rec).channels(diag.final.params)
     skip = int(round(LEAD_IN_S * rec.fs))
     keep = coherent_bins(rec.w, rec.raw["x_n"], rec.fs, skip)
     return damping("re-designed controller, after", rec.w, out[:, 0], rec.fs, skip, keep)

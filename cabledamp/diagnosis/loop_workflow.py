@@ -25,7 +25,6 @@ from __future__ import annotations
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
-from multiprocessing import get_context
 from typing import Any
 
 import numpy as np
@@ -34,7 +33,7 @@ from cabledamp.control.embedded import EmbeddedController
 from cabledamp.core.params import Params
 from cabledamp.derivation.effects import EFFECT_KEYS, EFFECT_NAMES, EFFECTS
 from cabledamp.diagnosis import refit
-from cabledamp.diagnosis.candidates import workers as default_workers
+from cabledamp.diagnosis.candidates import worker_pool
 from cabledamp.diagnosis.loop_fit import LoopFit, LoopSimulator, NoiseModel, fit_loop, noise_model
 from cabledamp.diagnosis.loop_fit import score as score_outputs
 from cabledamp.diagnosis.loop_record import CHANNELS, LoopRecord, prepare_loop_record
@@ -334,15 +333,8 @@ def diagnose_closed_loop(
     rec = prepare_loop_record(columns, float(ctrl.Ts), source, n_blocks)
     sim = LoopSimulator(ctrl, rec)
     base, noise = _baseline(sim, start, progress)
-    n_workers = default_workers() if workers is None else workers
-    pool = None
-    if n_workers > 1:
-        pool = ProcessPoolExecutor(max_workers=n_workers, mp_context=get_context("fork"))
-    try:
+    with worker_pool(workers) as pool:
         final, rounds, noise = select_loop_effects(sim, noise, base, start, progress, pool)
-    finally:
-        if pool is not None:
-            pool.shutdown(wait=True, cancel_futures=True)
     missing = [r.added for r in rounds if r.added is not None]
     if final.score > UNEXPLAINED_SCORE:
         missing.append("unexplained")

@@ -38,7 +38,6 @@ Steps, each in a module of its own (`diagnose` runs them in this order on one re
 from __future__ import annotations
 
 from concurrent.futures import ProcessPoolExecutor
-from multiprocessing import get_context
 
 import numpy as np
 
@@ -47,8 +46,7 @@ from cabledamp.core.params import PARAMETER_NAMES, TERM_KEY, Params
 from cabledamp.derivation.effects import EFFECT_KEYS, EFFECT_NAMES
 from cabledamp.diagnosis import outputs, record
 from cabledamp.diagnosis.beyond import add_discovered, refit_terms, withdraw_effects
-from cabledamp.diagnosis.candidates import Progress, quiet
-from cabledamp.diagnosis.candidates import workers as default_workers
+from cabledamp.diagnosis.candidates import Progress, quiet, worker_pool
 from cabledamp.diagnosis.evidence import DiscoveredTerm, NoiseFloor, UnexplainedRest, Withdrawal
 from cabledamp.diagnosis.result import CandidateResult, Diagnosis, Step, additions
 from cabledamp.diagnosis.scores import channel_gaps
@@ -181,11 +179,7 @@ def diagnose(
     progress("preparing the record: filtered derivatives, drift removal, blocks")
     data = record.prepare(columns, n_blocks=n_blocks)
     base, weights, ee_res = _fitted_baseline(data, start, source, progress)
-    n_workers = default_workers() if workers is None else workers
-    pool = None
-    if n_workers > 1:
-        pool = ProcessPoolExecutor(max_workers=n_workers, mp_context=get_context("fork"))
-    try:
+    with worker_pool(workers) as pool:
         base, final, steps = select_effects(data, base, weights, start, progress, pool)
         missing = [st.added for st in steps if st.added is not None]
         progress("locating the residual: time, frequency, operating condition")
@@ -204,9 +198,6 @@ def diagnose(
             )
             out = {w.effect for w in withdrawn}
             missing = [e for e in missing if e not in out]
-    finally:
-        if pool is not None:
-            pool.shutdown(wait=True, cancel_futures=True)
     return Diagnosis(
         missing_effects=missing,
         gap_before=base.gap,
