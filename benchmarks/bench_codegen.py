@@ -12,7 +12,7 @@ CasADi's Python API (``Function.__call__`` on numpy arrays); a numpy right-hand 
 (``sympy.lambdify`` of the model value, common subexpressions shared) with a numpy RK4; and the
 hand-written C.  Stack bytes per function come from ``gcc -fstack-usage`` (the public wrapper
 plus the deepest chain of CasADi bodies it calls), work-array bytes from the generated ``*_SZ_*`` macros.
-Prints a Markdown table (the README's).
+Prints the Markdown tables and writes them to benchmarks/results/codegen.md.
 
 A second table compares the form of the generated step with the form it had before: ``plant.c``
 re-emitted with the RK4 stages inlined (`rk4_step` without a split; byte for byte the earlier
@@ -38,6 +38,7 @@ from pathlib import Path
 
 import casadi as ca
 import numpy as np
+import results_file
 import sympy as sp
 
 from cabledamp.codegen.emit import emit_c
@@ -50,9 +51,10 @@ from cabledamp.numerics.casadi_functions import (
     linearization,
     parametric_split,
     plant_ode,
+    plant_output,
     rk4_step,
 )
-from cabledamp.numerics.plant_functions import LIN_NAME, ODE_NAME, STEP_NAME
+from cabledamp.numerics.plant_functions import LIN_NAME, ODE_NAME, OUTPUT_NAME, STEP_NAME
 
 HERE = Path(__file__).resolve().parent
 
@@ -186,6 +188,7 @@ def emit_plant(src, folder: Path, form: str) -> None:
     header = (folder / "plant.h").read_text()
     defines = dict(re.findall(r"#define (CABLEDAMP_PLANT_\w+) (\S+)", header))
     functions.append(linearization(src.model, LIN_NAME))
+    functions.append(plant_output(src.model, OUTPUT_NAME))
     emit_c(functions, "plant", folder, defines=defines)
 
 
@@ -522,33 +525,33 @@ def timing_rows(
     ]
 
 
-def print_tables(
+def table_lines(
     rows: list[tuple], c: dict[str, float], dev_np: float, form_rows: list[str]
-) -> None:
+) -> list[str]:
     """The timing table, the deviations and (with valgrind) the step-form table."""
 
     def fmt(v: float | None) -> str:
         return "—" if v is None else f"{v:,.0f}" if v >= 100 else f"{v:.1f}"
 
-    print(
+    out = [
         "| function | generated C -O2 [ns] | hand-written C -O2 [ns] | generated / hand | "
-        "CasADi Python [ns] | numpy lambdify [ns] | stack [B] | work arrays [B] |"
-    )
-    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
+        "CasADi Python [ns] | numpy lambdify [ns] | stack [B] | work arrays [B] |",
+        "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+    ]
     for name, gen, ref, pyv, npv, st, wb in rows:
         ratio = "—" if ref is None else f"{gen / ref:.2f}"
-        print(
+        out.append(
             f"| {name} | {fmt(gen)} | {fmt(ref)} | {ratio} | {fmt(pyv)} | {fmt(npv)} | {st} | {wb} |"
         )
-    print()
-    print(
+    out += [
+        "",
         f"hand-written vs generated: max |xdot difference| = {c['reference_deviation_ode']:.2g}, "
         f"max |x_next difference| = {c['reference_deviation_step']:.2g}; "
-        f"numpy vs CasADi rhs: {dev_np:.2g}"
-    )
+        f"numpy vs CasADi rhs: {dev_np:.2g}",
+    ]
     if form_rows:
-        print()
-        print("\n".join(form_rows))
+        out += ["", *form_rows]
+    return out
 
 
 def main() -> int:
@@ -563,7 +566,10 @@ def main() -> int:
     c, chains, macros, form_rows = c_measurements(params, src, args.cc, args.repeat, u_pre)
     py = casadi_timings(src, x0, u_pre, d, pv, args.repeat)
     npy, dev_np = numpy_timings(src, x0, u_pre, d, pv, args.repeat)
-    print_tables(timing_rows(src, c, py, npy, chains, macros), c, dev_np, form_rows)
+    lines = table_lines(timing_rows(src, c, py, npy, chains, macros), c, dev_np, form_rows)
+    print("\n".join(lines))
+    path = results_file.write("codegen", "Speed of the generated C", lines)
+    print(f"written {path}")
     return 0
 
 
