@@ -40,6 +40,7 @@ from cabledamp.control.models import PositionModel
 from cabledamp.core.params import Params
 from cabledamp.derivation.effects import build_model, param_values
 from cabledamp.derivation.model import Model
+from cabledamp.numerics.buffered import evaluate
 from cabledamp.numerics.casadi_functions import plant_ode, rk4_step
 from cabledamp.numerics.simulate import Trajectory, cable_forces, equilibrium
 
@@ -215,17 +216,14 @@ def simulate_state_feedback(
     F = ca.Function("cl", [X, dk, p], [z])
     sim = F.mapaccum("cl_sim", n_samples - 1)
     dgrid = disturbance_grid(t[:-1], h, substeps, w, x_cart)
-    Xs = sim(x0, dgrid, np.tile(pv[:, None], (1, n_samples - 1)))
-    Xs = np.vstack([x0[None, :], np.array(Xs).T])
+    (Xs,) = evaluate(sim, x0, dgrid, pv)
+    Xs = np.vstack([x0[None, :], Xs.T])
     if des.mode == "torque":
         states = Xs
-        u = np.array(ufun.map(n_samples)(Xs.T, np.tile(uref[:, None], (1, n_samples)))).T
+        u = evaluate(ufun.map(n_samples), Xs.T, uref)[0].T
     else:
         d_at = disturbance_grid(t, 0.0, 1, w, x_cart)  # disturbances at the sample instants
-        pp = ufun.map(n_samples)(
-            Xs.T, np.tile(uref[:, None], (1, n_samples)), d_at, np.tile(pv[:, None], (1, n_samples))
-        )
-        pp = np.array(pp).T
+        pp = evaluate(ufun.map(n_samples), Xs.T, uref, d_at, pv)[0].T
         states = np.zeros((n_samples, nx))
         states[:, keep] = Xs
         states[:, [1, 2, 4, 5]] = pp

@@ -25,6 +25,7 @@ from cabledamp.control.embedded import EmbeddedController
 from cabledamp.core.params import Params
 from cabledamp.derivation.effects import param_values
 from cabledamp.derivation.model import Model
+from cabledamp.numerics.buffered import evaluate
 from cabledamp.numerics.casadi_functions import plant_ode, recorded_map, rk4_step
 from cabledamp.numerics.compiled import compiled
 from cabledamp.numerics.controller_functions import (
@@ -151,17 +152,18 @@ class EmbeddedLoop:
         if m not in self._runs:
             self._runs[m] = self.step.mapaccum("loop_sim", m)
         sim = self._runs[m]
-        Xs, us = sim(
+        Xs, us = evaluate(
+            sim,
             X0,
             dgrid,
             xc[None, :],
             np.asarray(noise, float)[:-1].T,
             ovals[:-1].T,
             omask[:-1].T,
-            np.tile(pv[:, None], (1, m)),
+            pv[:, None],
         )
-        Xs = np.vstack([X0[None, :], np.array(Xs).T])
-        us = np.array(us).T
+        Xs = np.vstack([X0[None, :], Xs.T])
+        us = us.T
         ns = len(ctrl.s)
         return LoopRun(x=Xs[:, :nx], s=Xs[:, nx : nx + ns], u=np.vstack([us, us[-1:]]))
 

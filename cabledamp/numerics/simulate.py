@@ -24,6 +24,7 @@ from cabledamp.core.params import RK4_SUBSTEPS, Params, controller_setting
 from cabledamp.derivation import symbols as s
 from cabledamp.derivation.effects import build_model, param_values, with_effects
 from cabledamp.derivation.model import Model, paper_model
+from cabledamp.numerics.buffered import evaluate
 from cabledamp.numerics.casadi_functions import (
     model_symbols,
     plant_ode,
@@ -312,8 +313,7 @@ def cable_forces(params: Params, traj: Trajectory, model: Model | None = None) -
     pv = np.array(param_values(model, params))
     zeros_u = np.zeros((len(model.inputs), n))
     zeros_d = np.zeros((len(model.disturbances), n))
-    q = fm(traj.states.T, zeros_u, zeros_d, np.tile(pv[:, None], (1, n)))
-    return np.array(q).T
+    return evaluate(fm, traj.states.T, zeros_u, zeros_d, pv)[0].T
 
 
 @functools.lru_cache(maxsize=32)
@@ -342,8 +342,8 @@ def recorded_x_n(
         return x_n.copy(), np.ones(n), np.zeros((n, len(model.params)))
     fn = _recorded_function(model).map(n)
     pv = np.array(param_values(model, params))
-    g, dx, dp = fn(x_n[None, :], np.tile(pv[:, None], (1, n)))
-    return np.array(g).ravel(), np.array(dx).ravel(), np.array(dp).reshape(n, len(pv))
+    g, dx, dp = evaluate(fn, x_n[None, :], pv)
+    return g.ravel(), dx.ravel(), dp.reshape(n, len(pv))
 
 
 def measured_x_n(model: Model, params: Params, traj: Trajectory) -> np.ndarray:
