@@ -65,6 +65,13 @@ class LoopSimulator:
         self._loops: dict[tuple[str, ...], tuple[Model, EmbeddedLoop]] = {}
         self.runs = 0
 
+    def __getstate__(self) -> dict:
+        """Sent to a worker process without the loop functions: serialized they are some
+        hundred megabytes, rebuilt (the machine code from the cache folder) under a second."""
+        state = self.__dict__.copy()
+        state["_loops"] = {}
+        return state
+
     def _loop(self, params: Params) -> tuple[Model, EmbeddedLoop]:
         key = active_effects(params)
         if key not in self._loops:
