@@ -46,6 +46,8 @@ MIN_IMPROVEMENT = 0.10  # least relative fall of the held-out score that names a
 MIN_SCORE_FALL = 0.3
 MIN_TORQUE = 2e-3  # N m: a dry-friction torque below this counts as absent
 FRICTION_REFINE = (0.6, 0.8, 1.25, 1.6)  # each drive's torque tried at these factors
+# a drive's friction alone can explain a record that the same torque on both drives spoils
+ONE_DRIVE_TORQUES = (3e-3, 7e-3, 1.5e-2, 3e-2)  # N m
 UNEXPLAINED_SCORE = 3.0  # a final held-out score above this: a rest noise does not explain
 MAX_ROUNDS = 3
 SLACK_MARGIN = 0.1  # cable_slack tested where a tension falls below this share of the preload
@@ -58,8 +60,14 @@ Progress = Callable[[str], None]
 
 def closed_loop_starts(name: str, start: Params, fs: float) -> list[Params]:
     """Starting values of an effect's parameters (a scan where the family is a continuum)."""
-    if name == "coulomb_friction":
-        return [{"tau_c1": v, "tau_c2": v} for v in (2e-3, 4e-3, 7e-3, 1e-2, 1.5e-2, 2e-2, 3e-2)]
+    if name == "coulomb_friction":  # on both drives alike, and on one drive alone
+        both = [{"tau_c1": v, "tau_c2": v} for v in (2e-3, 4e-3, 7e-3, 1e-2, 1.5e-2, 2e-2, 3e-2)]
+        one = [
+            {k: v, o: 0.0}
+            for k, o in (("tau_c1", "tau_c2"), ("tau_c2", "tau_c1"))
+            for v in ONE_DRIVE_TORQUES
+        ]
+        return both + one
     if name == "actuator_lag":
         return [{"T_a1": v, "T_a2": v} for v in (1e-3, 2e-3, 4e-3, 8e-3) if v > 0.6 / fs]
     if name == "measurement_delay":
