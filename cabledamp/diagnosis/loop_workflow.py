@@ -238,9 +238,19 @@ def try_effect(
                     score_outputs(rec, noise, sim.outputs(modal_to_physical(q)), effects, q)
                 )
         first = min(scored, key=lambda f: f.score)
-        if name == "coulomb_friction":
-            fit = _profile_friction(sim, noise, first, start, current.slopes)
-            return _judged(name, fit, current, rec.fs)
+        if name == "coulomb_friction":  # the best start of each family profiled: not convex
+            alone = [min(f.params["tau_c1"], f.params["tau_c2"]) == 0.0 for f in scored]
+            fits = [
+                _profile_friction(
+                    sim,
+                    noise,
+                    min((f for f, a in zip(scored, alone, strict=True) if a == family), key=_score),
+                    start,
+                    current.slopes,
+                )
+                for family in (False, True)
+            ]
+            return _judged(name, min(fits, key=lambda f: f.score), current, rec.fs)
         free = () if name == "cable_slack" else _free(name)
         fit = fit_loop(
             sim,
@@ -257,6 +267,10 @@ def try_effect(
     except NUMERICAL_ERRORS as err:
         return LoopCandidate(name, None, float("nan"), False, f"failed: {err}")
     return _judged(name, fit, current, rec.fs)
+
+
+def _score(fit: LoopFit) -> float:
+    return fit.score
 
 
 def _judged(name: str, fit: LoopFit, current: LoopFit, fs: float) -> LoopCandidate:
