@@ -70,6 +70,7 @@ SOURCE_MODULES: tuple[tuple[str, tuple[str, ...]], ...] = (
         "cabledamp.numerics",
         (
             "__init__.py",
+            "buffered.py",
             "casadi_functions.py",
             "compiled.py",
             "controller_functions.py",

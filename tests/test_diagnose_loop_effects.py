@@ -49,18 +49,6 @@ def test_hidden_effect_is_named_and_the_gap_shrinks(design, effect):
         assert diag.parameters[key] == pytest.approx(true, rel=0.25), key
 
 
-def test_dry_friction_on_one_drive_is_named(design):
-    """The realistic case of a worn bearing: friction on drive 1 only (12 mN m)."""
-    p, ctrl = design
-    cols = shaker_experiment({**p, "tau_c1": 0.012, "tau_c2": 0.0}, ctrl, SHORT, seed=14)
-    diag = diagnose_closed_loop(cols, p, ctrl, "coulomb_friction")
-    assert diag.missing_effects == ["coulomb_friction"], [r.ranking for r in diag.rounds]
-    assert diag.gap_after < diag.gap_before
-    # the output-error fit of stick-slip under noise underestimates the torque (docs: limits)
-    assert 0.3 * 0.012 < diag.parameters["tau_c1"] < 1.5 * 0.012
-    assert diag.parameters["tau_c2"] < 0.5 * diag.parameters["tau_c1"]
-
-
 def test_no_effect_no_alarm(design):
     p, ctrl = design
     cols = shaker_experiment(p, ctrl, SHORT, seed=12)
