@@ -40,11 +40,11 @@ from cabledamp.numerics.signals import white_level
 from cabledamp.numerics.simulate import Trajectory, cable_forces, measured_x_n
 
 CURRENT_SENSOR_SHARE = 0.1  # the current readings' own noise: at most this share of their white RMS
-NOISE_SEEDS = (101, 202)
+NOISE_SEEDS = (101, 202)  # the realizations of sensor noise the noise model averages
 # RK4 sub-steps per sample of the fits' loop: against 4 the outputs differ by < 0.1 % of the
 # noise floor (bundled stand, with a current-loop lag, with a 46 Hz second mode), at 0.4 of
 # the run time; 2 keep a second mode up to 0.4 fs and a lag down to 0.6 samples stable
-LOOP_SUBSTEPS = 2  # the realizations of sensor noise the noise model averages
+LOOP_SUBSTEPS = 2
 MAX_FIT_RUNS = 120  # closed-loop runs one fit may take (finite-difference Jacobians)
 FD_STEP = 1e-3  # the finite-difference step in scaled parameters
 # the spread of the nominal parameters about the parameter file's values (relative, 1 sigma):

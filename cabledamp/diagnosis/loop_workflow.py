@@ -237,20 +237,13 @@ def try_effect(
                 scored.append(
                     score_outputs(rec, noise, sim.outputs(modal_to_physical(q)), effects, q)
                 )
-        first = min(scored, key=lambda f: f.score)
-        if name == "coulomb_friction":  # the best start of each family profiled: not convex
-            alone = [min(f.params["tau_c1"], f.params["tau_c2"]) == 0.0 for f in scored]
+        first = min(scored, key=_score)
+        if name == "coulomb_friction":  # not convex: the best start of each family profiled
             fits = [
-                _profile_friction(
-                    sim,
-                    noise,
-                    min((f for f, a in zip(scored, alone, strict=True) if a == family), key=_score),
-                    start,
-                    current.slopes,
-                )
-                for family in (False, True)
+                _profile_friction(sim, noise, best, start, current.slopes)
+                for best in _friction_families(scored)
             ]
-            return _judged(name, min(fits, key=lambda f: f.score), current, rec.fs)
+            return _judged(name, min(fits, key=_score), current, rec.fs)
         free = () if name == "cable_slack" else _free(name)
         fit = fit_loop(
             sim,
@@ -271,6 +264,15 @@ def try_effect(
 
 def _score(fit: LoopFit) -> float:
     return fit.score
+
+
+def _friction_families(scored: list[LoopFit]) -> list[LoopFit]:
+    """The best-scoring start with friction on both drives, and the best on one drive alone."""
+
+    def alone(fit: LoopFit) -> bool:
+        return min(fit.params["tau_c1"], fit.params["tau_c2"]) == 0.0
+
+    return [min((f for f in scored if alone(f) == one), key=_score) for one in (False, True)]
 
 
 def _judged(name: str, fit: LoopFit, current: LoopFit, fs: float) -> LoopCandidate:

@@ -45,6 +45,7 @@ from cabledamp.derivation import symbols as s
 from cabledamp.derivation.effects import param_values
 from cabledamp.derivation.model import Model, paper_model
 from cabledamp.derivation.regressors import identification_columns
+from cabledamp.numerics.buffered import evaluate
 from cabledamp.numerics.casadi_functions import quantities, to_casadi
 from cabledamp.numerics.record_prep import IDENTIFICATION, prepare_signals, remove_drift
 from cabledamp.numerics.signals import excitation_db, nrmse
@@ -155,9 +156,7 @@ def cable_geometry(params: Params, states: np.ndarray) -> dict[str, np.ndarray]:
     fn = geometry_function()
     n = states.shape[0]
     p = np.array(param_values(base_model(), params))
-    out = np.array(
-        fn.map(n)(states.T, np.zeros((2, n)), np.zeros((3, n)), np.tile(p[:, None], (1, n)))
-    ).T
+    out = evaluate(fn.map(n), states.T, np.zeros((2, n)), np.zeros((3, n)), p)[0].T
     return {str(sym): out[:, j] for j, sym in enumerate(GEOMETRY)}
 
 
@@ -312,7 +311,7 @@ def _columns(
     args = [
         prep.sig[_SIGNALS[name]] if name in _SIGNALS else np.full(n, values[name]) for name in names
     ]
-    out = np.array(fn.map(n)(*[a[None, :] for a in args]))
+    out = evaluate(fn.map(n), *[a[None, :] for a in args])[0]
     return out[0], out[1:].T
 
 
