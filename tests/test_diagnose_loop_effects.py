@@ -60,12 +60,12 @@ def test_no_effect_no_alarm(design):
 def test_a_stand_unlike_the_design_model_no_alarm(design):
     """The independent stand, its parameters drawn about the ones the controller was designed
     for: the refit nominal parameters take the difference up, nothing is named."""
-    il = pytest.importorskip("cabledamp.diagnosis.independent_loop")
+    from cabledamp.diagnosis import independent_loop as il
+
     p, ctrl = design
-    try:
-        c_ctrl = il.CController(ROOT / "generated")
-    except RuntimeError as err:
-        pytest.skip(f"no C compiler for the generated controller: {err}")
+    if il.find_compiler() is None:
+        pytest.skip("no C compiler (cc, gcc or clang; or $CC) to build generated/ with")
+    c_ctrl = il.CController(ROOT / "generated")
     rec = il.make_loop_record((), np.random.default_rng(31), c_ctrl, duration=12.0)
     diag = diagnose_closed_loop(rec.columns, p, ctrl, "independent")
     assert diag.missing_effects == [], rec.description
