@@ -11,14 +11,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from cabledamp.cli import main
 from cabledamp.control.embedded import design_embedded_controller
 from cabledamp.control.shaker import ShakerTest, shaker_experiment
 from cabledamp.core.records import read_record, write_record
 from cabledamp.derivation.parameters import load_params
-from cabledamp.diagnosis.loop_fit import LoopSimulator, noise_model, score
+from cabledamp.diagnosis.loop_fit import LoopFit, LoopSimulator, NoiseModel, noise_model, score
 from cabledamp.diagnosis.loop_record import CHANNELS, prepare_loop_record
+from cabledamp.diagnosis.loop_workflow import comparable_score
 
 ROOT = Path(__file__).resolve().parents[1]
 SHORT = ShakerTest(duration=12.0)
@@ -73,6 +76,62 @@ def test_the_noise_model_scores_a_right_model_near_one(design):
         assert 0.5 < value < 1.6, (name, fit.channel_scores)
     # the tracker's white noise is found (5 um RMS at noise = 1)
     assert 4e-6 < noise.sensor_rms[0] < 6e-6
+
+
+def test_a_lagged_loop_has_its_own_noise_model(design):
+    """A current-loop lag feeds the sensor noise through the loop differently: the right
+    model scores near 1 only in its own noise model, and compares better than the model
+    without the lag once both are scored in their own."""
+    p, ctrl = design
+    lag = {**p, "T_a1": 2.5e-3, "T_a2": 2.5e-3}
+    cols = shaker_experiment(lag, ctrl, SHORT, noise=1.0, seed=5)
+    rec = prepare_loop_record(cols, ctrl.Ts, "lagged")
+    sim = LoopSimulator(ctrl, rec)
+    fits = {}
+    for name, q in (("lag", lag), ("no lag", p)):
+        clean = sim.outputs(q)
+        noise = noise_model(sim, q, clean)
+        fits[name] = (score(rec, noise, clean, (), q), noise)
+    right, own = fits["lag"]
+    wrong, current = fits["no lag"]
+    for name, value in right.channel_scores.items():
+        assert 0.5 < value < 1.6, (name, right.channel_scores)
+    assert np.all(own.residual_rms[3:] > current.residual_rms[3:])  # the currents' noise grows
+    assert score(rec, current, sim.outputs(lag), (), lag).score > 2.0  # not in the other's
+    assert comparable_score(right, own, current) < 0.5 * wrong.score
+
+
+def _fit_with(channel_scores: np.ndarray) -> LoopFit:
+    per = dict(zip(CHANNELS, map(float, channel_scores), strict=True))
+    return LoopFit((), {}, (), np.zeros((1, 5)), float(np.mean(channel_scores)), per, per)
+
+
+def _noise(residual_rms: np.ndarray) -> NoiseModel:
+    return NoiseModel(residual_rms, residual_rms, residual_rms)
+
+
+channel_values = st.lists(st.floats(0.05, 1.0), min_size=5, max_size=5).map(np.array)
+inflations = st.lists(st.floats(1.0, 30.0), min_size=5, max_size=5).map(np.array)
+
+
+@given(channel_values, inflations)
+def test_a_model_that_only_inflates_its_noise_gains_nothing(at_floor, factor):
+    """Residuals at or below the noise floor, the same residuals over a larger own noise:
+    the comparable score never falls below the current model's."""
+    current = _noise(np.full(5, 2e-6))
+    own = _noise(current.residual_rms * factor)
+    candidate = _fit_with(at_floor / factor**2)
+    assert comparable_score(candidate, own, current) >= float(np.mean(at_floor)) - 1e-12
+
+
+@given(st.lists(st.floats(0.05, 100.0), min_size=5, max_size=5).map(np.array), inflations)
+def test_inflating_the_noise_leaves_at_least_one_plus_the_log_of_the_residual(scores, factor):
+    """However its noise grows, a model whose residuals score S_j in the current noise keeps
+    at least the mean of 1 + ln S_j (the residual it does not explain still counts)."""
+    current = _noise(np.full(5, 1e-3))
+    own = _noise(current.residual_rms * factor)
+    value = comparable_score(_fit_with(scores / factor**2), own, current)
+    assert value >= float(np.mean(1.0 + np.log(scores))) - 1e-9
 
 
 def _one_line(capsys) -> str:

@@ -172,3 +172,13 @@ def test_an_effect_with_a_missing_key_names_the_file_and_the_key(tmp_path):
         load_params(path)
     assert err.value.field == "T_a2"
     assert str(path) in str(err.value)
+
+
+def test_an_input_error_survives_a_worker_process():
+    """Raised in a worker of the diagnosis, the error reaches the command whole (pickled)."""
+    import pickle
+
+    err = pickle.loads(pickle.dumps(InputError("rec.csv", "w", "the record needs a force")))
+    assert isinstance(err, InputError)
+    assert (err.source, err.field, err.message) == ("rec.csv", "w", "the record needs a force")
+    assert str(err) == "rec.csv: field 'w': the record needs a force"

@@ -67,7 +67,7 @@ def _print_rounds(diag: LoopDiagnosis) -> None:
             if c.fit is None:
                 print(f"  {c.name:<20} {'-':>8} {'-':>12}  {note}")
                 continue
-            print(f"  {c.name:<20} {c.fit.score:>8.3f} {c.improvement:>+12.3f}  {note}")
+            print(f"  {c.name:<20} {c.score:>8.3f} {c.improvement:>+12.3f}  {note}")
 
 
 def _damping_lines(curves: list[Damping]) -> list[str]:

@@ -12,3 +12,7 @@ class InputError(Exception):
         self.message = message
         where = f"{source}: field '{field}'" if field else source
         super().__init__(f"{where}: {message}")
+
+    def __reduce__(self) -> tuple[type[InputError], tuple[str, str | None, str]]:
+        """Pickled with its three fields: raised in a worker process, it reaches the CLI."""
+        return (InputError, (self.source, self.field, self.message))

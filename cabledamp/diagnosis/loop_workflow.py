@@ -88,13 +88,19 @@ def _free(name: str) -> tuple[str, ...]:
 
 @dataclass(frozen=True)
 class LoopCandidate:
-    """One effect tried against the current model."""
+    """One effect tried against the current model.
+
+    ``fit`` is scored in its own noise model (``noise``); ``score`` is that score with the
+    log-ratio of its noise to the current model's added (`comparable_score`), on the current
+    model's scale."""
 
     name: str
     fit: LoopFit | None
     improvement: float  # relative fall of the held-out score
     passes: bool
     note: str = ""
+    score: float = float("nan")
+    noise: NoiseModel | None = None
 
 
 @dataclass(frozen=True)
@@ -158,7 +164,7 @@ class LoopDiagnosis:
                         "candidates": [
                             {
                                 "name": c.name,
-                                "score": c.fit.score if c.fit else None,
+                                "score": c.score if c.fit else None,
                                 "improvement": c.improvement if c.fit else None,
                                 "passes": c.passes,
                                 "note": c.note,
@@ -233,17 +239,15 @@ def try_effect(
         scored = []
         for nominal in ({}, file_nominal):
             for s in closed_loop_starts(name, current.params, rec.fs):
-                q = {**current.params, **nominal, **s}
-                scored.append(
-                    score_outputs(rec, noise, sim.outputs(modal_to_physical(q)), effects, q)
-                )
+                q = modal_to_physical({**current.params, **nominal, **s})
+                scored.append(score_outputs(rec, noise, sim.outputs(q), effects, q))
         first = min(scored, key=_score)
         if name == "coulomb_friction":  # not convex: the best start of each family profiled
             fits = [
                 _profile_friction(sim, noise, best, start, current.slopes)
                 for best in _friction_families(scored)
             ]
-            return _judged(name, min(fits, key=_score), current, rec.fs)
+            return _judged(sim, name, min(fits, key=_score), current, noise)
         free = () if name == "cable_slack" else _free(name)
         fit = fit_loop(
             sim,
@@ -257,9 +261,9 @@ def try_effect(
         )
         if fit.score > first.score:  # the start held out better: keep it, with the fit's errors
             fit = replace(first, free=fit.free, std=fit.std, slopes=fit.slopes)
+        return _judged(sim, name, fit, current, noise)
     except NUMERICAL_ERRORS as err:
         return LoopCandidate(name, None, float("nan"), False, f"failed: {err}")
-    return _judged(name, fit, current, rec.fs)
 
 
 def _score(fit: LoopFit) -> float:
@@ -275,15 +279,34 @@ def _friction_families(scored: list[LoopFit]) -> list[LoopFit]:
     return [min((f for f in scored if alone(f) == one), key=_score) for one in (False, True)]
 
 
-def _judged(name: str, fit: LoopFit, current: LoopFit, fs: float) -> LoopCandidate:
-    """A fitted candidate passes on its held-out improvement and its distinctness."""
-    gain = 1.0 - fit.score / current.score
-    why = "" if name == "cable_slack" else _distinct(name, fit, fs)
+def comparable_score(fit: LoopFit, own: NoiseModel, current: NoiseModel) -> float:
+    """A model's held-out score in its own noise model, comparable with the current model's.
+
+    A model changes how the sensor noise feeds through the loop (a current-loop lag near the
+    loop's crossover amplifies it), so each model is scored in its own noise model.  Two of
+    them compare as Gaussian likelihoods do: per channel, the mean squared residual over the
+    model's noise variance plus the log of that variance over the current model's.  A model
+    that only inflates its noise gains nothing; one that explains the record falls towards 1
+    plus the log-ratio its real noise takes."""
+    log_ratio = np.log(own.residual_rms**2 / current.residual_rms**2)
+    per = np.array([fit.channel_scores[c] for c in CHANNELS]) + log_ratio
+    return float(np.mean(per))
+
+
+def _judged(
+    sim: LoopSimulator, name: str, fit: LoopFit, current: LoopFit, noise: NoiseModel
+) -> LoopCandidate:
+    """A fitted candidate, scored in its own noise model, passes on its held-out improvement
+    (`comparable_score`) and its distinctness."""
+    fit, own = _renoised(sim, fit)
+    value = comparable_score(fit, own, noise)
+    gain = 1.0 - value / current.score
+    why = "" if name == "cable_slack" else _distinct(name, fit, sim.rec.fs)
     if gain < MIN_IMPROVEMENT:
         why = why or f"improves the score by less than {MIN_IMPROVEMENT:.0%}"
-    if current.score - fit.score < MIN_SCORE_FALL:
+    if current.score - value < MIN_SCORE_FALL:
         why = why or f"lowers the score by less than {MIN_SCORE_FALL:g} (noise units)"
-    return LoopCandidate(name, fit, gain, not why, why)
+    return LoopCandidate(name, fit, gain, not why, why, value, own)
 
 
 def _baseline(sim: LoopSimulator, start: Params, progress: Progress) -> tuple[LoopFit, NoiseModel]:
@@ -337,9 +360,9 @@ def select_loop_effects(
         rounds.append(
             LoopRound(current.effects, current.score, tuple(ranking), best.name if best else None)
         )
-        if best is None or best.fit is None:
+        if best is None or best.fit is None or best.noise is None:
             break
-        current, noise = _renoised(sim, best.fit)
+        current, noise = best.fit, best.noise
     return current, rounds, noise
 
 

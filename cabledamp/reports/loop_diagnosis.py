@@ -92,7 +92,7 @@ def report_markdown(diag: LoopDiagnosis, curves: list[Damping], figures: dict[st
     for k, rnd in enumerate(diag.rounds, start=1):
         model = " + ".join(rnd.effects) or "paper model"
         for c in rnd.ranking:
-            sc = f"{c.fit.score:.3f}" if c.fit else "-"
+            sc = f"{c.score:.3f}" if c.fit else "-"
             imp = f"{c.improvement:+.3f}" if c.fit else "-"
             verdict = "passes" if c.passes else c.note
             lines.append(f"| {k} | {model} | {c.name} | {sc} | {imp} | {verdict} |")
