@@ -59,15 +59,10 @@ def _diagnose(
 
 def _print_rounds(diag: LoopDiagnosis) -> None:
     for k, rnd in enumerate(diag.rounds, start=1):
-        label = " + ".join(rnd.effects) or "paper model"
-        print(f"round {k}: candidates added to {label} (held-out score {rnd.score:.3f})")
+        print(f"round {k}: {rnd.header()}")
         print(f"  {'candidate':<20} {'score':>8} {'improvement':>12}")
-        for c in rnd.ranking:
-            note = "passes" if c.passes else c.note
-            if c.fit is None:
-                print(f"  {c.name:<20} {'-':>8} {'-':>12}  {note}")
-                continue
-            print(f"  {c.name:<20} {c.score:>8.3f} {c.improvement:>+12.3f}  {note}")
+        for name, score, gain, verdict in rnd.rows():
+            print(f"  {name:<20} {score:>8} {gain:>12}  {verdict}")
 
 
 def _damping_lines(curves: list[Damping]) -> list[str]:

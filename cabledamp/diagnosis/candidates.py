@@ -243,6 +243,9 @@ def collected(fut: Future, name: str, base: CandidateResult) -> CandidateResult:
         return failed_candidate(name, base, err)
 
 
+MAX_WORKERS = 4
+
+
 @contextmanager
 def worker_pool(n_workers: int | None = None) -> Iterator[ProcessPoolExecutor | None]:
     """Forked worker processes for the refits (`workers` of them by default), None for one;
@@ -257,11 +260,12 @@ def worker_pool(n_workers: int | None = None) -> Iterator[ProcessPoolExecutor | 
 
 
 def workers() -> int:
-    """Worker processes for the refits: ``CABLEDAMP_WORKERS``, else up to two cores."""
+    """Worker processes for the refits: ``CABLEDAMP_WORKERS``, else one a core up to
+    `MAX_WORKERS` (a round has at most that many candidates worth a process)."""
     env = os.environ.get("CABLEDAMP_WORKERS", "")
     if env.isdigit() and int(env) > 0:
         return int(env)
-    return min(2, os.cpu_count() or 1)
+    return min(MAX_WORKERS, os.cpu_count() or 1)
 
 
 def rank_key(c: CandidateResult) -> tuple[int, float]:

@@ -47,6 +47,10 @@ NOISE_SEEDS = (101, 202)  # the realizations of sensor noise the noise model ave
 LOOP_SUBSTEPS = 2
 MAX_FIT_RUNS = 120  # closed-loop runs one fit may take (finite-difference Jacobians)
 FD_STEP = 1e-3  # the finite-difference step in scaled parameters
+# a fit ends when a step lowers its cost by less than this share: the held-out scores it
+# decides on move by less than 1 % past it (records of a lag, of friction, of no effect),
+# and the fits take half the runs
+FIT_FTOL = 1e-3
 # the spread of the nominal parameters about the parameter file's values (relative, 1 sigma):
 # the file's are identified on the stand (Sec. 2.1), the closed-loop record refines them
 PRIOR_SPREAD = 0.15
@@ -325,6 +329,7 @@ def fit_loop(
         bounds=(lo, hi),
         max_nfev=max(2, max_runs // (fresh + 1)),
         x_scale=1.0,
+        ftol=FIT_FTOL,
     )
     params = params_of(sol.x)
     J = np.asarray(sol.jac)

@@ -9,12 +9,15 @@ noise fed back through the loop), so a model without error scores about 1.
    closed loop; the noise model is formed again with the refit model.
 2. Candidates: each named effect added to the current model, started from a scan of its
    parameter (`closed_loop_starts`), refit together with the nominal parameters (in worker
-   processes, `candidates.workers`; dry friction, not smooth in its torque, by a profile).
-   It passes when its held-out score falls by at least `MIN_IMPROVEMENT` of the current one
-   and by `MIN_SCORE_FALL`, and its parameters are distinguishable from absent
-   (`_distinct`).  Each added effect's model gets its own noise model, in which the next
-   round is scored.  ``cable_slack`` is tested only where the model's cables come within
-   `SLACK_MARGIN` of slackening: the controller keeps them taut.
+   processes, `candidates.workers`; dry friction, not smooth in its torque, by a profile),
+   and judged in the current model's noise model.  It passes when its held-out score falls
+   by at least `MIN_IMPROVEMENT` of the current one and by `MIN_SCORE_FALL`, and its
+   parameters are distinguishable from absent (`_distinct`).  Where none passes and the
+   current model leaves more than noise (`UNEXPLAINED_SCORE`), each is judged in its own
+   noise model instead (`comparable_score`): an effect that changes how the noise feeds
+   through the loop, as a lag near the crossover does, is seen only there.  ``cable_slack``
+   is tested only where the model's cables come within `SLACK_MARGIN` of slackening: the
+   controller keeps them taut.
 3. Forward selection: the best passing effect is added and the rest tested again with it,
    for at most `MAX_ROUNDS` rounds.  A final score above `UNEXPLAINED_SCORE` ends the list
    with "unexplained".
@@ -44,6 +47,7 @@ MIN_IMPROVEMENT = 0.10  # least relative fall of the held-out score that names a
 # explain a good part of a noise's worth, not the rest a biased fit leaves (dry friction's
 # stick-slip is not reproduced sample by sample, and its output-error fit underestimates it)
 MIN_SCORE_FALL = 0.3
+TAUT = "the cables stay taut"
 MIN_TORQUE = 2e-3  # N m: a dry-friction torque below this counts as absent
 FRICTION_REFINE = (0.6, 0.8, 1.25, 1.6)  # each drive's torque tried at these factors
 # a drive's friction alone can explain a record that the same torque on both drives spoils
@@ -87,30 +91,66 @@ def _free(name: str) -> tuple[str, ...]:
 
 
 @dataclass(frozen=True)
-class LoopCandidate:
-    """One effect tried against the current model.
+class Judgement:
+    """A candidate's held-out score on one noise model's scale, and the verdict on it."""
 
-    ``fit`` is scored in its own noise model (``noise``); ``score`` is that score with the
-    log-ratio of its noise to the current model's added (`comparable_score`), on the current
-    model's scale."""
+    score: float
+    improvement: float  # relative fall against the current model's score
+    passes: bool
+    note: str = ""
+
+
+@dataclass(frozen=True)
+class LoopCandidate:
+    """One effect tried against the current model: judged in the current model's noise
+    model, and in its own (`comparable_score`; ``own_fit``, ``own_noise``)."""
 
     name: str
     fit: LoopFit | None
-    improvement: float  # relative fall of the held-out score
-    passes: bool
-    note: str = ""
-    score: float = float("nan")
-    noise: NoiseModel | None = None
+    in_current: Judgement
+    in_own: Judgement
+    own_fit: LoopFit | None = None
+    own_noise: NoiseModel | None = None
+
+    def judged(self, scale: str) -> Judgement:
+        """The judgement on the round's scale ("current" or "own")."""
+        return self.in_own if scale == "own" else self.in_current
+
+
+def _not_fitted(name: str, why: str) -> LoopCandidate:
+    """A candidate not fitted (the cables stay taut, or its runs failed), on either scale."""
+    nothing = Judgement(float("nan"), float("nan"), False, why)
+    return LoopCandidate(name, None, nothing, nothing)
 
 
 @dataclass(frozen=True)
 class LoopRound:
-    """The candidates tried against one model, and which of them was added."""
+    """The candidates tried against one model, and which of them was added; ``scale``: the
+    noise model the verdict was made in ("current", or "own" where none passed in it)."""
 
     effects: tuple[str, ...]
     score: float
     ranking: tuple[LoopCandidate, ...]
     added: str | None
+    scale: str = "current"
+
+    def header(self) -> str:
+        """What the round tried, on which scale."""
+        label = " + ".join(self.effects) or "paper model"
+        where = "; judged in their own noise models" if self.scale == "own" else ""
+        return f"candidates added to {label} (held-out score {self.score:.3f}{where})"
+
+    def rows(self) -> list[tuple[str, str, str, str]]:
+        """Per candidate: name, score, improvement and verdict, as printed."""
+        out = []
+        for c in self.ranking:
+            j = c.judged(self.scale)
+            verdict = "passes" if j.passes else j.note
+            if c.fit is None or not np.isfinite(j.score):
+                out.append((c.name, "-", "-", verdict))
+            else:
+                out.append((c.name, f"{j.score:.3f}", f"{j.improvement:+.3f}", verdict))
+        return out
 
 
 @dataclass(frozen=True)
@@ -161,21 +201,25 @@ class LoopDiagnosis:
                         "effects": list(r.effects),
                         "score": r.score,
                         "added": r.added,
-                        "candidates": [
-                            {
-                                "name": c.name,
-                                "score": c.score if c.fit else None,
-                                "improvement": c.improvement if c.fit else None,
-                                "passes": c.passes,
-                                "note": c.note,
-                            }
-                            for c in r.ranking
-                        ],
+                        "noise_model": r.scale,
+                        "candidates": [_candidate_json(c, r.scale) for c in r.ranking],
                     }
                     for r in self.rounds
                 ],
             },
         }
+
+
+def _candidate_json(c: LoopCandidate, scale: str) -> dict[str, Any]:
+    j = c.judged(scale)
+    fitted = c.fit is not None and np.isfinite(j.score)
+    return {
+        "name": c.name,
+        "score": j.score if fitted else None,
+        "improvement": j.improvement if fitted else None,
+        "passes": j.passes,
+        "note": j.note,
+    }
 
 
 def _distinct(name: str, fit: LoopFit, fs: float) -> str:
@@ -263,7 +307,7 @@ def try_effect(
             fit = replace(first, free=fit.free, std=fit.std, slopes=fit.slopes)
         return _judged(sim, name, fit, current, noise)
     except NUMERICAL_ERRORS as err:
-        return LoopCandidate(name, None, float("nan"), False, f"failed: {err}")
+        return _not_fitted(name, f"failed: {err}")
 
 
 def _score(fit: LoopFit) -> float:
@@ -293,20 +337,28 @@ def comparable_score(fit: LoopFit, own: NoiseModel, current: NoiseModel) -> floa
     return float(np.mean(per))
 
 
-def _judged(
-    sim: LoopSimulator, name: str, fit: LoopFit, current: LoopFit, noise: NoiseModel
-) -> LoopCandidate:
-    """A fitted candidate, scored in its own noise model, passes on its held-out improvement
-    (`comparable_score`) and its distinctness."""
-    fit, own = _renoised(sim, fit)
-    value = comparable_score(fit, own, noise)
+def _verdict(name: str, fit: LoopFit, value: float, current: LoopFit, fs: float) -> Judgement:
+    """Passes on the held-out improvement ``value`` against the current score and on the
+    fitted parameters' distinctness."""
     gain = 1.0 - value / current.score
-    why = "" if name == "cable_slack" else _distinct(name, fit, sim.rec.fs)
+    why = "" if name == "cable_slack" else _distinct(name, fit, fs)
     if gain < MIN_IMPROVEMENT:
         why = why or f"improves the score by less than {MIN_IMPROVEMENT:.0%}"
     if current.score - value < MIN_SCORE_FALL:
         why = why or f"lowers the score by less than {MIN_SCORE_FALL:g} (noise units)"
-    return LoopCandidate(name, fit, gain, not why, why, value, own)
+    return Judgement(value, gain, not why, why)
+
+
+def _judged(
+    sim: LoopSimulator, name: str, fit: LoopFit, current: LoopFit, noise: NoiseModel
+) -> LoopCandidate:
+    """A fitted candidate judged in the current noise model and in its own."""
+    fs = sim.rec.fs
+    own_fit, own = _renoised(sim, fit)
+    in_own = _verdict(name, own_fit, comparable_score(own_fit, own, noise), current, fs)
+    return LoopCandidate(
+        name, fit, _verdict(name, fit, fit.score, current, fs), in_own, own_fit, own
+    )
 
 
 def _baseline(sim: LoopSimulator, start: Params, progress: Progress) -> tuple[LoopFit, NoiseModel]:
@@ -327,7 +379,7 @@ class _Round:
 
     def __call__(self, name: str) -> LoopCandidate:
         if name == "cable_slack" and not _slack_possible(self.sim, self.current.params):
-            return LoopCandidate(name, None, 0.0, False, "the cables stay taut")
+            return _not_fitted(name, TAUT)
         return try_effect(self.sim, self.noise, self.current, self.start, name)
 
 
@@ -336,6 +388,23 @@ def _renoised(sim: LoopSimulator, fit: LoopFit) -> tuple[LoopFit, NoiseModel]:
     noise = noise_model(sim, fit.params, fit.outputs)
     again = score_outputs(sim.rec, noise, fit.outputs, fit.effects, fit.params, fit.free, fit.std)
     return replace(again, slopes=fit.slopes), noise
+
+
+def _ranked(ranking: list[LoopCandidate], scale: str) -> list[LoopCandidate]:
+    def key(c: LoopCandidate) -> float:
+        gain = c.judged(scale).improvement
+        return -gain if np.isfinite(gain) else np.inf
+
+    return sorted(ranking, key=key)
+
+
+def _verdict_scale(ranking: list[LoopCandidate], current: LoopFit) -> str:
+    """The current noise model decides; where no candidate passes in it and the current model
+    leaves what noise does not explain (above `UNEXPLAINED_SCORE`), each candidate's own does
+    (an effect that changes how the noise feeds through the loop is not seen otherwise)."""
+    if any(c.in_current.passes for c in ranking) or current.score <= UNEXPLAINED_SCORE:
+        return "current"
+    return "own"
 
 
 def select_loop_effects(
@@ -354,15 +423,15 @@ def select_loop_effects(
         label = " + ".join(current.effects) or "the model"
         progress(f"closed loop: {len(names)} effects tried on {label}")
         job = _Round(sim, noise, current, start)
-        ranking = list(pool.map(job, names) if pool is not None else map(job, names))
-        ranking.sort(key=lambda c: -c.improvement if np.isfinite(c.improvement) else np.inf)
-        best = next((c for c in ranking if c.passes), None)
-        rounds.append(
-            LoopRound(current.effects, current.score, tuple(ranking), best.name if best else None)
-        )
-        if best is None or best.fit is None or best.noise is None:
+        tried = list(pool.map(job, names) if pool is not None else map(job, names))
+        scale = _verdict_scale(tried, current)
+        ranking = _ranked(tried, scale)
+        best = next((c for c in ranking if c.judged(scale).passes), None)
+        added = best.name if best else None
+        rounds.append(LoopRound(current.effects, current.score, tuple(ranking), added, scale))
+        if best is None or best.own_fit is None or best.own_noise is None:
             break
-        current, noise = best.fit, best.noise
+        current, noise = best.own_fit, best.own_noise
     return current, rounds, noise
 
 

@@ -91,11 +91,10 @@ def report_markdown(diag: LoopDiagnosis, curves: list[Damping], figures: dict[st
     ]
     for k, rnd in enumerate(diag.rounds, start=1):
         model = " + ".join(rnd.effects) or "paper model"
-        for c in rnd.ranking:
-            sc = f"{c.score:.3f}" if c.fit else "-"
-            imp = f"{c.improvement:+.3f}" if c.fit else "-"
-            verdict = "passes" if c.passes else c.note
-            lines.append(f"| {k} | {model} | {c.name} | {sc} | {imp} | {verdict} |")
+        if rnd.scale == "own":
+            model += " (candidates in their own noise models)"
+        for name, score, gain, verdict in rnd.rows():
+            lines.append(f"| {k} | {model} | {name} | {score} | {gain} | {verdict} |")
     lines += ["", "## Damping, |x_n/w| (Fig. 16)", "", f"![|x_n/w|]({figures['frf']})", ""]
     lines += ["| curve | peak [dB] | at [Hz] | mean 2-15 Hz [dB] |", "| --- | ---: | ---: | ---: |"]
     for d in curves:
