@@ -73,6 +73,25 @@ def test_a_stand_unlike_the_design_model_no_alarm(design):
     assert moved, "the drawn stand differs from the design model"
 
 
+def test_unequal_second_order_current_loops_are_named_a_lag(design):
+    """The independent stand's current loops of second order (zeta 0.7), unequal drives: the
+    lag changes how the sensor noise feeds through the loop, and is named (`actuator_lag`,
+    the first-order form with the same low-frequency delay)."""
+    from cabledamp.diagnosis import independent_loop as il
+
+    p, ctrl = design
+    if il.find_compiler() is None:
+        pytest.skip("no C compiler (cc, gcc or clang; or $CC) to build generated/ with")
+    lag = {"T1": 1.4e-3, "T2": 2.6e-3, "order": 2}
+    rng = np.random.default_rng(41)
+    c_ctrl = il.CController(ROOT / "generated")
+    rec = il.make_loop_record(("actuator_lag",), rng, c_ctrl, 12.0, forms={"actuator_lag": lag})
+    diag = diagnose_closed_loop(rec.columns, p, ctrl, "independent, lag")
+    assert diag.missing_effects == ["actuator_lag"], rec.description
+    assert diag.final.score < 0.5 * diag.baseline.score
+    assert diag.parameters["T_a2"] > diag.parameters["T_a1"]
+
+
 def test_command_writes_json_parameters_and_report(tmp_path, design, capsys):
     p, ctrl = design
     cols = shaker_experiment({**p, **HIDDEN["actuator_lag"]}, ctrl, SHORT, seed=13)

@@ -341,15 +341,18 @@ def make_loop_record(
     amplitude: float | None = None,
     substeps: int = 8,
     bits: tuple[int, int] = ENCODER_BITS,
+    forms: dict[str, dict] | None = None,
 ) -> ClosedLoopRecord:
-    """A closed-loop shaker record (Sec. 4) of a stand with the effects ``labels`` hidden."""
+    """A closed-loop shaker record (Sec. 4) of a stand with the effects ``labels`` hidden;
+    ``forms``: an effect's form and size given instead of drawn (`draw_loop_effect`)."""
     if nominal is None:
         from cabledamp.derivation.parameters import load_params
 
         nominal = dict(load_params())
     ctrl = controller if isinstance(controller, CController) else CController(Path(controller))
     p = _draw_loop_stand(nominal, rng) if perturb else dict(nominal)
-    effects = {name: draw_loop_effect(name, rng, p) for name in labels}
+    given = forms or {}
+    effects = {name: given.get(name) or draw_loop_effect(name, rng, p) for name in labels}
     stand = Stand(p, effects)
     stand.reference()
     Ts = ctrl.Ts
