@@ -26,8 +26,8 @@ const casadi_real cabledamp_default_p[CABLEDAMP_PLANT_NP] = {
 
 const casadi_real cabledamp_x0[CABLEDAMP_PLANT_NX] = {
     -0.00015390069196034615, /* x_n */
-    0.048593222205274546, /* phi1 */
-    -0.04909445934542612, /* phi2 */
+    0.04859322220527453, /* phi1 */
+    -0.04909445934542613, /* phi2 */
     0.0, /* xd_n */
     0.0, /* phid1 */
     0.0, /* phid2 */

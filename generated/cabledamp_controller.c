@@ -13,8 +13,8 @@ const casadi_real cabledamp_controller_s0[CABLEDAMP_ALLOC(CABLEDAMP_CONTROLLER_N
     0.0,
     0.0,
     0.0,
-    0.048593222205274546,
-    -0.04909445934542612,
+    0.04859322220527453,
+    -0.04909445934542613,
     0.0,
     0.0,
     0.0,
@@ -29,7 +29,7 @@ const casadi_real cabledamp_controller_s0[CABLEDAMP_ALLOC(CABLEDAMP_CONTROLLER_N
 };
 
 const casadi_real cabledamp_controller_u_pre[CABLEDAMP_CONTROLLER_NU] = { 2.666666666666667, -2.0 };
-const casadi_real cabledamp_controller_y_op[CABLEDAMP_CONTROLLER_NY] = { -0.00015390069196034615, 0.048593222205274546, -0.04909445934542612, 0.0 };
+const casadi_real cabledamp_controller_y_op[CABLEDAMP_CONTROLLER_NY] = { -0.00015390069196034615, 0.04859322220527453, -0.04909445934542613, 0.0 };
 
 static void copy(casadi_real *dst, const casadi_real *src, int n) {
     int i;

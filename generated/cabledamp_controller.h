@@ -61,8 +61,8 @@ extern "C" {
 #define CABLEDAMP_I2_PRE (-2.0) /* A, preload current of drive 2 */
 #define CABLEDAMP_F_PRE 20.0 /* N, cable preload */
 #define CABLEDAMP_Y_OP_X_N (-0.00015390069196034615) /* m, y at the operating point */
-#define CABLEDAMP_Y_OP_PHI1 0.048593222205274546 /* rad, y at the operating point */
-#define CABLEDAMP_Y_OP_PHI2 (-0.04909445934542612) /* rad, y at the operating point */
+#define CABLEDAMP_Y_OP_PHI1 0.04859322220527453 /* rad, y at the operating point */
+#define CABLEDAMP_Y_OP_PHI2 (-0.04909445934542613) /* rad, y at the operating point */
 #define CABLEDAMP_Y_OP_X 0.0 /* m, y at the operating point */
 
 /* Fault flag bits (fault[0], fault_flag). */

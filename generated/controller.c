@@ -136,13 +136,13 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a30=(a29+a01);
   a00=(a00<=a30);
   a00=(a28&&a00);
-  a31=-4.8593222205274546e-02;
+  a31=-4.8593222205274532e-02;
   a31=(a31+a12);
   a32=casadi_fabs(a31);
   a33=3.;
   a32=(a32<a33);
   a00=(a00&&a32);
-  a34=4.9094459345426118e-02;
+  a34=4.9094459345426132e-02;
   a34=(a34+a19);
   a35=casadi_fabs(a34);
   a35=(a35<a33);
@@ -173,7 +173,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a43=5.0000000000000000e-01;
   a44=(a42<a43);
   a40=(a40||a44);
-  a45=4.8593222205274546e-02;
+  a45=4.8593222205274532e-02;
   a46=arg[1]? arg[1][17] : 0;
   a45=(a45+a46);
   a45=(a45-a12);
@@ -182,7 +182,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a45=casadi_fabs(a45);
   a48=1.4999999999999999e-01;
   a45=(a45<a48);
-  a49=-4.9094459345426118e-02;
+  a49=-4.9094459345426132e-02;
   a50=arg[1]? arg[1][18] : 0;
   a49=(a49+a50);
   a49=(a49-a19);
@@ -205,7 +205,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a39=(a39&&a40);
   a45=10.;
   a49=2.6666666666666666e-01;
-  a53=2.4450339559991017e+00;
+  a53=2.4450339559990688e+00;
   a54=-9.8861094316607168e-02;
   a55=arg[1]? arg[1][7] : 0;
   a54=(a54*a55);
@@ -295,7 +295,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a49=(!a15);
   a37=-10.;
   a53=-1.9999999999999998e-01;
-  a48=6.5139694983483931e-01;
+  a48=6.5139694983479624e-01;
   a50=-1.1336278066127474e-01;
   a50=(a50*a55);
   a48=(a48+a50);
@@ -382,7 +382,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a53=(a53+a60);
   a61=(a15?a53:0);
   a62=(!a15);
-  a63=1.6484878407187418e-04;
+  a63=1.6484878407187404e-04;
   a63=(a63+a49);
   a63=(a63+a37);
   a63=(a63+a38);
@@ -460,7 +460,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a63=(a63+a59);
   a38=(a15?a63:0);
   a37=(!a15);
-  a49=-1.3635703627046009e-01;
+  a49=-1.3635703627046003e-01;
   a49=(a49+a61);
   a49=(a49+a62);
   a49=(a49+a60);
@@ -538,7 +538,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a49=(a49+a53);
   a60=(a15?a49:0);
   a62=(!a15);
-  a61=1.4123250532831746e-01;
+  a61=1.4123250532831749e-01;
   a61=(a61+a38);
   a61=(a61+a37);
   a61=(a61+a59);
@@ -616,7 +616,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a61=(a61+a63);
   a59=(a15?a61:0);
   a37=(!a15);
-  a38=9.3447766261814474e-02;
+  a38=9.3447766261814308e-02;
   a38=(a38+a60);
   a38=(a38+a62);
   a38=(a38+a53);
@@ -694,7 +694,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a38=(a38+a49);
   a53=(a15?a38:0);
   a62=(!a15);
-  a60=-8.1527606261931780e+01;
+  a60=-8.1527606261931751e+01;
   a60=(a60+a59);
   a60=(a60+a37);
   a60=(a60+a63);
@@ -772,7 +772,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a56=(a56+a58);
   a23=(a15?a56:0);
   a49=(!a15);
-  a38=8.8202742477721671e+01;
+  a38=8.8202742477721699e+01;
   a38=(a38+a53);
   a38=(a38+a55);
   a38=(a38+a62);
@@ -821,7 +821,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   if (res[1]!=0) res[1][5]=a23;
   a23=(a15?a48:0);
   a49=(!a15);
-  a38=1.0004622176083952e+01;
+  a38=1.0004622176083954e+01;
   a38=(a38+a48);
   a58=3.8983652066079721e+01;
   a58=(a58*a12);

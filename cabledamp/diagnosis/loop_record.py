@@ -60,12 +60,7 @@ def compared(y: np.ndarray, fs: float) -> np.ndarray:
     from cabledamp.numerics.signals import highpass, lowpass
 
     top = min(COMPARED_UP_TO_HZ, 0.4 * fs)
-    return np.column_stack(
-        [
-            highpass(lowpass(y[:, j], fs, top), fs, COMPARED_FROM_HZ, order=4)
-            for j in range(y.shape[1])
-        ]
-    )
+    return highpass(lowpass(y, fs, top), fs, COMPARED_FROM_HZ, order=4)
 
 
 def check_loop_record(columns: dict[str, np.ndarray], Ts: float, source: str) -> None:

@@ -208,23 +208,32 @@ def _prescribed_chunk(model: Model, free: tuple[int, ...]) -> ca.Function:
     return _chunk(rk4_step(sub, 1, "prescribed_step"), tuple(range(len(free))))
 
 
+@functools.lru_cache(maxsize=32)
+def _rest_solver(model: Model) -> tuple[ca.Function, tuple[int, ...]]:
+    """Newton on f = 0 for a model's rest state: (guess, [u0; d0; p]) -> the unknowns, which
+    are the positions and lag states (the accelerations and lag rates are the equations)."""
+    ode = _ode(model)
+    nx = len(model.states)
+    unknown = tuple(i for i in range(nx) if model.states[i] not in model.speeds)
+    zz = ca.SX.sym("zz", len(unknown))
+    u = ca.SX.sym("u", len(model.inputs))
+    d = ca.SX.sym("d", len(model.disturbances))
+    p = ca.SX.sym("p", len(model.params))
+    x_full = ca.vertcat(*[zz[unknown.index(i)] if i in unknown else 0.0 for i in range(nx)])
+    res = ode(x_full, u, d, p)
+    eqs = ca.vertcat(*[res[i] for i in range(nx) if model.states[i] not in model.coords])
+    g = ca.Function("g", [zz, ca.vertcat(u, d, p)], [eqs])
+    return ca.rootfinder("eq", "newton", g, {"abstol": 1e-12, "max_iter": 80}), unknown
+
+
 def _solve_rest(
     model: Model, params: Params, u0: np.ndarray, d0: np.ndarray, guess: np.ndarray
 ) -> np.ndarray:
-    ode = plant_ode(model)
-    nx = len(model.states)
-    z = ca.SX.sym("z", nx)
-    res = ode(z, ca.DM(u0), ca.DM(d0), ca.DM(param_values(model, params)))
-    # unknowns: positions and lag states; equations: accelerations and lag rates
-    unknown = [i for i in range(nx) if model.states[i] not in model.speeds]
-    eqs = [res[i] for i in range(nx) if model.states[i] not in model.coords]
-    zz = ca.SX.sym("zz", len(unknown))
-    x_full = ca.vertcat(*[zz[unknown.index(i)] if i in unknown else 0.0 for i in range(nx)])
-    g = ca.Function("g", [zz], [ca.substitute(ca.vertcat(*eqs), z, x_full)])
-    solver = ca.rootfinder("eq", "newton", g, {"abstol": 1e-12, "max_iter": 80})
-    sol = np.array(solver(guess[unknown])).ravel()
-    x0 = np.zeros(nx)
-    x0[unknown] = sol
+    solver, unknown = _rest_solver(model)
+    given = np.concatenate([u0, d0, np.asarray(param_values(model, params), float)])
+    sol = np.array(solver(guess[list(unknown)], given)).ravel()
+    x0 = np.zeros(len(model.states))
+    x0[list(unknown)] = sol
     return x0
 
 
