@@ -47,10 +47,12 @@ NOISE_SEEDS = (101, 202)  # the realizations of sensor noise the noise model ave
 LOOP_SUBSTEPS = 2
 MAX_FIT_RUNS = 120  # closed-loop runs one fit may take (finite-difference Jacobians)
 FD_STEP = 1e-3  # the finite-difference step in scaled parameters
-# a fit ends when a step lowers its cost by less than this share: the held-out scores it
-# decides on move by less than 1 % past it (records of a lag, of friction, of no effect),
-# and the fits take half the runs
-FIT_FTOL = 1e-3
+# the baseline's fit ends when a step lowers its cost by less than this share: its held-out
+# score moves by less than 1 % past it (records of a lag, of friction, of no effect) and it
+# takes half the runs.  A candidate's fit keeps least squares' own tolerance: its cost is
+# mostly what the current noise model leaves unexplained, and an effect's parameter moves
+# it by less than that share
+BASELINE_FTOL = 1e-3
 # the spread of the nominal parameters about the parameter file's values (relative, 1 sigma):
 # the file's are identified on the stand (Sec. 2.1), the closed-loop record refines them
 PRIOR_SPREAD = 0.15
@@ -277,6 +279,7 @@ def fit_loop(
     prior: Params | None = None,
     max_runs: int = MAX_FIT_RUNS,
     reuse: dict[str, np.ndarray] | None = None,
+    ftol: float = 1e-8,
 ) -> LoopFit:
     """Least squares of the noise-weighted training residuals over the ``free`` keys.
 
@@ -285,7 +288,8 @@ def fit_loop(
     `PRIOR_SPREAD` (a MAP estimate), and its range is set around them.  The residuals of
     the band-limited record are correlated over `correlation_samples`, which weights the
     prior against them and widens the standard errors.  ``reuse``: slopes of an earlier fit
-    (`LoopFit.slopes`) for the keys it held."""
+    (`LoopFit.slopes`) for the keys it held; ``ftol``: least squares' relative tolerance on the
+    cost."""
     rec = sim.rec
     around = {**start, **(prior or {})}
     scales = np.array([refit.typical_scale(k, start[k]) for k in free])
@@ -329,7 +333,7 @@ def fit_loop(
         bounds=(lo, hi),
         max_nfev=max(2, max_runs // (fresh + 1)),
         x_scale=1.0,
-        ftol=FIT_FTOL,
+        ftol=ftol,
     )
     params = params_of(sol.x)
     J = np.asarray(sol.jac)

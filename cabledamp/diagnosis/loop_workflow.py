@@ -37,7 +37,14 @@ from cabledamp.core.params import Params
 from cabledamp.derivation.effects import EFFECT_KEYS, EFFECT_NAMES, EFFECTS
 from cabledamp.diagnosis import refit
 from cabledamp.diagnosis.candidates import worker_pool
-from cabledamp.diagnosis.loop_fit import LoopFit, LoopSimulator, NoiseModel, fit_loop, noise_model
+from cabledamp.diagnosis.loop_fit import (
+    BASELINE_FTOL,
+    LoopFit,
+    LoopSimulator,
+    NoiseModel,
+    fit_loop,
+    noise_model,
+)
 from cabledamp.diagnosis.loop_fit import score as score_outputs
 from cabledamp.diagnosis.loop_record import CHANNELS, LoopRecord, prepare_loop_record
 from cabledamp.diagnosis.outputs import NUMERICAL_ERRORS, modal_to_physical
@@ -364,7 +371,7 @@ def _judged(
 def _baseline(sim: LoopSimulator, start: Params, progress: Progress) -> tuple[LoopFit, NoiseModel]:
     progress("closed loop: the nominal parameters refit, the noise model of the record")
     noise = noise_model(sim, start, sim.outputs(start))
-    base = fit_loop(sim, noise, start, refit.NOMINAL_FREE, (), start)
+    base = fit_loop(sim, noise, start, refit.NOMINAL_FREE, (), start, ftol=BASELINE_FTOL)
     return _renoised(sim, base)
 
 
