@@ -16,6 +16,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.optimize import least_squares
+from threadpoolctl import threadpool_limits
 
 from cabledamp.control.embedded import EmbeddedController
 from cabledamp.control.embedded_loop import (
@@ -326,15 +327,18 @@ def fit_loop(
                     frozen[n_data + held.index(i), i] = prior_weight / spread[held.index(i)]
     problem = _Problem(residual, frozen)
     fresh = sum(1 for i in range(len(free)) if frozen is None or np.isnan(frozen[0, i]))
-    sol = least_squares(
-        problem,
-        theta0,
-        jac=lambda th: problem.jac(th, lo, hi),
-        bounds=(lo, hi),
-        max_nfev=max(2, max_runs // (fresh + 1)),
-        x_scale=1.0,
-        ftol=ftol,
-    )
+    # one BLAS thread for the SVDs of the tall Jacobian, as in `refit.output_error_fit`:
+    # threads gain nothing there and contend with the worker processes for the cores
+    with threadpool_limits(limits=1, user_api="blas"):
+        sol = least_squares(
+            problem,
+            theta0,
+            jac=lambda th: problem.jac(th, lo, hi),
+            bounds=(lo, hi),
+            max_nfev=max(2, max_runs // (fresh + 1)),
+            x_scale=1.0,
+            ftol=ftol,
+        )
     params = params_of(sol.x)
     J = np.asarray(sol.jac)
     slopes = {k: J[:n_data, i] / scales[i] for i, k in enumerate(free)}
