@@ -7,7 +7,6 @@ from pathlib import Path
 
 import numpy as np
 
-from cabledamp.derivation.effects import build_model
 from cabledamp.numerics.simulate import simulate
 
 H = 1e-3  # communication / output step [s]
@@ -29,21 +28,8 @@ def plant_signals(t):
 
 
 def held_reference(params, t, u, d, x0, substeps=10):
-    """`simulate` over each step with the inputs held at the step's start (FMI's input hold)."""
-    model = build_model(params)
-    xs = [np.asarray(x0, float)]
-    for k in range(len(t) - 1):
-        tr = simulate(
-            params,
-            t[k : k + 2],
-            np.vstack([u[k], u[k]]),
-            np.vstack([d[k], d[k]]),
-            x0=xs[-1],
-            model=model,
-            substeps=substeps,
-        )
-        xs.append(tr.states[-1])
-    return np.array(xs)
+    """`simulate` with the inputs held over each step at its start (FMI's input hold)."""
+    return simulate(params, t, u, d, x0=np.asarray(x0, float), substeps=substeps, hold=True).states
 
 
 def table(t, columns, names, steps=False):

@@ -53,10 +53,11 @@ class Trajectory:
         return self.states[:, self.names.index(name)]
 
 
-def staged(samples: np.ndarray) -> np.ndarray:
-    """Inputs over each step, (N - 1) x k: the mean of the two neighbouring samples."""
+def staged(samples: np.ndarray, hold: bool = False) -> np.ndarray:
+    """Inputs over each step, (N - 1) x k: the mean of the two neighbouring samples, or with
+    ``hold`` the step's first sample (a zero-order hold: FMI's input hold, a sampled drive)."""
     v = np.asarray(samples, float)
-    return 0.5 * (v[:-1] + v[1:])
+    return v[:-1] if hold else 0.5 * (v[:-1] + v[1:])
 
 
 @functools.lru_cache(maxsize=32)
@@ -171,6 +172,7 @@ def simulate_sensitivities(
     sens_rows: tuple[int, ...] = (),
     substeps: int = 1,
     native: bool = False,
+    hold: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
     """States and their sensitivities to the grouped parameters on a sample grid.
 
@@ -178,7 +180,7 @@ def simulate_sensitivities(
     start at zero (x0 does not depend on the parameters).  Returns the states ``rows``
     (N x len(rows), all by default) and dx[sens_rows]/dtheta (N x len(sens_rows) x groups).
     With ``native`` the steps run as compiled C (`cabledamp.numerics.compiled`), equal to
-    rounding.
+    rounding; with ``hold`` each step's inputs are its first samples (`staged`).
     """
     nx = len(model.states)
     rows = tuple(range(nx)) if rows is None else tuple(rows)
@@ -187,7 +189,7 @@ def simulate_sensitivities(
     z0 = np.concatenate([np.asarray(x0, float), np.zeros(nx * len(groups))])
     chunk = _sensitivity_chunk(model, tuple(groups), substeps, picked, native)
     pv = np.array(param_values(model, params))
-    z = _run(chunk, z0, picked, staged(u), staged(d), pv, h)
+    z = _run(chunk, z0, picked, staged(u, hold), staged(d, hold), pv, h)
     n = len(z)
     sens = z[:, len(rows) :].reshape(n, len(groups), len(sens_rows)).transpose(0, 2, 1)
     return z[:, : len(rows)], sens
@@ -271,8 +273,10 @@ def simulate(
     x0: np.ndarray | None = None,
     model: Model | None = None,
     substeps: int = RK4_SUBSTEPS,
+    hold: bool = False,
 ) -> Trajectory:
-    """Run the nonlinear model on the grid t with currents u (N x 2) and disturbances d (N x 3)."""
+    """Run the nonlinear model on the grid t with currents u (N x 2) and disturbances d (N x 3);
+    ``hold``: each sample held over the step it starts (`staged`)."""
     model = build_model(params) if model is None else model
     t = np.asarray(t, float)
     n = len(t)
@@ -281,7 +285,7 @@ def simulate(
     if x0 is None:
         x0 = equilibrium(model, params, u[0], d[0])
     states, _ = simulate_sensitivities(
-        model, params, x0, u, d, float(t[1] - t[0]), substeps=substeps
+        model, params, x0, u, d, float(t[1] - t[0]), substeps=substeps, hold=hold
     )
     return Trajectory(t, states, tuple(str(z) for z in model.states))
 
