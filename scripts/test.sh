@@ -9,4 +9,6 @@ python3 -m venv .venv
 .venv/bin/ruff check .
 .venv/bin/ruff format --check .
 .venv/bin/lint-imports
-.venv/bin/python -m pytest "$@"
+# the test files spread over one process a core (up to 4), each file in one process (its
+# module fixtures built once)
+.venv/bin/python -m pytest -n auto --maxprocesses 4 --dist loadfile "$@"

@@ -121,12 +121,13 @@ def _build(folder: Path) -> Path:
     if lib.is_file():
         return lib
     out.mkdir(parents=True, exist_ok=True)
-    shim = out / "shim.c"
+    shim = out / f"shim.{os.getpid()}.c"  # per process: another may be building the same
     shim.write_text(_SHIM)
     part = out / f"lib.{os.getpid()}.so"
     cmd = [cc, "-std=c99", "-O2", "-fPIC", "-shared", f"-I{folder}", str(shim)]
     cmd += [str(folder / "controller.c"), str(folder / "cabledamp_controller.c")]
     done = subprocess.run(cmd + ["-o", str(part), "-lm"], capture_output=True, text=True)
+    shim.unlink(missing_ok=True)
     if done.returncode != 0:
         raise RuntimeError(f"compiling the controller of {folder} failed:\n{done.stderr}")
     os.replace(part, lib)
