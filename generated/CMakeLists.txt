@@ -80,9 +80,15 @@ if(CABLEDAMP_BUILD_TESTS)
     set(CABLEDAMP_RUN ${CABLEDAMP_QEMU} -M ${CABLEDAMP_QEMU_MACHINE} -nographic -monitor none -serial none)
     add_test(NAME cabledamp_unit_tests
              COMMAND ${CABLEDAMP_RUN} -semihosting -kernel $<TARGET_FILE:cabledamp_tests>)
+    # the harness's files named relative to the build folder: newlib's semihosting start-up
+    # (rdimon) keeps a command line of 255 characters, which absolute paths soon exceed
+    foreach(csv tip_force.csv closed_loop_reference.csv)
+      configure_file(${CMAKE_CURRENT_SOURCE_DIR}/${csv} ${CMAKE_CURRENT_BINARY_DIR}/${csv} COPYONLY)
+    endforeach()
     add_test(NAME cabledamp_closed_loop
              COMMAND ${CABLEDAMP_RUN} -kernel $<TARGET_FILE:cabledamp_harness>
-                     -semihosting-config enable=on,target=native,arg=cabledamp_harness,arg=${CMAKE_CURRENT_SOURCE_DIR}/tip_force.csv,arg=${CMAKE_CURRENT_BINARY_DIR}/closed_loop.csv,arg=${CMAKE_CURRENT_SOURCE_DIR}/closed_loop_reference.csv)
+                     -semihosting-config enable=on,target=native,arg=cabledamp_harness,arg=tip_force.csv,arg=closed_loop.csv,arg=closed_loop_reference.csv
+             WORKING_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR})
     add_custom_target(cabledamp_qemu_check
                       COMMAND ${CABLEDAMP_RUN} -semihosting -kernel $<TARGET_FILE:cabledamp_tests>
                       DEPENDS cabledamp_tests USES_TERMINAL)

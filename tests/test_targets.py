@@ -203,8 +203,10 @@ def test_single_controller_object_calls_no_soft_double_helper(folders, tmp_path)
     "precision, cpu", [("single", "cortex-m4"), ("double", "cortex-m7")], ids=["m4f", "m7"]
 )
 def test_c_tests_and_harness_on_qemu(folders, tmp_path, precision, cpu):
-    """The folder's CMake with its toolchain file: the C tests and the harness on QEMU."""
-    src, build = folders[precision], tmp_path / "build"
+    """The folder's CMake with its toolchain file: the C tests and the harness on QEMU, built
+    in a folder deep enough that the harness's files named by absolute paths would exceed the
+    255 characters newlib's semihosting start-up keeps of the command line."""
+    src, build = folders[precision], tmp_path / ("deep-" + "x" * 120) / "build"
     for cmd in (
         ["cmake", "-S", str(src), "-B", str(build), "-DCMAKE_BUILD_TYPE=Release",
          f"-DCMAKE_TOOLCHAIN_FILE={src / 'arm-none-eabi.cmake'}", f"-DCABLEDAMP_ARM_CPU={cpu}"],
