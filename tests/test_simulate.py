@@ -36,8 +36,8 @@ def _inputs(params, n: int, fs: float = 1000.0):
 
 @pytest.mark.parametrize("n", [2, CHUNK, CHUNK + 1, 2 * CHUNK + 345])
 def test_chunks_give_the_bits_of_one_long_map(params, n) -> None:
-    """Stepping in chunks of CHUNK (the last one padded) is the one mapaccum over the record,
-    bit for bit, with effects and two RK4 substeps."""
+    """Stepping in chunks of CHUNK (the steps after the last full one taken one at a time) is
+    the one mapaccum over the record, bit for bit, with effects and two RK4 substeps."""
     params.update({"tau_c1": 0.02, "tau_c2": 0.01, "T_a1": 2e-3, "T_a2": 3e-3})
     model = build_model(params)
     t, u, d = _inputs(params, n)
@@ -49,6 +49,21 @@ def test_chunks_give_the_bits_of_one_long_map(params, n) -> None:
     expected = np.vstack([x0[None, :], np.array(out).T])
     assert traj.states.shape == expected.shape
     assert np.array_equal(traj.states, expected)
+
+
+def test_held_inputs_are_each_steps_first_sample(params) -> None:
+    """``hold=True``: each sample held over the step it starts (FMI's input hold), bit for bit
+    the map on the first samples; the default (the mean of a step's two samples) differs."""
+    model = build_model(params)
+    t, u, d = _inputs(params, 40)
+    x0 = equilibrium(model, params, u[0], d[0])
+    held = simulate(params, t, u, d, x0=x0, model=model, substeps=2, hold=True)
+    pv = np.array(param_values(model, params))
+    one = rk4_step(plant_ode(model), 2).mapaccum("sim", len(t) - 1)
+    out = one(x0, u[:-1].T, d[:-1].T, np.tile(pv[:, None], (1, len(t) - 1)), t[1] - t[0])
+    assert np.array_equal(held.states, np.vstack([x0[None, :], np.array(out).T]))
+    mean = simulate(params, t, u, d, x0=x0, model=model, substeps=2)
+    assert np.abs(mean.states - held.states).max() > 1e-9
 
 
 def test_sensitivities_are_the_derivatives_of_the_discrete_map(params) -> None:

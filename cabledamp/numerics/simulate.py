@@ -130,13 +130,17 @@ def _run(
     d: np.ndarray,
     pv: np.ndarray,
     h: float,
+    step: ca.Function | None = None,
 ) -> np.ndarray:
     """The rows of z at the start and after each step ((steps + 1) x rows); u, d are staged
-    (one row per step), the last chunk padded with the last inputs.  The chunks are evaluated
-    on numpy memory (CasADi's ``Function.buffer``): a row-major block of steps is the
-    column-major matrix the chunk takes and gives, so nothing is converted."""
+    (one row per step).  The steps after the last full chunk are taken one at a time with
+    ``step`` (the chunk's own step: the same arithmetic), else in a chunk padded with the
+    last inputs; so with ``step`` a short run costs its own steps, not `CHUNK` of them.  The
+    chunks are evaluated on numpy memory (CasADi's ``Function.buffer``): a row-major block of
+    steps is the column-major matrix the chunk takes and gives, so nothing is converted."""
     steps = len(u)
-    pad = (-steps) % CHUNK
+    tail = steps % CHUNK if step is not None else 0
+    pad = 0 if step is not None else (-steps) % CHUNK
     if pad:
         u = np.vstack([u, np.repeat(u[-1:], pad, axis=0)])
         d = np.vstack([d, np.repeat(d[-1:], pad, axis=0)])
@@ -151,12 +155,15 @@ def _run(
     buffer.set_arg(3, memoryview(pv))
     buffer.set_arg(4, memoryview(hv))
     buffer.set_res(0, memoryview(z_next))
-    for c in range(0, steps + pad, CHUNK):
+    for c in range(0, steps + pad - tail, CHUNK):
         buffer.set_arg(1, memoryview(u[c : c + CHUNK]))
         buffer.set_arg(2, memoryview(d[c : c + CHUNK]))
         buffer.set_res(1, memoryview(out[1 + c : 1 + c + CHUNK]))
         evaluate()
         z[:] = z_next
+    for k in range(steps - tail, steps):
+        z = np.asarray(step(z, u[k], d[k], pv, h), float).ravel()
+        out[k + 1] = z[list(rows)]
     return out[: steps + 1]
 
 
@@ -188,8 +195,9 @@ def simulate_sensitivities(
     picked = rows + tuple(nx + j * nx + i for j in range(len(groups)) for i in sens_rows)
     z0 = np.concatenate([np.asarray(x0, float), np.zeros(nx * len(groups))])
     chunk = _sensitivity_chunk(model, tuple(groups), substeps, picked, native)
+    step = None if native else sensitivity_step(model, tuple(groups), substeps)
     pv = np.array(param_values(model, params))
-    z = _run(chunk, z0, picked, staged(u, hold), staged(d, hold), pv, h)
+    z = _run(chunk, z0, picked, staged(u, hold), staged(d, hold), pv, h, step)
     n = len(z)
     sens = z[:, len(rows) :].reshape(n, len(groups), len(sens_rows)).transpose(0, 2, 1)
     return z[:, : len(rows)], sens
