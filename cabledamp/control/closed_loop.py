@@ -81,6 +81,7 @@ def simulate_embedded(
     meas_noise: np.ndarray | None = None,
     io_delay: int | None = None,
     meas_override: tuple[np.ndarray, np.ndarray] | None = None,
+    meas_steps: tuple[float, float, float] = (0.0, 0.0, 0.0),
 ) -> LoopResult:
     """The discrete controller at T_s on the nonlinear plant for n_samples samples.
 
@@ -88,14 +89,16 @@ def simulate_embedded(
     where the model has a measurement delay).  ``meas_noise`` (n_samples x 3) is added to the
     measured [x_n, phi1, phi2] it sees (sensor noise); the returned states are the true ones.
     ``meas_override`` = (values, mask), both n_samples x 4, replaces the measured y where mask
-    is true (sensor faults: NaN, +-inf, jumps, a frozen encoder).  ``io_delay``: samples from
+    is true (sensor faults: NaN, +-inf, jumps, a frozen encoder).  ``meas_steps``: the
+    quantization steps of [x_n, phi1, phi2] the noisy readings are rounded to
+    (`Sensors.steps`; 0: continuous).  ``io_delay``: samples from
     the controller's output to the drives (default the controller's ``n_delay``).
     ``LoopResult.u`` holds the currents the drives receive.
     """
     model = build_model(params) if model is None else model
     loop = embedded_loop(model, ctrl, params, substeps, io_delay)
     values, mask = (None, None) if meas_override is None else meas_override
-    run = loop.run(params, n_samples, w, x_cart, MeasurementChanges(meas_noise, values, mask))
+    run = loop.run(params, n_samples, w, x_cart, MeasurementChanges(meas_noise, values, mask, meas_steps))
     t = np.arange(n_samples) * loop.Ts
     traj = Trajectory(t, run.x, tuple(str(q) for q in model.states))
     return LoopResult(

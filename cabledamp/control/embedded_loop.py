@@ -72,12 +72,14 @@ class LoopRun:
 class MeasurementChanges:
     """What the controller sees besides the model's outputs (each n_samples x channels).
 
-    ``noise`` (x 3) is added to the measured [x_n, phi1, phi2]; ``values`` (x 4) replace the
+    ``noise`` (x 3) is added to the measured [x_n, phi1, phi2], which are then rounded to the
+    ``steps`` of the sensors (`Sensors.steps`; 0: continuous); ``values`` (x 4) replace the
     measured y where ``mask`` (x 4) is true (sensor faults, or the recorded cart position)."""
 
     noise: np.ndarray | None = None
     values: np.ndarray | None = None
     mask: np.ndarray | None = None
+    steps: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
 _STEP_CACHE: dict[int, tuple[EmbeddedController, ControllerFunction]] = {}
@@ -160,6 +162,7 @@ class EmbeddedLoop:
             np.asarray(noise, float)[:-1].T,
             ovals[:-1].T,
             omask[:-1].T,
+            np.asarray(changes.steps, float)[:, None],
             pv[:, None],
         )
         Xs = np.vstack([X0[None, :], Xs.T])
@@ -196,10 +199,15 @@ def embedded_loop(
     nk = ca.SX.sym("nk", 3)
     ov = ca.SX.sym("ov", 4)  # measurement overrides
     om = ca.SX.sym("om", 4)  # 1 where the override applies
+    qk = ca.SX.sym("qk", 3)  # quantization steps of [x_n, phi1, phi2] (0: continuous)
     p = ca.SX.sym("p", len(model.params))
     xp, z_ctrl, buf = X[:nx], X[nx : nx + nz], X[nx + nz :]
     xn_meas = _delayed(model, xp, buf, p, Ts)
-    y_true = ca.vertcat(xn_meas + nk[0], xp[1] + nk[1], xp[2] + nk[2], xk)
+    noisy = [xn_meas + nk[0], xp[1] + nk[1], xp[2] + nk[2]]
+    read = [
+        ca.if_else(qk[j] > 0, ca.floor(noisy[j] / qk[j] + 0.5) * qk[j], noisy[j]) for j in range(3)
+    ]
+    y_true = ca.vertcat(*read, xk)
     y = ca.vertcat(*[ca.if_else(om[i] > 0.5, ov[i], y_true[i]) for i in range(4)])
     u, z_next = delayed.step(y, z_ctrl)
     h = Ts / substeps
@@ -208,7 +216,7 @@ def embedded_loop(
         z = step1(z, u, dk[3 * j : 3 * j + 3], p, h)
     buf_next = ca.vertcat(xp[0], buf[: nb - 1]) if nb else ca.SX(0, 1)
     fn = ca.Function(
-        "cabledamp_loop", [X, dk, xk, nk, ov, om, p], [ca.vertcat(z, z_next, buf_next), u]
+        "cabledamp_loop", [X, dk, xk, nk, ov, om, qk, p], [ca.vertcat(z, z_next, buf_next), u]
     )
     step = compiled(fn) if compile_c else fn
     return EmbeddedLoop(model, ctrl, substeps, nio, nb, step, np.asarray(delayed.s0, float))

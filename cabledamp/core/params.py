@@ -27,7 +27,7 @@ class Key:
     name: str
     unit: str
     meaning: str
-    constraint: str  # "positive", "nonnegative" or "finite"
+    constraint: str  # "positive", "nonnegative", "finite", "bool" or "counts" (whole, >= 0)
 
 
 PARAMETER_KEYS: tuple[Key, ...] = (
@@ -72,7 +72,22 @@ CONTROLLER_KEYS: tuple[Key, ...] = (
     Key("design_f2", "Hz", "embedded pole placement: 2nd pole frequency", "positive"),
     Key("design_f3", "Hz", "embedded pole placement: 3rd pole frequency", "positive"),
     Key("design_zeta", "-", "embedded pole placement: damping ratio, 0 < zeta < 1", "positive"),
+    # the stand's sensors (cabledamp.core.sensors): the embedded controller is designed for them
+    # and the simulated records read through them
+    Key("enc_counts_1", "counts/rev", "drive-1 angle feedback resolution (0: continuous)", "counts"),
+    Key("enc_counts_2", "counts/rev", "drive-2 angle feedback resolution (0: continuous)", "counts"),
+    Key("sigma_phi", "rad", "drive-angle noise besides its quantization, 1 sigma", "nonnegative"),
+    Key("sigma_xn", "m", "tip-position (laser tracker) noise, 1 sigma", "nonnegative"),
+    Key("xn_resolution", "m", "tip-position reading step (0: continuous)", "nonnegative"),
+    Key("sigma_i", "A", "current-loop error per sample the observer allows for", "positive"),
+    Key(
+        "damping_margin_db",
+        "dB",
+        "embedded LQG: reduction kept beyond the criteria (more: more damping, more current noise)",
+        "nonnegative",
+    ),
 )
+SENSOR_KEYS: tuple[str, ...] = ("enc_counts_1", "enc_counts_2", "sigma_phi", "sigma_xn", "xn_resolution")
 DESIGN_KEYS: tuple[str, ...] = ("design_f1", "design_f2", "design_f3", "design_zeta")
 
 RK4_SUBSTEPS = 2  # classical RK4 sub-steps per plant step of T_s (generated plant, simulation)
@@ -83,6 +98,14 @@ CONTROLLER_DEFAULTS: dict[str, float] = {
     "F_pre": 20.0,
     "F_min": 2.0,
     "n_delay": 1.0,
+    # the paper's stand (Sec. 4): resolver feedback of the AX5000 drives, a Leica AT960 tracker
+    "enc_counts_1": 65536.0,
+    "enc_counts_2": 65536.0,
+    "sigma_phi": 1e-5,
+    "sigma_xn": 2e-6,
+    "xn_resolution": 1e-6,
+    "sigma_i": 0.1,
+    "damping_margin_db": 1.0,
 }
 
 # A discovered term (`cabledamp diagnose`).  Equation side: ``term_<equation>__<basis>`` holds
@@ -144,6 +167,8 @@ def _check_value(key: Key, source: str, value: Any) -> float:
         raise InputError(source, name, "must be a finite number")
     if key.constraint == "positive" and v <= 0.0:
         raise InputError(source, name, f"must be positive ({key.meaning}), got {v:g}")
+    if key.constraint == "counts" and (v < 0.0 or v != int(v)):
+        raise InputError(source, name, f"must be a whole number of counts >= 0, got {v:g}")
     if key.constraint == "nonnegative" and v < 0.0:
         raise InputError(source, name, f"must not be negative ({key.meaning}), got {v:g}")
     return v
