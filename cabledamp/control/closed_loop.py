@@ -98,7 +98,9 @@ def simulate_embedded(
     model = build_model(params) if model is None else model
     loop = embedded_loop(model, ctrl, params, substeps, io_delay)
     values, mask = (None, None) if meas_override is None else meas_override
-    run = loop.run(params, n_samples, w, x_cart, MeasurementChanges(meas_noise, values, mask, meas_steps))
+    run = loop.run(
+        params, n_samples, w, x_cart, MeasurementChanges(meas_noise, values, mask, meas_steps)
+    )
     t = np.arange(n_samples) * loop.Ts
     traj = Trajectory(t, run.x, tuple(str(q) for q in model.states))
     return LoopResult(

@@ -74,8 +74,8 @@ CONTROLLER_KEYS: tuple[Key, ...] = (
     Key("design_zeta", "-", "embedded pole placement: damping ratio, 0 < zeta < 1", "positive"),
     # the stand's sensors (cabledamp.core.sensors): the embedded controller is designed for them
     # and the simulated records read through them
-    Key("enc_counts_1", "counts/rev", "drive-1 angle feedback resolution (0: continuous)", "counts"),
-    Key("enc_counts_2", "counts/rev", "drive-2 angle feedback resolution (0: continuous)", "counts"),
+    Key("enc_counts_1", "counts/rev", "drive-1 angle resolution (0: continuous)", "counts"),
+    Key("enc_counts_2", "counts/rev", "drive-2 angle resolution (0: continuous)", "counts"),
     Key("sigma_phi", "rad", "drive-angle noise besides its quantization, 1 sigma", "nonnegative"),
     Key("sigma_xn", "m", "tip-position (laser tracker) noise, 1 sigma", "nonnegative"),
     Key("xn_resolution", "m", "tip-position reading step (0: continuous)", "nonnegative"),
@@ -87,7 +87,13 @@ CONTROLLER_KEYS: tuple[Key, ...] = (
         "nonnegative",
     ),
 )
-SENSOR_KEYS: tuple[str, ...] = ("enc_counts_1", "enc_counts_2", "sigma_phi", "sigma_xn", "xn_resolution")
+SENSOR_KEYS: tuple[str, ...] = (
+    "enc_counts_1",
+    "enc_counts_2",
+    "sigma_phi",
+    "sigma_xn",
+    "xn_resolution",
+)
 DESIGN_KEYS: tuple[str, ...] = ("design_f1", "design_f2", "design_f3", "design_zeta")
 
 RK4_SUBSTEPS = 2  # classical RK4 sub-steps per plant step of T_s (generated plant, simulation)
