@@ -11,6 +11,10 @@ from cabledamp.numerics.simulate import preload_currents
 
 EFFECTS = ("actuator_lag",)
 GROUPS = tuple((k,) for k in refit.NOMINAL_FREE) + (("T_a1", "T_a2"),)
+# two fits along the same path agree to this relative tolerance (bit for bit with one BLAS
+# thread on one machine; the margin is for a BLAS whose rounding varies between calls), while
+# neighbouring points of a path differ by a step's gain, which the test checks is far larger
+SAME_PATH = 1e-9
 
 
 @pytest.fixture(scope="module")
@@ -50,7 +54,8 @@ def test_refit_finds_the_stand_within_its_budget(stand, monkeypatch) -> None:
     Jacobians (iterations), a sensitivity simulation for a Jacobian and not for each trial
     point, no point simulated twice the same way, trial points within the budget, finite
     standard errors that cover the error.  The counts are bounds: rounding on another CPU may
-    add or save an iteration."""
+    add or save an iteration, or let the trust region shrink until a trial step rounds to
+    nothing (least_squares then asks for the point it is at once more: not simulated again)."""
     truth, data, start, weights = stand
     calls = _counted(monkeypatch)
     fit = refit.output_error_fit(EFFECTS, start, data, GROUPS, weights, max_iter=10, tol=1e-6)
@@ -66,6 +71,27 @@ def test_refit_finds_the_stand_within_its_budget(stand, monkeypatch) -> None:
         assert fit.params[key] == pytest.approx(truth[key], rel=0.02), key
         assert np.isfinite(fit.std[key]) and fit.std[key] > 0, key
     assert fit.params["T_a1"] == fit.params["T_a2"]  # one group, one value
+
+
+def test_a_trial_step_that_rounds_to_nothing_is_not_simulated(stand, monkeypatch) -> None:
+    """Where the trust region has shrunk below the parameters' resolution, x + step == x and
+    least_squares asks for the point it is at again: its residual is handed back without a
+    simulation, also after another trial point was simulated in between."""
+    _, data, start, weights = stand
+    groups = tuple((k,) for k in refit.NOMINAL_FREE)
+    stops = refit._Stops(max_iter=2, tol=1e-6, early_stop=0.0, reference=None)
+    fit = refit._Refit((), start, data, groups, weights, stops)
+    x0 = np.array([start[g[0]] for g in groups], float)
+    calls = _counted(monkeypatch)
+    fit.begin(x0)
+    at_start = fit.residuals(x0.copy())
+    worse = x0.copy()
+    worse[0] *= 1.5  # k_L, already 20 % above the stand's: a trial point that is rejected
+    fit.residuals(worse)
+    assert fit.current is not None and np.array_equal(fit.current.x, x0)
+    again = fit.residuals(x0.copy())
+    assert [with_sens for with_sens, _ in calls] == [True, False]
+    np.testing.assert_array_equal(again, at_start)
 
 
 def test_refit_stops_on_its_rules(stand, monkeypatch) -> None:
@@ -89,17 +115,19 @@ def test_refit_stops_on_its_rules(stand, monkeypatch) -> None:
         for k in range(4, free.iterations + 1)
     ]
     costs = path + costs
-    assert costs[-1] == free.cost
+    assert costs[-1] == pytest.approx(free.cost, rel=SAME_PATH)
     gains = [(a - b) / a for a, b in zip(costs[:-1], costs[1:], strict=True)]
     assert gains[-1] < 3e-3 and all(g >= 3e-3 for g in gains[:-1])
+    assert min(gains) > 1e3 * SAME_PATH  # the tolerance tells the path's points apart
     expected = next(k for k, g in enumerate(gains, start=2) if g < 0.1)
     assert expected < free.iterations
     hopeless = refit.output_error_fit(
         (), start, data, groups, weights, max_iter=20, reference=1e-6 * free.cost
     )
     assert hopeless.iterations == expected and not hopeless.converged
-    assert hopeless.cost == costs[expected - 1]
+    assert hopeless.cost == pytest.approx(costs[expected - 1], rel=SAME_PATH)
     above = refit.output_error_fit(
         (), start, data, groups, weights, max_iter=20, reference=1e6 * one.cost
     )
-    assert above.iterations == free.iterations and above.cost == free.cost
+    assert above.iterations == free.iterations
+    assert above.cost == pytest.approx(free.cost, rel=SAME_PATH)

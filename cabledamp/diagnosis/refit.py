@@ -134,7 +134,9 @@ class _Refit:
     decided where least_squares asks for the Jacobian of the point it stepped to: the step's
     cost decrease and the iteration count are known there, and a point the fit ends at needs
     no sensitivity simulation (the Jacobian before stands for its own, also for the standard
-    errors); the callback then ends least_squares.
+    errors); the callback then ends least_squares.  A trial step that rounds to nothing (the
+    trust region shrunk below the parameters' resolution) asks again for the point the fit is
+    at: its residual is known and not simulated again.
     """
 
     def __init__(
@@ -196,10 +198,16 @@ class _Refit:
         self.jac = jac
         return jac
 
+    def _known(self, x: np.ndarray) -> _Point | None:
+        """The point simulated at exactly ``x``, where it is the last one or the current one."""
+        for point in (self.last, self.current):
+            if point is not None and np.array_equal(x, point.x):
+                return point
+        return None
+
     def residuals(self, x: np.ndarray) -> np.ndarray:
         """least_squares' ``fun``: the weighted residual (a plain simulation of a new point)."""
-        last = self.last
-        point = last if last is not None and np.array_equal(x, last.x) else None
+        point = self._known(x)
         if point is None:
             point = self._simulate(x, sensitivities=False)
         assert self.current is not None
