@@ -221,6 +221,7 @@ def controller_pieces(
         (ONE, st["started"] > sp.Float(0.5)), (ONE, logic.range_ok), (ZERO, True)
     )
     s_next += [*ref_now, started, nxt["x_n_prev"], nxt["phi1_at_xn"], nxt["phi2_at_xn"]]
+    s_next += [nxt["same1"], nxt["same2"], nxt["same_x_n"]]
     s_next.append(recover_next(logic, st["recover"], rec))
     return ControllerPieces(u, s_next, logic.flag, bad, ref_now, phi_gate)
 

@@ -372,7 +372,9 @@ def sensor_limits(params: Params, lin: LinearDesign) -> ResolutionLimits:
     """The stuck-encoder and frozen-tracker thresholds for the stand's sensors and this loop."""
     sensors = Sensors.of(params)
     sigma_tip = float(np.sqrt(lin.P[0, 0]))  # the tip estimate's error before the update
-    return resolution_limits(sensors.steps, sensors.noise, drive_tip_ratios(lin), sigma_tip)
+    return resolution_limits(
+        sensors.steps, sensors.noise, drive_tip_ratios(lin), sigma_tip, lin.sampled.dt
+    )
 
 
 def _with_noise_figures(

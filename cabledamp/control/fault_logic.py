@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 import sympy as sp
 
+from cabledamp.control.quiet_design import DriveTipRatio
 from cabledamp.core.controller_info import Recovery
 
 FAULT_LIMITS: dict[str, float] = {
@@ -29,6 +30,9 @@ FAULT_LIMITS: dict[str, float] = {
     "motion_steps": 3.0,  # reading steps a sensor must have moved, by the model, before an
     # unchanged reading counts as stuck or frozen (`ResolutionLimits`)
     "motion_sigmas": 8.0,  # and this many sigmas of the reading and estimate errors beyond
+    "dwell_time": 0.025,  # s, a reading unchanged for less is never stuck or frozen: a live
+    # reading dwells at a turning point while the tip, out of phase, moves on; at the
+    # frequencies where that travel is large the dwell is short (`ResolutionLimits`)
     "settle_decay": 0.05,  # after a long outage, feedback returns once the observer's slowest
     # mode has decayed to this fraction (hold), then ramps in over as many samples again
     "outage_full": 10.0,  # faulty samples in a row after which the whole hold and ramp apply
@@ -51,12 +55,17 @@ class ResolutionLimits:
     the tip estimate's error.  The tracker is frozen when its reading stayed unchanged while an
     encoder's reading moved ``frozen_dphi[i]``: G_max,i times ``motion_steps`` tracker steps and
     its noise's sigmas, plus two counts and the encoder's noise.
+
+    Both tests wait until the reading has been unchanged for ``dwell`` samples: a live reading
+    dwells within half a step of a turning point, and an out-of-phase signal moves on meanwhile,
+    most at high frequencies where the dwell is short.
     """
 
     same_x_n: float  # m
     same_phi: tuple[float, float]  # rad
     stuck_travel: tuple[float, float]  # m of tip-estimate travel
     frozen_dphi: tuple[float, float]  # rad of encoder-reading travel
+    dwell: float  # samples a reading must stay unchanged before it can be stuck or frozen
 
     def as_limits(self) -> dict[str, float]:
         """The thresholds as named fault limits."""
@@ -68,29 +77,37 @@ class ResolutionLimits:
             "stuck_travel2": self.stuck_travel[1],
             "frozen_dphi1": self.frozen_dphi[0],
             "frozen_dphi2": self.frozen_dphi[1],
+            "dwell": self.dwell,
         }
 
 
 def resolution_limits(
     steps: tuple[float, float, float],
     noise: tuple[float, float, float],
-    ratio: tuple[tuple[float, float], tuple[float, float]],
+    ratio: tuple[DriveTipRatio, DriveTipRatio],
     sigma_tip_estimate: float,
+    Ts: float,
 ) -> ResolutionLimits:
     """The thresholds for sensor ``steps`` and ``noise`` of [x_n, phi1, phi2] (0: continuous),
-    the drive-to-tip ratios ((G_min,1, G_max,1), (G_min,2, G_max,2)) [rad/m] and the tip
-    estimate's error [m]."""
+    the drive-to-tip ratios (`DriveTipRatio` of each drive), the tip
+    estimate's error [m] and the sample time [s]."""
     L = FAULT_LIMITS
     n, k = L["motion_steps"], L["motion_sigmas"]
     same = [max(1e-12, 0.5 * q) for q in steps]
     tip = n * steps[0] + k * noise[0]
     travel, dphi = [], []
     for i in (1, 2):
-        g_min, g_max = ratio[i - 1]
+        g = ratio[i - 1]
         enc = n * steps[i] + k * noise[i]
-        travel.append(enc / max(g_min, 1e-9) + k * sigma_tip_estimate)
-        dphi.append(g_max * tip + 2.0 * steps[i] + k * noise[i])
-    return ResolutionLimits(same[0], (same[1], same[2]), (travel[0], travel[1]), (dphi[0], dphi[1]))
+        travel.append(enc / max(g.g_min, 1e-9) + k * sigma_tip_estimate)
+        dphi.append(g.g_max * tip + 2.0 * steps[i] + k * noise[i])
+    return ResolutionLimits(
+        same[0],
+        (same[1], same[2]),
+        (travel[0], travel[1]),
+        (dphi[0], dphi[1]),
+        float(max(1, int(np.ceil(L["dwell_time"] / Ts - 1e-9)))),
+    )
 
 
 def recovery_schedule(observer_poles: np.ndarray, limits: dict[str, float]) -> Recovery:
@@ -133,23 +150,27 @@ class FaultLogic:
         return sp.Piecewise((faulty, self.stuck), (ok, self.valid), (faulty, True))
 
 
-def _stuck_encoders(f: FaultInputs) -> tuple[list[sp.Expr], list[sp.Basic]]:
+def _stuck_encoders(f: FaultInputs) -> tuple[list[sp.Expr], list[sp.Expr], list[sp.Basic]]:
     """The tip estimate at each encoder reading's last change, and whether the tip has since
-    travelled so far that the unchanged reading is stuck (`ResolutionLimits`)."""
+    travelled so far that the unchanged reading is stuck (`ResolutionLimits`); the samples
+    each reading has stayed unchanged."""
     st, res = f.states, f.resolution
-    at_change, bad = [], []
+    at_change, counts, bad = [], [], []
     for i in (1, 2):
         same = _small(f.y[i] - st[f"phi{i}_prev"], res.same_phi[i - 1])
         ref = st[f"xn_at_phi{i}"]
         at_change.append(sp.Piecewise((ref, same), (f.tip_estimate, True)))
         travel = sp.Abs(f.tip_estimate - ref) >= sp.Float(res.stuck_travel[i - 1])
-        bad.append(sp.And(same, travel))
-    return at_change, bad
+        count = st[f"same{i}"]
+        counts.append(sp.Piecewise((count + ONE, same), (ZERO, True)))
+        bad.append(sp.And(same, travel, count + ONE >= sp.Float(res.dwell)))
+    return at_change, counts, bad
 
 
-def _frozen_tracker(f: FaultInputs, range_ok: sp.Basic) -> tuple[list[sp.Expr], sp.Basic]:
+def _frozen_tracker(f: FaultInputs, range_ok: sp.Basic) -> tuple[list[sp.Expr], sp.Expr, sp.Basic]:
     """The encoder readings at the tracker reading's last change, and whether an encoder has
-    since moved so far that the unchanged tracker reading is frozen (`ResolutionLimits`)."""
+    since moved so far that the unchanged tracker reading is frozen (`ResolutionLimits`); the
+    samples the reading has stayed unchanged."""
     st, res = f.states, f.resolution
     same_x = _small(f.y[0] - st["x_n_prev"], res.same_x_n)
     changed = sp.And(range_ok, sp.Abs(f.y[0] - st["x_n_prev"]) >= sp.Float(res.same_x_n))
@@ -157,7 +178,9 @@ def _frozen_tracker(f: FaultInputs, range_ok: sp.Basic) -> tuple[list[sp.Expr], 
     moved = sp.Or(
         *(sp.Abs(f.y[i] - st[f"phi{i}_at_xn"]) >= sp.Float(res.frozen_dphi[i - 1]) for i in (1, 2))
     )
-    return at_change, sp.And(range_ok, same_x, moved)
+    count = sp.Piecewise((st["same_x_n"] + ONE, same_x), (ZERO, True))
+    bad = sp.And(range_ok, same_x, moved, st["same_x_n"] + ONE >= sp.Float(res.dwell))
+    return at_change, count, bad
 
 
 def fault_logic(f: FaultInputs) -> FaultLogic:
@@ -176,8 +199,8 @@ def fault_logic(f: FaultInputs) -> FaultLogic:
         st["n_consec"] >= sp.Float(L["reacquire"]),
         st["started"] < sp.Float(0.5),
     )
-    xn_at_phi, stuck_bad = _stuck_encoders(f)
-    phi_at_xn, frozen_bad = _frozen_tracker(f, range_ok)
+    xn_at_phi, same_phi, stuck_bad = _stuck_encoders(f)
+    phi_at_xn, same_x_n, frozen_bad = _frozen_tracker(f, range_ok)
     stuck_enc = sp.Or(*stuck_bad)
     flag = (
         FAULT_BITS["range"] * sp.Piecewise((ZERO, range_ok), (ONE, True))
@@ -193,6 +216,9 @@ def fault_logic(f: FaultInputs) -> FaultLogic:
         "x_n_prev": sp.Piecewise((f.y[0], range_ok), (st["x_n_prev"], True)),
         "phi1_at_xn": phi_at_xn[0],
         "phi2_at_xn": phi_at_xn[1],
+        "same1": same_phi[0],
+        "same2": same_phi[1],
+        "same_x_n": same_x_n,
     }
     return FaultLogic(
         range_ok=range_ok,

@@ -184,16 +184,25 @@ def quiet_weights(
 RATIO_BAND_HZ = (0.5, 20.0)  # the band of the sweeps (Sec. 4) the drive-to-tip ratios span
 
 
-def drive_tip_ratios(lin: LinearDesign) -> tuple[tuple[float, float], tuple[float, float]]:
-    """((G_min, G_max) of drive 1, of drive 2): |phi_i / x_n| [rad/m] of the tip force's
-    response over `RATIO_BAND_HZ`, in the loop with the feedback and in the plant without it
-    (the drives at the preload, as during a fault)."""
+@dataclass(frozen=True)
+class DriveTipRatio:
+    """How drive i's angle follows the tip: r = phi_i / x_n of the tip force's response."""
+
+    g_min: float  # smallest |r| [rad/m]
+    g_max: float  # largest |r| [rad/m]
+    lag_enc: float  # largest |sin arg r| / sqrt(|r|) [(m/rad)^0.5]
+    lag_tip: float  # largest |r| |sin arg r| [rad/m]
+
+
+def drive_tip_ratios(lin: LinearDesign) -> tuple[DriveTipRatio, DriveTipRatio]:
+    """phi_i / x_n of the tip force's response over `RATIO_BAND_HZ`, in the loop with the
+    feedback and in the plant without it (the drives at the preload, as during a fault)."""
     plant = lin.plant.model
     loop = _closed(lin)
     n, Ts = loop.n_plant, lin.sampled.dt
     ix = [lin.sampled.states.index(q) for q in ("x_n", "phi1", "phi2")]
     forcing = np.vstack([np.eye(n), np.zeros((loop.A.shape[0] - n, n))])
-    ratios: list[list[float]] = [[], []]
+    ratios: list[list[complex]] = [[], []]
     for f in np.geomspace(*RATIO_BAND_HZ, 40):
         jw = 2j * np.pi * f
         z = np.exp(jw * Ts)
@@ -201,7 +210,18 @@ def drive_tip_ratios(lin: LinearDesign) -> tuple[tuple[float, float], tuple[floa
         closed = np.linalg.solve(
             z * np.eye(loop.A.shape[0]) - loop.A, forcing @ (z * X - lin.sampled.A @ X)
         )
-        for resp in (np.abs(X[ix]), np.abs(closed[ix])):
-            ratios[0].append(float(resp[1] / resp[0]))
-            ratios[1].append(float(resp[2] / resp[0]))
-    return (min(ratios[0]), max(ratios[0])), (min(ratios[1]), max(ratios[1]))
+        for resp in (X[ix], closed[ix]):
+            ratios[0].append(complex(resp[1] / resp[0]))
+            ratios[1].append(complex(resp[2] / resp[0]))
+    out = []
+    for r in (np.array(ratios[0]), np.array(ratios[1])):
+        g, lag = np.abs(r), np.abs(np.sin(np.angle(r)))
+        out.append(
+            DriveTipRatio(
+                float(g.min()),
+                float(g.max()),
+                float(np.max(lag / np.sqrt(g))),
+                float(np.max(g * lag)),
+            )
+        )
+    return out[0], out[1]

@@ -18,7 +18,15 @@ CART_STATES: tuple[str, ...] = ("x_prev",)  # the cart's last position (velocity
 FAULT_STATES: tuple[str, ...] = ("phi1_prev", "phi2_prev", "xn_at_phi1", "xn_at_phi2", "n_consec")
 COUNT_STATES: tuple[str, ...] = ("n_faults",)
 START_STATES: tuple[str, ...] = ("x_n_ref", "phi1_ref", "phi2_ref", "started")
-SUPERVISION_STATES: tuple[str, ...] = ("x_n_prev", "phi1_at_xn", "phi2_at_xn", "recover")
+SUPERVISION_STATES: tuple[str, ...] = (
+    "x_n_prev",
+    "phi1_at_xn",
+    "phi2_at_xn",
+    "same1",
+    "same2",
+    "same_x_n",
+    "recover",
+)
 
 
 @dataclass(frozen=True)
@@ -29,7 +37,8 @@ class StateLayout:
     u_{k-1} .. u_{k-n_delay} (two each), x_prev, the fault states (previous encoder readings,
     the tip estimate at each encoder reading's last change, consecutive faults), the fault
     count, the start-up references and started, the tracker supervision (last valid reading,
-    the encoder readings at its last change, the feedback's recovery)].  Only the estimate, the
+    the encoder readings at its last change, the samples each reading has stayed unchanged,
+    the feedback's recovery)].  Only the estimate, the
     commands on their way and x_prev take part in the linear loop (`linear`).
     """
 
