@@ -83,17 +83,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_json_option(parser)
 
 
-def finite(obj: object) -> object:
-    """The object with every non-finite float replaced by None (strict JSON)."""
-    if isinstance(obj, dict):
-        return {k: finite(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [finite(v) for v in obj]
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
-
-
 @contextlib.contextmanager
 def _progress() -> Iterator[Callable[[str], None]]:
     """The current step on stderr while it runs, when stderr is a terminal."""
@@ -180,5 +169,5 @@ def run(args: argparse.Namespace) -> int:
         },
         "plots": paths,
     }
-    write_json(args.json, {k: finite(v) for k, v in summary.items()})
+    write_json(args.json, summary)  # non-finite numbers as null
     return 0

@@ -1,8 +1,10 @@
-"""Output files: written atomically, JSON of plain Python values."""
+"""Output files: written atomically; JSON of plain Python values, standard (RFC 8259): a
+non-finite number is written as null."""
 
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -26,7 +28,8 @@ def write_atomic_bytes(path: str | Path, data: bytes) -> None:
 
 
 def to_plain(obj: Any) -> Any:
-    """Numpy values, arrays and tuples as plain JSON-ready Python values."""
+    """Numpy values, arrays, tuples and dataclasses as plain JSON-ready Python values; a
+    non-finite float (NaN, +-inf; Python's or numpy's, also in an array) as None."""
     import dataclasses
 
     import numpy as np  # here, so that the command line starts without numpy
@@ -39,14 +42,22 @@ def to_plain(obj: Any) -> Any:
         return [to_plain(v) for v in obj]
     if isinstance(obj, np.ndarray):
         return to_plain(obj.tolist())
-    if isinstance(obj, np.floating | np.integer):
-        return obj.item()
     if isinstance(obj, np.bool_):
         return bool(obj)
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, float | np.floating):
+        value = float(obj)
+        return value if math.isfinite(value) else None
     return obj
 
 
+def json_text(obj: Any) -> str:
+    """``obj`` as standard JSON text: `to_plain`, so non-finite numbers as null."""
+    return json.dumps(to_plain(obj), indent=2, sort_keys=False, allow_nan=False) + "\n"
+
+
 def write_json(path: str | Path | None, result: dict[str, Any]) -> None:
-    """Write a result dict as JSON (atomically) when a path is given."""
+    """Write a result dict as standard JSON (atomically) when a path is given."""
     if path:
-        write_atomic(path, json.dumps(to_plain(result), indent=2, sort_keys=False) + "\n")
+        write_atomic(path, json_text(result))
