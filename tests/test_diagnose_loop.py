@@ -18,6 +18,7 @@ from cabledamp.cli import main
 from cabledamp.control.embedded import design_embedded_controller
 from cabledamp.control.shaker import ShakerTest, shaker_experiment
 from cabledamp.core.records import read_record, write_record
+from cabledamp.core.sensors import Sensors
 from cabledamp.derivation.parameters import load_params
 from cabledamp.diagnosis.loop_fit import LoopFit, LoopSimulator, NoiseModel, noise_model, score
 from cabledamp.diagnosis.loop_record import CHANNELS, prepare_loop_record
@@ -74,8 +75,9 @@ def test_the_noise_model_scores_a_right_model_near_one(design):
     fit = score(rec, noise, clean, (), p)
     for name, value in fit.channel_scores.items():
         assert 0.5 < value < 1.6, (name, fit.channel_scores)
-    # the tracker's white noise is found (5 um RMS at noise = 1)
-    assert 4e-6 < noise.sensor_rms[0] < 6e-6
+    # the tracker's white noise is found (its noise and its steps' q^2/12 at noise = 1)
+    tracker = Sensors.of(p).error_sigma[0]
+    assert 0.8 * tracker < noise.sensor_rms[0] < 1.2 * tracker
 
 
 def test_a_lagged_loop_has_its_own_noise_model(design):

@@ -12,9 +12,9 @@ import pytest
 from cabledamp.cli import main
 from cabledamp.core.params import Params
 from cabledamp.core.records import RECORD_COLUMNS, Record, read_record
+from cabledamp.core.sensors import Sensors
 from cabledamp.identification import cable_drive
 from cabledamp.numerics.experiments import (
-    ENCODER_BITS,
     decay_experiment,
     preload_currents,
     sample_grid,
@@ -83,9 +83,10 @@ def test_taut_amplitude_shrinks_for_a_weak_preload(params):
 def test_noise_model_quantizes_phi_and_drift_stays_below_0p3_hz(params):
     clean = sweep_experiment(params, 1, duration=20.0, noise=0.0, seed=4)
     noisy = sweep_experiment(params, 1, duration=20.0, noise=1.0, seed=4)
-    q = 2 * np.pi / 2**ENCODER_BITS
+    sensors = Sensors.of(params)
+    q = sensors.phi_steps[0]
     assert np.allclose(noisy["phi1"] / q, np.round(noisy["phi1"] / q), atol=1e-6)
-    assert np.max(np.abs(noisy["phi1"] - clean["phi1"])) <= 0.5 * q + 1e-12
+    assert np.max(np.abs(noisy["phi1"] - clean["phi1"])) <= 0.5 * q + 6 * sensors.sigma_phi
     err = noisy["x"] - clean["x"]  # the cart is at rest: all of x is noise and drift
     spec = np.abs(np.fft.rfft(err * np.blackman(len(err)))) ** 2
     f = np.fft.rfftfreq(len(err), 1e-3)

@@ -3,9 +3,11 @@
 A sweep-cosine tip force 0.5 -> 20 Hz (Sec. 4, Fig. 16) after a lead-in at rest, while the
 controller runs at T_s with its I/O delay on the nonlinear model (any effects of the parameter
 set, `derivation.effects.build_model`).  The controller sees the sensors as a stand's controller
-does -- tracker noise and drift on x_n and x, the encoders' quantization (as its uniform error)
--- and the record holds what was measured: the currents as applied (with the current sensor's
-noise), the same encoder and tracker readings, and the force sensor's w.  Columns: the record
+does (`cabledamp.core.sensors.Sensors` of the parameter set): tracker noise and drift on x_n and
+x, encoder noise, and every reading rounded to its sensor's step -- and the record holds what
+was measured: the currents as applied (with the current sensor's noise), the same encoder and
+tracker readings, and the force sensor's w.  The noise and drift scale with ``noise``; the steps
+are the sensors' own for ``noise > 0`` and continuous for ``noise = 0``.  Columns: the record
 format's ``t, i1, i2, phi1, phi2, x, x_n, w``.
 """
 
@@ -21,13 +23,12 @@ from cabledamp.control.embedded import EmbeddedController
 from cabledamp.control.embedded_loop import MeasurementChanges, embedded_loop
 from cabledamp.core.errors import InputError
 from cabledamp.core.params import Params
+from cabledamp.core.sensors import Sensors
 from cabledamp.derivation.effects import build_model
 from cabledamp.numerics.experiments import (
     CURRENT_DRIFT,
     CURRENT_NOISE,
-    ENCODER_BITS,
     TRACKER_DRIFT,
-    TRACKER_NOISE,
     drift,
 )
 from cabledamp.numerics.simulate import Trajectory, measured_x_n
@@ -63,6 +64,11 @@ class ShakerTest:
         return np.where(tt > 0, self.amplitude * ramp * sweep, 0.0)
 
 
+def _read(noisy: np.ndarray, step: float) -> np.ndarray:
+    """A reading as the loop rounds it (`embedded_loop`: floor(v / q + 1/2) q; 0: continuous)."""
+    return noisy if step <= 0.0 else np.floor(noisy / step + 0.5) * step
+
+
 def shaker_experiment(
     params: Params,
     ctrl: EmbeddedController,
@@ -80,21 +86,23 @@ def shaker_experiment(
     n = int(round(test.duration / Ts)) + 1
     t = np.arange(n) * Ts
     rng = np.random.default_rng(seed)
-    q = 2 * math.pi / 2**ENCODER_BITS
+    sensors = Sensors.of(params)
+    steps = sensors.steps if noise > 0 else (0.0, 0.0, 0.0)
 
     def tracker() -> np.ndarray:
-        return noise * (TRACKER_NOISE * rng.standard_normal(n) + drift(t, TRACKER_DRIFT, rng))
+        return noise * (sensors.sigma_xn * rng.standard_normal(n) + drift(t, TRACKER_DRIFT, rng))
 
-    seen = np.column_stack(
-        [tracker(), noise * q * (rng.random((n, 2)) - 0.5)]
-    )  # tracker and encoder errors
-    cart = tracker()
+    seen = np.column_stack(  # tracker and encoder noise, before the readings' rounding
+        [tracker(), noise * sensors.sigma_phi * rng.standard_normal((n, 2))]
+    )
+    cart = _read(tracker(), steps[0])
     mask = np.zeros((n, 4))
     mask[:, 3] = 1.0
     values = np.zeros((n, 4))
     values[:, 3] = cart
     loop = embedded_loop(model, ctrl, params, io_delay=io_delay)
-    run = loop.run(params, n, test.force, None, MeasurementChanges(seen, values, mask))
+    changes = MeasurementChanges(seen, values, mask, steps)
+    run = loop.run(params, n, test.force, None, changes)
     traj = Trajectory(t, run.x, tuple(str(s) for s in model.states))
 
     def current(applied: np.ndarray) -> np.ndarray:
@@ -106,9 +114,9 @@ def shaker_experiment(
         "t": t,
         "i1": current(run.u[:, 0]),
         "i2": current(run.u[:, 1]),
-        "phi1": traj["phi1"] + seen[:, 1],
-        "phi2": traj["phi2"] + seen[:, 2],
+        "phi1": _read(traj["phi1"] + seen[:, 1], steps[1]),
+        "phi2": _read(traj["phi2"] + seen[:, 2], steps[2]),
         "x": cart,
-        "x_n": measured_x_n(model, params, traj) + seen[:, 0],
+        "x_n": _read(measured_x_n(model, params, traj) + seen[:, 0], steps[0]),
         "w": test.force(t) + noise * FORCE_NOISE * rng.standard_normal(n),
     }

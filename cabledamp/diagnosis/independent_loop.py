@@ -10,7 +10,8 @@ the nominal parameter file.
 
 The loop, sample by sample at the controller's T_s: the controller reads y = [x_n, phi1, phi2, x]
 as measured -- the tracker with white noise and a slow drift (x_n through the hidden delay or
-tracker effects), encoders quantized (the controller sees the quantized angles) -- and its
+tracker effects), encoders quantized (the controller sees the quantized angles; of a resolution
+drawn from a range of bits, or the readings through given `core.sensors.Sensors`) -- and its
 command u = [i1, i2] reaches the drives ``io_delay`` samples later, held over the sample (ZOH)
 while the stand is integrated by a fixed-step RK4 (plain Python) with the tip force evaluated at
 the stages.  Until the first command arrives the drives carry the controller's preload currents.
@@ -36,6 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cabledamp.core.sensors import Sensors, quantize
 from cabledamp.diagnosis.independent_stand import (
     BEAM,
     GEOMETRY,
@@ -221,7 +223,8 @@ class _Sensors:
 
     xn_noise: np.ndarray
     x_seen: np.ndarray
-    q: float  # encoder resolution, rad
+    phi_noise: np.ndarray  # N x 2, encoder noise besides the quantization, rad
+    steps: tuple[float, float, float]  # reading steps of x_n, phi1, phi2 (0: continuous)
     delay: float  # tracker delay, s (0: none)
     tracker: dict | None  # tracker nonlinearity (gain, quadratic, offset)
 
@@ -250,11 +253,14 @@ def _seen(
     if s.tracker is not None:
         dev = xn - tips[0]
         xn += s.tracker["offset"] + s.tracker["gain"] * dev + s.tracker["quadratic"] * dev * dev
-    q = s.q
+    qx, q1, q2 = s.steps
+    xn += s.xn_noise[k]
+    phi1 = z[1] + s.phi_noise[k, 0]
+    phi2 = z[2] + s.phi_noise[k, 1]
     return (
-        xn + s.xn_noise[k],
-        round(z[1] / q) * q,
-        round(z[2] / q) * q,
+        round(xn / qx) * qx if qx > 0 else xn,
+        round(phi1 / q1) * q1 if q1 > 0 else phi1,
+        round(phi2 / q2) * q2 if q2 > 0 else phi2,
         s.x_seen[k],
     )
 
@@ -315,6 +321,22 @@ def run_loop(
     return _LoopRun(np.array(zs), np.array(us), np.array(ys), np.array(flags, dtype=int))
 
 
+def _loop_chain(
+    noise: float, rng: np.random.Generator, bits: tuple[int, int], sensors: Sensors | None
+) -> _Chain:
+    """The loop's measurement chain: noise levels drawn, encoders of 2^b counts (b drawn in
+    ``bits``) and a continuous tracker, or the readings of ``sensors``."""
+    sx = noise * float(rng.uniform(2e-6, 10e-6))
+    drift_rms = noise * float(rng.uniform(0.0, 20e-6))
+    if noise <= 0:
+        return _Chain(sx, drift_rms, noise * float(rng.uniform(3e-3, 20e-3)))
+    q = 2 * math.pi / 2 ** int(rng.integers(bits[0], bits[1] + 1))
+    si = noise * float(rng.uniform(3e-3, 20e-3))
+    if sensors is None:
+        return _Chain(sx, drift_rms, si, (0.0, q, q))
+    return _Chain(sx, drift_rms, si, sensors.steps, noise * sensors.sigma_phi)
+
+
 @dataclass
 class ClosedLoopRecord(Record):
     """A `Record` of the closed-loop test, with the controller's fault flags per sample and
@@ -343,9 +365,15 @@ def make_loop_record(
     substeps: int = 8,
     bits: tuple[int, int] = ENCODER_BITS,
     forms: dict[str, dict] | None = None,
+    sensors: Sensors | None = None,
 ) -> ClosedLoopRecord:
     """A closed-loop shaker record (Sec. 4) of a stand with the effects ``labels`` hidden;
-    ``forms``: an effect's form and size given instead of drawn (`draw_loop_effect`)."""
+    ``forms``: an effect's form and size given instead of drawn (`draw_loop_effect`).
+
+    Both encoders have 2^b counts, b drawn in the range ``bits``, the tracker is continuous;
+    ``sensors`` given: the readings through them instead (encoder counts and noise, the
+    tracker's step; the tracker's noise is still drawn).  The draw is made either way, so a
+    seed gives the same stand and noise for any sensors; ``noise = 0``: continuous readings."""
     if nominal is None:
         from cabledamp.derivation.parameters import load_params
 
@@ -361,26 +389,23 @@ def make_loop_record(
     t = np.arange(n) * Ts
     amp = float(rng.uniform(1.0, 2.0)) if amplitude is None else float(amplitude)
     force = shaker_force(amp, duration)
-    chain = _Chain(
-        sx=noise * float(rng.uniform(2e-6, 10e-6)),
-        drift_rms=noise * float(rng.uniform(0.0, 20e-6)),
-        bits=int(rng.integers(bits[0], bits[1] + 1)) if noise > 0 else 60,
-        si=noise * float(rng.uniform(3e-3, 20e-3)),
-    )
+    chain = _loop_chain(noise, rng, bits, sensors)
     zero = np.zeros(n)
+    noisy = _Chain(chain.sx, chain.drift_rms, chain.si, sigma_phi=chain.sigma_phi)  # unrounded
     meas = _measured(
-        t, np.zeros((3, n)), zero, np.zeros((n, 2)), zero, chain, True, noise, 1 / Ts, rng
+        t, np.zeros((3, n)), zero, np.zeros((n, 2)), zero, noisy, True, noise, 1 / Ts, rng
     )
     tracker = effects.get("tracker_nonlinearity")
-    sensors = _Sensors(
+    seen = _Sensors(
         xn_noise=meas["x_n"],
-        x_seen=meas["x"],
-        q=2 * math.pi / 2**chain.bits,
+        x_seen=quantize(meas["x"], chain.steps[0]),
+        phi_noise=np.column_stack([meas["phi1"], meas["phi2"]]),
+        steps=chain.steps,
         delay=float(effects.get("measurement_delay", {}).get("tau", 0.0)),
         tracker=None if tracker is None else {k: float(v) for k, v in tracker.items()},
     )
     t0 = time.perf_counter()
-    run = run_loop(stand, ctrl, n, force, sensors, io_delay, substeps)
+    run = run_loop(stand, ctrl, n, force, seen, io_delay, substeps)
     seconds = time.perf_counter() - t0
     if "cable_slack" in effects and not _slackens(stand, run.z):
         labels = tuple(name for name in labels if name != "cable_slack")
@@ -399,7 +424,7 @@ def make_loop_record(
     desc = (
         f"closed loop ({ctrl.folder.name}, Ts {1e3 * Ts:g} ms, I/O delay {io_delay}), shaker "
         f"sweep {F0:g}-{F1:g} Hz at {amp:.2f} N; tracker {1e6 * chain.sx:.1f} um, drift "
-        f"{1e6 * chain.drift_rms:.0f} um, {chain.bits}-bit encoders, {1e3 * chain.si:.0f} mA; "
+        f"{1e6 * chain.drift_rms:.0f} um, {chain.encoders()}, {1e3 * chain.si:.0f} mA; "
         f"{faults} faulty samples; effects: {_forms(effects) or 'none'}"
     )
     return ClosedLoopRecord(

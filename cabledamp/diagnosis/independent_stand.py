@@ -21,9 +21,10 @@ with a gain error, an offset and a quadratic nonlinearity.
 
 Excitation: a sweep on drive 1 then drive 2, a sweep on one drive, or a random-phase multisine
 on both, up to 30-80 Hz, at preloads of 12-30 N, optionally with a weak shaker force on the tip
-(recorded in ``w``).  Noise: tracker white noise 2-10 um and a random-walk drift, encoders of
-12-18 bits, current sensors 3-20 mA with an offset drift.  Stands are drawn +-25 % around the
-parameter file's k_L, b_L and drive values, geometry +-15 %, the beam +-20 %; the diagnosis is
+(recorded in ``w``).  Noise: tracker white noise 2-10 um and a random-walk drift, current
+sensors 3-20 mA with an offset drift; the readings through the stand's sensors (`core.sensors`,
+the parameter file's): encoder noise and counts, the tracker's step.  Stands are drawn +-25 %
+around the file's k_L, b_L and drive values, geometry +-15 %, the beam +-20 %; the diagnosis is
 given the geometry and beam as measured and the file's k_L, b_L and drive values as its guess.
 
 The generator that calibrates the diagnosis' thresholds (`cabledamp.diagnosis.cases`, our own
@@ -43,6 +44,8 @@ from scipy.integrate import solve_ivp
 from scipy.optimize import fsolve
 from scipy.signal import butter, sosfiltfilt
 
+from cabledamp.core.sensors import Sensors, quantize
+
 LISTED = (
     "coulomb_friction",
     "cable_slack",
@@ -60,6 +63,7 @@ PAIRS = (
 )
 PERTURBED = ("k_L", "b_L", "I_1", "I_2", "b_M1", "b_M2", "k_t1", "k_t2")
 BEAM = ("m", "k", "b")
+DRAWN_BITS = (12, 14, 16, 18)  # the encoder resolutions `make_record` draws from when asked
 GEOMETRY = ("dx_1", "dx_2", "y_1", "y_2")
 
 
@@ -363,10 +367,21 @@ def _tip_position(
 class _Chain:
     """The measurement chain's levels (see the module docstring)."""
 
-    sx: float
-    drift_rms: float
-    bits: int
-    si: float
+    sx: float  # m, tracker white noise
+    drift_rms: float  # m, tracker drift
+    si: float  # A, current-sensor noise
+    steps: tuple[float, float, float] = (0.0, 0.0, 0.0)  # x_n, phi1, phi2 steps (0: continuous)
+    sigma_phi: float = 0.0  # rad, encoder noise besides the quantization
+
+    def encoders(self) -> str:
+        """The encoders and the tracker's step, for a record's description."""
+        counts = [round(2 * math.pi / q) if q > 0 else 0 for q in self.steps[1:]]
+        names = [f"{c.bit_length() - 1}-bit" if c & (c - 1) == 0 else f"{c}-count" for c in counts]
+        enc = "/".join(
+            dict.fromkeys("continuous" if c == 0 else n for c, n in zip(counts, names, strict=True))
+        )
+        res = f"{1e6 * self.steps[0]:g} um steps" if self.steps[0] > 0 else "continuous"
+        return f"{enc} encoders, tracker {res}"
 
 
 def _measured(
@@ -381,7 +396,8 @@ def _measured(
     fs: float,
     rng: np.random.Generator,
 ) -> dict[str, np.ndarray]:
-    """The record's columns: the true signals through the measurement chain."""
+    """The record's columns: the true signals through the measurement chain (the encoders'
+    noise drawn last, so the other channels' noise does not depend on it)."""
     n = len(t)
     sos = butter(2, 0.2, fs=fs, output="sos")
 
@@ -390,18 +406,38 @@ def _measured(
         walk = sosfiltfilt(sos, walk - walk.mean())
         return walk * rms / max(float(np.std(walk)), 1e-30)
 
-    q = 2 * math.pi / 2**chain.bits
-    si, sx = chain.si, chain.sx
+    si, sx, (qx, q1, q2) = chain.si, chain.sx, chain.steps
+    i1 = cur[:, 0] + si * rng.standard_normal(n) + drift(si / 3)
+    i2 = cur[:, 1] + si * rng.standard_normal(n) + drift(si / 3)
+    x = sx * rng.standard_normal(n) + drift(chain.drift_rms)
+    x_n = xn + sx * rng.standard_normal(n) + drift(chain.drift_rms)
+    w = wt + (0.01 * noise * rng.standard_normal(n) if shaker else 0.0)
+    phi = z[1:3].T + (chain.sigma_phi * rng.standard_normal((n, 2)) if chain.sigma_phi else 0.0)
     return {
         "t": t,
-        "i1": cur[:, 0] + si * rng.standard_normal(n) + drift(si / 3),
-        "i2": cur[:, 1] + si * rng.standard_normal(n) + drift(si / 3),
-        "phi1": np.round(z[1] / q) * q,
-        "phi2": np.round(z[2] / q) * q,
-        "x": sx * rng.standard_normal(n) + drift(chain.drift_rms),
-        "x_n": xn + sx * rng.standard_normal(n) + drift(chain.drift_rms),
-        "w": wt + (0.01 * noise * rng.standard_normal(n) if shaker else 0.0),
+        "i1": i1,
+        "i2": i2,
+        "phi1": quantize(phi[:, 0], q1),
+        "phi2": quantize(phi[:, 1], q2),
+        "x": quantize(x, qx),
+        "x_n": quantize(x_n, qx),
+        "w": w,
     }
+
+
+def _chain(
+    noise: float, rng: np.random.Generator, sensors: Sensors, bits: tuple[int, ...] | None
+) -> _Chain:
+    """The measurement chain: the noise levels drawn, the readings through ``sensors`` or
+    encoders of 2^b counts, b drawn from ``bits``."""
+    sx = noise * float(rng.uniform(2e-6, 10e-6))
+    drift_rms = noise * float(rng.uniform(0.0, 40e-6))
+    if noise <= 0:
+        return _Chain(sx, drift_rms, noise * float(rng.uniform(3e-3, 20e-3)))
+    drawn = 2.0 * math.pi / 2 ** int(rng.choice(bits or DRAWN_BITS))
+    si = noise * float(rng.uniform(3e-3, 20e-3))
+    steps = (sensors.steps[0], drawn, drawn) if bits else sensors.steps
+    return _Chain(sx, drift_rms, si, steps, noise * sensors.sigma_phi)
 
 
 def _given(
@@ -442,12 +478,21 @@ def make_record(
     fs: float = 1000.0,
     nominal: dict[str, float] | None = None,
     noise: float = 1.0,
+    sensors: Sensors | None = None,
+    bits: tuple[int, ...] | None = None,
 ) -> Record:
-    """A record of a stand with the effects ``labels`` hidden (``()`` for none)."""
+    """A record of a stand with the effects ``labels`` hidden (``()`` for none).
+
+    The readings go through ``sensors`` (default: the sensors of ``nominal``, the parameter
+    defaults when it names none): the encoders' counts and noise, the tracker's step.  ``bits``:
+    both encoders of 2^b counts instead, b drawn from these (today's `DRAWN_BITS` spread).  The
+    draw is made whatever the sensors, so a seed gives the same stand and noise for any of
+    them; ``noise = 0`` gives continuous readings."""
     if nominal is None:
         from cabledamp.derivation.parameters import load_params
 
         nominal = load_params()
+    sensors = Sensors.of(nominal) if sensors is None else sensors
     p = _draw_stand(nominal, rng)
     f1 = float(rng.choice([30.0, 50.0, 80.0]))
     effects = {name: draw_effect(name, rng, p | {"_band_top": f1}) for name in labels}
@@ -504,19 +549,14 @@ def make_record(
             labels = tuple(name for name in labels if name != "cable_slack")
             effects["cable_slack"] = {"form": "never slackens"}
     xn = _tip_position(stand, sol, t, z, effects)
-    chain = _Chain(
-        sx=noise * float(rng.uniform(2e-6, 10e-6)),
-        drift_rms=noise * float(rng.uniform(0.0, 40e-6)),
-        bits=int(rng.choice([12, 14, 16, 18])) if noise > 0 else 60,
-        si=noise * float(rng.uniform(3e-3, 20e-3)),
-    )
+    chain = _chain(noise, rng, sensors, bits)
     cur = np.array([inputs(tt)[:2] for tt in t])
     wt = np.array([inputs(tt)[2] for tt in t])
     cols = _measured(t, z, xn, cur, wt, chain, shaker, noise, fs, rng)
     desc = (
         f"{kind} 0.5-{f1:g} Hz at {frac:.2f} of preload {preload:.1f} N"
         f"{', shaker' if shaker else ''}; tracker {1e6 * chain.sx:.1f} um, "
-        f"drift {1e6 * chain.drift_rms:.0f} um, {chain.bits}-bit encoders, "
+        f"drift {1e6 * chain.drift_rms:.0f} um, {chain.encoders()}, "
         f"{1e3 * chain.si:.0f} mA; effects: {_forms(effects) or 'none'}"
     )
     return Record(cols, _given(nominal, p, effects), p, effects, tuple(labels), desc)

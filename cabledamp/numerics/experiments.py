@@ -15,12 +15,17 @@ effects is on when its keys are in ``params`` (the measurement delay is applied 
 =================  ===========================================================================
 channel            imperfection at ``noise = 1``
 =================  ===========================================================================
-``x``, ``x_n``     laser tracker: white noise 5 um RMS, slow drift (three sines below 0.3 Hz,
-                   20 um RMS in all, independent per channel)
-``phi1, phi2``     encoder quantization 2 pi / 2**16 rad (a 16-bit absolute encoder)
+``x``, ``x_n``     laser tracker (`cabledamp.core.sensors.Sensors` of the parameter set):
+                   white noise ``sigma_xn``, readings in steps of ``xn_resolution``, and a slow
+                   drift (three sines below 0.3 Hz, 20 um RMS in all, independent per channel)
+``phi1, phi2``     drive encoders: white noise ``sigma_phi``, readings in steps of
+                   2 pi / ``enc_counts_i`` rad
 ``i1, i2``         current sensor: white noise 10 mA RMS, offset drift 3 mA RMS below 0.3 Hz
 ``a``              accelerometer: white noise 2 mV RMS (the offset is ``offset``)
 =================  ===========================================================================
+
+The noise and the drifts scale with ``noise``; the readings' steps are the sensors' own for
+any ``noise > 0`` (a resolution does not scale), and ``noise = 0`` gives continuous readings.
 
 Sign convention: positive ``i1`` tensions cable 1, negative ``i2`` tensions cable 2.
 """
@@ -35,13 +40,12 @@ from scipy.signal import chirp
 
 from cabledamp.core.errors import InputError
 from cabledamp.core.params import PARAMETER_NAMES, Params, controller_setting
+from cabledamp.core.sensors import Sensors, quantize
 from cabledamp.derivation.effects import build_model
 from cabledamp.numerics.simulate import cable_forces, measured_x_n, preload_currents, simulate
 
-# noise levels at noise = 1 (see the module docstring)
-TRACKER_NOISE = 5e-6  # m RMS
+# noise levels at noise = 1 besides the parameter set's sensors (see the module docstring)
 TRACKER_DRIFT = 20e-6  # m RMS
-ENCODER_BITS = 16
 CURRENT_NOISE = 10e-3  # A RMS
 CURRENT_DRIFT = 3e-3  # A RMS
 ACCEL_NOISE = 2e-3  # V RMS
@@ -72,11 +76,6 @@ def drift(t: np.ndarray, rms: float, rng: np.random.Generator, n_sines: int = 3)
         f = rng.uniform(*DRIFT_BAND)
         out += math.sqrt(2.0) * np.sin(2 * math.pi * f * t + rng.uniform(0, 2 * math.pi))
     return out * rms / math.sqrt(n_sines)
-
-
-def quantize(signal: np.ndarray, step: float) -> np.ndarray:
-    """Round to a multiple of ``step`` (no rounding for ``step = 0``)."""
-    return signal if step <= 0.0 else np.round(signal / step) * step
 
 
 def sample_grid(duration: float, fs: float, source: str = "simulate-experiment") -> np.ndarray:
@@ -174,16 +173,34 @@ def sweep_experiment(
     u = sweep_currents(params, drive, t, f0, f1, float(amplitude), preload, method)
     model = build_model(params)
     traj = simulate(params, t, u, model=model)
+    return _read(
+        params, t, u, traj["phi1"], traj["phi2"], measured_x_n(model, params, traj), noise, seed
+    )
+
+
+def _read(
+    params: Params,
+    t: np.ndarray,
+    u: np.ndarray,
+    phi1: np.ndarray,
+    phi2: np.ndarray,
+    x_n: np.ndarray,
+    noise: float,
+    seed: int,
+) -> dict[str, np.ndarray]:
+    """The record's columns: the true signals through the stand's sensors (module docstring)."""
     rng = np.random.default_rng(seed)
     n = len(t)
-    q = noise * 2 * math.pi / 2**ENCODER_BITS
+    sensors = Sensors.of(params)
+    step_x, step_1, step_2 = sensors.steps if noise > 0 else (0.0, 0.0, 0.0)
 
     def tracker(true: np.ndarray) -> np.ndarray:
-        return (
+        seen = (
             true
-            + noise * TRACKER_NOISE * rng.standard_normal(n)
+            + noise * sensors.sigma_xn * rng.standard_normal(n)
             + noise * drift(t, TRACKER_DRIFT, rng)
         )
+        return quantize(seen, step_x)
 
     def current(true: np.ndarray) -> np.ndarray:
         return (
@@ -192,14 +209,19 @@ def sweep_experiment(
             + noise * drift(t, CURRENT_DRIFT, rng)
         )
 
+    def encoder(true: np.ndarray, step: float) -> np.ndarray:
+        return quantize(true + noise * sensors.sigma_phi * rng.standard_normal(n), step)
+
+    i1, i2 = current(u[:, 0]), current(u[:, 1])
+    x, xn = tracker(np.zeros(n)), tracker(x_n)
     return {
         "t": t,
-        "i1": current(u[:, 0]),
-        "i2": current(u[:, 1]),
-        "phi1": quantize(traj["phi1"], q),
-        "phi2": quantize(traj["phi2"], q),
-        "x": tracker(np.zeros(n)),
-        "x_n": tracker(measured_x_n(model, params, traj)),
+        "i1": i1,
+        "i2": i2,
+        "phi1": encoder(phi1, step_1),
+        "phi2": encoder(phi2, step_2),
+        "x": x,
+        "x_n": xn,
         "w": np.zeros(n),
     }
 
