@@ -18,7 +18,6 @@ from cabledamp.control import closed_loop as cl
 from cabledamp.control.embedded import Y_NAMES, EmbeddedController
 from cabledamp.control.robustness import Case
 from cabledamp.core.params import Params
-from cabledamp.core.sensors import Sensors, quantize
 
 FAULT_KINDS: tuple[str, ...] = ("nan", "inf", "-inf", "range", "jump", "frozen")
 JUMP_M = 0.01  # m, the tracker's jump of a "jump" fault
@@ -68,19 +67,15 @@ class FaultResponse:
     flagged: int  # samples the controller counted as faulty
 
 
-def sensor_noise(params: Params, n: int, seed: int = 0) -> np.ndarray:
-    """White noise on [x_n, phi1, phi2] at the stand's sensor levels (n x 3; their
-    quantization is the loop's, `Sensors.steps`)."""
-    return Sensors.of(params).noise_samples(n, seed)
+def sensor_noise(ctrl: EmbeddedController, n: int, seed: int = 0) -> np.ndarray:
+    """White noise on [x_n, phi1, phi2] at the design's sensor levels (n x 3)."""
+    sig = ctrl.info.noise
+    scale = np.array([sig["sigma_xn"], sig["sigma_phi"], sig["sigma_phi"]])
+    return np.random.default_rng(seed).standard_normal((n, 3)) * scale
 
 
 def _corrupt(
-    fault: Fault,
-    ref: cl.LoopResult,
-    y_op: list[float],
-    noise: np.ndarray,
-    r: float,
-    steps: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    fault: Fault, ref: cl.LoopResult, y_op: list[float], noise: np.ndarray, r: float
 ) -> dict:
     """simulate_embedded's meas_override / meas_noise arguments that produce the fault."""
     n = noise.shape[0]
@@ -98,7 +93,7 @@ def _corrupt(
     if fault.kind == "range":
         value = y_op[j] + (0.5 if j == 0 else 10.0)
     elif fault.kind == "frozen":
-        value = quantize(ref.traj.states[k0 - 1, j] + noise[k0 - 1, j], steps[j]) if j < 3 else 0.0
+        value = ref.traj.states[k0 - 1, j] + noise[k0 - 1, j] if j < 3 else 0.0
     elif value is None:
         raise ValueError(f"fault kind must be one of {', '.join(FAULT_KINDS)}")
     vals[sl, j], mask[sl, j] = value, 1.0
@@ -137,21 +132,12 @@ def fault_response(
     def w(t: np.ndarray) -> np.ndarray:
         return force_amp * np.sin(wb * t)
 
-    noise = sensor_noise(params, n) if noisy else np.zeros((n, 3))
-    steps = Sensors.of(params).steps if noisy else (0.0, 0.0, 0.0)
-    ref = cl.simulate_embedded(
-        stand, ctrl, n, w, io_delay=io_delay, meas_noise=noise, meas_steps=steps
-    )
+    noise = sensor_noise(ctrl, n) if noisy else np.zeros((n, 3))
+    ref = cl.simulate_embedded(stand, ctrl, n, w, io_delay=io_delay, meas_noise=noise)
     y_op = list(ctrl.info.y_op)
     r = float(params["r_1"] if fault.channel == "phi1" else params["r_2"])
     res = cl.simulate_embedded(
-        stand,
-        ctrl,
-        n,
-        w,
-        io_delay=io_delay,
-        meas_steps=steps,
-        **_corrupt(fault, ref, y_op, noise, r, steps),
+        stand, ctrl, n, w, io_delay=io_delay, **_corrupt(fault, ref, y_op, noise, r)
     )
     dev = np.abs(res.u - ref.u).max(axis=1)
     k_end = fault.first(Ts) + fault.samples
