@@ -131,7 +131,9 @@ def test_default_design_is_lqg_for_the_delayed_loop(ctrl_default):
     from cabledamp.derivation.parameters import load_params
 
     old = design_embedded_controller(
-        dict(load_params(), n_delay=0), design="experiment", noise={"sigma_i": 0.05}
+        dict(load_params(), n_delay=0),
+        design="experiment",
+        noise={"sigma_i": 0.05, "sigma_xn": 1e-5, "sigma_phi1": 1e-5, "sigma_phi2": 1e-5},
     )
     assert np.max(np.abs(np.linalg.eigvals(linear_loop(old, 1).system.A))) > 1.0
 

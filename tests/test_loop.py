@@ -118,8 +118,8 @@ def test_linear_check_of_the_nominal_stand_is_the_design_loop(params):
     red = fr.reduction(params, lambda ff: fr.sampled_loop_frf(ctrl, ff), rb.BAND)
     assert out["worst_band_db"] == pytest.approx(red["worst_db"], abs=1e-9)
     stiffer = rb.linear_check(ctrl, params, rb.Case("lag, k_L", 0, 2e-3, zero, 0.2, zero, zero))
-    assert abs(stiffer["at_resonance_db"] - out["at_resonance_db"]) > 0.5
-    late = rb.linear_check(ctrl, params, rb.Case("d+4", 4, 0.0, zero, 0.0, zero, zero))
+    assert abs(stiffer["at_resonance_db"] - out["at_resonance_db"]) > 0.1
+    late = rb.linear_check(ctrl, params, rb.Case("d+8", 8, 0.0, zero, 0.0, zero, zero))
     assert late["rho"] > 1.0 and "at_resonance_db" not in late
 
 
@@ -130,10 +130,10 @@ def test_kalman_prior_solves_the_riccati_equation(params):
     p["k_t2"] = 3 * params["k_t2"]
     ctrl = em.design_embedded_controller(p)
     obs, M, P = ctrl.linear.observer, ctrl.linear.M, ctrl.linear.P
-    noise = em.NOISE_DEFAULTS
+    noise = ctrl.info.noise
     G = np.hstack([obs.B, np.eye(len(obs.states))[:, [obs.states.index("w")]]])
     Q = G @ np.diag([noise["sigma_i"] ** 2] * 2 + [noise["sigma_dw"] ** 2]) @ G.T
-    R = np.diag([noise["sigma_xn"] ** 2] + [noise["sigma_phi"] ** 2] * 2)
+    R = np.diag([noise["sigma_xn"] ** 2, noise["sigma_phi1"] ** 2, noise["sigma_phi2"] ** 2])
     S = obs.C @ P @ obs.C.T + R
     np.testing.assert_allclose(M @ S, P @ obs.C.T, rtol=1e-9, atol=1e-12 * np.abs(P).max())
     post = P - P @ obs.C.T @ np.linalg.solve(S, obs.C @ P)

@@ -19,7 +19,9 @@ from cabledamp.control.fault_logic import (
     ZERO,
     FaultInputs,
     FaultLogic,
+    ResolutionLimits,
     fault_logic,
+    fault_recover,
     feedback_share,
     recover_next,
 )
@@ -77,11 +79,13 @@ def currents(
     lin: LinearDesign,
     v: tuple[sp.Symbol, ...],
     logic: FaultLogic,
-    share: sp.Expr,
+    shares: tuple[sp.Expr, sp.Expr],
     limits: dict[str, float],
     friction: tuple[float, float] | None,
 ) -> tuple[sp.Expr, sp.Expr]:
-    """Step 5: u_pre + share (feedback - u_pre), limited; the preload on a fault."""
+    """Step 5: u_pre + share (feedback - u_pre), limited.  On a fault the feedback of the
+    predicted state (no measurement update) with the falling share ``shares[1]``: the currents
+    fade to the preload over the samples ``recover`` takes to fall, with no step."""
     Gzf, gzf, Gdu, gdu = update_maps(lin)
     u_pre = lin.u_pre
     u_raw = [linear_expr(Gdu[i], v, float(u_pre[i] + gdu[i])) for i in range(2)]
@@ -92,10 +96,30 @@ def currents(
             u_raw[i] = u_raw[i] + sp.Float(float(friction[i])) * sp.tanh(
                 speed / sp.Float(FRICTION_SPEED)
             )
-    u_raw = [sp.Float(u_pre[i]) + share * (u_raw[i] - sp.Float(u_pre[i])) for i in range(2)]
-    i1 = sp.Min(sp.Max(u_raw[0], sp.Float(limits["i1_floor"])), sp.Float(limits["i_max"]))
-    i2 = sp.Max(sp.Min(u_raw[1], sp.Float(limits["i2_ceiling"])), sp.Float(-limits["i_max"]))
-    return logic.pick(i1, sp.Float(u_pre[0])), logic.pick(i2, sp.Float(u_pre[1]))
+    Gpred = predicted_map(lin)
+    u_pred = [linear_expr(Gpred[i], v) for i in range(2)]
+    share, fading = shares
+    out = []
+    for i in range(2):
+        pre = sp.Float(u_pre[i])
+        ok, bad = pre + share * (u_raw[i] - pre), pre + fading * u_pred[i]
+        out.append(logic.pick(_limited(ok, i, limits), _limited(bad, i, limits)))
+    return out[0], out[1]
+
+
+def _limited(u: sp.Expr, i: int, limits: dict[str, float]) -> sp.Expr:
+    """Drive i's current within its tension floor and i_max (step 5)."""
+    if i == 0:
+        return sp.Min(sp.Max(u, sp.Float(limits["i1_floor"])), sp.Float(limits["i_max"]))
+    return sp.Max(sp.Min(u, sp.Float(limits["i2_ceiling"])), sp.Float(-limits["i_max"]))
+
+
+def predicted_map(lin: LinearDesign) -> np.ndarray:
+    """u - u_pre = Gpred v: the feedback of the predicted state zhat (no measurement update)
+    on v = [zhat, y_rel, u_way]."""
+    na = len(lin.observer.states)
+    Kza = np.hstack([lin.K_z, np.zeros((2, na - lin.K_z.shape[1]))])
+    return np.hstack([-Kza, np.zeros((2, 3)), -lin.K_u])
 
 
 def update_maps(lin: LinearDesign) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -156,6 +180,7 @@ def controller_pieces(
     limits: dict[str, float],
     friction: tuple[float, float] | None,
     phi_gate: tuple[float, float],
+    resolution: ResolutionLimits,
 ) -> ControllerPieces:
     """Steps 4-7 as sympy on (y, s), the measurements relative to placeholders ``y_rel``."""
     st = dict(zip(layout.names, S, strict=True))
@@ -169,20 +194,22 @@ def controller_pieces(
         FaultInputs(
             y=Y_SYMBOLS,
             states=st,
-            tip_speed=S[layout.index("zhat_xd_n")],
+            tip_estimate=S[layout.index("zhat_x_n")],
             innovation=(e0, e1, e2),
             y_op=(float(y_op[0]), float(y_op[1]), float(y_op[2])),
             phi_gate=phi_gate,
-            Ts=lin.sampled.dt,
+            resolution=resolution,
         )
     )
-    u = currents(lin, v, logic, feedback_share(st["recover"], rec), limits, friction)
+    fading = feedback_share(fault_recover(st["recover"], rec), rec)
+    shares = (feedback_share(st["recover"], rec), fading)
+    u = currents(lin, v, logic, shares, limits, friction)
     du = [u[i] - sp.Float(lin.u_pre[i]) for i in range(2)]
     bad = logic.pick(ZERO, ONE)
     nxt = logic.next_states
     s_next = observer_next(lin, v, logic, du, (y_x, st["x_prev"]))
     s_next += [logic.pick(y_x, st["x_prev"]), nxt["phi1_prev"], nxt["phi2_prev"]]
-    s_next += [nxt["stuck1"], nxt["stuck2"], logic.pick(ZERO, st["n_consec"] + 1)]
+    s_next += [nxt["xn_at_phi1"], nxt["xn_at_phi2"], logic.pick(ZERO, st["n_consec"] + 1)]
     s_next.append(st["n_faults"] + bad)
     # start-up: the first valid sample is the operating point (the encoders count from where
     # the stand rests, and a stand resting elsewhere than the model's x_op gets no step)
@@ -193,7 +220,8 @@ def controller_pieces(
     started = sp.Piecewise(
         (ONE, st["started"] > sp.Float(0.5)), (ONE, logic.range_ok), (ZERO, True)
     )
-    s_next += [*ref_now, started, nxt["x_n_prev"], nxt["frozen"]]
+    s_next += [*ref_now, started, nxt["x_n_prev"], nxt["phi1_at_xn"], nxt["phi2_at_xn"]]
+    s_next += [nxt["same1"], nxt["same2"], nxt["same_x_n"]]
     s_next.append(recover_next(logic, st["recover"], rec))
     return ControllerPieces(u, s_next, logic.flag, bad, ref_now, phi_gate)
 
@@ -210,6 +238,8 @@ def initial_states(layout: StateLayout, y_op: np.ndarray, rec: Recovery) -> tupl
     s0[layout.index("phi1_prev")] = float(y_op[1])
     s0[layout.index("phi2_prev")] = float(y_op[2])
     s0[layout.index("x_n_prev")] = float(y_op[0])
+    s0[layout.index("phi1_at_xn")] = float(y_op[1])
+    s0[layout.index("phi2_at_xn")] = float(y_op[2])
     s0[layout.index("recover")] = rec.cap
     s_op = list(s0)
     s_op[layout.index("started")] = 1.0

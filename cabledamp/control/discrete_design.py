@@ -21,12 +21,14 @@ from cabledamp.control.models import LinearModel
 
 MEASURED: tuple[str, ...] = ("x_n", "phi1", "phi2")  # the states the stand measures
 
-# noise model of the stand's sensors and drives (1-sigma), used by the Kalman design
+# noise model of the Kalman design (1-sigma); the sensors' entries come from the parameter
+# file (`Sensors.error_sigma`: noise and quantization), the current-loop error from ``sigma_i``
 NOISE_DEFAULTS: dict[str, float] = {
     "sigma_xn": 1e-5,  # m, laser-tracker tip position
-    "sigma_phi": 1e-5,  # rad, drive encoder angle
+    "sigma_phi1": 1e-5,  # rad, drive-1 angle
+    "sigma_phi2": 1e-5,  # rad, drive-2 angle
     "sigma_dw": 1.0,  # N, change of the unmeasured tip force per sample (random walk)
-    "sigma_i": 10.0,  # A, current-loop error per sample (large: recovers the LQR loop, LTR)
+    "sigma_i": 0.1,  # A, current-loop error per sample
 }
 
 # LQR weights of the default design: J = sum q_x x_n^2 + q_v xd_n^2 + r (di1^2 + di2^2)
@@ -109,7 +111,7 @@ def kalman_gain(obs: LinearModel, noise: dict[str, float]) -> tuple[np.ndarray, 
     G = np.hstack([obs.B, np.eye(n)[:, [obs.states.index("w")]]])  # current errors, dw
     Qn = np.diag([noise["sigma_i"] ** 2, noise["sigma_i"] ** 2, noise["sigma_dw"] ** 2])
     Qd = G @ Qn @ G.T
-    Rn = np.diag([noise["sigma_xn"] ** 2, noise["sigma_phi"] ** 2, noise["sigma_phi"] ** 2])
+    Rn = np.diag([noise["sigma_xn"] ** 2, noise["sigma_phi1"] ** 2, noise["sigma_phi2"] ** 2])
     P = sla.solve_discrete_are(obs.A.T, obs.C.T, Qd, Rn)
     P = 0.5 * (P + P.T)
     M = P @ obs.C.T @ np.linalg.inv(obs.C @ P @ obs.C.T + Rn)
@@ -170,6 +172,38 @@ def lqr_gain(Aaug: np.ndarray, Baug: np.ndarray, n: int, weights: dict[str, floa
     R = weights["r"] * np.eye(2)
     X = sla.solve_discrete_are(Aaug, Baug, Q, R)
     return np.linalg.solve(R + Baug.T @ X @ Baug, Baug.T @ X @ Aaug)
+
+
+def controller_matrices(
+    lin: LinearDesign,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(A, B, C, D) of the controller without limits and faults, y_dev -> u_dev.
+
+    State [zhat, what, commands on their way]; input the measured [x_n, phi1, phi2]
+    deviations (cart at rest); output the commanded current deviations; current form (D != 0).
+    """
+    Aa, Ba, Ca, M = lin.observer.A, lin.observer.B, lin.observer.C, lin.M
+    nd, na = lin.n_delay, lin.observer.A.shape[0]
+    Fz, Fy = np.eye(na) - M @ Ca, M
+    Kza = np.hstack([lin.K_z, np.zeros((2, 1))])
+    # u = -Kza (Fz zhat + Fy y) - Ku way
+    Cc = np.hstack([-Kza @ Fz, -lin.K_u]) if nd else -Kza @ Fz
+    Dc = -Kza @ Fy
+    N = na + 2 * nd
+    Ac = np.zeros((N, N))
+    Bc = np.zeros((N, 3))
+    Ac[:na, :na] = Aa @ Fz
+    Bc[:na] = Aa @ Fy
+    if nd:
+        Ac[:na, na + 2 * (nd - 1) :] += Ba
+        Ac[na : na + 2] = Cc
+        Bc[na : na + 2] = Dc
+        for j in range(1, nd):
+            Ac[na + 2 * j : na + 2 * j + 2, na + 2 * (j - 1) : na + 2 * j] = np.eye(2)
+    else:
+        Ac[:na] += Ba @ Cc
+        Bc[:na] += Ba @ Dc
+    return Ac, Bc, Cc, Dc
 
 
 @dataclass(frozen=True, eq=False)

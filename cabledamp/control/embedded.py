@@ -103,9 +103,20 @@ from cabledamp.control.discrete_design import (
 from cabledamp.control.fault_logic import (
     FAULT_BITS,
     FAULT_LIMITS,
+    ResolutionLimits,
     recovery_schedule,
+    resolution_limits,
 )
 from cabledamp.control.models import LinearModel
+from cabledamp.control.quiet_design import (
+    LoopFigures,
+    WeightChoice,
+    criteria_hz,
+    drive_tip_ratios,
+    loop_figures,
+    quiet_weights,
+    with_feedback,
+)
 from cabledamp.core.controller_info import ControllerInfo, Recovery, StateLayout
 from cabledamp.core.errors import InputError
 from cabledamp.core.params import (
@@ -114,6 +125,7 @@ from cabledamp.core.params import (
     controller_setting,
     placement_request,
 )
+from cabledamp.core.sensors import Sensors
 from cabledamp.derivation.effects import with_effects
 from cabledamp.derivation.model import paper_model
 
@@ -202,6 +214,27 @@ def design_model(params: Params, op: cd.OperatingPoint) -> DesignPlant:
     model = with_effects(paper_model(), ["actuator_lag"] if lag else [])
     x_op = equilibrium(model, params, op.u) if lag else op.x
     return DesignPlant(cd.linearized(model, params, x_op, op.u), np.asarray(x_op, float), lag)
+
+
+SIGMA_FLOOR = 1e-9  # m or rad: a continuous, noise-free sensor still gets this in the Kalman design
+
+
+def design_noise(params: Params) -> dict[str, float]:
+    """The Kalman filter's noise model of a parameter set: the sensors' reading errors (noise and
+    quantization, `Sensors.error_sigma`), the current-loop error ``sigma_i``."""
+    e = Sensors.of(params).error_sigma
+    return {
+        **NOISE_DEFAULTS,
+        "sigma_xn": max(e[0], SIGMA_FLOOR),
+        "sigma_phi1": max(e[1], SIGMA_FLOOR),
+        "sigma_phi2": max(e[2], SIGMA_FLOOR),
+        "sigma_i": controller_setting(params, "sigma_i"),
+    }
+
+
+def sensor_sigma(params: Params) -> np.ndarray:
+    """1-sigma reading errors of [x_n, phi1, phi2] (noise and quantization)."""
+    return np.array(Sensors.of(params).error_sigma)
 
 
 def state_names(states: tuple[str, ...], nd: int) -> tuple[str, ...]:
@@ -335,37 +368,109 @@ def _info(
     )
 
 
+def sensor_limits(params: Params, lin: LinearDesign) -> ResolutionLimits:
+    """The stuck-encoder and frozen-tracker thresholds for the stand's sensors and this loop."""
+    sensors = Sensors.of(params)
+    sigma_tip = float(np.sqrt(lin.P[0, 0]))  # the tip estimate's error before the update
+    return resolution_limits(
+        sensors.steps, sensors.noise, drive_tip_ratios(lin), sigma_tip, lin.sampled.dt
+    )
+
+
+def _with_noise_figures(
+    info: ControllerInfo, params: Params, lin: LinearDesign, choice: WeightChoice | None
+) -> ControllerInfo:
+    """The info with the sensors, the linear current noise and reductions, the trade-off."""
+    from dataclasses import replace
+
+    fig = _figures(params, lin)
+    margin = controller_setting(params, "damping_margin_db")
+    tradeoff = None
+    if choice is not None:
+        tradeoff = [
+            {"q_x": q_x, "q_v": q_v, "std_a": f.noise, "reduction_db": list(f.reduction_db)}
+            for q_x, q_v, f in choice.family
+            if f.stable
+        ]
+    return replace(
+        info,
+        sensors=Sensors.of(params).describe(),
+        current_noise={"std_a": list(fig.current_std), "step_std_a": list(fig.step_std)},
+        reduction_db=list(fig.reduction_db),
+        tradeoff=tradeoff,
+        damping_margin_db=margin if choice is not None else None,
+        meets_criteria=fig.stable and fig.slack(margin if choice is not None else 0.0) >= 0.0,
+    )
+
+
 def observer_poles(lin: LinearDesign) -> np.ndarray:
     """Poles of the Kalman observer's error, A_a (I - M C_a)."""
     obs = lin.observer
     return np.linalg.eigvals(obs.A @ (np.eye(len(obs.states)) - lin.M @ obs.C))
 
 
+_CHOICES: dict[tuple, WeightChoice] = {}  # the searched weights, by the design's inputs
+
+
+def _searched(params: Params, lin: LinearDesign, key: tuple) -> WeightChoice:
+    """`quiet_weights` for this stand and its sensors (kept: the search takes a second)."""
+    from cabledamp.control.frequency import beam_frf, beam_resonance_hz
+
+    hit = _CHOICES.get(key)
+    if hit is None:
+        f_b = beam_resonance_hz(params)
+        beam = beam_frf(params, criteria_hz(f_b))
+        margin = controller_setting(params, "damping_margin_db")
+        hit = quiet_weights(lin, sensor_sigma(params), beam, f_b, margin)
+        if len(_CHOICES) >= 32:
+            _CHOICES.pop(next(iter(_CHOICES)))
+        _CHOICES[key] = hit
+    return hit
+
+
 def _linear_design(
     params: Params,
     design: str,
     noise: dict[str, float],
-    weights: dict[str, float],
+    weights: dict[str, float] | None,
     force_leak_s: float | None,
     request: tuple[tuple[float, float, float], float] | None,
-) -> tuple[LinearDesign, _Feedback, cd.OperatingPoint]:
-    """Steps 1-4: operating point, sampled plant, feedback, Kalman observer; both checked."""
+) -> tuple[LinearDesign, _Feedback, cd.OperatingPoint, WeightChoice | None]:
+    """Steps 1-4: operating point, sampled plant, feedback, Kalman observer; both checked.
+
+    The LQG design without given ``weights`` takes the quietest of its family that meets the
+    criteria with the stand's sensors (`quiet_weights`)."""
     Ts = controller_setting(params, "Ts")
     nd = n_delay(params)
     op = cd.operating_point(params)
     plant = design_model(params, op)
     disc = discretize(plant.model, Ts)
-    fb = _feedback(params, design, op, plant, disc, weights, request)
+    fb = _feedback(params, design, op, plant, disc, weights or LQR_WEIGHTS, request)
     leak = 1.0 if not force_leak_s else float(np.exp(-Ts / force_leak_s))
     obs = observer_model(disc, leak)
     M, P = kalman_gain(obs, noise)
     lin = LinearDesign(plant, disc, obs, nd, op.u, fb.K_aug, M, P)
     if np.max(np.abs(observer_poles(lin))) >= 1.0:
         raise RuntimeError("Kalman observer is not stable; check the noise model")
+    choice = None
+    if design == "lqg" and weights is None:
+        key = (tuple(sorted(params.items())), tuple(sorted(noise.items())), force_leak_s)
+        choice = _searched(params, lin, key)
+        lin = with_feedback(lin, choice.weights)
+        fb = _feedback(params, design, op, plant, disc, choice.weights, request)
+        fb = _Feedback(fb.K_aug, f"{fb.method}; {choice.describe()}", None)
     Aaug, Baug = delay_augmented(disc.A, disc.B, nd)
     if np.max(np.abs(np.linalg.eigvals(Aaug - Baug @ fb.K_aug))) >= 1.0:
         raise RuntimeError("the state feedback does not stabilize the design model")
-    return lin, fb, op
+    return lin, fb, op, choice
+
+
+def _figures(params: Params, lin: LinearDesign) -> LoopFigures:
+    """The linear loop's current noise with the stand's sensors and its reductions."""
+    from cabledamp.control.frequency import beam_frf, beam_resonance_hz
+
+    f_b = beam_resonance_hz(params)
+    return loop_figures(lin, sensor_sigma(params), beam_frf(params, criteria_hz(f_b)), f_b)
 
 
 def design_embedded_controller(
@@ -389,10 +494,11 @@ def design_embedded_controller(
         raise InputError(
             "<design>", design, f"embedded design must be one of {', '.join(EMBEDDED_DESIGNS)}"
         )
-    noise = {**NOISE_DEFAULTS, **(noise or {})}
-    weights = {**LQR_WEIGHTS, **(weights or {})}
+    noise = {**design_noise(params), **(noise or {})}
+    given = None if weights is None else {**LQR_WEIGHTS, **weights}
     limits = current_limits(params)
-    lin, fb, op = _linear_design(params, design, noise, weights, force_leak_s, request)
+    lin, fb, op, choice = _linear_design(params, design, noise, given, force_leak_s, request)
+    weights = choice.weights if choice is not None else (given or dict(LQR_WEIGHTS))
     layout = StateLayout(lin.plant.model.states, lin.n_delay)
     S = tuple(sp.Symbol(q, real=True) for q in layout.names)
     rec = recovery_schedule(observer_poles(lin), FAULT_LIMITS)
@@ -405,7 +511,8 @@ def design_embedded_controller(
     friction = None
     if friction_comp is not None:  # tau_ci / k_ti: the current that answers the friction
         friction = (friction_comp[0] / params["k_t1"], friction_comp[1] / params["k_t2"])
-    pc = controller_pieces(lin, layout, S, y_rel, rec, limits, friction, phi_gate)
+    resolution = sensor_limits(params, lin)
+    pc = controller_pieces(lin, layout, S, y_rel, rec, limits, friction, phi_gate, resolution)
     rel = {yc: Y_SYMBOLS[i] - pc.ref_now[i] for i, yc in enumerate(y_rel)}
     u = tuple(sp.sympify(e).xreplace(rel) for e in pc.u)
     flag = sp.sympify(pc.flag).xreplace(rel)
@@ -413,6 +520,8 @@ def design_embedded_controller(
     s_next = tuple(sp.sympify(e).xreplace(rel) for e in pc.s_next)
     s0, s_op = initial_states(layout, lin.y_op, rec)
     info = _info(lin, design, fb, op, limits, noise, weights, (layout, s_op, rec, phi_gate))
+    info = _with_noise_figures(info, params, lin, choice)
+    info.fault_limits.update(resolution.as_limits())
     return EmbeddedController(
         Ts=lin.sampled.dt,
         y=Y_SYMBOLS,

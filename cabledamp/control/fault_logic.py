@@ -2,7 +2,8 @@
 
 A sample is a fault when a measurement is not finite or out of range, when an innovation
 jumps beyond its gate, when an encoder is stuck, or when the tracker stopped updating
-(`FAULT_LIMITS`).  Every test is a condition on plain expressions of y and s written so that
+(`FAULT_LIMITS`; stuck and frozen judged against the sensors' resolution, `ResolutionLimits`).
+Every test is a condition on plain expressions of y and s written so that
 NaN makes it false (``|v| < bound``), and every choice a `Piecewise` with its conditions in
 order and no negation (sympy would rewrite ``not (|v| < b)`` as ``|v| >= b``, false for NaN
 too); CasADi's if_else carries them into the C.  After a fault the feedback returns through
@@ -16,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 import sympy as sp
 
+from cabledamp.control.quiet_design import DriveTipRatio
 from cabledamp.core.controller_info import Recovery
 
 FAULT_LIMITS: dict[str, float] = {
@@ -25,17 +27,12 @@ FAULT_LIMITS: dict[str, float] = {
     "x_n_gate": 3e-3,  # m, largest tracker innovation in one sample, and largest encoder
     # innovation as cable length r_i * phi_i (beyond: a jump)
     "reacquire": 50.0,  # consecutive faulty samples after which the jump gate opens
-    "stuck_rate": 1e-3,  # m/s, estimated tip speed counted as motion
-    "stuck_eps": 1e-12,  # rad, an encoder reading changed by less than this is unchanged
-    "stuck_travel": 1e-4,  # m, estimated tip travel with an encoder reading unchanged that
-    # makes the encoder stuck (the cables tie the drives to the tip: 0.1 mm is ~5 mrad of
-    # drive travel; a drive held by dry friction lets the tip move a few um only)
-    "frozen_eps": 1e-12,  # m, a tracker reading changed by less than this is unchanged
-    "frozen_time": 5e-3,  # s, time the tracker may repeat its reading while an encoder's
-    # reading changes (a tracker that stopped updating; a live one never repeats its noise)
-    "frozen_dphi": 1e-6,  # rad, an encoder change per sample that counts as motion: a stand
-    # settling after a hit moves its drives up to 1e-8 rad a sample while its tip stays within
-    # 1e-13 m (the cables' slow mode), 100 times below this; a vibrating one 1e-4 rad
+    "motion_steps": 3.0,  # reading steps a sensor must have moved, by the model, before an
+    # unchanged reading counts as stuck or frozen (`ResolutionLimits`)
+    "motion_sigmas": 8.0,  # and this many sigmas of the reading and estimate errors beyond
+    "dwell_time": 0.025,  # s, a reading unchanged for less is never stuck or frozen: a live
+    # reading dwells at a turning point while the tip, out of phase, moves on; at the
+    # frequencies where that travel is large the dwell is short (`ResolutionLimits`)
     "settle_decay": 0.05,  # after a long outage, feedback returns once the observer's slowest
     # mode has decayed to this fraction (hold), then ramps in over as many samples again
     "outage_full": 10.0,  # faulty samples in a row after which the whole hold and ramp apply
@@ -43,6 +40,74 @@ FAULT_LIMITS: dict[str, float] = {
 FAULT_BITS: dict[str, int] = {"range": 1, "jump": 2, "stuck": 4, "frozen": 8}
 
 ONE, ZERO = sp.Float(1.0), sp.Float(0.0)
+
+
+@dataclass(frozen=True)
+class ResolutionLimits:
+    """When an unchanged reading is a stuck encoder or a frozen tracker, for these sensors.
+
+    A reading is unchanged while it differs from the last changed one by less than half its
+    step (``same_*``; continuous sensors: 1e-12).  Encoder i is stuck when its reading stayed
+    unchanged while the tip estimate travelled ``stuck_travel[i]`` from where it was at the
+    reading's last change: the drive moves at least G_min,i (the smallest |phi_i / x_n| of the
+    loop with and without feedback over 0.5-20 Hz) times the tip's travel, so that travel means
+    ``motion_steps`` counts and ``motion_sigmas`` of the encoder's noise, plus as many sigmas of
+    the tip estimate's error.  The tracker is frozen when its reading stayed unchanged while an
+    encoder's reading moved ``frozen_dphi[i]``: G_max,i times ``motion_steps`` tracker steps and
+    its noise's sigmas, plus two counts and the encoder's noise.
+
+    Both tests wait until the reading has been unchanged for ``dwell`` samples: a live reading
+    dwells within half a step of a turning point, and an out-of-phase signal moves on meanwhile,
+    most at high frequencies where the dwell is short.
+    """
+
+    same_x_n: float  # m
+    same_phi: tuple[float, float]  # rad
+    stuck_travel: tuple[float, float]  # m of tip-estimate travel
+    frozen_dphi: tuple[float, float]  # rad of encoder-reading travel
+    dwell: float  # samples a reading must stay unchanged before it can be stuck or frozen
+
+    def as_limits(self) -> dict[str, float]:
+        """The thresholds as named fault limits."""
+        return {
+            "same_x_n": self.same_x_n,
+            "same_phi1": self.same_phi[0],
+            "same_phi2": self.same_phi[1],
+            "stuck_travel1": self.stuck_travel[0],
+            "stuck_travel2": self.stuck_travel[1],
+            "frozen_dphi1": self.frozen_dphi[0],
+            "frozen_dphi2": self.frozen_dphi[1],
+            "dwell": self.dwell,
+        }
+
+
+def resolution_limits(
+    steps: tuple[float, float, float],
+    noise: tuple[float, float, float],
+    ratio: tuple[DriveTipRatio, DriveTipRatio],
+    sigma_tip_estimate: float,
+    Ts: float,
+) -> ResolutionLimits:
+    """The thresholds for sensor ``steps`` and ``noise`` of [x_n, phi1, phi2] (0: continuous),
+    the drive-to-tip ratios (`DriveTipRatio` of each drive), the tip
+    estimate's error [m] and the sample time [s]."""
+    L = FAULT_LIMITS
+    n, k = L["motion_steps"], L["motion_sigmas"]
+    same = [max(1e-12, 0.5 * q) for q in steps]
+    tip = n * steps[0] + k * noise[0]
+    travel, dphi = [], []
+    for i in (1, 2):
+        g = ratio[i - 1]
+        enc = n * steps[i] + k * noise[i]
+        travel.append(enc / max(g.g_min, 1e-9) + k * sigma_tip_estimate)
+        dphi.append(g.g_max * tip + 2.0 * steps[i] + k * noise[i])
+    return ResolutionLimits(
+        same[0],
+        (same[1], same[2]),
+        (travel[0], travel[1]),
+        (dphi[0], dphi[1]),
+        float(max(1, int(np.ceil(L["dwell_time"] / Ts - 1e-9)))),
+    )
 
 
 def recovery_schedule(observer_poles: np.ndarray, limits: dict[str, float]) -> Recovery:
@@ -63,11 +128,11 @@ class FaultInputs:
 
     y: tuple[sp.Symbol, ...]  # raw [x_n, phi1, phi2, x]
     states: dict[str, sp.Symbol]  # the internal state by name (`StateLayout.names`)
-    tip_speed: sp.Expr  # the estimated tip speed (zhat of xd_n)
+    tip_estimate: sp.Expr  # the estimated tip position deviation (zhat of x_n)
     innovation: tuple[sp.Expr, sp.Expr, sp.Expr]  # y - prediction, [x_n, phi1, phi2]
     y_op: tuple[float, float, float]  # [x_n, phi1, phi2] at the operating point
     phi_gate: tuple[float, float]  # encoder jump gates [rad]
-    Ts: float
+    resolution: ResolutionLimits
 
 
 @dataclass(frozen=True)
@@ -78,48 +143,44 @@ class FaultLogic:
     valid: sp.Basic  # in range and no jump
     stuck: sp.Basic  # an encoder stuck or the tracker frozen
     flag: sp.Expr  # sum of `FAULT_BITS` of this sample
-    next_states: dict[str, sp.Expr]  # phi_prev, stuck travel, x_n_prev, frozen
+    next_states: dict[str, sp.Expr]  # phi_prev, xn_at_phi, x_n_prev, phi_at_xn
 
     def pick(self, ok: sp.Expr, faulty: sp.Expr) -> sp.Expr:
         """``ok`` on a valid sample, ``faulty`` on a fault (NaN-safe order, no negation)."""
         return sp.Piecewise((faulty, self.stuck), (ok, self.valid), (faulty, True))
 
 
-def _stuck_encoders(f: FaultInputs) -> tuple[list[sp.Expr], list[sp.Basic]]:
-    """Tip travel with an unchanged encoder reading, and whether it makes the encoder stuck."""
-    L, st = FAULT_LIMITS, f.states
-    travel_next, bad = [], []
+def _stuck_encoders(f: FaultInputs) -> tuple[list[sp.Expr], list[sp.Expr], list[sp.Basic]]:
+    """The tip estimate at each encoder reading's last change, and whether the tip has since
+    travelled so far that the unchanged reading is stuck (`ResolutionLimits`); the samples
+    each reading has stayed unchanged."""
+    st, res = f.states, f.resolution
+    at_change, counts, bad = [], [], []
     for i in (1, 2):
-        same = _small(f.y[i] - st[f"phi{i}_prev"], L["stuck_eps"])
-        moving = sp.Abs(f.tip_speed) > sp.Float(L["stuck_rate"])
-        travel = st[f"stuck{i}"] + sp.Float(f.Ts) * sp.Abs(f.tip_speed)
-        travel_next.append(
-            sp.Piecewise((travel, sp.And(same, moving)), (st[f"stuck{i}"], same), (ZERO, True))
-        )
-        bad.append(
-            sp.Or(
-                sp.And(same, moving, travel >= sp.Float(L["stuck_travel"])),
-                sp.And(same, st[f"stuck{i}"] >= sp.Float(L["stuck_travel"])),
-            )
-        )
-    return travel_next, bad
+        same = _small(f.y[i] - st[f"phi{i}_prev"], res.same_phi[i - 1])
+        ref = st[f"xn_at_phi{i}"]
+        at_change.append(sp.Piecewise((ref, same), (f.tip_estimate, True)))
+        travel = sp.Abs(f.tip_estimate - ref) >= sp.Float(res.stuck_travel[i - 1])
+        count = st[f"same{i}"]
+        counts.append(sp.Piecewise((count + ONE, same), (ZERO, True)))
+        bad.append(sp.And(same, travel, count + ONE >= sp.Float(res.dwell)))
+    return at_change, counts, bad
 
 
-def _frozen_tracker(f: FaultInputs, range_ok: sp.Basic) -> tuple[sp.Expr, sp.Basic]:
-    """The tracker repeats its reading while an encoder's changes: it stopped updating."""
-    L, st = FAULT_LIMITS, f.states
-    frozen, xn_prev = st["frozen"], st["x_n_prev"]
-    same_x = _small(f.y[0] - xn_prev, L["frozen_eps"])
-    moving = sp.Or(
-        sp.Abs(f.y[1] - st["phi1_prev"]) > sp.Float(L["frozen_dphi"]),
-        sp.Abs(f.y[2] - st["phi2_prev"]) > sp.Float(L["frozen_dphi"]),
+def _frozen_tracker(f: FaultInputs, range_ok: sp.Basic) -> tuple[list[sp.Expr], sp.Expr, sp.Basic]:
+    """The encoder readings at the tracker reading's last change, and whether an encoder has
+    since moved so far that the unchanged tracker reading is frozen (`ResolutionLimits`); the
+    samples the reading has stayed unchanged."""
+    st, res = f.states, f.resolution
+    same_x = _small(f.y[0] - st["x_n_prev"], res.same_x_n)
+    changed = sp.And(range_ok, sp.Abs(f.y[0] - st["x_n_prev"]) >= sp.Float(res.same_x_n))
+    at_change = [sp.Piecewise((f.y[i], changed), (st[f"phi{i}_at_xn"], True)) for i in (1, 2)]
+    moved = sp.Or(
+        *(sp.Abs(f.y[i] - st[f"phi{i}_at_xn"]) >= sp.Float(res.frozen_dphi[i - 1]) for i in (1, 2))
     )
-    counts = sp.And(range_ok, same_x, moving)  # only valid samples count
-    changed = sp.And(range_ok, sp.Abs(f.y[0] - xn_prev) >= sp.Float(L["frozen_eps"]))
-    frozen_next = sp.Piecewise((frozen + ONE, counts), (ZERO, changed), (frozen, True))
-    n_frozen = sp.Float(max(1, int(np.ceil(L["frozen_time"] / f.Ts - 1e-9))))
-    bad = sp.Or(sp.And(counts, frozen + ONE >= n_frozen), sp.And(same_x, frozen >= n_frozen))
-    return frozen_next, bad
+    count = sp.Piecewise((st["same_x_n"] + ONE, same_x), (ZERO, True))
+    bad = sp.And(range_ok, same_x, moved, st["same_x_n"] + ONE >= sp.Float(res.dwell))
+    return at_change, count, bad
 
 
 def fault_logic(f: FaultInputs) -> FaultLogic:
@@ -138,8 +199,8 @@ def fault_logic(f: FaultInputs) -> FaultLogic:
         st["n_consec"] >= sp.Float(L["reacquire"]),
         st["started"] < sp.Float(0.5),
     )
-    travel_next, stuck_bad = _stuck_encoders(f)
-    frozen_next, frozen_bad = _frozen_tracker(f, range_ok)
+    xn_at_phi, same_phi, stuck_bad = _stuck_encoders(f)
+    phi_at_xn, same_x_n, frozen_bad = _frozen_tracker(f, range_ok)
     stuck_enc = sp.Or(*stuck_bad)
     flag = (
         FAULT_BITS["range"] * sp.Piecewise((ZERO, range_ok), (ONE, True))
@@ -150,10 +211,14 @@ def fault_logic(f: FaultInputs) -> FaultLogic:
     next_states = {
         "phi1_prev": sp.Piecewise((f.y[1], range_ok), (st["phi1_prev"], True)),
         "phi2_prev": sp.Piecewise((f.y[2], range_ok), (st["phi2_prev"], True)),
-        "stuck1": travel_next[0],
-        "stuck2": travel_next[1],
+        "xn_at_phi1": xn_at_phi[0],
+        "xn_at_phi2": xn_at_phi[1],
         "x_n_prev": sp.Piecewise((f.y[0], range_ok), (st["x_n_prev"], True)),
-        "frozen": frozen_next,
+        "phi1_at_xn": phi_at_xn[0],
+        "phi2_at_xn": phi_at_xn[1],
+        "same1": same_phi[0],
+        "same2": same_phi[1],
+        "same_x_n": same_x_n,
     }
     return FaultLogic(
         range_ok=range_ok,
@@ -171,9 +236,11 @@ def feedback_share(recover: sp.Symbol, rec: Recovery) -> sp.Expr:
     return sp.Piecewise((ONE, recover >= cap), (sp.Max(recover / cap, ZERO), True))
 
 
+def fault_recover(recover: sp.Symbol, rec: Recovery) -> sp.Expr:
+    """``recover`` after a faulty sample: down by ``drop``, to -hold at the lowest."""
+    return sp.Max(recover - sp.Float(rec.drop), sp.Float(-rec.hold))
+
+
 def recover_next(logic: FaultLogic, recover: sp.Symbol, rec: Recovery) -> sp.Expr:
     """Up by one per valid sample to the ramp's end, down by ``drop`` per fault to -hold."""
-    return logic.pick(
-        sp.Min(recover + ONE, sp.Float(rec.cap)),
-        sp.Max(recover - sp.Float(rec.drop), sp.Float(-rec.hold)),
-    )
+    return logic.pick(sp.Min(recover + ONE, sp.Float(rec.cap)), fault_recover(recover, rec))

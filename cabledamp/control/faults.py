@@ -18,6 +18,7 @@ from cabledamp.control import closed_loop as cl
 from cabledamp.control.embedded import Y_NAMES, EmbeddedController
 from cabledamp.control.robustness import Case
 from cabledamp.core.params import Params
+from cabledamp.core.sensors import Sensors, quantize
 
 FAULT_KINDS: tuple[str, ...] = ("nan", "inf", "-inf", "range", "jump", "frozen")
 JUMP_M = 0.01  # m, the tracker's jump of a "jump" fault
@@ -67,15 +68,19 @@ class FaultResponse:
     flagged: int  # samples the controller counted as faulty
 
 
-def sensor_noise(ctrl: EmbeddedController, n: int, seed: int = 0) -> np.ndarray:
-    """White noise on [x_n, phi1, phi2] at the design's sensor levels (n x 3)."""
-    sig = ctrl.info.noise
-    scale = np.array([sig["sigma_xn"], sig["sigma_phi"], sig["sigma_phi"]])
-    return np.random.default_rng(seed).standard_normal((n, 3)) * scale
+def sensor_noise(params: Params, n: int, seed: int = 0) -> np.ndarray:
+    """White noise on [x_n, phi1, phi2] at the stand's sensor levels (n x 3; their
+    quantization is the loop's, `Sensors.steps`)."""
+    return Sensors.of(params).noise_samples(n, seed)
 
 
 def _corrupt(
-    fault: Fault, ref: cl.LoopResult, y_op: list[float], noise: np.ndarray, r: float
+    fault: Fault,
+    ref: cl.LoopResult,
+    y_op: list[float],
+    noise: np.ndarray,
+    r: float,
+    steps: tuple[float, float, float] = (0.0, 0.0, 0.0),
 ) -> dict:
     """simulate_embedded's meas_override / meas_noise arguments that produce the fault."""
     n = noise.shape[0]
@@ -93,7 +98,7 @@ def _corrupt(
     if fault.kind == "range":
         value = y_op[j] + (0.5 if j == 0 else 10.0)
     elif fault.kind == "frozen":
-        value = ref.traj.states[k0 - 1, j] + noise[k0 - 1, j] if j < 3 else 0.0
+        value = quantize(ref.traj.states[k0 - 1, j] + noise[k0 - 1, j], steps[j]) if j < 3 else 0.0
     elif value is None:
         raise ValueError(f"fault kind must be one of {', '.join(FAULT_KINDS)}")
     vals[sl, j], mask[sl, j] = value, 1.0
@@ -132,12 +137,21 @@ def fault_response(
     def w(t: np.ndarray) -> np.ndarray:
         return force_amp * np.sin(wb * t)
 
-    noise = sensor_noise(ctrl, n) if noisy else np.zeros((n, 3))
-    ref = cl.simulate_embedded(stand, ctrl, n, w, io_delay=io_delay, meas_noise=noise)
+    noise = sensor_noise(params, n) if noisy else np.zeros((n, 3))
+    steps = Sensors.of(params).steps if noisy else (0.0, 0.0, 0.0)
+    ref = cl.simulate_embedded(
+        stand, ctrl, n, w, io_delay=io_delay, meas_noise=noise, meas_steps=steps
+    )
     y_op = list(ctrl.info.y_op)
     r = float(params["r_1"] if fault.channel == "phi1" else params["r_2"])
     res = cl.simulate_embedded(
-        stand, ctrl, n, w, io_delay=io_delay, **_corrupt(fault, ref, y_op, noise, r)
+        stand,
+        ctrl,
+        n,
+        w,
+        io_delay=io_delay,
+        meas_steps=steps,
+        **_corrupt(fault, ref, y_op, noise, r, steps),
     )
     dev = np.abs(res.u - ref.u).max(axis=1)
     k_end = fault.first(Ts) + fault.samples

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import control as ct
 import numpy as np
 
+from cabledamp.control.discrete_design import controller_matrices
 from cabledamp.control.embedded import MEASURED, EmbeddedController, delay_augmented
 from cabledamp.control.models import LinearModel
 
@@ -25,30 +26,8 @@ def controller_system(ctrl: EmbeddedController) -> ct.StateSpace:
     State [zhat, what, commands on their way]; input the measured [x_n, phi1, phi2] deviations
     (cart at rest); output the commanded current deviations.  Current form, so D != 0.
     """
-    lin = ctrl.linear
-    Aa, Ba, Ca, M = lin.observer.A, lin.observer.B, lin.observer.C, lin.M
-    Kz, Ku = lin.K_z, lin.K_u
-    nd = lin.n_delay
-    na = Aa.shape[0]
-    Fz, Fy = np.eye(na) - M @ Ca, M
-    Kza = np.hstack([Kz, np.zeros((2, 1))])
-    # u = -Kza (Fz zhat + Fy y) - Ku way
-    Cc = np.hstack([-Kza @ Fz, -Ku]) if nd else -Kza @ Fz
-    Dc = -Kza @ Fy
-    N = na + 2 * nd
-    Ac = np.zeros((N, N))
-    Bc = np.zeros((N, 3))
-    Ac[:na, :na] = Aa @ Fz
-    Bc[:na] = Aa @ Fy
-    if nd:
-        Ac[:na, na + 2 * (nd - 1) :] += Ba
-        Ac[na : na + 2] = Cc
-        Bc[na : na + 2] = Dc
-        for j in range(1, nd):
-            Ac[na + 2 * j : na + 2 * j + 2, na + 2 * (j - 1) : na + 2 * j] = np.eye(2)
-    else:
-        Ac[:na] += Ba @ Cc
-        Bc[:na] += Ba @ Dc
+    Ac, Bc, Cc, Dc = controller_matrices(ctrl.linear)
+    N = Ac.shape[0]
     return ct.ss(
         Ac,
         Bc,

@@ -15,10 +15,18 @@ import numpy as np
 
 # blocks of the internal state after the estimate and the commands on their way
 CART_STATES: tuple[str, ...] = ("x_prev",)  # the cart's last position (velocity difference)
-FAULT_STATES: tuple[str, ...] = ("phi1_prev", "phi2_prev", "stuck1", "stuck2", "n_consec")
+FAULT_STATES: tuple[str, ...] = ("phi1_prev", "phi2_prev", "xn_at_phi1", "xn_at_phi2", "n_consec")
 COUNT_STATES: tuple[str, ...] = ("n_faults",)
 START_STATES: tuple[str, ...] = ("x_n_ref", "phi1_ref", "phi2_ref", "started")
-SUPERVISION_STATES: tuple[str, ...] = ("x_n_prev", "frozen", "recover")
+SUPERVISION_STATES: tuple[str, ...] = (
+    "x_n_prev",
+    "phi1_at_xn",
+    "phi2_at_xn",
+    "same1",
+    "same2",
+    "same_x_n",
+    "recover",
+)
 
 
 @dataclass(frozen=True)
@@ -27,10 +35,11 @@ class StateLayout:
 
     s = [zhat (the plant-state estimate), what (tip force), the commands on their way
     u_{k-1} .. u_{k-n_delay} (two each), x_prev, the fault states (previous encoder readings,
-    tip travel with an unchanged encoder, consecutive faults), the fault count, the start-up
-    references and started, the tracker supervision (last valid reading, samples it repeated,
-    the feedback's recovery)].  Only the estimate, the commands on their way and x_prev take
-    part in the linear loop (`linear`).
+    the tip estimate at each encoder reading's last change, consecutive faults), the fault
+    count, the start-up references and started, the tracker supervision (last valid reading,
+    the encoder readings at its last change, the samples each reading has stayed unchanged,
+    the feedback's recovery)].  Only the estimate, the
+    commands on their way and x_prev take part in the linear loop (`linear`).
     """
 
     plant_states: tuple[str, ...]
@@ -144,6 +153,14 @@ class ControllerInfo:
     fault_bits: dict[str, int]  # the fault flag's bits
     recovery: Recovery  # the return to feedback after a fault
     phi_gate: tuple[float, float]  # encoder jump gates [rad] (x_n_gate / r_i)
+    sensors: str = ""  # the sensors designed for, in words
+    # the linear loop's current noise at rest with those sensors: std and step std per drive [A]
+    current_noise: dict[str, list[float]] | None = None
+    reduction_db: list[float] | None = None  # linear loop at 5 Hz, the resonance, 15 Hz [dB]
+    # the LQR family searched (lqg): rows {q_x, q_v, std_a, reduction_db}; the chosen in weights
+    tradeoff: list[dict[str, object]] | None = None
+    damping_margin_db: float | None = None  # reduction kept beyond the criteria (lqg)
+    meets_criteria: bool | None = None  # the linear loop meets the criteria with the margin
 
     @property
     def s_names(self) -> tuple[str, ...]:

@@ -72,13 +72,20 @@ CONTROLLER_KEYS: tuple[Key, ...] = (
     Key("design_f2", "Hz", "embedded pole placement: 2nd pole frequency", "positive"),
     Key("design_f3", "Hz", "embedded pole placement: 3rd pole frequency", "positive"),
     Key("design_zeta", "-", "embedded pole placement: damping ratio, 0 < zeta < 1", "positive"),
-    # the stand's sensors (cabledamp.core.sensors): the simulated records and closed-loop runs
-    # read through them
+    # the stand's sensors (cabledamp.core.sensors): the embedded controller is designed for them
+    # and the simulated records read through them
     Key("enc_counts_1", "counts/rev", "drive-1 angle resolution (0: continuous)", "counts"),
     Key("enc_counts_2", "counts/rev", "drive-2 angle resolution (0: continuous)", "counts"),
     Key("sigma_phi", "rad", "drive-angle noise besides its quantization, 1 sigma", "nonnegative"),
     Key("sigma_xn", "m", "tip-position (laser tracker) noise, 1 sigma", "nonnegative"),
     Key("xn_resolution", "m", "tip-position reading step (0: continuous)", "nonnegative"),
+    Key("sigma_i", "A", "current-loop error per sample the observer allows for", "positive"),
+    Key(
+        "damping_margin_db",
+        "dB",
+        "embedded LQG: reduction kept beyond the criteria (more: more damping, more current noise)",
+        "nonnegative",
+    ),
 )
 SENSOR_KEYS: tuple[str, ...] = (
     "enc_counts_1",
@@ -103,6 +110,8 @@ CONTROLLER_DEFAULTS: dict[str, float] = {
     "sigma_phi": 1e-5,
     "sigma_xn": 2e-6,
     "xn_resolution": 1e-6,
+    "sigma_i": 0.1,
+    "damping_margin_db": 1.0,
 }
 
 # A discovered term (`cabledamp diagnose`).  Equation side: ``term_<equation>__<basis>`` holds
