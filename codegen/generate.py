@@ -75,7 +75,8 @@ def recovery_context(ctrl: ControllerFunction) -> dict[str, str]:
     rec = ctrl.info.recovery
     limits = ctrl.info.fault_limits
     return {
-        "frozen_ms": f"{1e3 * limits['frozen_time']:g}",
+        "dwell_ms": f"{1e3 * limits['dwell'] * ctrl.info.Ts:g}",
+        "frozen_mrad": ", ".join(f"{1e3 * limits[f'frozen_dphi{i}']:.3g}" for i in (1, 2)),
         "outage_full": f"{limits['outage_full']:g}",
         "recovery_hold": f"{rec.hold:d}",
         "recovery_ramp": f"{rec.ramp:d}",
@@ -129,8 +130,11 @@ def render_files(src: Sources) -> dict[str, str]:
         "n_delay": io_delay(src),
         "i_max": c_double(controller_setting(params, "i_max")),
         "x_n_gate_mm": f"{1e3 * fault_limits['x_n_gate']:g}",
-        "stuck_travel_mm": f"{1e3 * fault_limits['stuck_travel']:g}",
+        "stuck_travel_mm": ", ".join(
+            f"{1e3 * fault_limits[f'stuck_travel{i}']:.3g}" for i in (1, 2)
+        ),
         "reacquire": f"{fault_limits['reacquire']:g}",
+        "dwell_samples": f"{fault_limits['dwell']:g}",
         **recovery_context(src.controller),
         "fault_force_amp": c_double(FAULT_TEST_FORCE),
         "fault_force_w": c_double(math.sqrt(params["k"] / params["m"])),

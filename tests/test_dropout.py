@@ -84,7 +84,7 @@ def test_reading_that_stops_updating_is_flagged(ctrl, params, channel):
     the stated time, held at the preload, and back after it updates again."""
     r = _response(ctrl, params, Fault(channel, "frozen", 300), "nominal", True)
     _assert_recovers(r, True)
-    detect = em.FAULT_LIMITS["frozen_time"] if channel == "x_n" else 0.04
+    detect = 0.05  # s: the dwell and a few samples of travel
     assert r.flagged >= 300 - int(detect / ctrl.Ts), r
 
 

@@ -154,21 +154,41 @@ def observer_next(
     ex, exp_ = e_cart + e_speed / Ts, -e_speed / Ts
     Hok, hok = Aa @ Gzf, Aa @ gzf
     Hbad = Aa @ np.hstack([np.eye(na), np.zeros((na, 3 + 2 * nd))])
+    Gre, gre = restart_map(lin)
+    Hre, hre = Aa @ Gre, Aa @ gre
     if nd:
         Hok[:, na + 3 + 2 * (nd - 1) :] += Ba
         Hbad[:, na + 3 + 2 * (nd - 1) :] += Ba
+        Hre[:, na + 3 + 2 * (nd - 1) :] += Ba
     out: list[sp.Expr] = []
     for i in range(na):
         ok_i = linear_expr(
             np.concatenate([Hok[i], [ex[i], exp_[i]]]), v + (y_x, x_prev), float(hok[i])
         )
         bad_i = linear_expr(np.concatenate([Hbad[i], [e_cart[i]]]), v + (x_prev,))
+        re_i = linear_expr(
+            np.concatenate([Hre[i], [ex[i], exp_[i]]]), v + (y_x, x_prev), float(hre[i])
+        )
         if nd == 0:
             ba, _ = snap_zeros(Ba[i])
-            ok_i = ok_i + sp.Float(float(ba[0])) * du[0] + sp.Float(float(ba[1])) * du[1]
-        out.append(logic.pick(ok_i, bad_i))
+            push = sp.Float(float(ba[0])) * du[0] + sp.Float(float(ba[1])) * du[1]
+            ok_i, re_i = ok_i + push, re_i + push
+        out.append(logic.pick_reset(ok_i, re_i, bad_i))
     way = v[na + 3 :]
     return out + (du + list(way[: 2 * (nd - 1)]) if nd else [])
+
+
+def restart_map(lin: LinearDesign) -> tuple[np.ndarray, np.ndarray]:
+    """zf = Gre v + gre after a long run of faults: the measured positions as they are read,
+    every speed, the tip force and the lag states zero (the old estimate is not trusted)."""
+    obs, nd = lin.observer, lin.n_delay
+    na = len(obs.states)
+    G = np.zeros((na, na + 3 + 2 * nd))
+    g = np.zeros(na)
+    for j, q in enumerate(("x_n", "phi1", "phi2")):
+        G[obs.states.index(q), na + j] = 1.0
+        g[obs.states.index(q)] = -lin.y_op[j]
+    return G, g
 
 
 def controller_pieces(

@@ -18,9 +18,9 @@ sympy expressions (`EmbeddedController`) that the code generator translates to C
    commands still on their way as states, so the design model is exact for the loop as run.
 3. State feedback, one of `EMBEDDED_DESIGNS`:
    - ``lqg`` (default): the discrete LQR of the delay-augmented model (`solve_discrete_are`)
-     with the weights `LQR_WEIGHTS` on the tip position and the currents; its poles are slower
-     than the paper's and its loops keep their margins against one more sample of delay and
-     a 2 ms current loop (`cabledamp.control.robustness`);
+     with weights on the tip position, its speed and the currents, the quietest of a grid that
+     meets 10 / 20 / 10 dB at 5 Hz / the resonance / 15 Hz with ``damping_margin_db`` to
+     spare, its current noise computed for the stand's sensors (`quiet_design`);
    - ``experiment`` (30/35/40 Hz, zeta 0.5, Sec. 4) and ``K_place2``: the continuous design's
      poles mapped to z = exp(s T_s) with the eigenvectors nearest the continuous design's
      (`control_design.place_matching`), the delay compensated by predicting the state n_delay
@@ -30,11 +30,11 @@ sympy expressions (`EmbeddedController`) that the code generator translates to C
    torque-mode pole placement at those poles (the ``experiment`` path) instead of ``lqg``.
 4. Observer: a steady-state Kalman filter in "current" form (measurement update with y_k
    before u_k is computed) on the discretized plant augmented with the tip force w as a
-   random-walk state.  Noise model: sensor noise sigma_xn (laser tracker), sigma_phi
-   (encoders); process noise from the current-loop error (sigma_i) and the change of w per
-   sample (sigma_dw).  The cart position is a known input; its velocity is the backward
-   difference of two samples.  The observer is fed the current the drives actually receive
-   (after the limits and the delay).
+   random-walk state.  Noise model: the sensors of the parameter file (`Sensors`: noise and
+   quantization q^2/12 of the tracker and each encoder); process noise from the current-loop
+   error (``sigma_i``) and the change of w per sample (sigma_dw).  The cart position is a
+   known input; its velocity is the backward difference of two samples.  The observer is fed
+   the current the drives actually receive (after the limits and the delay).
 5. Demanded-current modification (the paper: "the condition of always loaded cables is
    fulfilled by demanded torque modification"): the commanded tension of each cable is
    floored at F_min, and each current is saturated at i_max.
@@ -42,10 +42,12 @@ sympy expressions (`EmbeddedController`) that the code generator translates to C
    out of range (|x_n - x_n_op|, |phi_i - phi_i_op|, |x| beyond their bounds; the tests
    |v| < bound are false for NaN and +-inf), when the tracker's innovation jumps by more than
    the gate x_n_gate in one sample (an encoder's by more than x_n_gate / r_i), when an encoder
-   is stuck (its reading unchanged while the estimated tip travels more than stuck_travel,
-   counting only samples with a tip speed above stuck_rate), or when the tracker repeats its
-   reading for frozen_time while an encoder moves (it stopped updating).  On a fault the
-   controller commands the preload, skips the measurement update (the observer predicts on),
+   is stuck (its reading unchanged for ``dwell_time`` while the estimated tip travels so far
+   that the encoder should have moved several counts), or when the tracker's reading stays
+   unchanged while an encoder moves several tracker steps' worth (it stopped updating;
+   `ResolutionLimits`, from the sensor keys).  On a fault the currents fade to the preload
+   (the feedback of the predicted state, its share falling), the controller skips the
+   measurement update (the observer predicts on),
    holds the previous cart position and counts; after ``reacquire`` consecutive faults the
    jump gate opens so that a lasting offset is taken up.  The feedback returns through
    `Recovery`: held at the preload while the observer's error decays, then ramped in.  All

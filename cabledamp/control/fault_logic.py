@@ -33,6 +33,8 @@ FAULT_LIMITS: dict[str, float] = {
     "dwell_time": 0.025,  # s, a reading unchanged for less is never stuck or frozen: a live
     # reading dwells at a turning point while the tip, out of phase, moves on; at the
     # frequencies where that travel is large the dwell is short (`ResolutionLimits`)
+    "dwell_noisy": 0.005,  # s, the same for a sensor whose noise is at least its step (a live
+    # one rarely repeats its reading)
     "settle_decay": 0.05,  # after a long outage, feedback returns once the observer's slowest
     # mode has decayed to this fraction (hold), then ramps in over as many samples again
     "outage_full": 10.0,  # faulty samples in a row after which the whole hold and ramp apply
@@ -65,7 +67,8 @@ class ResolutionLimits:
     same_phi: tuple[float, float]  # rad
     stuck_travel: tuple[float, float]  # m of tip-estimate travel
     frozen_dphi: tuple[float, float]  # rad of encoder-reading travel
-    dwell: float  # samples a reading must stay unchanged before it can be stuck or frozen
+    dwell: tuple[float, float, float]  # samples a reading of [x_n, phi1, phi2] must stay
+    # unchanged before it can be frozen or stuck
 
     def as_limits(self) -> dict[str, float]:
         """The thresholds as named fault limits."""
@@ -77,8 +80,17 @@ class ResolutionLimits:
             "stuck_travel2": self.stuck_travel[1],
             "frozen_dphi1": self.frozen_dphi[0],
             "frozen_dphi2": self.frozen_dphi[1],
-            "dwell": self.dwell,
+            "dwell_x_n": self.dwell[0],
+            "dwell_phi1": self.dwell[1],
+            "dwell_phi2": self.dwell[2],
         }
+
+
+def _dwell(step: float, noise: float, Ts: float) -> float:
+    """Samples a reading must stay unchanged: ``dwell_noisy`` when the noise is at least the
+    step (or the sensor is continuous), else ``dwell_time``."""
+    t = FAULT_LIMITS["dwell_noisy"] if noise >= step else FAULT_LIMITS["dwell_time"]
+    return float(max(1, int(np.ceil(t / Ts - 1e-9))))
 
 
 def resolution_limits(
@@ -106,7 +118,11 @@ def resolution_limits(
         (same[1], same[2]),
         (travel[0], travel[1]),
         (dphi[0], dphi[1]),
-        float(max(1, int(np.ceil(L["dwell_time"] / Ts - 1e-9)))),
+        (
+            _dwell(steps[0], noise[0], Ts),
+            _dwell(steps[1], noise[1], Ts),
+            _dwell(steps[2], noise[2], Ts),
+        ),
     )
 
 
@@ -142,12 +158,27 @@ class FaultLogic:
     range_ok: sp.Basic  # every measurement finite and in range
     valid: sp.Basic  # in range and no jump
     stuck: sp.Basic  # an encoder stuck or the tracker frozen
+    reset: sp.Basic  # a valid sample after ``reacquire`` faults in a row: restart the estimate
     flag: sp.Expr  # sum of `FAULT_BITS` of this sample
     next_states: dict[str, sp.Expr]  # phi_prev, xn_at_phi, x_n_prev, phi_at_xn
+
+    def pick_reset(self, ok: sp.Expr, reset: sp.Expr, faulty: sp.Expr) -> sp.Expr:
+        """As `pick`, with ``reset`` on the valid sample that ends a long run of faults."""
+        return sp.Piecewise(
+            (faulty, self.stuck), (reset, self.reset), (ok, self.valid), (faulty, True)
+        )
 
     def pick(self, ok: sp.Expr, faulty: sp.Expr) -> sp.Expr:
         """``ok`` on a valid sample, ``faulty`` on a fault (NaN-safe order, no negation)."""
         return sp.Piecewise((faulty, self.stuck), (ok, self.valid), (faulty, True))
+
+
+def _changed_reading(f: FaultInputs, j: int, range_ok: sp.Basic) -> sp.Expr:
+    """The reading of channel j at its last change by half a step or more (valid samples)."""
+    prev = f.states[("x_n_prev", "phi1_prev", "phi2_prev")[j]]
+    eps = f.resolution.same_x_n if j == 0 else f.resolution.same_phi[j - 1]
+    moved = sp.And(range_ok, sp.Abs(f.y[j] - prev) >= sp.Float(eps))
+    return sp.Piecewise((f.y[j], moved), (prev, True))
 
 
 def _stuck_encoders(f: FaultInputs) -> tuple[list[sp.Expr], list[sp.Expr], list[sp.Basic]]:
@@ -163,7 +194,7 @@ def _stuck_encoders(f: FaultInputs) -> tuple[list[sp.Expr], list[sp.Expr], list[
         travel = sp.Abs(f.tip_estimate - ref) >= sp.Float(res.stuck_travel[i - 1])
         count = st[f"same{i}"]
         counts.append(sp.Piecewise((count + ONE, same), (ZERO, True)))
-        bad.append(sp.And(same, travel, count + ONE >= sp.Float(res.dwell)))
+        bad.append(sp.And(same, travel, count + ONE >= sp.Float(res.dwell[i])))
     return at_change, counts, bad
 
 
@@ -179,7 +210,7 @@ def _frozen_tracker(f: FaultInputs, range_ok: sp.Basic) -> tuple[list[sp.Expr], 
         *(sp.Abs(f.y[i] - st[f"phi{i}_at_xn"]) >= sp.Float(res.frozen_dphi[i - 1]) for i in (1, 2))
     )
     count = sp.Piecewise((st["same_x_n"] + ONE, same_x), (ZERO, True))
-    bad = sp.And(range_ok, same_x, moved, st["same_x_n"] + ONE >= sp.Float(res.dwell))
+    bad = sp.And(range_ok, same_x, moved, st["same_x_n"] + ONE >= sp.Float(res.dwell[0]))
     return at_change, count, bad
 
 
@@ -209,11 +240,11 @@ def fault_logic(f: FaultInputs) -> FaultLogic:
         + FAULT_BITS["frozen"] * sp.Piecewise((ONE, frozen_bad), (ZERO, True))
     )
     next_states = {
-        "phi1_prev": sp.Piecewise((f.y[1], range_ok), (st["phi1_prev"], True)),
-        "phi2_prev": sp.Piecewise((f.y[2], range_ok), (st["phi2_prev"], True)),
+        "phi1_prev": _changed_reading(f, 1, range_ok),
+        "phi2_prev": _changed_reading(f, 2, range_ok),
         "xn_at_phi1": xn_at_phi[0],
         "xn_at_phi2": xn_at_phi[1],
-        "x_n_prev": sp.Piecewise((f.y[0], range_ok), (st["x_n_prev"], True)),
+        "x_n_prev": _changed_reading(f, 0, range_ok),
         "phi1_at_xn": phi_at_xn[0],
         "phi2_at_xn": phi_at_xn[1],
         "same1": same_phi[0],
@@ -223,6 +254,7 @@ def fault_logic(f: FaultInputs) -> FaultLogic:
     return FaultLogic(
         range_ok=range_ok,
         valid=sp.And(range_ok, jump_ok),
+        reset=sp.And(range_ok, st["n_consec"] >= sp.Float(L["reacquire"])),
         stuck=sp.Or(stuck_enc, frozen_bad),
         flag=flag,
         next_states=next_states,

@@ -48,7 +48,8 @@ class Sensors:
     @property
     def phi_steps(self) -> tuple[float, float]:
         """Encoder quantization steps [rad] (0: continuous)."""
-        return tuple(2.0 * math.pi / c if c > 0 else 0.0 for c in self.enc_counts)  # type: ignore[return-value]
+        c1, c2 = self.enc_counts
+        return (2.0 * math.pi / c1 if c1 > 0 else 0.0, 2.0 * math.pi / c2 if c2 > 0 else 0.0)
 
     @property
     def steps(self) -> tuple[float, float, float]:
@@ -63,9 +64,8 @@ class Sensors:
     @property
     def error_sigma(self) -> tuple[float, float, float]:
         """1-sigma error of a reading of [x_n, phi1, phi2]: noise and quantization (q^2/12)."""
-        return tuple(
-            math.sqrt(s * s + q * q / 12.0) for s, q in zip(self.noise, self.steps, strict=True)
-        )  # type: ignore[return-value]
+        e = [math.sqrt(s * s + q * q / 12.0) for s, q in zip(self.noise, self.steps, strict=True)]
+        return (e[0], e[1], e[2])
 
     def noise_samples(self, n: int, seed: int = 0) -> np.ndarray:
         """White noise of [x_n, phi1, phi2] for n samples (n x 3), quantization not included."""
