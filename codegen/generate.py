@@ -75,7 +75,9 @@ def recovery_context(ctrl: ControllerFunction) -> dict[str, str]:
     rec = ctrl.info.recovery
     limits = ctrl.info.fault_limits
     return {
-        "dwell_ms": f"{1e3 * limits['dwell'] * ctrl.info.Ts:g}",
+        "dwell_ms": "/".join(
+            f"{1e3 * limits[f'dwell_{q}'] * ctrl.info.Ts:g}" for q in ("x_n", "phi1", "phi2")
+        ),
         "frozen_mrad": ", ".join(f"{1e3 * limits[f'frozen_dphi{i}']:.3g}" for i in (1, 2)),
         "outage_full": f"{limits['outage_full']:g}",
         "recovery_hold": f"{rec.hold:d}",
@@ -134,7 +136,7 @@ def render_files(src: Sources) -> dict[str, str]:
             f"{1e3 * fault_limits[f'stuck_travel{i}']:.3g}" for i in (1, 2)
         ),
         "reacquire": f"{fault_limits['reacquire']:g}",
-        "dwell_samples": f"{fault_limits['dwell']:g}",
+        "dwell_samples": f"{fault_limits['dwell_x_n']:g}",
         **recovery_context(src.controller),
         "fault_force_amp": c_double(FAULT_TEST_FORCE),
         "fault_force_w": c_double(math.sqrt(params["k"] / params["m"])),

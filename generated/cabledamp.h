@@ -10,18 +10,19 @@
  * time from the generated *_SZ_* macros.  All functions are reentrant.
  *
  * Model: Eqs. (1)-(6), exact geometry; effects: none; 6 states, 19 parameters
- * Controller: sample time CABLEDAMP_TS = 0.001 s, 23 internal state(s), designed for
+ * Controller: sample time CABLEDAMP_TS = 0.001 s, 28 internal state(s), designed for
  * CABLEDAMP_IO_DELAY = 1 sample(s) from a measurement to the drives.
  *
  * cabledamp_controller_step(y, s) -> (u, s_next, fault).  Fault handling: a sample is a fault
  * when a measurement is not finite or out of range, when the tracker jumps by more than
- * 3 mm against the prediction (an encoder by as much cable length), when an encoder stays
- * unchanged while the tip is estimated to travel more than 0.1 mm, or when the tracker repeats
- * its reading for 5 ms while an encoder moves (it stopped updating).  On a fault u is the
- * preload (cabledamp_controller_u_pre), the observer predicts without the measurement and s stays
- * finite.  After a fault the feedback returns gradually: each faulty sample lowers its share,
- * so that after an outage of 10 samples or more it stays at the preload for 70 valid
- * samples (the observer's error decays) and then ramps back in over 70 samples; a single
+ * 3 mm against the prediction (an encoder by as much cable length), when an encoder reading
+ * stays unchanged for 5/25/25 ms (tracker/encoder 1/encoder 2) or more while the tip is estimated to travel 0.0629, 0.101 mm
+ * from where it was at the reading's last change (several counts of the encoder by the model), or when the
+ * tracker's reading stays unchanged as long while an encoder moves 0.9, 1.1 mrad (several of
+ * its steps; it stopped updating).  On a fault the observer predicts without the measurement, s stays
+ * finite and u fades to the preload (cabledamp_controller_u_pre) with the feedback's share.  After a fault the feedback returns gradually: each faulty sample lowers its share,
+ * so that after an outage of 10 samples or more it stays at the preload for 8 valid
+ * samples (the observer's error decays) and then ramps back in over 8 samples; a single
  * faulty sample costs a share of 0.8.  After 50 faulty samples in a row a lasting
  * tracker offset is accepted.
  * fault = [flag, count]: flag = sum of the CABLEDAMP_FAULT_* bits of this sample (0: valid),

@@ -23,9 +23,14 @@ const casadi_real cabledamp_controller_s0[CABLEDAMP_ALLOC(CABLEDAMP_CONTROLLER_N
     0.0,
     0.0,
     0.0,
-    -0.00015390069196034615,
     0.0,
-    70.0,
+    -0.00015390069196034615,
+    0.04859322220527453,
+    -0.04909445934542613,
+    0.0,
+    0.0,
+    0.0,
+    8.0,
 };
 
 const casadi_real cabledamp_controller_u_pre[CABLEDAMP_CONTROLLER_NU] = { 2.666666666666667, -2.0 };

@@ -72,27 +72,35 @@ extern "C" {
 #define CABLEDAMP_FAULT_FROZEN 8
 
 /* Fault thresholds and the return to feedback after a fault. */
-#define CABLEDAMP_FAULT_FROZEN_DPHI 1e-06 /* rad, encoder change per sample that counts as moving */
-#define CABLEDAMP_FAULT_FROZEN_EPS 1e-12 /* m, a tracker change at most this is a repeated reading */
-#define CABLEDAMP_FAULT_FROZEN_TIME 0.005 /* s, a tracker repeating its reading this long while an encoder moves */
+#define CABLEDAMP_FAULT_DWELL_NOISY 0.005 /* s, the same for a sensor whose noise is at least its step */
+#define CABLEDAMP_FAULT_DWELL_PHI1 25.0 /* samples encoder 1's reading must stay unchanged before it can be stuck */
+#define CABLEDAMP_FAULT_DWELL_PHI2 25.0 /* samples encoder 2's reading must stay unchanged before it can be stuck */
+#define CABLEDAMP_FAULT_DWELL_TIME 0.025 /* s, a reading unchanged for less is never stuck or frozen */
+#define CABLEDAMP_FAULT_DWELL_X_N 5.0 /* samples the tracker reading must stay unchanged before it can be frozen */
+#define CABLEDAMP_FAULT_FROZEN_DPHI1 0.0009003101426926884 /* rad, encoder-1 travel since the tracker last changed that makes it frozen */
+#define CABLEDAMP_FAULT_FROZEN_DPHI2 0.001102432119084266 /* rad, encoder-2 travel since the tracker last changed that makes it frozen */
+#define CABLEDAMP_FAULT_MOTION_SIGMAS 8.0 /* noise sigmas beyond those steps */
+#define CABLEDAMP_FAULT_MOTION_STEPS 3.0 /* reading steps the model must see a sensor move before stuck or frozen */
 #define CABLEDAMP_FAULT_OUTAGE_FULL 10.0 /* faulty samples after which the feedback returns from the full hold */
 #define CABLEDAMP_FAULT_PHI_RANGE 3.0 /* rad, |phi_i - y_op| above this is out of range */
 #define CABLEDAMP_FAULT_REACQUIRE 50.0 /* faulty samples in a row after which a lasting tracker offset is accepted */
+#define CABLEDAMP_FAULT_SAME_PHI1 4.7936899621426287e-05 /* rad, an encoder-1 change below this is an unchanged reading */
+#define CABLEDAMP_FAULT_SAME_PHI2 4.7936899621426287e-05 /* rad, an encoder-2 change below this is an unchanged reading */
+#define CABLEDAMP_FAULT_SAME_X_N 5e-07 /* m, a tracker change below this is an unchanged reading (half a step) */
 #define CABLEDAMP_FAULT_SETTLE_DECAY 0.05 /* observer error fraction the hold after an outage waits for */
-#define CABLEDAMP_FAULT_STUCK_EPS 1e-12 /* rad, an encoder change at most this is 'unchanged' */
-#define CABLEDAMP_FAULT_STUCK_RATE 0.001 /* m/s, estimated tip speed counted as motion */
-#define CABLEDAMP_FAULT_STUCK_TRAVEL 0.0001 /* m, estimated tip travel with an unchanged encoder that makes it stuck */
+#define CABLEDAMP_FAULT_STUCK_TRAVEL1 6.289138546498501e-05 /* m, tip-estimate travel since encoder 1 last changed that makes it stuck */
+#define CABLEDAMP_FAULT_STUCK_TRAVEL2 0.00010075123102066633 /* m, tip-estimate travel since encoder 2 last changed that makes it stuck */
 #define CABLEDAMP_FAULT_X_N_GATE 0.003 /* m, a tracker jump against the prediction above this is a fault */
 #define CABLEDAMP_FAULT_X_N_RANGE 0.02 /* m, |x_n - y_op| above this is out of range */
 #define CABLEDAMP_FAULT_X_RANGE 1.0 /* m, |x| above this is out of range */
 #define CABLEDAMP_FAULT_PHI1_GATE 0.15 /* rad, x_n_gate / r_1 */
 #define CABLEDAMP_FAULT_PHI2_GATE 0.15 /* rad, x_n_gate / r_2 */
-#define CABLEDAMP_RECOVERY_HOLD 70 /* samples at the preload after an outage */
-#define CABLEDAMP_RECOVERY_RAMP 70 /* samples over which the feedback returns */
-#define CABLEDAMP_RECOVERY_DROP 14.0 /* fall of s[recover] per faulty sample */
+#define CABLEDAMP_RECOVERY_HOLD 8 /* samples at the preload after an outage */
+#define CABLEDAMP_RECOVERY_RAMP 8 /* samples over which the feedback returns */
+#define CABLEDAMP_RECOVERY_DROP 1.6 /* fall of s[recover] per faulty sample */
 
 /* Samples over which cabledamp_controller_start hands the current over to the feedback. */
-#define CABLEDAMP_HANDOVER_SAMPLES 70
+#define CABLEDAMP_HANDOVER_SAMPLES 8
 
 /* The internal state s, by name: s[CABLEDAMP_S_<NAME>]. */
 #define CABLEDAMP_S_ZHAT_X_N 0
@@ -107,17 +115,22 @@ extern "C" {
 #define CABLEDAMP_S_X_PREV 9
 #define CABLEDAMP_S_PHI1_PREV 10
 #define CABLEDAMP_S_PHI2_PREV 11
-#define CABLEDAMP_S_STUCK1 12
-#define CABLEDAMP_S_STUCK2 13
+#define CABLEDAMP_S_XN_AT_PHI1 12
+#define CABLEDAMP_S_XN_AT_PHI2 13
 #define CABLEDAMP_S_N_CONSEC 14
 #define CABLEDAMP_S_N_FAULTS 15
-#define CABLEDAMP_S_X_N_REF 16
-#define CABLEDAMP_S_PHI1_REF 17
-#define CABLEDAMP_S_PHI2_REF 18
-#define CABLEDAMP_S_STARTED 19
-#define CABLEDAMP_S_X_N_PREV 20
-#define CABLEDAMP_S_FROZEN 21
-#define CABLEDAMP_S_RECOVER 22
+#define CABLEDAMP_S_N_STUCK 16
+#define CABLEDAMP_S_X_N_REF 17
+#define CABLEDAMP_S_PHI1_REF 18
+#define CABLEDAMP_S_PHI2_REF 19
+#define CABLEDAMP_S_STARTED 20
+#define CABLEDAMP_S_X_N_PREV 21
+#define CABLEDAMP_S_PHI1_AT_XN 22
+#define CABLEDAMP_S_PHI2_AT_XN 23
+#define CABLEDAMP_S_SAME1 24
+#define CABLEDAMP_S_SAME2 25
+#define CABLEDAMP_S_SAME_X_N 26
+#define CABLEDAMP_S_RECOVER 27
 
 /* Initial controller state s0. */
 extern const casadi_real cabledamp_controller_s0[CABLEDAMP_ALLOC(CABLEDAMP_CONTROLLER_NS)];

@@ -47,6 +47,6 @@ int cabledamp_controller_casadi_real_size(void);
 /* Added by cabledamp */
 #define CABLEDAMP_TS 0.001
 #define CABLEDAMP_CONTROLLER_NY 4
-#define CABLEDAMP_CONTROLLER_NS 23
+#define CABLEDAMP_CONTROLLER_NS 28
 #define CABLEDAMP_CONTROLLER_NU 2
 #endif /* CABLEDAMP_CONTROLLER_H */

@@ -28,8 +28,9 @@ from cabledamp.commands.common import (
     params_from,
     write_json,
 )
-from cabledamp.control.pole_design import BASES, embedded_design
+from cabledamp.control.pole_design import BASES, EmbeddedDesign, embedded_design
 from cabledamp.core.errors import InputError
+from cabledamp.core.params import Params
 
 
 def _floats(text: str) -> tuple[float, ...]:
@@ -57,7 +58,46 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="write the parameter set with this design (keys design_f1..3, design_zeta); "
         "'cabledamp generate --params P.toml' embeds it",
     )
+    add_path_option(
+        parser,
+        "--figure",
+        OUTPUT_FILE,
+        metavar="STEM",
+        help="write STEM.png/.svg: the default LQG design's damping against current noise "
+        "(parameter key damping_margin_db moves its choice)",
+    )
     add_json_option(parser)
+
+
+def _noise(params: Params, des: EmbeddedDesign, figure: str | None) -> dict[str, object]:
+    """Print the current noise at rest with the stand's sensors: this placement and the
+    default LQG design (the quietest that meets the criteria); its trade-off figure."""
+    from pathlib import Path
+
+    from cabledamp.control import embedded as em
+    from cabledamp.reports.sensors import noise_line, tradeoff_figure
+
+    placed = em.design_embedded_controller({**params, **des.parameter_keys})
+    lqg = em.design_embedded_controller(params, design="lqg")
+    red = lqg.info.reduction_db or []
+    print("this placement: " + noise_line(placed.info))
+    print(
+        f"the default LQG design (damping_margin_db = {lqg.info.damping_margin_db:g}, "
+        f"{' / '.join(f'{r:.1f}' for r in red)} dB at 5 Hz / resonance / 15 Hz): "
+        + noise_line(lqg.info)
+    )
+    if figure:
+        tradeoff_figure(lqg.info, Path(figure))
+        print(f"wrote {figure}.png: damping against current noise of the LQG family")
+    return {
+        "current_noise": placed.info.current_noise,
+        "lqg": {
+            "weights": lqg.info.weights,
+            "current_noise": lqg.info.current_noise,
+            "reduction_db": red,
+            "damping_margin_db": lqg.info.damping_margin_db,
+        },
+    }
 
 
 def run(args: argparse.Namespace) -> int:
@@ -92,6 +132,7 @@ def run(args: argparse.Namespace) -> int:
     )
     if np.any(np.abs(des.poles_z) >= 1.0):
         raise InputError("--poles", None, "the discrete closed loop is unstable at this Ts")
+    d.update(_noise(params, des, args.figure))
     if args.out:
         chosen = validate({**params, **des.parameter_keys}, str(args.out))
         header = (

@@ -101,7 +101,18 @@ def run(args: argparse.Namespace) -> int:
             bar.update(task, completed=done, description=name[:40])
 
         result = rb.run_box(ctrl, params, box, args.draws, args.seed, step, amplitudes)
-    print(markdown(result, ctrl, None))
-    summary = result.summary()
+    from cabledamp.control.sensor_study import rest_noise
+
+    rest = rest_noise(params, ctrl)
+    print(markdown(result, ctrl, None, rest))
+    summary = {
+        **result.summary(),
+        "current_noise": {
+            **(ctrl.info.current_noise or {}),
+            "measured_std_a": list(rest.std_a),
+            "measured_max_step_a": rest.max_step_a,
+            "measured_false_faults": rest.faults,
+        },
+    }
     write_json(args.json, json.loads(json.dumps(summary, default=float)))
     return 0

@@ -86,9 +86,28 @@ def currents(
     """Step 5: u_pre + share (feedback - u_pre), limited.  On a fault the feedback of the
     predicted state (no measurement update) with the falling share ``shares[1]``: the currents
     fade to the preload over the samples ``recover`` takes to fall, with no step."""
-    Gzf, gzf, Gdu, gdu = update_maps(lin)
     u_pre = lin.u_pre
-    u_raw = [linear_expr(Gdu[i], v, float(u_pre[i] + gdu[i])) for i in range(2)]
+    gains = [lin.M, *(lin.M_without or ())]
+    raw = [_feedback(lin, v, M, friction) for M in gains]
+    Gpred = predicted_map(lin)
+    u_pred = [linear_expr(Gpred[i], v) for i in range(2)]
+    share, fading = shares
+    out = []
+    for i in range(2):
+        pre = sp.Float(u_pre[i])
+        ok = [_limited(pre + share * (r[i] - pre), i, limits) for r in raw]
+        bad = _limited(pre + fading * u_pred[i], i, limits)
+        without = (ok[1], ok[2], ok[3]) if len(ok) == 4 else None
+        out.append(logic.pick(ok[0], bad, without))
+    return out[0], out[1]
+
+
+def _feedback(
+    lin: LinearDesign, v: tuple[sp.Symbol, ...], M: np.ndarray, friction: tuple | None
+) -> list[sp.Expr]:
+    """u_raw of the measurement update with gain M (and the dry-friction compensation)."""
+    Gzf, gzf, Gdu, gdu = update_maps(lin, M)
+    u_raw = [linear_expr(Gdu[i], v, float(lin.u_pre[i] + gdu[i])) for i in range(2)]
     if friction is not None:
         # dry-friction compensation: + tau_ci / k_ti tanh(phid_i / v_f) with the estimated speed
         for i, j in ((0, 4), (1, 5)):
@@ -96,15 +115,7 @@ def currents(
             u_raw[i] = u_raw[i] + sp.Float(float(friction[i])) * sp.tanh(
                 speed / sp.Float(FRICTION_SPEED)
             )
-    Gpred = predicted_map(lin)
-    u_pred = [linear_expr(Gpred[i], v) for i in range(2)]
-    share, fading = shares
-    out = []
-    for i in range(2):
-        pre = sp.Float(u_pre[i])
-        ok, bad = pre + share * (u_raw[i] - pre), pre + fading * u_pred[i]
-        out.append(logic.pick(_limited(ok, i, limits), _limited(bad, i, limits)))
-    return out[0], out[1]
+    return u_raw
 
 
 def _limited(u: sp.Expr, i: int, limits: dict[str, float]) -> sp.Expr:
@@ -122,10 +133,13 @@ def predicted_map(lin: LinearDesign) -> np.ndarray:
     return np.hstack([-Kza, np.zeros((2, 3)), -lin.K_u])
 
 
-def update_maps(lin: LinearDesign) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """zf = Gzf v + gzf (measurement update) and u_raw - u_pre = Gdu v + gdu on
-    v = [zhat, y_rel, u_way]."""
-    obs, nd, M = lin.observer, lin.n_delay, lin.M
+def update_maps(
+    lin: LinearDesign, M: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """zf = Gzf v + gzf (measurement update with gain ``M``, default the design's) and
+    u_raw - u_pre = Gdu v + gdu on v = [zhat, y_rel, u_way]."""
+    obs, nd = lin.observer, lin.n_delay
+    M = lin.M if M is None else M
     na, n = len(obs.states), len(lin.plant.model.states)
     Ge = np.hstack([-obs.C, np.eye(3), np.zeros((3, 2 * nd))])
     ge = -lin.y_op[:3]
@@ -148,32 +162,31 @@ def observer_next(
     obs, nd, Ts = lin.observer, lin.n_delay, lin.sampled.dt
     Aa, Ba = obs.A, obs.B
     na = len(obs.states)
-    Gzf, gzf, _, _ = update_maps(lin)
     y_x, x_prev = cart
     e_cart, e_speed = obs.disturbance("x"), obs.disturbance("xd")
     ex, exp_ = e_cart + e_speed / Ts, -e_speed / Ts
-    Hok, hok = Aa @ Gzf, Aa @ gzf
     Hbad = Aa @ np.hstack([np.eye(na), np.zeros((na, 3 + 2 * nd))])
-    Gre, gre = restart_map(lin)
-    Hre, hre = Aa @ Gre, Aa @ gre
+    # the updates: with every sensor, without encoder 1, 2, both, and the restart
+    maps = [update_maps(lin, M)[:2] for M in (lin.M, *(lin.M_without or ()))]
+    maps.append(restart_map(lin))
+    H = [(Aa @ G, Aa @ g) for G, g in maps]
     if nd:
-        Hok[:, na + 3 + 2 * (nd - 1) :] += Ba
+        for Hk, _ in H:
+            Hk[:, na + 3 + 2 * (nd - 1) :] += Ba
         Hbad[:, na + 3 + 2 * (nd - 1) :] += Ba
-        Hre[:, na + 3 + 2 * (nd - 1) :] += Ba
     out: list[sp.Expr] = []
     for i in range(na):
-        ok_i = linear_expr(
-            np.concatenate([Hok[i], [ex[i], exp_[i]]]), v + (y_x, x_prev), float(hok[i])
-        )
+        rows = [
+            linear_expr(np.concatenate([Hk[i], [ex[i], exp_[i]]]), v + (y_x, x_prev), float(h[i]))
+            for Hk, h in H
+        ]
         bad_i = linear_expr(np.concatenate([Hbad[i], [e_cart[i]]]), v + (x_prev,))
-        re_i = linear_expr(
-            np.concatenate([Hre[i], [ex[i], exp_[i]]]), v + (y_x, x_prev), float(hre[i])
-        )
         if nd == 0:
             ba, _ = snap_zeros(Ba[i])
             push = sp.Float(float(ba[0])) * du[0] + sp.Float(float(ba[1])) * du[1]
-            ok_i, re_i = ok_i + push, re_i + push
-        out.append(logic.pick_reset(ok_i, re_i, bad_i))
+            rows = [r + push for r in rows]
+        without = (rows[1], rows[2], rows[3]) if len(rows) == 5 else None
+        out.append(logic.pick(rows[0], bad_i, without, reset=rows[-1]))
     way = v[na + 3 :]
     return out + (du + list(way[: 2 * (nd - 1)]) if nd else [])
 
@@ -231,6 +244,8 @@ def controller_pieces(
     s_next += [logic.pick(y_x, st["x_prev"]), nxt["phi1_prev"], nxt["phi2_prev"]]
     s_next += [nxt["xn_at_phi1"], nxt["xn_at_phi2"], logic.pick(ZERO, st["n_consec"] + 1)]
     s_next.append(st["n_faults"] + bad)
+    left_out = logic.pick(ZERO, ZERO, (ONE, ONE, ONE))  # a valid sample, an encoder stuck
+    s_next.append(st["n_stuck"] + left_out)
     # start-up: the first valid sample is the operating point (the encoders count from where
     # the stand rests, and a stand resting elsewhere than the model's x_op gets no step)
     first = sp.And(st["started"] < sp.Float(0.5), logic.range_ok)

@@ -101,8 +101,11 @@ def observer_model(disc: LinearModel, leak: float = 1.0) -> LinearModel:
     )
 
 
-def kalman_gain(obs: LinearModel, noise: dict[str, float]) -> tuple[np.ndarray, np.ndarray]:
-    """Steady-state Kalman filter (current form) on the observer model: gain M and prior P.
+def kalman_gain(
+    obs: LinearModel, noise: dict[str, float], keep: tuple[int, ...] = (0, 1, 2)
+) -> tuple[np.ndarray, np.ndarray]:
+    """Steady-state Kalman filter (current form) on the observer model: gain M and prior P;
+    ``keep``: the measured channels [x_n, phi1, phi2] it uses (M's other columns zero).
 
     scipy's `solve_discrete_are`: python-control's dlqe refuses valid stands (its symmetry test
     of G Q G^T allows one eps absolute, less than the product's rounding on some stands).
@@ -111,10 +114,13 @@ def kalman_gain(obs: LinearModel, noise: dict[str, float]) -> tuple[np.ndarray, 
     G = np.hstack([obs.B, np.eye(n)[:, [obs.states.index("w")]]])  # current errors, dw
     Qn = np.diag([noise["sigma_i"] ** 2, noise["sigma_i"] ** 2, noise["sigma_dw"] ** 2])
     Qd = G @ Qn @ G.T
-    Rn = np.diag([noise["sigma_xn"] ** 2, noise["sigma_phi1"] ** 2, noise["sigma_phi2"] ** 2])
-    P = sla.solve_discrete_are(obs.A.T, obs.C.T, Qd, Rn)
+    sig = np.array([noise["sigma_xn"], noise["sigma_phi1"], noise["sigma_phi2"]])[list(keep)]
+    Rn = np.diag(sig**2)
+    C = obs.C[list(keep)]
+    P = sla.solve_discrete_are(obs.A.T, C.T, Qd, Rn)
     P = 0.5 * (P + P.T)
-    M = P @ obs.C.T @ np.linalg.inv(obs.C @ P @ obs.C.T + Rn)
+    M = np.zeros((n, obs.C.shape[0]))
+    M[:, list(keep)] = P @ C.T @ np.linalg.inv(C @ P @ C.T + Rn)
     return M, P
 
 
@@ -227,6 +233,9 @@ class LinearDesign:
     K_d: np.ndarray  # feedback on [plant states, commands on their way]
     M: np.ndarray  # Kalman gain, current form
     P: np.ndarray  # the Kalman filter's prior covariance
+    # the gains without encoder 1, without encoder 2, without both (stuck encoders left out of
+    # the update)
+    M_without: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     @property
     def K_z(self) -> np.ndarray:

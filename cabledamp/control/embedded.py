@@ -451,7 +451,8 @@ def _linear_design(
     leak = 1.0 if not force_leak_s else float(np.exp(-Ts / force_leak_s))
     obs = observer_model(disc, leak)
     M, P = kalman_gain(obs, noise)
-    lin = LinearDesign(plant, disc, obs, nd, op.u, fb.K_aug, M, P)
+    without = tuple(kalman_gain(obs, noise, keep)[0] for keep in ((0, 2), (0, 1), (0,)))
+    lin = LinearDesign(plant, disc, obs, nd, op.u, fb.K_aug, M, P, without)  # type: ignore[arg-type]  # three gains
     if np.max(np.abs(observer_poles(lin))) >= 1.0:
         raise RuntimeError("Kalman observer is not stable; check the noise model")
     choice = None

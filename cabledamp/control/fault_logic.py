@@ -157,20 +157,34 @@ class FaultLogic:
 
     range_ok: sp.Basic  # every measurement finite and in range
     valid: sp.Basic  # in range and no jump
-    stuck: sp.Basic  # an encoder stuck or the tracker frozen
+    stuck: sp.Basic  # the tracker frozen: the sample is a fault
     reset: sp.Basic  # a valid sample after ``reacquire`` faults in a row: restart the estimate
+    stuck_encoder: tuple[sp.Basic, sp.Basic]  # encoder 1, 2 stuck: left out of the update
     flag: sp.Expr  # sum of `FAULT_BITS` of this sample
     next_states: dict[str, sp.Expr]  # phi_prev, xn_at_phi, x_n_prev, phi_at_xn
 
-    def pick_reset(self, ok: sp.Expr, reset: sp.Expr, faulty: sp.Expr) -> sp.Expr:
-        """As `pick`, with ``reset`` on the valid sample that ends a long run of faults."""
-        return sp.Piecewise(
-            (faulty, self.stuck), (reset, self.reset), (ok, self.valid), (faulty, True)
-        )
-
-    def pick(self, ok: sp.Expr, faulty: sp.Expr) -> sp.Expr:
-        """``ok`` on a valid sample, ``faulty`` on a fault (NaN-safe order, no negation)."""
-        return sp.Piecewise((faulty, self.stuck), (ok, self.valid), (faulty, True))
+    def pick(
+        self,
+        ok: sp.Expr,
+        faulty: sp.Expr,
+        without: tuple[sp.Expr, sp.Expr, sp.Expr] | None = None,
+        reset: sp.Expr | None = None,
+    ) -> sp.Expr:
+        """``ok`` on a valid sample, ``faulty`` on a fault (NaN-safe order, no negation);
+        ``without`` = (encoder 1 stuck, encoder 2 stuck, both) on a valid sample with those
+        encoders stuck, ``reset`` on the valid sample that ends a long run of faults."""
+        pieces = [(faulty, self.stuck)]
+        if reset is not None:
+            pieces.append((reset, self.reset))
+        if without is not None:
+            s1, s2 = self.stuck_encoder
+            pieces += [
+                (without[2], sp.And(self.valid, s1, s2)),
+                (without[0], sp.And(self.valid, s1)),
+                (without[1], sp.And(self.valid, s2)),
+            ]
+        pieces += [(ok, self.valid), (faulty, True)]
+        return sp.Piecewise(*pieces)
 
 
 def _changed_reading(f: FaultInputs, j: int, range_ok: sp.Basic) -> sp.Expr:
@@ -255,7 +269,8 @@ def fault_logic(f: FaultInputs) -> FaultLogic:
         range_ok=range_ok,
         valid=sp.And(range_ok, jump_ok),
         reset=sp.And(range_ok, st["n_consec"] >= sp.Float(L["reacquire"])),
-        stuck=sp.Or(stuck_enc, frozen_bad),
+        stuck=frozen_bad,
+        stuck_encoder=(stuck_bad[0], stuck_bad[1]),
         flag=flag,
         next_states=next_states,
     )

@@ -155,7 +155,7 @@ def with_feedback(lin: LinearDesign, weights: dict[str, float]) -> LinearDesign:
     Aaug, Baug = delay_augmented(lin.sampled.A, lin.sampled.B, lin.n_delay)
     K = lqr_gain(Aaug, Baug, len(lin.plant.model.states), weights)
     return LinearDesign(
-        lin.plant, lin.sampled, lin.observer, lin.n_delay, lin.u_pre, K, lin.M, lin.P
+        lin.plant, lin.sampled, lin.observer, lin.n_delay, lin.u_pre, K, lin.M, lin.P, lin.M_without
     )
 
 

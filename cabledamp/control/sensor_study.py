@@ -33,6 +33,7 @@ class Run:
     x_n: np.ndarray  # the true tip position, m
     faults: np.ndarray  # faulty samples counted so far, per sample
     phi: np.ndarray  # the true drive angles (N x 2), rad
+    stuck: np.ndarray  # samples with an encoder left out as stuck so far, per sample
 
     @property
     def max_step_a(self) -> float:
@@ -41,8 +42,8 @@ class Run:
 
     @property
     def n_faults(self) -> int:
-        """Samples flagged faulty."""
-        return int(self.faults[-1])
+        """Samples flagged faulty, or with an encoder taken as stuck."""
+        return int(self.faults[-1] + self.stuck[-1])
 
 
 def run(
@@ -73,8 +74,9 @@ def run(
         meas_override=override,
     )
     faults = res.s[:, ctrl.s_names.index("n_faults")]
+    stuck = res.s[:, ctrl.s_names.index("n_stuck")]
     phi = np.column_stack([res.traj["phi1"], res.traj["phi2"]])
-    return Run(res.t, res.u, res.x_n, faults, phi)
+    return Run(res.t, res.u, res.x_n, faults, phi, stuck)
 
 
 @dataclass(frozen=True)
@@ -136,7 +138,7 @@ def stuck_encoder(
     held = quantize(free.phi[k0 - 1, drive - 1 : drive], step)[0]
     over = _held(params, free, drive, k0, len(free.t) - k0, float(held))
     r = run(params, ctrl, seconds, force, override=over)
-    flagged = np.nonzero(np.diff(r.faults[k0 - 1 :]) > 0)[0]
+    flagged = np.nonzero(np.diff(r.faults[k0 - 1 :] + r.stuck[k0 - 1 :]) > 0)[0]
     after = float(flagged[0] * ctrl.Ts) if flagged.size else float("inf")
     span = free.phi[k0 : k0 + int(0.3 / ctrl.Ts), drive - 1]
     counts = float((span.max() - span.min()) / step) if step > 0 else float("inf")

@@ -16,7 +16,7 @@ import numpy as np
 # blocks of the internal state after the estimate and the commands on their way
 CART_STATES: tuple[str, ...] = ("x_prev",)  # the cart's last position (velocity difference)
 FAULT_STATES: tuple[str, ...] = ("phi1_prev", "phi2_prev", "xn_at_phi1", "xn_at_phi2", "n_consec")
-COUNT_STATES: tuple[str, ...] = ("n_faults",)
+COUNT_STATES: tuple[str, ...] = ("n_faults", "n_stuck")
 START_STATES: tuple[str, ...] = ("x_n_ref", "phi1_ref", "phi2_ref", "started")
 SUPERVISION_STATES: tuple[str, ...] = (
     "x_n_prev",
@@ -34,12 +34,12 @@ class StateLayout:
     """The internal state s of the embedded controller, by name.
 
     s = [zhat (the plant-state estimate), what (tip force), the commands on their way
-    u_{k-1} .. u_{k-n_delay} (two each), x_prev, the fault states (previous encoder readings,
-    the tip estimate at each encoder reading's last change, consecutive faults), the fault
-    count, the start-up references and started, the tracker supervision (last valid reading,
-    the encoder readings at its last change, the samples each reading has stayed unchanged,
-    the feedback's recovery)].  Only the estimate, the
-    commands on their way and x_prev take part in the linear loop (`linear`).
+    u_{k-1} .. u_{k-n_delay} (two each), x_prev, the fault states (the encoder readings at
+    their last change, the tip estimate then, consecutive faults), the fault count, the
+    samples with an encoder left out as stuck, the start-up references and started, the
+    tracker supervision (its reading at its last change, the encoder readings then, the
+    samples each reading has stayed unchanged, the feedback's recovery)].  Only the
+    estimate, the commands on their way and x_prev take part in the linear loop (`linear`).
     """
 
     plant_states: tuple[str, ...]

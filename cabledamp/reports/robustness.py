@@ -9,16 +9,24 @@ import numpy as np
 
 from cabledamp.control import embedded as em
 from cabledamp.control import robustness as rb
+from cabledamp.control.sensor_study import RestNoise
 from cabledamp.core.fileio import write_atomic
 from cabledamp.core.params import Params
+from cabledamp.reports.sensors import noise_line
 
 
 def _f(v: float, fmt: str = ".3g") -> str:
     return "inf" if not np.isfinite(v) else format(v, fmt)
 
 
-def markdown(run: rb.BoxRun, ctrl: em.EmbeddedController, figure: str | None) -> str:
-    """Margins table, case table, worst cases (figure: the report's worst-case plot)."""
+def markdown(
+    run: rb.BoxRun,
+    ctrl: em.EmbeddedController,
+    figure: str | None,
+    rest: RestNoise | None = None,
+) -> str:
+    """Margins table, case table, worst cases (figure: the report's worst-case plot); the
+    current noise at rest with the stand's sensors (``rest``: as measured in the loop)."""
     info = ctrl.info
     head = ["`cabledamp robustness` runs the whole box (`--box B.toml`, `--draws N`).", ""]
     L = [
@@ -26,6 +34,7 @@ def markdown(run: rb.BoxRun, ctrl: em.EmbeddedController, figure: str | None) ->
         f"Embedded controller: design {info.design}, {info.feedback_method}; "
         f"I/O delay {ctrl.n_delay} sample(s) at Ts = {ctrl.Ts * 1e3:g} ms.",
         "",
+        *([noise_line(info, rest), ""] if info.current_noise else []),
         "Margins (loop broken at each drive input and at the tracker; python-control "
         "`stability_margins` on the frequency response, `disk_margins` with skew 0):",
         "",
