@@ -75,6 +75,7 @@ def _noise(params: Params, des: EmbeddedDesign, figure: str | None) -> dict[str,
     from pathlib import Path
 
     from cabledamp.control import embedded as em
+    from cabledamp.control.quiet_design import CRITERIA_HZ
     from cabledamp.reports.sensors import noise_line, tradeoff_figure
 
     placed = em.design_embedded_controller({**params, **des.parameter_keys})
@@ -83,7 +84,7 @@ def _noise(params: Params, des: EmbeddedDesign, figure: str | None) -> dict[str,
     print("this placement: " + noise_line(placed.info))
     print(
         f"the default LQG design (damping_margin_db = {lqg.info.damping_margin_db:g}, "
-        f"{' / '.join(f'{r:.1f}' for r in red)} dB at 5 Hz / resonance / 15 Hz): "
+        f"{' / '.join(f'{r:.1f}' for r in red)} dB at {' / '.join(CRITERIA_HZ)}): "
         + noise_line(lqg.info)
     )
     if figure:

@@ -158,7 +158,8 @@ class FaultLogic:
     range_ok: sp.Basic  # every measurement finite and in range
     valid: sp.Basic  # in range and no jump
     stuck: sp.Basic  # the tracker frozen: the sample is a fault
-    reset: sp.Basic  # a valid sample after ``reacquire`` faults in a row: restart the estimate
+    reset: sp.Basic  # after ``reacquire`` faults in a row, a sample still beyond the gate:
+    # restart the estimate from it
     stuck_encoder: tuple[sp.Basic, sp.Basic]  # encoder 1, 2 stuck: left out of the update
     flag: sp.Expr  # sum of `FAULT_BITS` of this sample
     next_states: dict[str, sp.Expr]  # phi_prev, xn_at_phi, x_n_prev, phi_at_xn
@@ -244,6 +245,12 @@ def fault_logic(f: FaultInputs) -> FaultLogic:
         st["n_consec"] >= sp.Float(L["reacquire"]),
         st["started"] < sp.Float(0.5),
     )
+    # an innovation beyond its gate (the values are finite where range_ok holds)
+    beyond = sp.Or(
+        sp.Abs(e0) >= sp.Float(L["x_n_gate"]),
+        sp.Abs(e1) >= sp.Float(f.phi_gate[0]),
+        sp.Abs(e2) >= sp.Float(f.phi_gate[1]),
+    )
     xn_at_phi, same_phi, stuck_bad = _stuck_encoders(f)
     phi_at_xn, same_x_n, frozen_bad = _frozen_tracker(f, range_ok)
     stuck_enc = sp.Or(*stuck_bad)
@@ -268,7 +275,7 @@ def fault_logic(f: FaultInputs) -> FaultLogic:
     return FaultLogic(
         range_ok=range_ok,
         valid=sp.And(range_ok, jump_ok),
-        reset=sp.And(range_ok, st["n_consec"] >= sp.Float(L["reacquire"])),
+        reset=sp.And(range_ok, st["n_consec"] >= sp.Float(L["reacquire"]), beyond),
         stuck=frozen_bad,
         stuck_encoder=(stuck_bad[0], stuck_bad[1]),
         flag=flag,

@@ -27,9 +27,10 @@ from cabledamp.control.discrete_design import (
     lqr_gain,
 )
 
-# the reductions the embedded design must reach [dB] at 5 Hz, the beam's resonance, 15 Hz
-CRITERIA_HZ: tuple[str, ...] = ("5", "resonance", "15")
-CRITERIA_DB: tuple[float, float, float] = (10.0, 20.0, 10.0)
+# the reductions the embedded design must reach [dB] at 2 Hz (the lower end of the band of
+# `cabledamp robustness`), 5 Hz, the beam's resonance and 15 Hz
+CRITERIA_HZ: tuple[str, ...] = ("2 Hz", "5 Hz", "resonance", "15 Hz")
+CRITERIA_DB: tuple[float, ...] = (10.0, 10.0, 20.0, 10.0)
 
 # the LQR family searched: q_x [1/m^2] and q_v [s^2/m^2], r = 1 [1/A^2]
 Q_X_GRID: tuple[float, ...] = tuple(10.0 ** (5.0 + k / 8.0) for k in range(33))  # 1e5..1e9
@@ -42,7 +43,7 @@ class LoopFigures:
 
     current_std: tuple[float, float]  # A, std of i1, i2 at rest
     step_std: tuple[float, float]  # A, std of the change of i1, i2 per sample
-    reduction_db: tuple[float, float, float]  # at 5 Hz, the resonance, 15 Hz (positive: less)
+    reduction_db: tuple[float, ...]  # at `CRITERIA_HZ` (positive: below the beam alone)
     stable: bool
 
     @property
@@ -71,8 +72,9 @@ class WeightChoice:
         how = "the quietest design" if self.meets else "no design of the family met; the closest"
         return (
             f"{how} of the LQR family (q_x, q_v on a grid) with {self.margin_db:g} dB beyond "
-            f"the criteria: {r[0]:.1f} / {r[1]:.1f} / {r[2]:.1f} dB at 5 Hz / resonance / "
-            f"15 Hz, current noise at rest {1e3 * self.figures.noise:.1f} mA (linear)"
+            f"the criteria: {' / '.join(f'{v:.1f}' for v in r)} dB at "
+            f"{' / '.join(CRITERIA_HZ)}, current noise at rest "
+            f"{1e3 * self.figures.noise:.1f} mA (linear)"
         )
 
 
@@ -131,8 +133,8 @@ def _response(loop: _Loop, lin: LinearDesign, f_hz: np.ndarray) -> np.ndarray:
 
 
 def criteria_hz(beam_hz: float) -> np.ndarray:
-    """The frequencies of the criteria: 5 Hz, the beam's resonance, 15 Hz."""
-    return np.array([5.0, beam_hz, 15.0])
+    """The frequencies of the criteria (`CRITERIA_HZ`)."""
+    return np.array([2.0, 5.0, beam_hz, 15.0])
 
 
 def loop_figures(
@@ -143,11 +145,11 @@ def loop_figures(
     loop = _closed(lin)
     stable = bool(np.max(np.abs(np.linalg.eigvals(loop.A))) < 1.0)
     if not stable:
-        return LoopFigures((np.inf, np.inf), (np.inf, np.inf), (-np.inf,) * 3, False)
+        return LoopFigures((np.inf, np.inf), (np.inf, np.inf), (-np.inf,) * 4, False)
     std, step = _noise(loop, sigma)
     H = _response(loop, lin, criteria_hz(beam_hz))
     red = 20.0 * np.log10(np.abs(beam) / np.abs(H))
-    return LoopFigures(std, step, (float(red[0]), float(red[1]), float(red[2])), True)
+    return LoopFigures(std, step, tuple(float(r) for r in red), True)
 
 
 def with_feedback(lin: LinearDesign, weights: dict[str, float]) -> LinearDesign:

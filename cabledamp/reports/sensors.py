@@ -11,12 +11,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from cabledamp.control.quiet_design import CRITERIA_DB, CRITERIA_HZ
 from cabledamp.control.sensor_study import RestNoise
 from cabledamp.core.controller_info import ControllerInfo
 from cabledamp.reports.plots import plt, save_figure
-
-LABELS = ("5 Hz", "resonance", "15 Hz")
-CRITERIA_DB = (10.0, 20.0, 10.0)
 
 
 def tradeoff_figure(info: ControllerInfo, stem: Path) -> list[Path]:
@@ -25,7 +23,7 @@ def tradeoff_figure(info: ControllerInfo, stem: Path) -> list[Path]:
         return []
     chosen_q_v = info.weights["q_v"] if info.weights else None
     rows = [r for r in info.tradeoff if r["q_v"] == chosen_q_v]
-    fig, axes = plt.subplots(1, 3, figsize=(11, 3.6), sharex=True)
+    fig, axes = plt.subplots(1, len(CRITERIA_HZ), figsize=(14, 3.6), sharex=True)
     std = [1e3 * float(r["std_a"]) for r in rows]
     noise = info.current_noise or {}
     here = 1e3 * max(noise.get("std_a", [float("nan")]))
@@ -35,7 +33,7 @@ def tradeoff_figure(info: ControllerInfo, stem: Path) -> list[Path]:
         ax.axhline(CRITERIA_DB[k], color="k", lw=0.8, ls="--", label="criterion")
         if info.reduction_db:
             ax.plot([here], [info.reduction_db[k]], "r*", ms=12, label="chosen")
-        ax.set_title(f"reduction at {LABELS[k]}")
+        ax.set_title(f"reduction at {CRITERIA_HZ[k]}")
         ax.set_xlabel("current noise at rest, std [mA]")
         ax.set_xscale("log")
         ax.grid(True, which="both", alpha=0.3)
