@@ -42,6 +42,8 @@ FAULT_LIMITS: dict[str, float] = {
 FAULT_BITS: dict[str, int] = {"range": 1, "jump": 2, "stuck": 4, "frozen": 8}
 
 ONE, ZERO = sp.Float(1.0), sp.Float(0.0)
+# the unchanged-samples count of an encoder found stuck: it stays stuck until its reading changes
+STUCK_LATCH = 1e9
 
 
 @dataclass(frozen=True)
@@ -196,20 +198,30 @@ def _changed_reading(f: FaultInputs, j: int, range_ok: sp.Basic) -> sp.Expr:
     return sp.Piecewise((f.y[j], moved), (prev, True))
 
 
-def _stuck_encoders(f: FaultInputs) -> tuple[list[sp.Expr], list[sp.Expr], list[sp.Basic]]:
+def _stuck_encoders(
+    f: FaultInputs, range_ok: sp.Basic
+) -> tuple[list[sp.Expr], list[sp.Expr], list[sp.Basic]]:
     """The tip estimate at each encoder reading's last change, and whether the tip has since
     travelled so far that the unchanged reading is stuck (`ResolutionLimits`); the samples
-    each reading has stayed unchanged."""
+    each reading has stayed unchanged.  Only samples with every reading valid count: during a
+    dropout the tip estimate is a prediction."""
     st, res = f.states, f.resolution
     at_change, counts, bad = [], [], []
     for i in (1, 2):
         same = _small(f.y[i] - st[f"phi{i}_prev"], res.same_phi[i - 1])
         ref = st[f"xn_at_phi{i}"]
-        at_change.append(sp.Piecewise((ref, same), (f.tip_estimate, True)))
+        kept = sp.And(range_ok, same)  # a fault starts the test afresh
+        at_change.append(sp.Piecewise((ref, kept), (f.tip_estimate, True)))
         travel = sp.Abs(f.tip_estimate - ref) >= sp.Float(res.stuck_travel[i - 1])
         count = st[f"same{i}"]
-        counts.append(sp.Piecewise((count + ONE, same), (ZERO, True)))
-        bad.append(sp.And(same, travel, count + ONE >= sp.Float(res.dwell[i])))
+        latched = count >= sp.Float(STUCK_LATCH)  # stuck until the reading changes
+        stuck = sp.And(
+            range_ok, same, sp.Or(sp.And(travel, count + ONE >= sp.Float(res.dwell[i])), latched)
+        )
+        counts.append(
+            sp.Piecewise((sp.Float(STUCK_LATCH), stuck), (count + ONE, kept), (ZERO, True))
+        )
+        bad.append(stuck)
     return at_change, counts, bad
 
 
@@ -251,7 +263,7 @@ def fault_logic(f: FaultInputs) -> FaultLogic:
         sp.Abs(e1) >= sp.Float(f.phi_gate[0]),
         sp.Abs(e2) >= sp.Float(f.phi_gate[1]),
     )
-    xn_at_phi, same_phi, stuck_bad = _stuck_encoders(f)
+    xn_at_phi, same_phi, stuck_bad = _stuck_encoders(f, range_ok)
     phi_at_xn, same_x_n, frozen_bad = _frozen_tracker(f, range_ok)
     stuck_enc = sp.Or(*stuck_bad)
     flag = (

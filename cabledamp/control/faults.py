@@ -22,7 +22,8 @@ from cabledamp.core.sensors import Sensors, quantize
 
 FAULT_KINDS: tuple[str, ...] = ("nan", "inf", "-inf", "range", "jump", "frozen")
 JUMP_M = 0.01  # m, the tracker's jump of a "jump" fault
-BACK_TOL_A = 0.02  # A, currents within this of the loop without the fault count as back
+BACK_TOL_A = 0.02  # A, currents within this of the loop without the fault count as back (with
+# sensor noise: this and three times the fault-free run's current std)
 LIMIT_TOL_A = 1e-6  # A, a current within this of a bound is at it
 
 # the stands the faults are studied on: nominal and two corners of the default box (one more
@@ -66,6 +67,8 @@ class FaultResponse:
     ref_max_step_a: float  # the same in the loop without the fault (sensor noise) [A]
     back_after_s: float  # from the fault's last sample until the currents stay back [s]
     flagged: int  # samples the controller counted as faulty
+    left_out: int = 0  # samples with an encoder left out of the update as stuck
+    tip_rms_ratio: float = 1.0  # RMS of x_n over the last second against the fault-free run
 
 
 def sensor_noise(params: Params, n: int, seed: int = 0) -> np.ndarray:
@@ -155,11 +158,17 @@ def fault_response(
     )
     dev = np.abs(res.u - ref.u).max(axis=1)
     k_end = fault.first(Ts) + fault.samples
-    late = np.nonzero(dev > BACK_TOL_A)[0]
+    # with the sensors' noise and rounding two runs part by that noise: back is within it
+    noise_a = 3.0 * float(np.std(ref.u[len(ref.u) // 2 :], axis=0).max()) if noisy else 0.0
+    late = np.nonzero(dev > BACK_TOL_A + noise_a)[0]
     back = 0.0 if late.size == 0 else max(0.0, (late[-1] + 1 - k_end) * Ts)
     if not np.all(np.isfinite(res.u)):
         back = float("inf")
     n_faults = res.s[-1, ctrl.s_names.index("n_faults")]
+    left_out = res.s[-1, ctrl.s_names.index("n_stuck")] if "n_stuck" in ctrl.s_names else 0.0
+    last = res.t >= res.t[-1] - 1.0
+    rms = float(np.sqrt(np.mean((res.x_n[last] - res.x_n[last].mean()) ** 2)))
+    ref_rms = float(np.sqrt(np.mean((ref.x_n[last] - ref.x_n[last].mean()) ** 2)))
     return FaultResponse(
         fault=fault,
         max_deviation_a=float(dev.max()),
@@ -168,4 +177,6 @@ def fault_response(
         ref_max_step_a=float(np.abs(np.diff(ref.u, axis=0)).max()),
         back_after_s=float(back),
         flagged=int(n_faults) if np.isfinite(n_faults) else -1,
+        left_out=int(left_out) if np.isfinite(left_out) else -1,
+        tip_rms_ratio=rms / ref_rms if ref_rms > 0 else float("nan"),
     )

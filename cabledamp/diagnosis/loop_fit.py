@@ -26,6 +26,7 @@ from cabledamp.control.embedded_loop import (
     embedded_loop,
 )
 from cabledamp.core.params import Params
+from cabledamp.core.sensors import Sensors, quantize
 from cabledamp.derivation.effects import active_effects, build_model
 from cabledamp.derivation.model import Model
 from cabledamp.diagnosis import refit
@@ -40,7 +41,7 @@ from cabledamp.diagnosis.outputs import NUMERICAL_ERRORS, modal_to_physical
 from cabledamp.numerics.signals import white_level
 from cabledamp.numerics.simulate import Trajectory, cable_forces, measured_x_n
 
-CURRENT_SENSOR_SHARE = 0.1  # the current readings' own noise: at most this share of their white RMS
+CURRENT_SENSOR_SHARE = 0.5  # the current readings' own noise: at most this share of their white RMS
 NOISE_SEEDS = (101, 202)  # the realizations of sensor noise the noise model averages
 # RK4 sub-steps per sample of the fits' loop: against 4 the outputs differ by < 0.1 % of the
 # noise floor (bundled stand, with a current-loop lag, with a 46 Hz second mode), at 0.4 of
@@ -92,7 +93,10 @@ class LoopSimulator:
         return self._loops[key]
 
     def _run(
-        self, params: Params, sensor_noise: np.ndarray | None
+        self,
+        params: Params,
+        sensor_noise: np.ndarray | None,
+        steps: tuple[float, float, float] = (0.0, 0.0, 0.0),
     ) -> tuple[Model, Trajectory, np.ndarray]:
         model, loop = self._loop(params)
         rec = self.rec
@@ -105,15 +109,22 @@ class LoopSimulator:
         def force(tt: np.ndarray) -> np.ndarray:
             return np.interp(tt, rec.t - rec.t[0], rec.w)
 
-        run = loop.run(params, n, force, None, MeasurementChanges(sensor_noise, values, mask))
+        changes = MeasurementChanges(sensor_noise, values, mask, steps)
+        run = loop.run(params, n, force, None, changes)
         self.runs += 1
         traj = Trajectory(rec.t - rec.t[0], run.x, tuple(str(s) for s in model.states))
         return model, traj, run.u
 
-    def channels(self, params: Params, sensor_noise: np.ndarray | None = None) -> np.ndarray:
+    def channels(
+        self,
+        params: Params,
+        sensor_noise: np.ndarray | None = None,
+        steps: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    ) -> np.ndarray:
         """The recorded channels the model gives (N x 5, CHANNELS), drift not yet removed;
-        ``sensor_noise`` (N x 3) is what the controller's x_n, phi1, phi2 readings carry."""
-        model, traj, u = self._run(params, sensor_noise)
+        ``sensor_noise`` (N x 3) is what the controller's x_n, phi1, phi2 readings carry
+        before they are rounded to ``steps`` (the sensors', `Sensors.steps`)."""
+        model, traj, u = self._run(params, sensor_noise, steps)
         out = np.column_stack(
             [measured_x_n(model, params, traj), traj["phi1"], traj["phi2"], u[:, 0], u[:, 1]]
         )
@@ -149,18 +160,23 @@ class NoiseModel:
 def noise_model(sim: LoopSimulator, params: Params, clean: np.ndarray) -> NoiseModel:
     """The noise model of the record with the model ``params`` (its clean outputs ``clean``).
 
-    The current readings' own noise cannot be told apart from the much larger noise the loop
-    feeds into them (their white levels differ by a fraction of a percent of either); it is
-    taken as the part of their white level the loop does not explain, at most
-    `CURRENT_SENSOR_SHARE` of it."""
+    The current readings' own noise is hard to tell apart from the noise the loop feeds into
+    them; it is taken as the part of their white level the loop does not explain, at most
+    `CURRENT_SENSOR_SHARE` of it.  The sensors' readings are rounded to their steps as the
+    stand's were (`Sensors.steps`), the white noise fed before the rounding the record's white
+    level less the steps' q^2/12."""
     rec = sim.rec
     n = len(rec)
     sensor = rec.white_rms.copy()
+    # the readings are rounded to the sensors' steps: their white level holds q^2/12 already
+    steps = Sensors.of(params).steps
+    quant = np.array([q * q / 12.0 for q in steps])
+    own_noise = np.sqrt(np.maximum(sensor[:3] ** 2 - quant, 0.0))
     runs = []
     for seed in NOISE_SEEDS:
         rng = np.random.default_rng(seed)
-        fed = rng.standard_normal((n, 3)) * sensor[None, :3]
-        runs.append((rng, fed, sim.channels(params, fed)))
+        fed = rng.standard_normal((n, 3)) * own_noise[None, :]
+        runs.append((rng, fed, sim.channels(params, fed, steps)))
     for j in (3, 4):
         fed_white = float(np.mean([white_level(noisy[:, j], rec.fs) for _, _, noisy in runs]))
         own = min(max(sensor[j] ** 2 - fed_white, 0.0), (CURRENT_SENSOR_SHARE * sensor[j]) ** 2)
@@ -168,7 +184,8 @@ def noise_model(sim: LoopSimulator, params: Params, clean: np.ndarray) -> NoiseM
     squares = []
     for rng, fed, noisy in runs:
         reading = noisy.copy()
-        reading[:, :3] += fed
+        for j in range(3):
+            reading[:, j] = quantize(reading[:, j] + fed[:, j], steps[j])
         reading[:, 3:] += rng.standard_normal((n, 2)) * sensor[None, 3:]
         diff = compared(reading, rec.fs) - clean
         squares.append(np.mean(diff[rec.test] ** 2, axis=0))
