@@ -101,6 +101,12 @@ def observer_model(disc: LinearModel, leak: float = 1.0) -> LinearModel:
     )
 
 
+# Riccati recursion steps after scipy's solution: its balancing leaves errors of 1e-10 to 1e-9
+# relative on these stands that differ between machines (another BLAS kernel); the recursion
+# contracts them (by the squared closed-loop poles a step) to the last digits
+RICCATI_STEPS = 200
+
+
 def kalman_gain(
     obs: LinearModel, noise: dict[str, float], keep: tuple[int, ...] = (0, 1, 2)
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -117,8 +123,11 @@ def kalman_gain(
     sig = np.array([noise["sigma_xn"], noise["sigma_phi1"], noise["sigma_phi2"]])[list(keep)]
     Rn = np.diag(sig**2)
     C = obs.C[list(keep)]
-    P = sla.solve_discrete_are(obs.A.T, C.T, Qd, Rn)
-    P = 0.5 * (P + P.T)
+    P = sla.solve_discrete_are(obs.A.T, C.T, Qd, Rn, balanced=False)
+    for _ in range(RICCATI_STEPS):  # refined by the recursion (contracting), a fixed count
+        S = C @ P @ C.T + Rn
+        P = obs.A @ (P - P @ C.T @ np.linalg.solve(S, C @ P)) @ obs.A.T + Qd
+        P = 0.5 * (P + P.T)
     M = np.zeros((n, obs.C.shape[0]))
     M[:, list(keep)] = P @ C.T @ np.linalg.inv(C @ P @ C.T + Rn)
     return M, P
@@ -167,16 +176,27 @@ def predictor_gain(Kd: np.ndarray, Ad: np.ndarray, Bd: np.ndarray, nd: int) -> n
     return np.hstack(blocks)
 
 
-def lqr_gain(Aaug: np.ndarray, Baug: np.ndarray, n: int, weights: dict[str, float]) -> np.ndarray:
+def lqr_gain(
+    Aaug: np.ndarray,
+    Baug: np.ndarray,
+    n: int,
+    weights: dict[str, float],
+    refine: int = RICCATI_STEPS,
+) -> np.ndarray:
     """Discrete LQR of the delay-augmented model (tip position, tip speed and current weights).
 
-    scipy, not python-control's dlqr: dlqr's gain (scipy.linalg.solve) differs in the last digit.
+    scipy, not python-control's dlqr: dlqr's gain (scipy.linalg.solve) differs in the last digit;
+    ``refine`` Riccati recursion steps after it (0: scipy's solution as it is, for a search).
     """
     Q = np.zeros_like(Aaug)
     Q[0, 0] = weights["q_x"]
     Q[3, 3] = weights["q_v"]
     R = weights["r"] * np.eye(2)
-    X = sla.solve_discrete_are(Aaug, Baug, Q, R)
+    X = sla.solve_discrete_are(Aaug, Baug, Q, R, balanced=False)
+    for _ in range(refine):
+        K = np.linalg.solve(R + Baug.T @ X @ Baug, Baug.T @ X @ Aaug)
+        X = Aaug.T @ X @ (Aaug - Baug @ K) + Q
+        X = 0.5 * (X + X.T)
     return np.linalg.solve(R + Baug.T @ X @ Baug, Baug.T @ X @ Aaug)
 
 

@@ -76,6 +76,7 @@ share after a fault (`Recovery`):
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -117,7 +118,6 @@ from cabledamp.control.quiet_design import (
     drive_tip_ratios,
     loop_figures,
     quiet_weights,
-    with_feedback,
 )
 from cabledamp.core.controller_info import ControllerInfo, Recovery, StateLayout
 from cabledamp.core.errors import InputError
@@ -452,16 +452,17 @@ def _linear_design(
     obs = observer_model(disc, leak)
     M, P = kalman_gain(obs, noise)
     without = tuple(kalman_gain(obs, noise, keep)[0] for keep in ((0, 2), (0, 1), (0,)))
-    lin = LinearDesign(plant, disc, obs, nd, op.u, fb.K_aug, M, P, without)  # type: ignore[arg-type]  # three gains
+    three = (without[0], without[1], without[2])
+    lin = LinearDesign(plant, disc, obs, nd, op.u, fb.K_aug, M, P, three)
     if np.max(np.abs(observer_poles(lin))) >= 1.0:
         raise RuntimeError("Kalman observer is not stable; check the noise model")
     choice = None
     if design == "lqg" and weights is None:
         key = (tuple(sorted(params.items())), tuple(sorted(noise.items())), force_leak_s)
         choice = _searched(params, lin, key)
-        lin = with_feedback(lin, choice.weights)
         fb = _feedback(params, design, op, plant, disc, choice.weights, request)
         fb = _Feedback(fb.K_aug, f"{fb.method}; {choice.describe()}", None)
+        lin = dataclasses.replace(lin, K_d=fb.K_aug)
     Aaug, Baug = delay_augmented(disc.A, disc.B, nd)
     if np.max(np.abs(np.linalg.eigvals(Aaug - Baug @ fb.K_aug))) >= 1.0:
         raise RuntimeError("the state feedback does not stabilize the design model")

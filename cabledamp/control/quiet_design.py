@@ -155,7 +155,7 @@ def loop_figures(
 def with_feedback(lin: LinearDesign, weights: dict[str, float]) -> LinearDesign:
     """The design with the LQR gain of ``weights`` in place of its own."""
     Aaug, Baug = delay_augmented(lin.sampled.A, lin.sampled.B, lin.n_delay)
-    K = lqr_gain(Aaug, Baug, len(lin.plant.model.states), weights)
+    K = lqr_gain(Aaug, Baug, len(lin.plant.model.states), weights, refine=0)
     return LinearDesign(
         lin.plant, lin.sampled, lin.observer, lin.n_delay, lin.u_pre, K, lin.M, lin.P, lin.M_without
     )
