@@ -49,7 +49,7 @@ SOURCE_MODULES: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("cabledamp", ("__init__.py",)),
     (
         "cabledamp.core",
-        ("__init__.py", "controller_info.py", "errors.py", "fileio.py", "params.py"),
+        ("__init__.py", "controller_info.py", "errors.py", "fileio.py", "params.py", "sensors.py"),
     ),
     (
         "cabledamp.derivation",
@@ -88,7 +88,10 @@ SOURCE_MODULES: tuple[tuple[str, tuple[str, ...]], ...] = (
             "discrete_design.py",
             "embedded.py",
             "fault_logic.py",
+            "frequency.py",
+            "loop.py",
             "models.py",
+            "quiet_design.py",
         ),
     ),
     (

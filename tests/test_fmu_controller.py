@@ -136,7 +136,8 @@ def test_one_step_of_ts_is_one_sample_of_the_generated_c(alt_params, ctrl_fmu, t
     us = np.array(us)
     assert flags[120] != 0 and flags[121] != 0 and count >= 2
     assert not any(flags[:120])  # the undisturbed samples are valid
-    np.testing.assert_array_equal(us[120], u_pre)  # a fault commands the preload
+    # a fault fades the currents to the preload with the feedback's share: no step
+    assert np.abs(us[120] - us[119]).max() <= 0.5 and np.all(np.isfinite(us[120]))
     # recovery: valid samples again, and the feedback back in after the hold and ramp
     assert flags[-1] == 0 and np.max(np.abs(us[-20:] - u_pre)) > 1e-3
 
@@ -174,7 +175,8 @@ def test_steps_of_several_ts_and_a_step_that_is_not_a_multiple(ctrl_fmu, tmp_pat
     rest.set({"x_n": float("nan")})
     rest.fmu.doStep(currentCommunicationPoint=Ts, communicationStepSize=Ts)
     flag, count = _ints(rest)
-    assert flag & 1 and count == 1 and rest.get("i1", "i2") == u_pre  # the preload on a fault
+    # at rest a fault fades to the preload (to rounding)
+    assert flag & 1 and count == 1 and rest.get("i1", "i2") == pytest.approx(u_pre, abs=1e-9)
     rest.set(start)
     rest.fmu.setBoolean([rest.vr["fault_reset"]], [True])
     rest.fmu.doStep(currentCommunicationPoint=2 * Ts, communicationStepSize=Ts)
