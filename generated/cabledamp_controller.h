@@ -88,8 +88,8 @@ extern "C" {
 #define CABLEDAMP_FAULT_SAME_PHI2 4.7936899621426287e-05 /* rad, an encoder-2 change below this is an unchanged reading */
 #define CABLEDAMP_FAULT_SAME_X_N 5e-07 /* m, a tracker change below this is an unchanged reading (half a step) */
 #define CABLEDAMP_FAULT_SETTLE_DECAY 0.05 /* observer error fraction the hold after an outage waits for */
-#define CABLEDAMP_FAULT_STUCK_TRAVEL1 7.799496011894481e-05 /* m, tip-estimate travel since encoder 1 last changed that makes it stuck */
-#define CABLEDAMP_FAULT_STUCK_TRAVEL2 0.00013671704958955014 /* m, tip-estimate travel since encoder 2 last changed that makes it stuck */
+#define CABLEDAMP_FAULT_STUCK_TRAVEL1 0.0003139376820550246 /* m, tip-estimate travel since encoder 1 last changed that makes it stuck */
+#define CABLEDAMP_FAULT_STUCK_TRAVEL2 5.576806414668991e-05 /* m, tip-estimate travel since encoder 2 last changed that makes it stuck */
 #define CABLEDAMP_FAULT_X_N_GATE 0.003 /* m, a tracker jump against the prediction above this is a fault */
 #define CABLEDAMP_FAULT_X_N_RANGE 0.02 /* m, |x_n - y_op| above this is out of range */
 #define CABLEDAMP_FAULT_X_RANGE 1.0 /* m, |x| above this is out of range */

@@ -102,7 +102,7 @@ def _override(n, k0, j, value, length=1):
     [(0, np.nan), (0, np.inf), (1, -np.inf), (0, "jump")],
     ids=["nan", "inf", "-inf", "jump"],
 )
-def test_fault_holds_preload_and_recovers(ctrl, params, j, value):
+def test_fault_fades_and_recovers(ctrl, params, j, value):
     n, k0 = 600, 300
     wb = np.sqrt(params["k"] / params["m"])
 
@@ -113,9 +113,10 @@ def test_fault_holds_preload_and_recovers(ctrl, params, j, value):
     res = cl.simulate_embedded(params, ctrl, n, w, meas_override=_override(n, k0, j, v))
     ref = cl.simulate_embedded(params, ctrl, n, w)
     assert np.all(np.isfinite(res.s)) and np.all(np.isfinite(res.u))
-    # the command of the faulty sample reaches the drives n_delay samples later: the preload
+    # the command of the faulty sample reaches the drives n_delay samples later: the feedback
+    # of the predicted state with a falling share, no step
     nd = ctrl.info.n_delay
-    assert np.allclose(res.u[k0 + nd], ctrl.info.u_pre, atol=1e-12)
+    assert np.abs(res.u[k0 + nd] - res.u[k0 + nd - 1]).max() <= 0.5
     names = ctrl.info.s_names
     assert res.s[-1, names.index("n_faults")] == 1.0
     assert np.abs(res.u).max() <= ctrl.info.i_max
@@ -137,7 +138,8 @@ def test_stuck_encoder_flagged_and_fmu_function_has_it(ctrl, params):
         meas_override=_override(n, k0, 1, frozen, length=n - k0),
     )
     names = ctrl.info.s_names
-    assert res.s[-1, names.index("n_faults")] > 0
+    # left out of the update, not a fault: the feedback goes on with the other sensors
+    assert res.s[-1, names.index("n_stuck")] > 0 and res.s[-1, names.index("n_faults")] == 0
     assert np.all(np.isfinite(res.s))
     # the FMU compiles controller_function(design).step: the same fault handling
     f = controller_function(ctrl)
@@ -177,7 +179,9 @@ def test_nonlinear_corner(ctrl, params, which):
 def test_nonlinear_check_can_fail(params):
     """The same check flags the delay-free design with a fast observer on a delayed stand."""
     old = em.design_embedded_controller(
-        dict(params, n_delay=0), design="experiment", noise={"sigma_i": 0.05}
+        dict(params, n_delay=0),
+        design="experiment",
+        noise={"sigma_i": 0.05, "sigma_xn": 1e-5, "sigma_phi1": 1e-5, "sigma_phi2": 1e-5},
     )
     case = rb.Case("d+1", 1, 0.0, (0.0, 0.0), 0.0, (0.0, 0.0), (0.0, 0.0))
     out = rb.nonlinear_check(old, params, case)

@@ -111,7 +111,7 @@ CONTROLLER_DEFAULTS: dict[str, float] = {
     "sigma_xn": 2e-6,
     "xn_resolution": 1e-6,
     "sigma_i": 0.1,
-    "damping_margin_db": 1.0,
+    "damping_margin_db": 3.0,
 }
 
 # A discovered term (`cabledamp diagnose`).  Equation side: ``term_<equation>__<basis>`` holds
