@@ -64,6 +64,7 @@ from cabledamp.codegen.single import plant_real
 from cabledamp.codegen.sources import Options, Sources, build_sources, c_double
 from cabledamp.core.fileio import write_atomic
 from cabledamp.core.params import Params, controller_setting
+from cabledamp.core.sensors import Sensors
 from cabledamp.derivation.effects import param_values
 from cabledamp.numerics.controller_functions import ControllerFunction
 
@@ -117,6 +118,7 @@ def render_files(src: Sources) -> dict[str, str]:
         "recorded_x_n": f"x_n recorded = {model.recorded_x_n}",
         "ix_phi1": names.index("phi1"),
         "ix_phi2": names.index("phi2"),
+        "enc_step2": c_double(Sensors.of(params).phi_steps[1]),
         "id_w": [str(z) for z in model.disturbances].index("w"),
         "state_columns": state_columns,
         "rtol": c_double(RTOL),

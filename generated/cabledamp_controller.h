@@ -77,8 +77,8 @@ extern "C" {
 #define CABLEDAMP_FAULT_DWELL_PHI2 25.0 /* samples encoder 2's reading must stay unchanged before it can be stuck */
 #define CABLEDAMP_FAULT_DWELL_TIME 0.025 /* s, a reading unchanged for less is never stuck or frozen */
 #define CABLEDAMP_FAULT_DWELL_X_N 5.0 /* samples the tracker reading must stay unchanged before it can be frozen */
-#define CABLEDAMP_FAULT_FROZEN_DPHI1 0.0009003101426926884 /* rad, encoder-1 travel since the tracker last changed that makes it frozen */
-#define CABLEDAMP_FAULT_FROZEN_DPHI2 0.0011024321190842659 /* rad, encoder-2 travel since the tracker last changed that makes it frozen */
+#define CABLEDAMP_FAULT_FROZEN_DPHI1 0.0009007002271514881 /* rad, encoder-1 travel since the tracker last changed that makes it frozen */
+#define CABLEDAMP_FAULT_FROZEN_DPHI2 0.0011060055631886914 /* rad, encoder-2 travel since the tracker last changed that makes it frozen */
 #define CABLEDAMP_FAULT_MOTION_SIGMAS 8.0 /* noise sigmas beyond those steps */
 #define CABLEDAMP_FAULT_MOTION_STEPS 3.0 /* reading steps the model must see a sensor move before stuck or frozen */
 #define CABLEDAMP_FAULT_OUTAGE_FULL 10.0 /* faulty samples after which the feedback returns from the full hold */
@@ -88,8 +88,8 @@ extern "C" {
 #define CABLEDAMP_FAULT_SAME_PHI2 4.7936899621426287e-05 /* rad, an encoder-2 change below this is an unchanged reading */
 #define CABLEDAMP_FAULT_SAME_X_N 5e-07 /* m, a tracker change below this is an unchanged reading (half a step) */
 #define CABLEDAMP_FAULT_SETTLE_DECAY 0.05 /* observer error fraction the hold after an outage waits for */
-#define CABLEDAMP_FAULT_STUCK_TRAVEL1 0.0003139376820550246 /* m, tip-estimate travel since encoder 1 last changed that makes it stuck */
-#define CABLEDAMP_FAULT_STUCK_TRAVEL2 5.576806414668991e-05 /* m, tip-estimate travel since encoder 2 last changed that makes it stuck */
+#define CABLEDAMP_FAULT_STUCK_TRAVEL1 0.0002974550186100612 /* m, tip-estimate travel since encoder 1 last changed that makes it stuck */
+#define CABLEDAMP_FAULT_STUCK_TRAVEL2 5.501196285172617e-05 /* m, tip-estimate travel since encoder 2 last changed that makes it stuck */
 #define CABLEDAMP_FAULT_X_N_GATE 0.003 /* m, a tracker jump against the prediction above this is a fault */
 #define CABLEDAMP_FAULT_X_N_RANGE 0.02 /* m, |x_n - y_op| above this is out of range */
 #define CABLEDAMP_FAULT_X_RANGE 1.0 /* m, |x| above this is out of range */

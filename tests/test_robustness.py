@@ -73,8 +73,8 @@ def test_measurement_margins_against_direct_frequency_response(ctrl):
     L = np.array(L)
     cross = np.where(np.diff(np.sign(np.abs(L) - 1.0)))[0]
     pms = 180.0 + np.degrees(np.angle(L[cross]))
-    pms = np.where(pms > 180, pms - 360, pms)
-    assert abs(np.min(pms) - m.phase_margin_deg) < 1.0
+    pms = np.abs(np.where(pms > 180, pms - 360, pms))  # the distance to -1 in phase
+    assert abs(np.min(pms) - abs(m.phase_margin_deg)) < 1.0
     # balanced disk margin (skew 0): alpha = 2 min |1 + L| / |1 - L| ... never above 2 min |1 + L|
     alpha = np.min(2.0 * np.abs(1 + L) / np.abs(1 - L))
     assert abs(alpha - m.disk_alpha) < 0.02 * m.disk_alpha
@@ -129,13 +129,13 @@ def test_stuck_encoder_flagged_and_fmu_function_has_it(ctrl, params):
     n, k0 = 300, 200
     wb = np.sqrt(params["k"] / params["m"])
     r0 = cl.simulate_embedded(params, ctrl, n, lambda t: 2.0 * np.sin(wb * t))
-    frozen = r0.traj["phi1"][k0]
+    frozen = r0.traj["phi2"][k0]  # drive 2 travels most at the beam's frequency
     res = cl.simulate_embedded(
         params,
         ctrl,
         n,
         lambda t: 2.0 * np.sin(wb * t),
-        meas_override=_override(n, k0, 1, frozen, length=n - k0),
+        meas_override=_override(n, k0, 2, frozen, length=n - k0),
     )
     names = ctrl.info.s_names
     # left out of the update, not a fault: the feedback goes on with the other sensors

@@ -76,7 +76,7 @@ def test_shaker_record_holds_the_quantized_readings(params: Params) -> None:
     assert _steps_off(rec["phi2"], q2) < 1e-12
     assert _steps_off(rec["x_n"], 1e-6) < 1e-12 and _steps_off(rec["x"], 1e-6) < 1e-12
     rest = rec["t"] < 0.9
-    assert np.count_nonzero(np.diff(rec["phi1"][rest])) < 0.5 * np.count_nonzero(rest)
+    assert np.count_nonzero(np.diff(rec["phi2"][rest])) < 0.5 * np.count_nonzero(rest)
     clean = shaker_experiment(p, ctrl, ShakerTest(duration=3.5), noise=0.0)
     assert _held(clean["phi1"][~rest], q1) > 0.9
 

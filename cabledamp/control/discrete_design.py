@@ -101,9 +101,9 @@ def observer_model(disc: LinearModel, leak: float = 1.0) -> LinearModel:
     )
 
 
-# Riccati recursion steps after scipy's solution: its balancing leaves errors of 1e-10 to 1e-9
-# relative on these stands that differ between machines (another BLAS kernel); the recursion
-# contracts them (by the squared closed-loop poles a step) to the last digits
+# Riccati recursion steps after scipy's solution, which is off by 1e-10 to 1e-9 relative on
+# these stands, differently on another machine (another BLAS kernel); the recursion contracts
+# the error (by the squared closed-loop poles a step) to the last digits
 RICCATI_STEPS = 200
 
 
@@ -123,7 +123,7 @@ def kalman_gain(
     sig = np.array([noise["sigma_xn"], noise["sigma_phi1"], noise["sigma_phi2"]])[list(keep)]
     Rn = np.diag(sig**2)
     C = obs.C[list(keep)]
-    P = sla.solve_discrete_are(obs.A.T, C.T, Qd, Rn, balanced=False)
+    P = sla.solve_discrete_are(obs.A.T, C.T, Qd, Rn)
     for _ in range(RICCATI_STEPS):  # refined by the recursion (contracting), a fixed count
         S = C @ P @ C.T + Rn
         P = obs.A @ (P - P @ C.T @ np.linalg.solve(S, C @ P)) @ obs.A.T + Qd
@@ -192,7 +192,7 @@ def lqr_gain(
     Q[0, 0] = weights["q_x"]
     Q[3, 3] = weights["q_v"]
     R = weights["r"] * np.eye(2)
-    X = sla.solve_discrete_are(Aaug, Baug, Q, R, balanced=False)
+    X = sla.solve_discrete_are(Aaug, Baug, Q, R)
     for _ in range(refine):
         K = np.linalg.solve(R + Baug.T @ X @ Baug, Baug.T @ X @ Aaug)
         X = Aaug.T @ X @ (Aaug - Baug @ K) + Q

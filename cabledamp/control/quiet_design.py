@@ -183,7 +183,7 @@ def quiet_weights(
     )
 
 
-RATIO_BAND_HZ = (0.5, 20.0)  # the band of the sweeps (Sec. 4) the drive-to-tip ratios span
+RATIO_BAND_HZ = (2.0, 20.0)  # the band the drive-to-tip ratios span (that of `cabledamp robustness`)
 
 
 @dataclass(frozen=True)
