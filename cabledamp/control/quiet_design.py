@@ -183,7 +183,7 @@ def quiet_weights(
     )
 
 
-RATIO_BAND_HZ = (2.0, 20.0)  # the band the drive-to-tip ratios span (that of `cabledamp robustness`)
+RATIO_BAND_HZ = (2.0, 20.0)  # the band the drive-to-tip ratios span (`cabledamp robustness`)
 
 
 @dataclass(frozen=True)
