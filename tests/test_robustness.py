@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from cabledamp.control import closed_loop as cl
+from cabledamp.control import design as cd
 from cabledamp.control import embedded as em
 from cabledamp.control import loop as lp
 from cabledamp.control import robustness as rb
@@ -173,6 +174,18 @@ def test_nonlinear_corner(ctrl, params, which):
     case = next(c for c in rb.corners(rb.Box()) if c.name == which)
     out = rb.nonlinear_check(ctrl, params, case)
     assert out.passed, out.row()
+
+
+def test_start_where_the_tracker_reads_the_design_point(ctrl, params):
+    """Softer cables alone: the tip rests where the design put it (balanced preloads), the
+    drives wind further.  The first sample sets every reading's reference, so an unchanged
+    tracker reading beside encoders far from the design's angles is no frozen tracker."""
+    case = rb.Case("kL-20%", 0, 0.0, (0.0, 0.0), -0.2, (0.0, 0.0), (0.0, 0.0))
+    rest, design = cd.operating_point(case.stand(params)).x, cd.operating_point(params).x
+    assert abs(rest[0] - design[0]) < 1e-9  # the same tip reading at rest
+    assert abs(rest[1] - design[1]) > 10 * ctrl.info.fault_limits["frozen_dphi1"]
+    out = rb.nonlinear_check(ctrl, params, case)
+    assert out.pulse_faults == 0 and out.faults == 0, out.row()
 
 
 @pytest.mark.slow

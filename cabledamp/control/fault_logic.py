@@ -190,11 +190,22 @@ class FaultLogic:
         return sp.Piecewise(*pieces)
 
 
+def _first(f: FaultInputs) -> sp.Basic:
+    """The sample that starts the controller: every reading counts as changed there."""
+    return f.states["started"] < sp.Float(0.5)
+
+
+def _running(f: FaultInputs) -> sp.Basic:
+    """A sample after the first (NaN-safe, no negation)."""
+    return f.states["started"] >= sp.Float(0.5)
+
+
 def _changed_reading(f: FaultInputs, j: int, range_ok: sp.Basic) -> sp.Expr:
-    """The reading of channel j at its last change by half a step or more (valid samples)."""
+    """The reading of channel j at its last change by half a step or more, or at the first
+    sample (valid samples)."""
     prev = f.states[("x_n_prev", "phi1_prev", "phi2_prev")[j]]
     eps = f.resolution.same_x_n if j == 0 else f.resolution.same_phi[j - 1]
-    moved = sp.And(range_ok, sp.Abs(f.y[j] - prev) >= sp.Float(eps))
+    moved = sp.And(range_ok, sp.Or(sp.Abs(f.y[j] - prev) >= sp.Float(eps), _first(f)))
     return sp.Piecewise((f.y[j], moved), (prev, True))
 
 
@@ -210,14 +221,12 @@ def _stuck_encoders(
     for i in (1, 2):
         same = _small(f.y[i] - st[f"phi{i}_prev"], res.same_phi[i - 1])
         ref = st[f"xn_at_phi{i}"]
-        kept = sp.And(range_ok, same)  # a fault starts the test afresh
+        kept = sp.And(range_ok, same, _running(f))  # a fault or the first sample: afresh
         at_change.append(sp.Piecewise((ref, kept), (f.tip_estimate, True)))
         travel = sp.Abs(f.tip_estimate - ref) >= sp.Float(res.stuck_travel[i - 1])
         count = st[f"same{i}"]
         latched = count >= sp.Float(STUCK_LATCH)  # stuck until the reading changes
-        stuck = sp.And(
-            range_ok, same, sp.Or(sp.And(travel, count + ONE >= sp.Float(res.dwell[i])), latched)
-        )
+        stuck = sp.And(kept, sp.Or(sp.And(travel, count + ONE >= sp.Float(res.dwell[i])), latched))
         counts.append(
             sp.Piecewise((sp.Float(STUCK_LATCH), stuck), (count + ONE, kept), (ZERO, True))
         )
@@ -230,8 +239,10 @@ def _frozen_tracker(f: FaultInputs, range_ok: sp.Basic) -> tuple[list[sp.Expr], 
     since moved so far that the unchanged tracker reading is frozen (`ResolutionLimits`); the
     samples the reading has stayed unchanged."""
     st, res = f.states, f.resolution
-    same_x = _small(f.y[0] - st["x_n_prev"], res.same_x_n)
-    changed = sp.And(range_ok, sp.Abs(f.y[0] - st["x_n_prev"]) >= sp.Float(res.same_x_n))
+    same_x = sp.And(_small(f.y[0] - st["x_n_prev"], res.same_x_n), _running(f))
+    changed = sp.And(
+        range_ok, sp.Or(sp.Abs(f.y[0] - st["x_n_prev"]) >= sp.Float(res.same_x_n), _first(f))
+    )
     at_change = [sp.Piecewise((f.y[i], changed), (st[f"phi{i}_at_xn"], True)) for i in (1, 2)]
     moved = sp.Or(
         *(sp.Abs(f.y[i] - st[f"phi{i}_at_xn"]) >= sp.Float(res.frozen_dphi[i - 1]) for i in (1, 2))
