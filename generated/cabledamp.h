@@ -16,13 +16,13 @@
  * cabledamp_controller_step(y, s) -> (u, s_next, fault).  Fault handling: a sample is a fault
  * when a measurement is not finite or out of range, when the tracker jumps by more than
  * 3 mm against the prediction (an encoder by as much cable length), when an encoder reading
- * stays unchanged for 5/25/25 ms (tracker/encoder 1/encoder 2) or more while the tip is estimated to travel 0.297, 0.055 mm
+ * stays unchanged for 5/25/25 ms (tracker/encoder 1/encoder 2) or more while the tip is estimated to travel 0.376, 0.0436 mm
  * from where it was at the reading's last change (several counts of the encoder by the model), or when the
  * tracker's reading stays unchanged as long while an encoder moves 0.901, 1.11 mrad (several of
  * its steps; it stopped updating).  On a fault the observer predicts without the measurement, s stays
  * finite and u fades to the preload (cabledamp_controller_u_pre) with the feedback's share.  After a fault the feedback returns gradually: each faulty sample lowers its share,
- * so that after an outage of 10 samples or more it stays at the preload for 8 valid
- * samples (the observer's error decays) and then ramps back in over 8 samples; a single
+ * so that after an outage of 10 samples or more it stays at the preload for 14 valid
+ * samples (the observer's error decays) and then ramps back in over 14 samples; a single
  * faulty sample costs a share of 0.8.  After 50 faulty samples in a row a lasting
  * tracker offset is accepted.
  * fault = [flag, count]: flag = sum of the CABLEDAMP_FAULT_* bits of this sample (0: valid),

@@ -30,7 +30,7 @@ const casadi_real cabledamp_controller_s0[CABLEDAMP_ALLOC(CABLEDAMP_CONTROLLER_N
     0.0,
     0.0,
     0.0,
-    8.0,
+    14.0,
 };
 
 const casadi_real cabledamp_controller_u_pre[CABLEDAMP_CONTROLLER_NU] = { 2.666666666666667, -2.0 };

@@ -88,19 +88,19 @@ extern "C" {
 #define CABLEDAMP_FAULT_SAME_PHI2 4.7936899621426287e-05 /* rad, an encoder-2 change below this is an unchanged reading */
 #define CABLEDAMP_FAULT_SAME_X_N 5e-07 /* m, a tracker change below this is an unchanged reading (half a step) */
 #define CABLEDAMP_FAULT_SETTLE_DECAY 0.05 /* observer error fraction the hold after an outage waits for */
-#define CABLEDAMP_FAULT_STUCK_TRAVEL1 0.0002974550186100612 /* m, tip-estimate travel since encoder 1 last changed that makes it stuck */
-#define CABLEDAMP_FAULT_STUCK_TRAVEL2 5.501196285172617e-05 /* m, tip-estimate travel since encoder 2 last changed that makes it stuck */
+#define CABLEDAMP_FAULT_STUCK_TRAVEL1 0.00037569412634799645 /* m, tip-estimate travel since encoder 1 last changed that makes it stuck */
+#define CABLEDAMP_FAULT_STUCK_TRAVEL2 4.356479353172173e-05 /* m, tip-estimate travel since encoder 2 last changed that makes it stuck */
 #define CABLEDAMP_FAULT_X_N_GATE 0.003 /* m, a tracker jump against the prediction above this is a fault */
 #define CABLEDAMP_FAULT_X_N_RANGE 0.02 /* m, |x_n - y_op| above this is out of range */
 #define CABLEDAMP_FAULT_X_RANGE 1.0 /* m, |x| above this is out of range */
 #define CABLEDAMP_FAULT_PHI1_GATE 0.15 /* rad, x_n_gate / r_1 */
 #define CABLEDAMP_FAULT_PHI2_GATE 0.15 /* rad, x_n_gate / r_2 */
-#define CABLEDAMP_RECOVERY_HOLD 8 /* samples at the preload after an outage */
-#define CABLEDAMP_RECOVERY_RAMP 8 /* samples over which the feedback returns */
-#define CABLEDAMP_RECOVERY_DROP 1.6 /* fall of s[recover] per faulty sample */
+#define CABLEDAMP_RECOVERY_HOLD 14 /* samples at the preload after an outage */
+#define CABLEDAMP_RECOVERY_RAMP 14 /* samples over which the feedback returns */
+#define CABLEDAMP_RECOVERY_DROP 2.8 /* fall of s[recover] per faulty sample */
 
 /* Samples over which cabledamp_controller_start hands the current over to the feedback. */
-#define CABLEDAMP_HANDOVER_SAMPLES 8
+#define CABLEDAMP_HANDOVER_SAMPLES 14
 
 /* The internal state s, by name: s[CABLEDAMP_S_<NAME>]. */
 #define CABLEDAMP_S_ZHAT_X_N 0

@@ -22,12 +22,13 @@ from cabledamp.control.models import LinearModel
 MEASURED: tuple[str, ...] = ("x_n", "phi1", "phi2")  # the states the stand measures
 
 # noise model of the Kalman design (1-sigma); the sensors' entries come from the parameter
-# file (`Sensors.error_sigma`: noise and quantization), the current-loop error from ``sigma_i``
+# file (`Sensors.error_sigma`: noise and quantization), the current-loop error and the tip
+# force's change from ``sigma_i`` and ``sigma_dw``
 NOISE_DEFAULTS: dict[str, float] = {
     "sigma_xn": 1e-5,  # m, laser-tracker tip position
     "sigma_phi1": 1e-5,  # rad, drive-1 angle
     "sigma_phi2": 1e-5,  # rad, drive-2 angle
-    "sigma_dw": 1.0,  # N, change of the unmeasured tip force per sample (random walk)
+    "sigma_dw": 0.2,  # N, change of the unmeasured tip force per sample (random walk)
     "sigma_i": 0.1,  # A, current-loop error per sample
 }
 

@@ -223,7 +223,8 @@ SIGMA_FLOOR = 1e-9  # m or rad: a continuous, noise-free sensor still gets this 
 
 def design_noise(params: Params) -> dict[str, float]:
     """The Kalman filter's noise model of a parameter set: the sensors' reading errors (noise and
-    quantization, `Sensors.error_sigma`), the current-loop error ``sigma_i``."""
+    quantization, `Sensors.error_sigma`), the current-loop error ``sigma_i``, the tip force's
+    change ``sigma_dw``."""
     e = Sensors.of(params).error_sigma
     return {
         **NOISE_DEFAULTS,
@@ -231,6 +232,7 @@ def design_noise(params: Params) -> dict[str, float]:
         "sigma_phi1": max(e[1], SIGMA_FLOOR),
         "sigma_phi2": max(e[2], SIGMA_FLOOR),
         "sigma_i": controller_setting(params, "sigma_i"),
+        "sigma_dw": controller_setting(params, "sigma_dw"),
     }
 
 

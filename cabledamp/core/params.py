@@ -80,6 +80,7 @@ CONTROLLER_KEYS: tuple[Key, ...] = (
     Key("sigma_xn", "m", "tip-position (laser tracker) noise, 1 sigma", "nonnegative"),
     Key("xn_resolution", "m", "tip-position reading step (0: continuous)", "nonnegative"),
     Key("sigma_i", "A", "current-loop error per sample the observer allows for", "positive"),
+    Key("sigma_dw", "N", "tip-force change per sample the observer allows for", "positive"),
     Key(
         "damping_margin_db",
         "dB",
@@ -111,6 +112,7 @@ CONTROLLER_DEFAULTS: dict[str, float] = {
     "sigma_xn": 2e-6,
     "xn_resolution": 1e-6,
     "sigma_i": 0.1,
+    "sigma_dw": 0.2,
     "damping_margin_db": 3.0,
 }
 
