@@ -30,7 +30,12 @@ import results_file
 
 from cabledamp.core.records import write_record
 from cabledamp.derivation.parameters import to_toml
-from cabledamp.diagnosis.independent_loop import CController, ClosedLoopRecord, make_loop_record
+from cabledamp.diagnosis.independent_loop import (
+    ENCODER_BITS,
+    CController,
+    ClosedLoopRecord,
+    make_loop_record,
+)
 
 CASES = ("none", "coulomb_friction", "actuator_lag", "measurement_delay", "second_beam_mode")
 SEED = 2323  # never used to tune the diagnosis
@@ -95,7 +100,15 @@ def parse_args() -> argparse.Namespace:
     )
     ap.add_argument("--keep", metavar="DIR", help="keep the records (CSV, TOML, JSON) in DIR")
     ap.add_argument("--name", default="diagnose_closed_loop")
-    return ap.parse_args()
+    ap.add_argument(
+        "--bits",
+        default=None,
+        help="LO,HI: encoders of 2^b counts, b drawn in [LO, HI] (default: the record "
+        "generator's range)",
+    )
+    args = ap.parse_args()
+    args.bits = tuple(int(b) for b in args.bits.split(",")) if args.bits else ENCODER_BITS
+    return args
 
 
 def row(case: str, rec: ClosedLoopRecord, r: dict, record_s: float) -> tuple[str, bool]:
@@ -131,7 +144,8 @@ def main() -> None:
     lines = [
         f"Records: {args.duration:g} s, seed {args.seed}, {args.seeds} per case; controller "
         f"`{Path(args.controller).name}/` (generated C through ctypes, Ts {1e3 * ctrl.Ts:g} ms, "
-        f"I/O delay {ctrl.io_delay}); `diagnose --controller` "
+        f"I/O delay {ctrl.io_delay}); encoders of 2^{args.bits[0]} to 2^{args.bits[1]} counts; "
+        "`diagnose --controller` "
         + (
             "with `--params` (beam as measured)." if args.given_params else "with its folder's set."
         ),
@@ -146,7 +160,7 @@ def main() -> None:
             rng = np.random.default_rng([args.seed, i, s])
             labels = () if case == "none" else (case,)
             t0 = time.perf_counter()
-            rec = make_loop_record(labels, rng, ctrl, duration=args.duration)
+            rec = make_loop_record(labels, rng, ctrl, duration=args.duration, bits=args.bits)
             record_s = time.perf_counter() - t0
             stem = folder / f"{case}-{s}"
             write_record(stem.with_suffix(".csv"), rec.columns)

@@ -59,10 +59,8 @@ SOURCES = ("controller.c", "controller.h", "cabledamp_controller.c", "cabledamp_
 LEAD_IN = 1.0  # s at rest while the controller takes its references (Sec. 4)
 RAMP = 0.2  # s, the half-cosine ramp of the shaker force
 F0, F1 = 0.5, 20.0  # Hz, the sweep (Sec. 4)
-# encoders of 17-20 bits: with coarser ones (14-16 bits) the encoder reading stays unchanged
-# for tens of samples at rest or at the sweep's low frequencies while the estimated tip speed
-# (tracker noise) exceeds the controller's stuck_rate, and the generated controller flags the
-# encoder as stuck (fault bit 4), then holds and ramps back, and a 14-bit stand never settles
+# the encoders' bits drawn by default; `benchmarks/bench_diagnose_loop.py --bits 14,14` and
+# `--bits 16,16` measure the diagnosis with the paper's resolver-class feedback
 ENCODER_BITS = (17, 20)
 SPREAD = {"identified": 0.4, "beam": 0.25, "geometry": 0.0}  # of `_draw_stand`'s spreads
 
