@@ -45,9 +45,10 @@ def test_rest_is_a_fixed_point(ctrl_default):
     assert np.allclose(u, c.info.u_pre, rtol=1e-9, atol=1e-9)
     started = c.info.s_names.index("started")
     assert sn[started] == 1.0  # the first valid sample starts the controller
-    # the samples each reading has stayed unchanged count on: every other state stays put
+    # the first sample sets every reading's reference: the unchanged-sample counts start at
+    # zero, every other state stays put
     counts = [c.info.s_names.index(q) for q in ("same1", "same2", "same_x_n")]
-    assert [sn[i] for i in counts] == [1.0, 1.0, 1.0]
+    assert [sn[i] for i in counts] == [0.0, 0.0, 0.0]
     keep = [started, *counts]
     assert np.allclose(np.delete(sn, keep), np.delete(c.s0, keep), atol=1e-9)
     u2, sn2 = _eval(c, c.info.y_op, sn)

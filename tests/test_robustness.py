@@ -10,6 +10,7 @@ from cabledamp.control import design as cd
 from cabledamp.control import embedded as em
 from cabledamp.control import loop as lp
 from cabledamp.control import robustness as rb
+from cabledamp.control.fault_logic import FAULT_BITS
 from cabledamp.core.errors import InputError
 from cabledamp.numerics.controller_functions import controller_function
 
@@ -205,7 +206,9 @@ def test_nonlinear_check_can_fail(params):
 def test_generated_c_controller_on_a_nonlinear_corner(ctrl, params, c_controller):
     """The compiled controller.c closes the loop on the worst corner's nonlinear stand (lag,
     friction, one more sample of delay; plant by the model value with effects): the same
-    currents as the Python loop, at rest no ripple above the criterion."""
+    currents as the Python loop, at rest no ripple above the criterion.  No sample is a fault;
+    a drive that dry friction holds while the tip moves reads as a stuck encoder (its bit,
+    left out of the update, the feedback on) for a few dozen samples at most."""
     from cabledamp.derivation.effects import build_model, param_values
     from cabledamp.numerics.casadi_functions import plant_ode, rk4_step
     from cabledamp.numerics.simulate import equilibrium
@@ -222,11 +225,12 @@ def test_generated_c_controller_on_a_nonlinear_corner(ctrl, params, c_controller
     nd = ctrl.info.n_delay + case.extra_delay
     way = [u_pre] * nd
     n = 1500
-    xs, us = [], []
+    xs, us, stuck = [], [], 0
     for k in range(n):
         w = 1.0 if 0.01 <= k * ctrl.Ts < 0.02 else 0.0
         u_cmd, s, fault = c_controller([x[0], x[1], x[2], 0.0], s)
-        assert fault[0] == 0.0
+        assert int(fault[0]) in (0, FAULT_BITS["stuck"])
+        stuck += int(fault[0]) != 0
         u, way = way[-1], [u_cmd, *way[:-1]]
         xs.append(x[0])
         us.append(u)
@@ -236,6 +240,7 @@ def test_generated_c_controller_on_a_nonlinear_corner(ctrl, params, c_controller
         stand, ctrl, n, lambda t: np.where((t >= 0.01) & (t < 0.02), 1.0, 0.0), io_delay=nd
     )
     assert np.abs(us - ref.u).max() < 1e-6
+    assert stuck <= 100
     tail = xs[-500:]
     assert tail.max() - tail.min() <= rb.CRITERIA["ripple_m"]
     assert np.abs(us).max() < ctrl.info.i_max
