@@ -122,9 +122,38 @@ class FitSpec:
 
 
 @dataclass(frozen=True)
+class LoopSpec:
+    """How `cabledamp diagnose --controller` fits an effect against a closed-loop record.
+
+    ``start`` names the strategy of its starting values (`cabledamp.diagnosis.loop_effects`):
+    ``scan`` the values it tries on all fitted keys alike, ``scan_alone`` those tried on one
+    key with the others zero, ``samples`` the range (in sample periods) a scanned value must
+    lie in, ``options`` the strategy's further numbers.  ``fit`` names how the best start is
+    refit ("refit": by least squares with the nominal parameters; "profile": the nominal
+    keys refit with the effect's held, then each of its keys refined on ``refine`` factors,
+    for an effect not smooth in its parameters).  ``absent`` names the test of "indistinguishable
+    from absent" with its ``limit``; ``when`` a condition the record must meet for the effect
+    to be tried at all (empty: always), with ``limit`` of the condition in ``when_limit``.
+    """
+
+    start: str
+    absent: str
+    scan: tuple[float, ...] = ()
+    scan_alone: tuple[float, ...] = ()
+    samples: tuple[float, float] = (0.0, float("inf"))
+    options: dict[str, float] = field(default_factory=dict)
+    fit: str = "refit"
+    refine: tuple[float, ...] = ()
+    limit: float = 0.0
+    when: str = ""
+    when_limit: float = 0.0
+
+
+@dataclass(frozen=True)
 class Effect:
     """One named effect: its parameter-file keys, how it changes the model value, its states,
-    and how the discrepancy workflow fits it.
+    and how the discrepancy workflow fits it to an open-loop record (``fit``) and to a
+    closed-loop one (``loop``).
 
     ``switch`` names a boolean key that turns the effect on by itself (``cable_slack``);
     otherwise the effect is on when all its keys are present.  ``states`` gives each state the
@@ -135,6 +164,7 @@ class Effect:
     keys: tuple[Key, ...]
     apply: Callable[[Model], Model]
     fit: FitSpec
+    loop: LoopSpec
     states: dict[str, tuple[str, str]] = field(default_factory=dict)
     switch: str | None = None
 
@@ -162,6 +192,17 @@ EFFECTS: tuple[Effect, ...] = (
             lower={"tau_c1": 0.0, "tau_c2": 0.0},
             scale={"tau_c1": 1e-2, "tau_c2": 1e-2},
         ),
+        LoopSpec(
+            start="pair_scan",
+            absent="torque_below",
+            # on both drives alike, and on one drive alone (a drive's friction alone can
+            # explain a record that the same torque on both drives spoils), N m
+            scan=(2e-3, 4e-3, 7e-3, 1e-2, 1.5e-2, 2e-2, 3e-2),
+            scan_alone=(3e-3, 7e-3, 1.5e-2, 3e-2),
+            fit="profile",  # dry friction is not smooth in its torque
+            refine=(0.6, 0.8, 1.25, 1.6),
+            limit=2e-3,  # N m: a torque below this counts as absent
+        ),
     ),
     Effect(
         "cable_slack",
@@ -182,6 +223,14 @@ EFFECTS: tuple[Effect, ...] = (
             family="one structure, no parameter",
             quantity="cable",
             frees_drive=True,
+        ),
+        LoopSpec(
+            start="switch_on",
+            absent="never",
+            # the controller keeps the cables taut: tried only where a tension falls below
+            # this share of its preload
+            when="cables_near_slack",
+            when_limit=0.1,
         ),
         switch="cable_slack",
     ),
@@ -204,6 +253,13 @@ EFFECTS: tuple[Effect, ...] = (
             lower_samples={"T_a1": 0.6, "T_a2": 0.6},
             scale={"T_a1": 1e-3, "T_a2": 1e-3},
         ),
+        LoopSpec(
+            start="shared_scan",
+            absent="below_samples",
+            scan=(1e-3, 2e-3, 4e-3, 8e-3),  # s
+            samples=(0.6, float("inf")),
+            limit=0.5,
+        ),
         states={
             "M_1lag": ("N m", "actuator_lag: torque of drive 1 behind the current-loop lag"),
             "M_2lag": ("N m", "actuator_lag: torque of drive 2 behind the current-loop lag"),
@@ -223,6 +279,13 @@ EFFECTS: tuple[Effect, ...] = (
             lower={"tau_d": 0.0},
             upper={"tau_d": 0.05},
             scale={"tau_d": 1e-3},
+        ),
+        LoopSpec(
+            start="shared_scan",
+            absent="below_samples",
+            scan=(1e-3, 2e-3, 4e-3, 8e-3, 16e-3),  # s
+            samples=(0.0, 24.0),
+            limit=0.5,
         ),
     ),
     Effect(
@@ -250,6 +313,13 @@ EFFECTS: tuple[Effect, ...] = (
             frequency_span={"f_2": (1.5, 0.4)},
             scale={"m_2": 0.1, "zeta_2": 0.05},
         ),
+        LoopSpec(
+            start="mode_scan",
+            absent="modal_mass_in_band",
+            # frequencies log-spaced inside the record's band up to f_max_hz, a modal mass of
+            # mass_ratio times the tip's, damping ratio zeta
+            options={"n": 5, "f_max_hz": 150.0, "mass_ratio": 0.1, "zeta": 0.03},
+        ),
         states={
             "q_2": ("m", "second_beam_mode: coordinate of the second modal mass"),
             "qd_2": ("m/s", "second_beam_mode: velocity of the second modal mass"),
@@ -262,6 +332,7 @@ EFFECT_KEYS: dict[str, tuple[str, ...]] = {e.name: e.key_names for e in EFFECTS}
 EFFECT_PARAMETER_KEYS: tuple[Key, ...] = tuple(k for e in EFFECTS for k in e.keys)
 APPLY: dict[str, Callable[[Model], Model]] = {e.name: e.apply for e in EFFECTS}
 FIT: dict[str, FitSpec] = {e.name: e.fit for e in EFFECTS}
+LOOP: dict[str, LoopSpec] = {e.name: e.loop for e in EFFECTS}
 STATE_INFO: dict[str, tuple[str, str]] = {n: info for e in EFFECTS for n, info in e.states.items()}
 
 

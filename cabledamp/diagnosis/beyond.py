@@ -22,7 +22,7 @@ from cabledamp.diagnosis.candidates import (
     score_against,
 )
 from cabledamp.diagnosis.evidence import DiscoveredTerm, Withdrawal
-from cabledamp.diagnosis.result import CandidateResult
+from cabledamp.diagnosis.result import CandidateResult, Status
 from cabledamp.diagnosis.selection import encoders_open
 
 
@@ -61,7 +61,7 @@ def _tested_again(
         n_added=n_own,
         score=final.gap * (1.0 + PENALTY * n_own),
         threshold=FIT[name].threshold,
-        status="ok",
+        status=Status.OK,
     )
     c = score_against(c, ref)
     if not encoders_open(data, ref):
@@ -96,7 +96,7 @@ def withdraw_effects(
         tests = [
             (_tested_again(data, final, e, ref), ref)
             for e, ref in zip(named, refs, strict=True)
-            if ref.status != "failed"
+            if ref.status != Status.FAILED
         ]
         failing = [(c, ref) for c, ref in tests if not c.passes]
         if not failing:

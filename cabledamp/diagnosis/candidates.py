@@ -12,20 +12,17 @@ the run goes on.
 from __future__ import annotations
 
 import dataclasses
-import os
-from collections.abc import Callable, Iterator
 from concurrent.futures import Future, ProcessPoolExecutor
-from contextlib import contextmanager
-from multiprocessing import get_context
 
 import numpy as np
 
 from cabledamp.core.params import Params
 from cabledamp.derivation import calibration
-from cabledamp.derivation.effects import EFFECT_KEYS, EFFECT_NAMES, FIT
+from cabledamp.derivation.effects import EFFECT_KEYS, FIT
 from cabledamp.diagnosis import outputs, record, refit
 from cabledamp.diagnosis.absence import absent_reason
-from cabledamp.diagnosis.result import CandidateResult
+from cabledamp.diagnosis.common import Progress, in_record_order, quiet, untried
+from cabledamp.diagnosis.result import CandidateResult, Status
 from cabledamp.diagnosis.scores import best_start, held_out_gap
 from cabledamp.diagnosis.starts import excited_band, start_values
 
@@ -50,13 +47,6 @@ MAX_ITER = 8  # Jacobians (iterations) of every model's refit, the baseline incl
 # a candidate whose first refit step lowers the training cost by less than this fraction is
 # not refined further (its held-out gap could not beat any threshold above)
 EARLY_STOP = 0.02
-
-Progress = Callable[[str], None]
-
-
-def quiet(_: str) -> None:
-    """A progress callback that prints nothing."""
-    return None
 
 
 def model_result(
@@ -141,8 +131,8 @@ def best_variant(outs: list[CandidateResult]) -> CandidateResult:
     """Of an effect's refits, the better-scoring one whose parameters are distinguishable from
     absent (with the freed parameters free the effect may become indistinguishable where the
     record shows only what they do); a failed refit only when all failed."""
-    ok = [c for c in outs if c.status == "ok"]
-    ran = [c for c in outs if c.status != "failed"]
+    ok = [c for c in outs if c.status == Status.OK]
+    ran = [c for c in outs if c.status != Status.FAILED]
     return min(ok or ran or outs, key=lambda c: c.score)
 
 
@@ -173,7 +163,7 @@ def refit_variant(
     max_iter: int = MAX_ITER,
 ) -> CandidateResult:
     """One refit of an effect with ``free`` of the base parameters it frees left free."""
-    effects = tuple(e for e in EFFECT_NAMES if e in base.effects or e == name)
+    effects = in_record_order((*base.effects, name))
     groups = refit.variant_groups(name, effects, data, free)
     own_groups = refit.variant_groups(name, effects, data, free, own=True)
     starts = start_values(name, data, base, band, start, weights, free)
@@ -202,7 +192,7 @@ def refit_variant(
         raise FloatingPointError("non-finite held-out gap")
     reason = absent_reason(out, data)
     if reason:
-        out = dataclasses.replace(out, status="absent", note=reason)
+        out = dataclasses.replace(out, status=Status.ABSENT, note=reason)
     return out
 
 
@@ -222,7 +212,7 @@ def failed_candidate(name: str, base: CandidateResult, err: BaseException) -> Ca
         nominal_shift={},
         fit=None,
         effects=base.effects,
-        status="failed",
+        status=Status.FAILED,
         note=f"{type(err).__name__}: {err}".strip()[:200],
     )
 
@@ -243,34 +233,9 @@ def collected(fut: Future, name: str, base: CandidateResult) -> CandidateResult:
         return failed_candidate(name, base, err)
 
 
-MAX_WORKERS = 4
-
-
-@contextmanager
-def worker_pool(n_workers: int | None = None) -> Iterator[ProcessPoolExecutor | None]:
-    """Forked worker processes for the refits (`workers` of them by default), None for one;
-    shut down, pending work cancelled, on leaving."""
-    n = workers() if n_workers is None else n_workers
-    pool = ProcessPoolExecutor(max_workers=n, mp_context=get_context("fork")) if n > 1 else None
-    try:
-        yield pool
-    finally:
-        if pool is not None:
-            pool.shutdown(wait=True, cancel_futures=True)
-
-
-def workers() -> int:
-    """Worker processes for the refits: ``CABLEDAMP_WORKERS``, else one a core up to
-    `MAX_WORKERS` (a round has at most that many candidates worth a process)."""
-    env = os.environ.get("CABLEDAMP_WORKERS", "")
-    if env.isdigit() and int(env) > 0:
-        return int(env)
-    return min(MAX_WORKERS, os.cpu_count() or 1)
-
-
 def rank_key(c: CandidateResult) -> tuple[int, float]:
     """The ranking's order: passing first, then ok, absent, failed; by score within."""
-    rank = {"ok": 0, "absent": 1, "failed": 2}[c.status]
+    rank = {Status.OK: 0, Status.ABSENT: 1, Status.FAILED: 2}[c.status]
     return (0 if c.passes else 1 + rank, c.score if np.isfinite(c.score) else np.inf)
 
 
@@ -280,12 +245,13 @@ def rank_candidates(
     weights: np.ndarray,
     start: Params,
     progress: Progress = quiet,
-    names: tuple[str, ...] = EFFECT_NAMES,
+    names: tuple[str, ...] | None = None,
     pool: ProcessPoolExecutor | None = None,
 ) -> list[CandidateResult]:
     """Every effect not yet in the model refit and scored; passing ones first, then by
     penalized gap.  With a pool, the refits (`variants`) are run in parallel processes, the
     effects with more than one refit first (they take longest)."""
+    names = untried(base.effects) if names is None else names
     band = excited_band(data)
     tasks = [(name, data, base, weights, band, start, v) for name in names for v in variants(name)]
     tasks.sort(key=lambda t: -len(variants(t[0])))
@@ -308,7 +274,7 @@ def rank_candidates(
 
 
 def _line(c: CandidateResult) -> str:
-    if c.status == "failed":
+    if c.status == Status.FAILED:
         return f"result: candidate {c.name:<18} failed ({c.note})"
     return (
         f"result: candidate {c.name:<18} gap {c.gap:.4f} improvement {c.improvement:+.3f} "

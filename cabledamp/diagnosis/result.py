@@ -1,13 +1,15 @@
-"""What the discrepancy workflow finds: each model's refit and score, the rounds of the
-forward selection, the diagnosis with its JSON form."""
+"""What the discrepancy workflows find: the statuses, the result both workflows return
+(`DiagnosisResult`, its JSON form), and the open-loop workflow's models and rounds."""
 
 from __future__ import annotations
 
 import dataclasses
+import enum
+from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
+from typing import Any, ClassVar
 
-import numpy as np
-
+from cabledamp.core.fileio import to_plain
 from cabledamp.core.params import Params
 from cabledamp.derivation.effects import FIT
 from cabledamp.diagnosis import record, refit
@@ -18,6 +20,104 @@ from cabledamp.diagnosis.evidence import (
     UnexplainedRest,
     Withdrawal,
 )
+
+
+class Status(enum.StrEnum):
+    """A candidate after its refit."""
+
+    OK = "ok"  # fitted, its parameters distinguishable from absent
+    ABSENT = "absent"  # fitted, its parameters indistinguishable from absent
+    FAILED = "failed"  # the refit failed numerically
+    NOT_TRIED = "not_tried"  # the record cannot show it (cables a controller keeps taut)
+
+
+class Workflow(enum.StrEnum):
+    """Which workflow made a diagnosis."""
+
+    OPEN_LOOP = "open_loop"
+    CLOSED_LOOP = "closed_loop"
+
+
+class Missing(enum.StrEnum):
+    """The words of ``missing_effect`` besides the named effects."""
+
+    NONE = "none"  # nothing is missing
+    UNEXPLAINED = "unexplained"  # a rest none of the named effects explains
+
+
+@dataclass(frozen=True)
+class CandidateSummary:
+    """One candidate of one round, as either workflow judged it: its status, the verdict,
+    its held-out x_n gap, the round's score (open loop: the penalized gap; closed loop: the
+    held-out score in noise units) and its relative improvement on the current model's."""
+
+    name: str
+    status: Status
+    passes: bool
+    verdict: str
+    gap: float
+    score: float
+    improvement: float
+
+
+@dataclass(frozen=True)
+class RoundSummary:
+    """One round of the forward selection, in either workflow: the model the candidates
+    extend (its effects, held-out gap and score), the candidates, which one was added."""
+
+    model_effects: tuple[str, ...]
+    model_gap: float
+    model_score: float
+    added: str | None
+    candidates: tuple[CandidateSummary, ...]
+
+
+class DiagnosisResult(ABC):
+    """What a discrepancy workflow returns, open loop (`Diagnosis`) or closed loop
+    (`cabledamp.diagnosis.loop_workflow.LoopDiagnosis`): the missing effects, the held-out
+    gap before and after, the extended parameter set, the rounds; and one JSON form, the
+    shared keys first, then the workflow's own evidence (non-finite numbers as null)."""
+
+    workflow: ClassVar[Workflow]
+    missing_effects: list[str]
+    parameters: Params
+    source: str
+    gap_before: float  # held-out x_n gap of the paper model
+    gap_after: float  # held-out x_n gap of the final model
+
+    @abstractmethod
+    def rounds_summary(self) -> list[RoundSummary]:
+        """The rounds of the forward selection, in the shared form."""
+
+    @abstractmethod
+    def evidence(self) -> dict[str, Any]:
+        """The workflow's own keys of the JSON form."""
+
+    @property
+    def missing_effect(self) -> str:
+        """The first missing effect, or "none"."""
+        return self.missing_effects[0] if self.missing_effects else Missing.NONE.value
+
+    @property
+    def named(self) -> list[str]:
+        """The named effects added to the model (without "unexplained")."""
+        return [e for e in self.missing_effects if e != Missing.UNEXPLAINED]
+
+    def as_json(self) -> dict[str, Any]:
+        """The JSON form: the shared keys, then the workflow's evidence."""
+        out: dict[str, Any] = {
+            "workflow": self.workflow.value,
+            "missing_effect": self.missing_effect,
+            "missing_effects": list(self.missing_effects),
+            "gap_before": self.gap_before,
+            "gap_after": self.gap_after,
+            "parameters": dict(self.parameters),
+            "rounds": self.rounds_summary(),
+        }
+        out.update(self.evidence())
+        plain = to_plain(out)
+        assert isinstance(plain, dict)
+        return plain
 
 
 @dataclass(frozen=True)
@@ -38,7 +138,7 @@ class CandidateResult:
     nominal_shift: dict[str, float]
     fit: refit.Fit | None = None
     effects: tuple[str, ...] = ()
-    status: str = "ok"  # "ok", "failed" (numerically) or "absent" (parameters ~ zero)
+    status: Status = Status.OK
     note: str = ""
     own: tuple[str, ...] = ()  # the candidate's own effect keys (its ranking line)
     # the held-out gaps of the drive encoders phi1, phi2 and their penalized improvement
@@ -74,7 +174,7 @@ class CandidateResult:
     def passes(self) -> bool:
         """Beats its threshold on x_n or on the encoders with parameters distinguishable from
         absent."""
-        return self.status == "ok" and (self.passes_x_n or self.passes_encoders)
+        return self.status == Status.OK and (self.passes_x_n or self.passes_encoders)
 
     @property
     def verdict(self) -> str:
@@ -83,11 +183,23 @@ class CandidateResult:
             return "passes" if self.passes_x_n else "passes on the encoders"
         return self.note or "below threshold"
 
+    def summarized(self) -> CandidateSummary:
+        """The candidate in the shared form of both workflows."""
+        return CandidateSummary(
+            self.name,
+            self.status,
+            self.passes,
+            self.verdict,
+            self.gap,
+            self.score,
+            self.improvement,
+        )
+
     def summary(self) -> dict[str, object]:
         """JSON-ready summary (no arrays)."""
         return {
             "name": self.name,
-            "status": self.status,
+            "status": self.status.value,
             "note": self.note,
             "gap": self.gap,
             "score": self.score,
@@ -127,8 +239,10 @@ def additions(steps: list[Step], final: CandidateResult) -> list[tuple[str, floa
 
 
 @dataclass
-class Diagnosis:
-    """The result of the workflow."""
+class Diagnosis(DiagnosisResult):
+    """The result of the open-loop workflow."""
+
+    workflow: ClassVar[Workflow] = Workflow.OPEN_LOOP
 
     missing_effects: list[str]
     gap_before: float
@@ -148,16 +262,6 @@ class Diagnosis:
     withdrawn: list[Withdrawal] = field(default_factory=list)
     unexplained_gap: float = float("nan")  # the named effects' gap, before discovered terms
     source: str = ""
-
-    @property
-    def missing_effect(self) -> str:
-        """The first missing effect, or "none"."""
-        return self.missing_effects[0] if self.missing_effects else "none"
-
-    @property
-    def named(self) -> list[str]:
-        """The named effects added to the model (without "unexplained")."""
-        return [e for e in self.missing_effects if e != "unexplained"]
 
     @property
     def ranking(self) -> list[CandidateResult]:
@@ -192,21 +296,21 @@ class Diagnosis:
         """Relative shift of the nominal parameters from the baseline to the final model."""
         return _shift(self.baseline, self.final)
 
-    def as_json(self) -> dict[str, object]:
-        """The base keys and the rest of the evidence (non-finite numbers as null)."""
-        out = _finite(self._json())
-        assert isinstance(out, dict)
-        return out
+    def rounds_summary(self) -> list[RoundSummary]:
+        """The rounds of the forward selection, in the shared form."""
+        return [
+            RoundSummary(
+                st.effects, st.gap, st.gap, st.added, tuple(c.summarized() for c in st.ranking)
+            )
+            for st in self.steps
+        ]
 
-    def _json(self) -> dict[str, object]:
+    def evidence(self) -> dict[str, Any]:
+        """The open-loop evidence: gaps, parameters and errors, rankings, noise floor, the
+        rest, discovered terms, location, the record's split."""
         final = self.final
         return {
-            "missing_effect": self.missing_effect,
-            "missing_effects": list(self.missing_effects),
-            "gap_before": self.gap_before,
-            "gap_after": self.gap_after,
             "gaps": self.gap_sequence(),
-            "parameters": self.parameters,
             "effect_parameters": final.effect_params,
             "effect_std_errors": {k: v for k, v in final.std.items() if k in final.effect_params},
             "nominal_parameters_before": {k: self.baseline.params[k] for k in refit.NOMINAL_FREE},
@@ -242,18 +346,6 @@ class Diagnosis:
                 "drift_cutoff_hz": record.DRIFT_CUTOFF_HZ,
             },
         }
-
-
-def _finite(obj: object) -> object:
-    if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_finite(v) for v in obj]
-    if isinstance(obj, float | np.floating):
-        return float(obj) if np.isfinite(obj) else None
-    if isinstance(obj, np.bool_):
-        return bool(obj)
-    return obj
 
 
 def _shift(base: CandidateResult, other: CandidateResult) -> dict[str, float]:

@@ -14,18 +14,16 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 
 from cabledamp.core.params import Params
-from cabledamp.derivation.effects import EFFECT_NAMES
 from cabledamp.diagnosis import equation_error, record, refit
 from cabledamp.diagnosis.candidates import (
-    Progress,
     fit_model,
     model_result,
-    quiet,
     rank_candidates,
     rank_key,
     score_against,
 )
-from cabledamp.diagnosis.result import CandidateResult, Step
+from cabledamp.diagnosis.common import Progress, quiet, untried
+from cabledamp.diagnosis.result import CandidateResult, Status, Step
 from cabledamp.diagnosis.scores import training_cost
 from cabledamp.diagnosis.starts import excited_band
 
@@ -81,7 +79,7 @@ def polish(
     """Fair comparison: the current model refit from each candidate's nominal parameters
     when they fit it better; the candidates' improvements against the improved model."""
     for c in ranking:
-        if c.status == "failed":
+        if c.status == Status.FAILED:
             continue
         better = _refit_from(current, c.params, data, weights)
         if better is not None:
@@ -94,7 +92,7 @@ def polish(
                 nominal_shift=current.nominal_shift,
                 name=current.name,
             )
-    scored = [c if c.status == "failed" else score_against(c, current) for c in ranking]
+    scored = [c if c.status == Status.FAILED else score_against(c, current) for c in ranking]
     return current, sorted(scored, key=rank_key)
 
 
@@ -129,7 +127,7 @@ def select_effects(
     steps: list[Step] = []
     first = True
     while len(current.effects) < MAX_EFFECTS:
-        names = tuple(e for e in EFFECT_NAMES if e not in current.effects)
+        names = untried(current.effects)
         label = " + ".join(current.effects) or "paper model"
         progress(f"selection round {len(steps) + 1}: candidates against {label}")
         ranking = rank_candidates(data, current, weights, start, progress, names, pool)

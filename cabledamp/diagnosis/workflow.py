@@ -43,12 +43,18 @@ import numpy as np
 
 from cabledamp.core.errors import InputError
 from cabledamp.core.params import PARAMETER_NAMES, TERM_KEY, Params
-from cabledamp.derivation.effects import EFFECT_KEYS, EFFECT_NAMES
+from cabledamp.derivation.effects import EFFECT_KEYS
 from cabledamp.diagnosis import outputs, record
 from cabledamp.diagnosis.beyond import add_discovered, refit_terms, withdraw_effects
-from cabledamp.diagnosis.candidates import Progress, quiet, worker_pool
+from cabledamp.diagnosis.common import (
+    Progress,
+    in_record_order,
+    quiet,
+    without_effects,
+    worker_pool,
+)
 from cabledamp.diagnosis.evidence import DiscoveredTerm, NoiseFloor, UnexplainedRest, Withdrawal
-from cabledamp.diagnosis.result import CandidateResult, Diagnosis, Step, additions
+from cabledamp.diagnosis.result import CandidateResult, Diagnosis, Missing, Step, additions
 from cabledamp.diagnosis.scores import channel_gaps
 from cabledamp.diagnosis.selection import baseline, select_effects
 from cabledamp.diagnosis.starts import excited_band
@@ -91,13 +97,11 @@ def check_record(columns: dict[str, np.ndarray], source: str, n_blocks: int = 8)
 def extended_parameters(start: Params, final: CandidateResult) -> Params:
     """The parameter file of the extended model: base keys, then the effects' keys."""
     out = {k: float(final.params[k]) for k in PARAMETER_NAMES}
-    for k, v in start.items():
-        if k not in out and not any(k in keys for keys in EFFECT_KEYS.values()):
-            out[k] = v
-    for e in EFFECT_NAMES:
-        if e in final.effects:
-            for k in EFFECT_KEYS[e]:
-                out[k] = float(final.params[k])
+    for k, v in without_effects(start).items():
+        out.setdefault(k, v)
+    for e in in_record_order(final.effects):
+        for k in EFFECT_KEYS[e]:
+            out[k] = float(final.params[k])
     for e in final.effects:
         if TERM_KEY.match(e):
             out[e] = float(final.params[e])
@@ -175,7 +179,7 @@ def diagnose(
     from cabledamp.diagnosis.locate import locate, noise_floor, unexplained_rest
 
     check_record(columns, source, n_blocks)
-    start = {k: v for k, v in start.items() if not any(k in ks for ks in EFFECT_KEYS.values())}
+    start = without_effects(start)
     progress("preparing the record: filtered derivatives, drift removal, blocks")
     data = record.prepare(columns, n_blocks=n_blocks)
     base, weights, ee_res = _fitted_baseline(data, start, source, progress)
@@ -191,7 +195,7 @@ def diagnose(
         withdrawn: list[Withdrawal] = []
         named_gap = final.gap
         if final.gap > noise.unexplained_above:
-            missing.append("unexplained")
+            missing.append(Missing.UNEXPLAINED.value)
             rest = unexplained_rest(data, final, band, noise)
             final, discovered, withdrawn = _beyond_the_list(
                 data, final, weights, start, steps, progress, pool
