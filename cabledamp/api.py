@@ -12,7 +12,7 @@ Parameter sets are plain ``dict[str, float]`` keyed by the paper's symbols (SI u
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -23,14 +23,19 @@ from cabledamp.core.params import Params
 __all__ = [
     "build_model",
     "design",
+    "diagnose",
+    "diagnose_closed_loop",
+    "export_fmu",
     "generate",
     "identified_params",
     "identify",
     "linear_models",
     "load_params",
     "modes",
+    "robustness",
     "simulate",
     "to_statespace",
+    "write_diagnosis",
 ]
 
 
@@ -164,3 +169,130 @@ def generate(
 
     params = load_params() if params is None else params
     return _generate(params, Path(out), Options(substeps=substeps), force=force)
+
+
+def _columns(record: str | Path | dict[str, Any]) -> tuple[dict[str, Any], str]:
+    """A record's columns and its name: a file in the record format, or the columns."""
+    if isinstance(record, dict):
+        return record, "<record>"
+    from cabledamp.core.records import read_record
+
+    return read_record(record).columns, str(record)
+
+
+def diagnose(
+    record: str | Path | dict[str, Any],
+    params: Params | None = None,
+    n_blocks: int = 8,
+    workers: int | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> Any:
+    """The discrepancy workflow on an open-loop record (a file in the record format, or its
+    columns), the geometry and the beam from ``params``; as ``cabledamp diagnose --data``.
+
+    Returns a `cabledamp.diagnosis.result.Diagnosis`: ``.missing_effects``, ``.gap_before``,
+    ``.gap_after``, ``.parameters`` (the extended set), ``.rounds_summary()``, ``.as_json()``
+    (what ``--json`` writes, less the run time and the files written)."""
+    from cabledamp.diagnosis.common import quiet
+    from cabledamp.diagnosis.workflow import diagnose as _diagnose
+
+    columns, source = _columns(record)
+    params = load_params() if params is None else params
+    return _diagnose(columns, params, source, progress or quiet, n_blocks, workers)
+
+
+def diagnose_closed_loop(
+    record: str | Path | dict[str, Any],
+    controller: str | Path,
+    params: Params | None = None,
+    redesign: bool = False,
+    n_blocks: int = 8,
+    workers: int | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> Any:
+    """The discrepancy workflow on a closed-loop record (Sec. 4) taken with the controller of
+    the generated folder ``controller`` running; the model is ``params`` (default: the
+    folder's own parameter set); as ``cabledamp diagnose --controller``.
+
+    Returns a `cabledamp.diagnosis.loop_workflow.LoopDiagnosis` with the shared fields of
+    `diagnose`'s result and ``.damping`` (|x_n/w| of the record and the models; with
+    ``redesign``, also of a controller designed for the corrected model).  The folder's
+    notes (a folder this version does not generate from its parameter set) are in
+    ``.notes`` of `cabledamp.reports.controller_folder.load_controller_folder`."""
+    from cabledamp.diagnosis.common import quiet
+    from cabledamp.diagnosis.loop_damping import with_damping
+    from cabledamp.diagnosis.loop_workflow import diagnose_closed_loop as _diagnose
+    from cabledamp.reports.controller_folder import load_controller_folder
+
+    folder = load_controller_folder(controller)
+    columns, source = _columns(record)
+    params = dict(folder.params) if params is None else params
+    diag = _diagnose(columns, params, folder.ctrl, source, progress or quiet, n_blocks, workers)
+    return with_damping(diag, redesign)
+
+
+def write_diagnosis(
+    diag: Any,
+    json: str | Path | None = None,
+    out_params: str | Path | None = None,
+    report: str | Path | None = None,
+    generate: str | Path | None = None,
+) -> list[str]:
+    """The files of a diagnosis (either workflow), as ``diagnose --json --out-params --report
+    --generate`` write them; returns the lines the command prints about them."""
+    from cabledamp.diagnosis.loop_workflow import LoopDiagnosis
+    from cabledamp.reports.diagnose_outputs import Outputs, header, write_outputs
+
+    def text(path: str | Path | None) -> str | None:
+        return None if path is None else str(path)
+
+    files = Outputs(text(json), text(out_params), text(report), text(generate))
+    head = header(diag, diag.source)
+    if isinstance(diag, LoopDiagnosis):
+        from cabledamp.reports.loop_diagnosis import write_loop_report
+
+        return write_outputs(
+            diag, files, head, lambda out: write_loop_report(diag, list(diag.damping), out)
+        )
+    from cabledamp.reports.diagnosis import write_report
+
+    return write_outputs(diag, files, head, lambda out: write_report(diag, out))
+
+
+def robustness(
+    params: Params | None = None,
+    box: Any | None = None,
+    draws: int = 0,
+    seed: int = 0,
+    amplitudes: Sequence[float] | None = None,
+) -> Any:
+    """Margins of the embedded loop and its behaviour over the uncertainty ``box``
+    (`cabledamp.control.robustness.Box`, default: the bundled one) on the nonlinear model,
+    its corners and ``draws`` random draws; as ``cabledamp robustness``.  Returns the run
+    (``.margins``, ``.outcomes``, ``.summary()``)."""
+    from cabledamp.control import robustness as rb
+    from cabledamp.control.embedded import design_embedded_controller
+
+    params = load_params() if params is None else params
+    ctrl = design_embedded_controller(params)
+    amps = rb.SINE_AMPLITUDES if amplitudes is None else tuple(amplitudes)
+    return rb.run_box(ctrl, params, box or rb.Box(), draws, seed, None, amps)
+
+
+def export_fmu(
+    params: Params | None = None,
+    out: str | Path | None = None,
+    closed_loop: bool = False,
+    controller: bool = False,
+) -> Any:
+    """An FMI 2.0 FMU of the plant, of plant and controller (``closed_loop``) or of the
+    controller alone (``controller``), as ``cabledamp export-fmu`` (default ``out``: its
+    model identifier ``.fmu``).  Returns the result (``.path``, ``.guid``, ``.variables``,
+    ``.notes``)."""
+    from cabledamp.codegen.fmu import CLOSED_LOOP_ID, CONTROLLER_ID, PLANT_ID
+    from cabledamp.codegen.fmu import export_fmu as _export
+
+    params = load_params() if params is None else params
+    ident = CONTROLLER_ID if controller else CLOSED_LOOP_ID if closed_loop else PLANT_ID
+    path = Path(out) if out is not None else Path(f"{ident}.fmu")
+    return _export(params, path, closed_loop=closed_loop, controller=controller)

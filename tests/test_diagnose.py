@@ -455,8 +455,9 @@ def test_a_failing_candidate_is_reported_and_the_run_goes_on(monkeypatch) -> Non
     json.dumps(out)  # JSON-ready, NaN as null
 
 
-def test_an_unforeseen_failure_is_one_line_not_a_traceback(tmp_path, capsys, monkeypatch) -> None:
-    """Whatever goes wrong inside the workflow, the command prints one line and exits 2."""
+def test_an_unforeseen_failure_is_an_internal_error(tmp_path, capsys, monkeypatch) -> None:
+    """A fault inside the workflow is not bad input: one line naming it and exit 1; with
+    CABLEDAMP_TRACEBACK set the exception itself comes out."""
     from cabledamp.diagnosis import workflow
 
     def broken(*_args, **_kwargs):
@@ -464,9 +465,14 @@ def test_an_unforeseen_failure_is_one_line_not_a_traceback(tmp_path, capsys, mon
 
     monkeypatch.setattr(workflow, "diagnose", broken)
     path = _record(tmp_path)
+    monkeypatch.delenv("CABLEDAMP_TRACEBACK", raising=False)
     code = main(["diagnose", "--data", str(path)])
     err = capsys.readouterr().err.strip().splitlines()
-    assert code == 2 and len(err) == 1 and "ZeroDivisionError" in err[0]
+    assert code == 1 and len(err) == 1, err
+    assert "internal error" in err[0] and "ZeroDivisionError" in err[0]
+    monkeypatch.setenv("CABLEDAMP_TRACEBACK", "1")
+    with pytest.raises(ZeroDivisionError):
+        main(["diagnose", "--data", str(path)])
 
 
 def test_discovered_term_keys_are_checked_and_written() -> None:

@@ -13,8 +13,9 @@ import os
 import re
 import sys
 import tempfile
+import time
 import tomllib
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +31,7 @@ __all__ = [
     "declare_paths",
     "params_from",
     "parse_set",
+    "spinner",
     "warn",
     "write_json",
     "INPUT_FILE",
@@ -188,3 +190,25 @@ def warn(args: argparse.Namespace, text: str) -> None:
         f"cabledamp {getattr(args, 'command', None) or 'cabledamp'}: warning: {text}",
         file=sys.stderr,
     )
+
+
+def spinner(command: str) -> tuple[Callable[[str], None], Callable[[], None]]:
+    """A progress callback and its stop: a spinner with the current step on stderr when it is
+    a terminal, and one line per message that starts with "result: "; silent otherwise."""
+    if not sys.stderr.isatty():
+        return (lambda _msg: None), (lambda: None)
+    from rich.console import Console
+
+    console = Console(stderr=True, highlight=False)
+    status = console.status(f"{command}: starting")
+    status.start()
+    t0 = time.perf_counter()
+
+    def update(msg: str) -> None:
+        stamp = f"{command} [{time.perf_counter() - t0:5.1f} s]"
+        if msg.startswith("result: "):
+            console.print(f"{stamp} {msg[len('result: ') :]}", markup=False)
+        else:
+            status.update(f"{stamp}: {msg}")
+
+    return update, status.stop

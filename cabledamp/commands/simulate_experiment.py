@@ -83,7 +83,7 @@ def shaker_record(
     from cabledamp.control.shaker import ShakerTest, shaker_experiment
 
     if args.controller:
-        from cabledamp.commands.controller_folder import load_controller_folder
+        from cabledamp.reports.controller_folder import load_controller_folder
 
         folder = load_controller_folder(args.controller)
         for note in folder.notes:

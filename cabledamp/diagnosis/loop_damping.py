@@ -10,14 +10,17 @@ the paper reads the damping off Fig. 16 (Sec. 4).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from cabledamp.control.sweep import h1_estimate
 from cabledamp.diagnosis.loop_fit import LoopSimulator
 from cabledamp.diagnosis.loop_record import LEAD_IN_S
-from cabledamp.diagnosis.loop_workflow import LoopDiagnosis
+
+if TYPE_CHECKING:
+    from cabledamp.diagnosis.loop_workflow import LoopDiagnosis
 
 SWEPT_BAND_HZ = (0.5, 20.0)  # the shaker sweep of Sec. 4
 MEAN_BAND_HZ = (2.0, 15.0)
@@ -93,3 +96,12 @@ def redesigned(diag: LoopDiagnosis) -> Damping:
     skip = int(round(LEAD_IN_S * rec.fs))
     keep = coherent_bins(rec.w, rec.raw["x_n"], rec.fs, skip)
     return damping("re-designed controller, after", rec.w, out[:, 0], rec.fs, skip, keep)
+
+
+def with_damping(diag: LoopDiagnosis, redesign: bool = False) -> LoopDiagnosis:
+    """The diagnosis with |x_n/w| of the record and the models (`damping_curves`) and, with
+    ``redesign``, of a controller re-designed for the corrected model (`redesigned`)."""
+    curves = damping_curves(diag)
+    if redesign:
+        curves.append(redesigned(diag))
+    return replace(diag, damping=tuple(curves))

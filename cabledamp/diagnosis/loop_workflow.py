@@ -44,6 +44,7 @@ from cabledamp.diagnosis.common import (
     without_effects,
     worker_pool,
 )
+from cabledamp.diagnosis.loop_damping import Damping
 from cabledamp.diagnosis.loop_effects import absent_in_loop, fit_candidate, loop_starts, not_tried
 from cabledamp.diagnosis.loop_fit import (
     BASELINE_FTOL,
@@ -170,13 +171,15 @@ class LoopDiagnosis(DiagnosisResult):
     start: Params
     ctrl: EmbeddedController
     source: str
+    # |x_n/w| of the record and the models (`cabledamp.diagnosis.loop_damping.with_damping`)
+    damping: tuple[Damping, ...] = ()
 
-    @property  # type: ignore[override]
+    @property
     def gap_before(self) -> float:
         """Held-out x_n gap of the baseline."""
         return self.baseline.gap
 
-    @property  # type: ignore[override]
+    @property
     def gap_after(self) -> float:
         """Held-out x_n gap of the final model."""
         return self.final.gap
@@ -217,6 +220,11 @@ class LoopDiagnosis(DiagnosisResult):
                     }
                     for r in self.rounds
                 ],
+                **(
+                    {"damping": {d.label: d.as_json() for d in self.damping}}
+                    if self.damping
+                    else {}
+                ),
             },
         }
 
