@@ -102,7 +102,8 @@ class FitSpec:
     ``family`` says how many members its search has, ``quantity`` names what the absence
     test speaks of.  ``frees_drive``: the effect can leave a drive free (a slack cable), which
     then integrates its current sensor's drift, so a model holding it is held to the noise
-    floor's looser limit (`cabledamp.diagnosis.locate.ratio_limit`).
+    floor's looser limit (`cabledamp.diagnosis.locate.ratio_limit`).  ``scan``: the values a
+    plain scan (the ``value_scan`` strategy) tries on all fitted keys alike.
     """
 
     fitted: tuple[str, ...]
@@ -119,6 +120,7 @@ class FitSpec:
     frequency_span: dict[str, tuple[float, float]] = field(default_factory=dict)
     scale: dict[str, float] = field(default_factory=dict)
     frees_drive: bool = False
+    scan: tuple[float, ...] = ()
 
 
 @dataclass(frozen=True)

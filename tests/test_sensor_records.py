@@ -65,8 +65,8 @@ def test_set_enc_counts_zero_gives_continuous_readings(tmp_path: Path) -> None:
 def test_shaker_record_holds_the_quantized_readings(params: Params) -> None:
     """The closed-loop record's encoders and tracker in their sensors' steps, the encoders'
     readings held over samples at rest (the controller saw the same)."""
-    from cabledamp.reports.controller_folder import load_controller_folder
     from cabledamp.control.shaker import ShakerTest, shaker_experiment
+    from cabledamp.reports.controller_folder import load_controller_folder
 
     ctrl = load_controller_folder(ROOT / "generated").ctrl
     p = {**params, "enc_counts_1": 2.0**18}

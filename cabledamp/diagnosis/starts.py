@@ -4,7 +4,8 @@ Each effect's record names its strategy (`cabledamp.derivation.effects.FitSpec.s
 columns of the effect added to the equation-error fit of Eqs. (14)-(23) where its parameters
 enter linearly (dry friction, the slack cables' active set, a current lag), and scans over the
 effect's physical range (delays and lags over 0-20 ms, a second mode from above the first to
-0.4 fs and at the residual spectrum's peaks, in shares of the static compliance).
+0.4 fs and at the residual spectrum's peaks, in shares of the static compliance; any effect's
+own values, `value_scan`).
 """
 
 from __future__ import annotations
@@ -152,6 +153,14 @@ def output_delay(ctx: StartContext) -> Params:
     """A delay of the recorded x_n: `delay_scan` on the current model's simulation."""
     tau = delay_scan(ctx.data, ctx.base, ctx.band, ctx.weights)
     return _with(ctx.base.params, ctx.base.params, {"tau_d": tau})
+
+
+def value_scan(ctx: StartContext) -> Params:
+    """A plain scan: each of the record's values (`FitSpec.scan`) on all fitted keys alike,
+    with the current model's parameters; the start of lowest training cost."""
+    p, spec = ctx.base.params, FIT[ctx.name]
+    cands = [_with(p, p, {k: v for k in spec.fitted}) for v in spec.scan]
+    return best_start(ctx.effects, cands, ctx.data, ctx.weights)
 
 
 def start_values(
@@ -316,4 +325,5 @@ STARTS: dict[str, Strategy] = {
     "lag_scan": lag_scan,
     "delay_scan": output_delay,
     "mode_scan": mode_start,
+    "value_scan": value_scan,
 }
