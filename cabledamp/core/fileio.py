@@ -28,15 +28,12 @@ def write_atomic_bytes(path: str | Path, data: bytes) -> None:
 
 
 def to_plain(obj: Any) -> Any:
-    """Numpy values, arrays, tuples, enums and dataclasses as plain JSON-ready values; a
+    """Numpy values, arrays, tuples and dataclasses as plain JSON-ready Python values; a
     non-finite float (NaN, +-inf; Python's or numpy's, also in an array) as None."""
     import dataclasses
-    import enum
 
     import numpy as np  # here, so that the command line starts without numpy
 
-    if isinstance(obj, enum.Enum):
-        return to_plain(obj.value)
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
         return to_plain(dataclasses.asdict(obj))
     if isinstance(obj, dict):
