@@ -1,4 +1,5 @@
-"""Shared test data: one stand unlike the paper's, and the golden appendix verdicts.
+"""Shared test data: one stand unlike the paper's, the golden appendix verdicts, and the strict
+JSON parser every ``--json`` file must pass.
 
     .venv/bin/python tests/fixtures.py   # rewrites tests/data/appendix_verdicts.json
 
@@ -73,3 +74,12 @@ def write_golden() -> Path:
 if __name__ == "__main__":
     print(write_golden())
     sys.exit(0)
+
+
+def strict_json(text: str) -> Any:
+    """``text`` parsed as RFC 8259 JSON: NaN, Infinity and -Infinity are refused."""
+
+    def refuse(token: str) -> None:
+        raise ValueError(f"non-standard JSON token {token}")
+
+    return json.loads(text, parse_constant=refuse)

@@ -3,6 +3,7 @@ never as the NaN / Infinity tokens Python's json module writes by default."""
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import json
 from pathlib import Path
@@ -10,18 +11,13 @@ from typing import Any
 
 import numpy as np
 import pytest
+from fixtures import strict_json as _strict
 
-from cabledamp.cli import main
+from cabledamp.cli import COMMANDS as ALL_COMMANDS
+from cabledamp.cli import build_parser, main
 from cabledamp.core.fileio import json_text, to_plain, write_json
 
-
-def _strict(text: str) -> Any:
-    """``text`` parsed as RFC 8259 JSON: NaN, Infinity and -Infinity are refused."""
-
-    def refuse(token: str) -> None:
-        raise ValueError(f"non-standard JSON token {token}")
-
-    return json.loads(text, parse_constant=refuse)
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_the_strict_parser_refuses_what_python_writes_by_default() -> None:
@@ -146,3 +142,67 @@ def test_a_non_finite_result_is_written_as_null(tmp_path: Path, monkeypatch, cap
     assert got["torque_mode"][0]["zeta"] is None
     assert got["real_poles"]["beam"] == [None, None]
     assert got["torque_mode"][0]["f_hz"] > 0
+
+
+# the commands that take minutes (run: tests/test_run.py parses its JSON as strictly)
+SLOW_COMMANDS = ("identify", "diagnose", "generate", "export-fmu", "robustness")
+ELSEWHERE = {"run", "simulate-experiment", "identify-beam"}
+
+
+def _json_commands() -> set[str]:
+    """The commands whose parser has a --json option."""
+    parser = build_parser(all_commands=True)
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    return {
+        name
+        for name, _, _ in ALL_COMMANDS
+        if any("--json" in a.option_strings for a in sub.choices[name]._actions)
+    }
+
+
+def test_every_command_with_json_is_checked_here() -> None:
+    assert _json_commands() == set(COMMANDS) | set(SLOW_COMMANDS) | ELSEWHERE
+
+
+@pytest.mark.slow
+def test_the_computing_commands_write_standard_json(tmp_path: Path, capsys) -> None:
+    """identify, diagnose (open and closed loop), generate, export-fmu and robustness on short
+    records and small inputs: each --json file parses as strict JSON."""
+
+    def strict_run(name: str, *argv: str, code: int = 0) -> dict:
+        out = tmp_path / f"{name}.json"
+        assert main([*argv, "--json", str(out)]) == code, capsys.readouterr().err
+        got = _strict(out.read_text(encoding="utf-8"))
+        assert isinstance(got, dict) and got
+        return got
+
+    sim = ["simulate-experiment", "--duration", "12", "--seed", "4"]
+    for drive in ("drive1", "drive2"):
+        assert main([*sim, "--experiment", drive, "--out", str(tmp_path / f"{drive}.csv")]) == 0
+    records = [str(tmp_path / "drive1.csv"), str(tmp_path / "drive2.csv")]
+    got = strict_run("identify", "identify", "--data", records[0], "--data", records[1])
+    assert got["parameters"]["k_L"] > 0
+    got = strict_run("diagnose", "diagnose", "--data", records[0])
+    assert got["workflow"] == "open_loop" and got["rounds"]
+    shaker = tmp_path / "shaker.csv"
+    loop = ["--controller", str(ROOT / "generated")]
+    args = ["simulate-experiment", "--experiment", "shaker", "--duration", "12", *loop]
+    assert main([*args, "--out", str(shaker)]) == 0
+    got = strict_run("loop", "diagnose", "--data", str(shaker), *loop)
+    assert got["workflow"] == "closed_loop" and got["closed_loop"]["damping"]
+    assert {c["status"] for r in got["rounds"] for c in r["candidates"]} <= {
+        "ok",
+        "absent",
+        "failed",
+        "not_tried",
+    }
+    got = strict_run("generate", "generate", "--out", str(tmp_path / "gen"))
+    assert got["files"]
+    fmu = tmp_path / "plant.fmu"
+    assert strict_run("fmu", "export-fmu", "--out", str(fmu))["guid"]
+    box = tmp_path / "box.toml"
+    box.write_text(
+        "extra_delay = [0, 0]\nT_a = [0.0, 0.0]\ntau_c = [0.0, 0.0]\n"
+        "k_L = [0.0, 0.0]\nI = [0.0, 0.0]\nk_t = [0.0, 0.0]\n"
+    )
+    assert strict_run("robustness", "robustness", "--box", str(box))["total"] == 1

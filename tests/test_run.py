@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from fixtures import strict_json
 
 from cabledamp.reports.checks import TITLES
 
@@ -23,7 +24,7 @@ def _json_of(cwd: Path, command: str) -> dict:
         timeout=300,
     )
     assert proc.returncode == 0, proc.stderr
-    return json.loads(out.read_text())
+    return strict_json(out.read_text())
 
 
 @pytest.mark.slow
@@ -45,7 +46,7 @@ def test_run_writes_a_report_with_every_stage_and_its_figures(tmp_path):
     for link in links:
         data = (tmp_path / "rep" / link).read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n", link
-    result = json.loads((tmp_path / "run.json").read_text())
+    result = strict_json((tmp_path / "run.json").read_text())
     statuses = {c["quantity"]: c["status"] for c in result["claims"]}
     assert statuses["f_beam_d"] == "match"
     assert Path(result["report"]).name == "report.md"
