@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import io
-import json
 from pathlib import Path
 
 from cabledamp.commands.common import (
@@ -23,6 +22,7 @@ from cabledamp.commands.common import (
 )
 from cabledamp.control.linear_models import MODELS, Linear, linear_systems
 from cabledamp.core.errors import InputError
+from cabledamp.core.fileio import json_text
 
 FORMATS: tuple[str, ...] = ("json", "mat", "npz")
 
@@ -32,7 +32,7 @@ def encode(lin: Linear, fmt: str) -> bytes:
     import numpy as np
 
     if fmt == "json":
-        return (json.dumps(lin.as_dict(), indent=2) + "\n").encode("utf-8")
+        return json_text(lin.as_dict()).encode("utf-8")
     arrays = {
         "A": lin.A,
         "B": lin.B,

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 
@@ -10,8 +9,7 @@ import numpy as np
 
 from cabledamp.control import control_study as cs
 from cabledamp.control import sweep as sw
-from cabledamp.core.fileio import to_plain as _plain
-from cabledamp.core.fileio import write_atomic
+from cabledamp.core.fileio import json_text, write_atomic
 from cabledamp.core.params import Params
 from cabledamp.reports import control_figures as cf
 from cabledamp.reports.plots import save_figure, traces_figure
@@ -277,5 +275,5 @@ def control_section(params: Params, outdir: Path) -> str:
         *_cost_lines(study),
     ]
     L += ["", f"Section computed in {time.perf_counter() - t0:.1f} s.", ""]
-    write_atomic(outdir / "control.json", json.dumps(_plain(_summary(study)), indent=2) + "\n")
+    write_atomic(outdir / "control.json", json_text(_summary(study)))
     return "\n".join(L)

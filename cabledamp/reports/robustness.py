@@ -10,7 +10,7 @@ import numpy as np
 from cabledamp.control import embedded as em
 from cabledamp.control import robustness as rb
 from cabledamp.control.sensor_study import RestNoise
-from cabledamp.core.fileio import write_atomic
+from cabledamp.core.fileio import json_text, write_atomic
 from cabledamp.core.params import Params
 from cabledamp.reports.sensors import noise_line
 
@@ -163,5 +163,6 @@ def robustness_section(params: Params, outdir: Path) -> str:
     ctrl = em.design_embedded_controller(params)
     run = rb.run_box(ctrl, params, REPORT_BOX)
     worst_figure(run, outdir / "robustness_worst.png")
-    write_atomic(outdir / "robustness.json", json.dumps(run.summary(), indent=2, default=float))
+    summary = json.loads(json.dumps(run.summary(), default=float))
+    write_atomic(outdir / "robustness.json", json_text(summary))
     return markdown(run, ctrl, "robustness_worst.png")
