@@ -333,3 +333,41 @@ def test_the_bring_your_own_stand_example_runs(tmp_path):
     chosen = api.load_params(tmp_path / "stand" / "design.toml")
     K_d = design_embedded_controller(chosen).info.K_d
     np.testing.assert_allclose(summary["K_d"], K_d, rtol=1e-9)
+
+
+@pytest.mark.slow
+def test_the_diagnoses_as_functions_write_what_the_command_writes(tmp_path, capsys):
+    """`api.diagnose` and `api.diagnose_closed_loop` give the command's result; their files
+    (`api.write_diagnosis`) are the command's, the JSON strict."""
+    from fixtures import strict_json
+
+    from cabledamp.core.records import write_record
+    from cabledamp.numerics.experiments import preload_currents, sweep_experiment
+
+    params = {**api.load_params(), "tau_c1": 0.03, "tau_c2": 0.03}
+    cols = sweep_experiment(params, 1, duration=8.0, amplitude=abs(preload_currents(params)[0]))
+    path = tmp_path / "friction.csv"
+    write_record(path, cols)
+    diag = api.diagnose(path, workers=1)
+    assert diag.missing_effects == ["coulomb_friction"]
+    lines = api.write_diagnosis(diag, json=tmp_path / "api.json", out_params=tmp_path / "x.toml")
+    assert lines == []
+    got = strict_json((tmp_path / "api.json").read_text())
+    assert main(["diagnose", "--data", str(path), "--json", str(tmp_path / "cli.json")]) == 0
+    cli = strict_json((tmp_path / "cli.json").read_text())
+    for key in ("workflow", "missing_effects", "gap_before", "gap_after", "parameters", "rounds"):
+        assert got[key] == cli[key], key
+    assert api.load_params(tmp_path / "x.toml")["tau_c1"] == pytest.approx(0.03, rel=0.1)
+
+    from cabledamp.control.shaker import ShakerTest, shaker_experiment
+
+    p = api.load_params(ROOT / "generated" / "parameters.toml")
+    lag = {**p, "T_a1": 2.5e-3, "T_a2": 2.5e-3}
+    loop = shaker_experiment(lag, design_embedded_controller(p), ShakerTest(duration=12.0))
+    diag = api.diagnose_closed_loop(loop, ROOT / "generated", workers=1)
+    assert diag.missing_effects[0] == "actuator_lag"
+    assert [d.label for d in diag.damping][:2] == ["record", "model before"]
+    api.write_diagnosis(diag, json=tmp_path / "loop.json")
+    got = strict_json((tmp_path / "loop.json").read_text())
+    assert got["workflow"] == "closed_loop" and got["closed_loop"]["damping"]
+    assert got["rounds"][0]["added"] == "actuator_lag"
