@@ -13,7 +13,7 @@ import numpy as np  # noqa: E402
 from cabledamp.core.fileio import write_atomic  # noqa: E402
 from cabledamp.diagnosis.loop_damping import MEAN_BAND_HZ, Damping  # noqa: E402
 from cabledamp.diagnosis.loop_record import CHANNELS  # noqa: E402
-from cabledamp.diagnosis.loop_workflow import LoopDiagnosis  # noqa: E402
+from cabledamp.diagnosis.loop_workflow import LoopDiagnosis, Scale  # noqa: E402
 
 UNITS = {"x_n": ("um", 1e6), "phi1": ("mrad", 1e3), "phi2": ("mrad", 1e3)}
 UNITS.update({"i1": ("A", 1.0), "i2": ("A", 1.0)})
@@ -91,7 +91,7 @@ def report_markdown(diag: LoopDiagnosis, curves: list[Damping], figures: dict[st
     ]
     for k, rnd in enumerate(diag.rounds, start=1):
         model = " + ".join(rnd.effects) or "paper model"
-        if rnd.scale == "own":
+        if rnd.scale == Scale.OWN:
             model += " (candidates in their own noise models)"
         for name, score, gain, verdict in rnd.rows():
             lines.append(f"| {k} | {model} | {name} | {score} | {gain} | {verdict} |")
