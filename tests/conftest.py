@@ -2,12 +2,33 @@
 
 from __future__ import annotations
 
+import os
+import shutil
+import tempfile
 from pathlib import Path
 
 import pytest
 
 from cabledamp.core.params import Params
 from cabledamp.derivation.parameters import load_params
+
+_CACHE = pytest.StashKey[str]()
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """The library's cache (compiled functions and closed loops) in a folder of this run, so
+    that the tests start cold and leave the user's cache alone; the xdist workers inherit it."""
+    if not hasattr(config, "workerinput"):
+        folder = tempfile.mkdtemp(prefix="cabledamp-test-cache-")
+        config.stash[_CACHE] = folder
+        os.environ["CABLEDAMP_CACHE"] = folder
+
+
+def pytest_unconfigure(config: pytest.Config) -> None:
+    """The run's cache folder removed."""
+    folder = config.stash.get(_CACHE, None)
+    if folder is not None:
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 @pytest.fixture()

@@ -87,6 +87,20 @@ def test_links_and_nav_resolve():
         assert (DOCS / name).is_file() or name in OTHER_PAGES, name
     listed = {p.name for p in DOCS.glob("*.md")}
     assert listed <= set(nav), listed - set(nav)
+    in_index = set(_links(DOCS / "index.md"))
+    assert listed - {"index.md"} <= in_index, listed - {"index.md"} - in_index
+
+
+def test_the_guide_builds_strictly(tmp_path):
+    """`mkdocs build --strict`: every page in the nav, no link the site cannot resolve."""
+    proc = subprocess.run(
+        [sys.executable, "-m", "mkdocs", "build", "--strict", "-q", "-d", str(tmp_path / "site")],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr
 
 
 def test_modes_as_stated(params):

@@ -28,7 +28,6 @@ import math
 import os
 import shutil
 import subprocess
-import tempfile
 import time
 from collections import deque
 from collections.abc import Callable
@@ -52,6 +51,7 @@ from cabledamp.diagnosis.independent_stand import (
     _sweep,
     draw_effect,
 )
+from cabledamp.numerics.compiled import cache_folder
 
 ROOT = Path(__file__).resolve().parents[2]
 GENERATED = ROOT / "generated"
@@ -115,8 +115,7 @@ def _build(folder: Path) -> Path:
                 f"{folder}: no {name}; give a folder written by 'cabledamp generate'"
             )
         digest.update(name.encode() + path.read_bytes())
-    uid = getattr(os, "getuid", lambda: 0)()
-    out = Path(tempfile.gettempdir()) / f"cabledamp-loop-{uid}" / digest.hexdigest()[:20]
+    out = cache_folder() / "loops" / digest.hexdigest()[:20]
     lib = out / "libcabledamp_loop.so"
     if lib.is_file():
         return lib
