@@ -33,6 +33,7 @@ from cabledamp.codegen.fmu_spec import DEFAULT_CS_MAX_STEP, FmuSpec, fmu_spec
 from cabledamp.codegen.fmu_units import base_units
 from cabledamp.codegen.render import TEMPLATE_PACKAGE, render
 from cabledamp.core.params import Params
+from cabledamp.core.toolchain import find_compiler, no_compiler_message
 from cabledamp.derivation.parameters import to_toml
 from cabledamp.derivation.switches import SW_SIGN
 
@@ -245,10 +246,10 @@ def build_binary(
     include_dir: Path | None = None,
     cc: str | None = None,
 ) -> Path:
-    """Compile an FMU's sources/ into a shared library (gcc, the strict warning flags)."""
-    cc = cc or os.environ.get("CC") or "gcc"
-    if shutil.which(cc) is None:
-        raise FmuBuildError(f"no C compiler '{cc}' on the PATH (set CC or install gcc)")
+    """Compile an FMU's sources/ into a shared library (`find_compiler`, strict flags)."""
+    cc = cc or find_compiler()
+    if cc is None or shutil.which(cc) is None:
+        raise FmuBuildError(no_compiler_message() if cc is None else f"no C compiler '{cc}'")
     include_dir = include_dir or fmi_include_dir()
     out_file = Path(out_file).resolve()
     out_file.parent.mkdir(parents=True, exist_ok=True)

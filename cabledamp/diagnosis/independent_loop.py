@@ -26,7 +26,6 @@ import ctypes
 import hashlib
 import math
 import os
-import shutil
 import subprocess
 import tempfile
 import time
@@ -38,6 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from cabledamp.core.sensors import Sensors, quantize
+from cabledamp.core.toolchain import find_compiler
 from cabledamp.diagnosis.independent_stand import (
     BEAM,
     GEOMETRY,
@@ -89,16 +89,6 @@ void cdl_info(double *out) {
     out[7] = cabledamp_controller_u_pre[1];
 }
 """
-
-
-def find_compiler() -> str | None:
-    """The system C compiler ($CC, else cc, gcc or clang on the PATH), or None."""
-    names = [os.environ["CC"]] if os.environ.get("CC") else ["cc", "gcc", "clang"]
-    for name in names:
-        found = shutil.which(name)
-        if found:
-            return found
-    return None
 
 
 def _build(folder: Path) -> Path:

@@ -4,7 +4,8 @@ The fits of the discrepancy workflow step the same few functions (a model's RK4 
 sensitivities, `CHUNK` steps per call) hundreds of times per record; compiled they run two to
 three times faster than in CasADi's virtual machine (`benchmarks/bench_diagnose.py
 --simulation`).  The C source is CasADi's own code generator's; a shared
-library is built with the system C compiler (``$CC``, else ``cc``) into a cache folder
+library is built with the system C compiler (`cabledamp.core.toolchain.find_compiler`: ``$CC``, else
+``cc``, ``gcc`` or ``clang``) into a cache folder
 (``$CABLEDAMP_CACHE``, else ``$XDG_CACHE_HOME/cabledamp`` or ``~/.cache/cabledamp``), named by
 the hash of the source and the flags, so a changed model builds a new one and a cached one is
 never stale.  Where no compiler works the function is used as it is: the results agree to
@@ -16,12 +17,13 @@ from __future__ import annotations
 import functools
 import hashlib
 import os
-import shutil
 import subprocess
 import tempfile
 from pathlib import Path
 
 import casadi as ca
+
+from cabledamp.core.toolchain import find_compiler
 
 FLAGS = ("-O1", "-fPIC", "-shared")
 
@@ -36,8 +38,7 @@ def cache_folder() -> Path:
 
 @functools.cache
 def _compiler() -> str | None:
-    cc = os.environ.get("CC") or "cc"
-    return cc if shutil.which(cc) else None
+    return find_compiler()
 
 
 def enabled() -> bool:

@@ -9,7 +9,6 @@ prefixed ``cabledamp_``), and plots the harness's closed loop. No network.
 
 from __future__ import annotations
 
-import os
 import re
 import shutil
 import subprocess
@@ -19,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from cabledamp.core.params import Params
+from cabledamp.core.toolchain import find_compiler, no_compiler_message
 
 STRICT = ("-std=c99", "-Wall", "-Wextra", "-pedantic", "-Werror")
 CASADI_FILES = ("plant.c", "controller.c")
@@ -46,10 +46,10 @@ def _run(cmd: list[str], cwd: Path | None = None) -> subprocess.CompletedProcess
 
 def build_and_test(folder: Path, build: Path) -> BuildReport:
     """Compile ``folder`` strictly into ``build``, run the C tests and the harness, inspect nm."""
-    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+    cc = find_compiler()
     rep = BuildReport(cc)
     if cc is None:
-        rep.log.append("no C compiler (cc) on the PATH; the C was generated but not compiled")
+        rep.log.append(f"{no_compiler_message()}; the C was generated but not compiled")
         return rep
     build.mkdir(parents=True, exist_ok=True)
     objs: dict[str, Path] = {}
