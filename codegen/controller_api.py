@@ -10,6 +10,7 @@ from __future__ import annotations
 from typing import Any
 
 from cabledamp.codegen.sources import c_double
+from cabledamp.core.controller_info import COUNTER_FIELDS, FAULT_COUNT_CAP
 from cabledamp.numerics.controller_functions import ControllerFunction
 
 # the fault thresholds of `ControllerInfo.fault_limits`, with their unit and meaning
@@ -50,11 +51,38 @@ def _value(text: str) -> str:
     return f"({text})" if text.startswith("-") else text
 
 
-def _macro(name: str) -> str:
-    return "CABLEDAMP_" + name.upper()
+# the fault limits that count samples: integer macros
+COUNT_LIMITS: tuple[str, ...] = (
+    "reacquire",
+    "dwell_x_n",
+    "dwell_phi1",
+    "dwell_phi2",
+    "outage_full",
+)
+
+# the stack of one update measured per target: benchmarks/results/targets.md
+# (benchmarks/bench_targets.py, -O2, arm-none-eabi-gcc 12.2.1; -fstack-usage of the step's
+# call chain); tests/test_controller_lib.py checks the table against that file
+MEASURED_STACK: tuple[tuple[str, str, int], ...] = (
+    ("x86-64", "double", 1376),
+    ("Cortex-M4F", "single", 680),
+    ("Cortex-M4F", "double", 1256),
+    ("Cortex-M7", "double", 1248),
+)
 
 
-def limit_macros(ctrl: ControllerFunction) -> list[tuple[str, str, str]]:
+def _macro(name: str, prefix: str = "cabledamp") -> str:
+    return f"{prefix.upper()}_{name.upper()}"
+
+
+def _count(v: float) -> str:
+    """A whole number of samples as a C integer constant."""
+    if v != int(v):
+        raise ValueError(f"a count of samples must be a whole number, got {v!r}")
+    return str(int(v))
+
+
+def limit_macros(ctrl: ControllerFunction, prefix: str = "cabledamp") -> list[tuple[str, str, str]]:
     """(macro, value, comment) of the current limits, the preload and the operating point."""
     info = ctrl.info
     out = [
@@ -71,41 +99,64 @@ def limit_macros(ctrl: ControllerFunction) -> list[tuple[str, str, str]]:
     ]
     for (name, unit), v in zip(Y_UNITS, info.y_op, strict=True):
         out.append((f"CABLEDAMP_Y_OP_{name}", c_double(v), f"{unit}, y at the operating point"))
-    return [(name, _value(v), text) for name, v, text in out]
+    return [(_renamed(name, prefix), _value(v), text) for name, v, text in out]
 
 
-def fault_macros(ctrl: ControllerFunction) -> list[tuple[str, str, str]]:
-    """(macro, value, comment) of the fault thresholds, the jump gates and the recovery."""
+def _renamed(name: str, prefix: str) -> str:
+    return prefix.upper() + name[len("CABLEDAMP") :]
+
+
+def fault_macros(ctrl: ControllerFunction, prefix: str = "cabledamp") -> list[tuple[str, str, str]]:
+    """(macro, value, comment) of the fault thresholds, the jump gates and the recovery;
+    counts of samples as integers."""
     info = ctrl.info
     rec = info.recovery
     out = [
-        (_macro(f"fault_{k}"), c_double(v), FAULT_LIMIT_TEXT.get(k, ""))
+        (
+            _macro(f"fault_{k}", prefix),
+            _count(v) if k in COUNT_LIMITS else c_double(v),
+            FAULT_LIMIT_TEXT.get(k, ""),
+        )
         for k, v in sorted(info.fault_limits.items())
     ]
+    P = prefix.upper()
     out += [
-        ("CABLEDAMP_FAULT_PHI1_GATE", c_double(info.phi_gate[0]), "rad, x_n_gate / r_1"),
-        ("CABLEDAMP_FAULT_PHI2_GATE", c_double(info.phi_gate[1]), "rad, x_n_gate / r_2"),
-        ("CABLEDAMP_RECOVERY_HOLD", str(rec.hold), "samples at the preload after an outage"),
-        ("CABLEDAMP_RECOVERY_RAMP", str(rec.ramp), "samples over which the feedback returns"),
-        ("CABLEDAMP_RECOVERY_DROP", c_double(rec.drop), "fall of s[recover] per faulty sample"),
+        (f"{P}_FAULT_PHI1_GATE", c_double(info.phi_gate[0]), "rad, x_n_gate / r_1"),
+        (f"{P}_FAULT_PHI2_GATE", c_double(info.phi_gate[1]), "rad, x_n_gate / r_2"),
+        (f"{P}_FAULT_COUNT_CAP", str(FAULT_COUNT_CAP), "s[n_faults] stops here (exact in float)"),
+        (f"{P}_RECOVERY_HOLD", str(rec.hold), "samples at the preload after an outage"),
+        (f"{P}_RECOVERY_RAMP", str(rec.ramp), "samples over which the feedback returns"),
+        (f"{P}_RECOVERY_UNIT", str(rec.unit), "counts of recover per sample"),
+        (f"{P}_RECOVERY_CAP", str(rec.cap), "recover at full feedback (ramp samples)"),
+        (f"{P}_RECOVERY_FLOOR", str(rec.floor), "the lowest recover (hold samples ahead)"),
+        (f"{P}_RECOVERY_DROP", str(rec.drop_units), "fall of recover per faulty sample"),
     ]
     return [(name, _value(v), text) for name, v, text in out]
 
 
-def controller_api_context(ctrl: ControllerFunction) -> dict[str, Any]:
+def work_sizes(ctrl: ControllerFunction) -> dict[str, int]:
+    """CasADi's work sizes of the generated step (arg, res, iw, w)."""
+    fn = ctrl.step_fault if ctrl.step_fault is not None else ctrl.step
+    return {"arg": fn.sz_arg(), "res": fn.sz_res(), "iw": fn.sz_iw(), "w": fn.sz_w()}
+
+
+def controller_api_context(ctrl: ControllerFunction, prefix: str = "cabledamp") -> dict[str, Any]:
     """Template values of ``cabledamp_controller.h`` and ``cabledamp_controller.c``."""
     info = ctrl.info
     layout = info.layout
     bits = sorted(info.fault_bits.items(), key=lambda kv: kv[1])
     return {
-        "limit_macros": limit_macros(ctrl),
-        "fault_macros": fault_macros(ctrl),
-        "fault_bit_macros": [(_macro(f"fault_{k}"), str(v)) for k, v in bits],
-        "layout_macros": [(_macro(f"s_{n}"), i) for i, n in enumerate(layout.names)],
+        "limit_macros": limit_macros(ctrl, prefix),
+        "fault_macros": fault_macros(ctrl, prefix),
+        "fault_bit_macros": [(_macro(f"fault_{k}", prefix), str(v)) for k, v in bits],
+        "layout_macros": [(_macro(f"s_{n}", prefix), i) for i, n in enumerate(layout.names)],
         "s_names": list(layout.names),
-        "ix_way_newest": layout.index("u_way1_1") if layout.n_delay else -1,
+        "int_states": [(n, _macro(f"s_{n}", prefix)) for n in COUNTER_FIELDS],
+        "has_way": layout.n_delay > 0,
         "n_way": 2 * layout.n_delay,
-        "ix_recover": layout.index("recover"),
-        "ix_n_consec": layout.index("n_consec"),
         "handover_samples": info.recovery.ramp,
+        "work": work_sizes(ctrl),
+        "y_index_macros": [(_macro(f"y_{n}", prefix), i) for i, (n, _) in enumerate(Y_UNITS)],
+        "u_index_macros": [(_macro("u_i1", prefix), 0), (_macro("u_i2", prefix), 1)],
+        "measured_stack": MEASURED_STACK,
     }

@@ -61,7 +61,7 @@ from cabledamp.codegen.reference_data import (
 )
 from cabledamp.codegen.render import render
 from cabledamp.codegen.single import plant_real
-from cabledamp.codegen.sources import Options, Sources, build_sources, c_double
+from cabledamp.codegen.sources import Options, Sources, apply_prefix, build_sources, c_double
 from cabledamp.core.fileio import write_atomic
 from cabledamp.core.params import Params, controller_setting
 from cabledamp.core.sensors import Sensors
@@ -89,8 +89,10 @@ def recovery_context(ctrl: ControllerFunction) -> dict[str, str]:
     }
 
 
-def render_files(src: Sources) -> dict[str, str]:
-    """Every non-CasADi file of the folder, by name."""
+def render_files(src: Sources, design_hash: str) -> dict[str, str]:
+    """Every non-CasADi file of the folder, by name; ``design_hash`` is the MANIFEST's content
+    hash (of the inputs and what was derived, not of these files: no file holds its own
+    hash)."""
     opt = src.options
     model, params = src.model, src.params
     rng = np.random.default_rng(opt.seed)
@@ -106,6 +108,9 @@ def render_files(src: Sources) -> dict[str, str]:
     pv = param_values(model, params)
     effects = ", ".join(model.effects) if model.effects else "none"
     ctx: dict[str, Any] = {
+        "prefix": opt.prefix,
+        "design_hash": design_hash,
+        "PREFIX": opt.prefix.upper(),
         "model_summary": (
             f"Eqs. (1)-(6), exact geometry; effects: {effects}; "
             f"{len(model.states)} states, {len(model.params)} parameters"
@@ -152,7 +157,7 @@ def render_files(src: Sources) -> dict[str, str]:
         "substeps": src.plant.substeps,
         "n_loop_csv": opt.n_loop,
         **precision_context(src, loop),
-        **controller_api_context(src.controller),
+        **controller_api_context(src.controller, opt.prefix),
     }
     files = {out: render(tpl, ctx) for tpl, out in TEMPLATES}
     files["tip_force.csv"] = csv_text(["t", "w"], np.column_stack([t, w]))
@@ -197,14 +202,14 @@ def _casadi_files(src: Sources) -> dict[str, str]:
         files = {p.name: p.read_text(encoding="utf-8") for p in sorted(out.iterdir())}
     if precision == "single":  # the plant model stays double beside the float controller
         files = {k: plant_real(v) if k.startswith("plant.") else v for k, v in files.items()}
-    return files
+    return {k: apply_prefix(v, src.options.prefix) for k, v in files.items()}
 
 
 def generate_files(src: Sources) -> tuple[str, dict[str, str]]:
     """(content hash, {file name: text}) of the whole folder."""
     check_casadi_version()
     chash = content_hash(src)
-    files = {**_casadi_files(src), **render_files(src)}
+    files = {**_casadi_files(src), **render_files(src, chash)}
     files[MANIFEST] = manifest_text(chash, src, files)
     return chash, dict(sorted(files.items()))
 

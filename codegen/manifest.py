@@ -43,6 +43,9 @@ TEMPLATES: tuple[tuple[str, str], ...] = (
     ("target_mps2.ld.j2", "target_mps2.ld"),
 )
 
+# templates a rendered template includes (no file of their own): part of the input hash too
+TEMPLATE_PARTS: tuple[str, ...] = ("test_cabledamp_controller.c.j2",)
+
 # the cabledamp modules a generation runs (tests/test_codegen.py checks that every module a
 # generation imports is listed): their source text is part of the input hash
 SOURCE_MODULES: tuple[tuple[str, tuple[str, ...]], ...] = (
@@ -120,7 +123,7 @@ RECORDED_TOOLS: tuple[str, ...] = ("numpy", "scipy", "control", "jinja2")
 
 # the parts of the input hash besides the versions, as the check names them
 _PART_NAMES = {
-    "options": "the options (RK4 sub-steps, reference points, precision)",
+    "options": "the options (RK4 sub-steps, reference points, precision, prefix)",
     "parameters": "the parameter set",
     "templates": "the templates",
 }
@@ -146,7 +149,8 @@ def _digest(items: list[tuple[str, bytes]]) -> str:
 def templates_digest() -> str:
     """sha256 over the templates the folder is rendered from."""
     root = resources.files("cabledamp.templates")
-    return _digest([(name, (root / name).read_bytes()) for name, _ in sorted(TEMPLATES)])
+    names = sorted([*(name for name, _ in TEMPLATES), *TEMPLATE_PARTS])
+    return _digest([(name, (root / name).read_bytes()) for name in names])
 
 
 def source_hashes() -> dict[str, str]:
@@ -224,6 +228,7 @@ def manifest_text(chash: str, src: Sources, files: dict[str, str]) -> str:
         *(f"input {k} {v}" for k, v in parts.items()),
         f"content_hash {chash}",
         f"precision {src.options.precision}",
+        f"prefix {src.options.prefix}",
         f"effects {' '.join(src.model.effects) or 'none'}",
         *(f"tool {k} {v}" for k, v in tool_versions(RECORDED_TOOLS).items()),
     ]
@@ -240,11 +245,12 @@ class Manifest:
     content_hash: str | None
     files: dict[str, str]
     precision: str | None = None  # of the controller (None: a MANIFEST of an older cabledamp)
+    prefix: str | None = None  # of the C symbols (None: a MANIFEST of an older cabledamp)
 
 
 def parse_manifest(text: str) -> Manifest:
     """The records of a MANIFEST's text."""
-    ihash = chash = precision = None
+    ihash = chash = precision = prefix = None
     inputs: dict[str, str] = {}
     files: dict[str, str] = {}
     for line in text.splitlines():
@@ -258,10 +264,12 @@ def parse_manifest(text: str) -> Manifest:
             chash = rest
         elif key == "precision":
             precision = rest
+        elif key == "prefix":
+            prefix = rest
         elif key == "file":
             sha, _, name = rest.partition(" ")
             files[name] = sha
-    return Manifest(ihash, inputs, chash, files, precision)
+    return Manifest(ihash, inputs, chash, files, precision, prefix)
 
 
 def read_manifest(out_dir: Path) -> Manifest | None:
@@ -374,6 +382,12 @@ def folder_inputs(out_dir: Path) -> tuple[Path | None, int | None]:
     except (OSError, UnicodeDecodeError):
         pass
     return (own if own.is_file() else None), substeps
+
+
+def folder_prefix(out_dir: Path) -> str | None:
+    """The C prefix a generated folder's MANIFEST records (None: none recorded)."""
+    recorded = read_manifest(out_dir)
+    return recorded.prefix if recorded is not None else None
 
 
 def folder_precision(out_dir: Path) -> str | None:

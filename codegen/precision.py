@@ -75,14 +75,15 @@ def tolerances(src: Sources, loop: np.ndarray) -> dict[str, str]:
 def precision_context(src: Sources, loop: np.ndarray) -> dict[str, Any]:
     """Template values that depend on the precision."""
     precision = src.options.precision
+    prefix = src.options.prefix
     ctrl = src.controller
     single = precision == "single"
     return {
         "precision": precision,
         "precision_text": precision_text(precision),
-        "preal": PLANT_REAL if single else "casadi_real",
+        "preal": prefix + PLANT_REAL[len("cabledamp") :] if single else "casadi_real",
         "ctrl_c_type": "float" if single else "double",
-        "creal_c": "casadi_real",
+        "creal_c": f"{prefix}_real_t",
         "s0_alloc": [c_real(v, precision) for v in ctrl.s0] or [c_real(0.0, precision)],
         "u_pre": [c_real(v, precision) for v in src.controller.info.u_pre],
         "y_op": [c_real(v, precision) for v in src.controller.info.y_op],

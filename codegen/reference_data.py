@@ -9,6 +9,7 @@ import math
 import numpy as np
 
 from cabledamp.codegen.sources import Sources, c_vector
+from cabledamp.core.controller_info import INTEGER_STATES
 from cabledamp.core.errors import InputError
 from cabledamp.core.params import Params
 from cabledamp.derivation.effects import param_values
@@ -171,6 +172,8 @@ def controller_cases(
     """Controller points: states and measurements of the Python closed loop, and random ones."""
     ns = len(src.controller.s0)
     i_scale = np.array([STATE_RANGES["x_n"], STATE_RANGES["phi1"], STATE_RANGES["phi2"], 1e-3])
+    layout = src.controller.info.layout
+    counters = [layout.index(q) for q in INTEGER_STATES]  # whole numbers: not perturbed
     cases = []
     for k in range(src.options.n_controller_points):
         j = int(rng.integers(0, len(loop_s)))
@@ -179,6 +182,7 @@ def controller_cases(
         else:
             y = loop_y[j] + rng.uniform(-1.0, 1.0, size=4) * i_scale
             s = loop_s[j] * (1.0 + rng.uniform(-0.5, 0.5, size=ns))
+            s[counters] = loop_s[j][counters]
         u, s_next = src.controller.step(y, s)
         cases.append(
             {

@@ -6,12 +6,19 @@ loads neither sympy nor CasADi (`Options` is read by ``generate --check``)."""
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 from cabledamp.core.params import RK4_SUBSTEPS, Params
 
 PRECISIONS: tuple[str, ...] = ("double", "single")  # of the controller's arithmetic
+DEFAULT_PREFIX = "cabledamp"
+_C_KEYWORDS = frozenset(
+    "auto break case char const continue default do double else enum extern float for goto if "
+    "inline int long register restrict return short signed sizeof static struct switch typedef "
+    "union unsigned void volatile while _Bool _Complex _Imaginary".split()
+)
 
 if TYPE_CHECKING:  # the derivation imports sympy and CasADi: only when a generation runs
     from cabledamp.derivation.model import Model
@@ -31,6 +38,7 @@ class Options:
     n_loop_embedded: int = 200  # of which the C unit tests carry the first ones
     seed: int = 20220401
     precision: str = "double"  # of the controller: "double", or "single" (float throughout)
+    prefix: str = DEFAULT_PREFIX  # of every external C symbol (NAME_), macro (NAME_ upper case)
 
 
 @dataclass(frozen=True)
@@ -42,6 +50,35 @@ class Sources:
     plant: PlantFunctions
     controller: ControllerFunction
     options: Options
+
+
+def check_prefix(name: str, source: str = "--prefix") -> str:
+    """``name`` when it can start C identifiers (``NAME_...``), else an `InputError`."""
+    from cabledamp.core.errors import InputError
+
+    if not re.fullmatch(r"[A-Za-z][A-Za-z0-9_]*", name or ""):
+        raise InputError(
+            source,
+            "prefix",
+            f"{name!r} is not a C identifier: use a letter, then letters, digits or '_'",
+        )
+    if name.endswith("_") or "__" in name or name in _C_KEYWORDS or len(name) > 24:
+        raise InputError(
+            source,
+            "prefix",
+            f"{name!r} cannot prefix C symbols (no trailing or double '_', no C keyword, at "
+            "most 24 characters)",
+        )
+    return name
+
+
+def apply_prefix(text: str, prefix: str) -> str:
+    """C text written for the default prefix with every ``cabledamp_``/``CABLEDAMP_`` symbol,
+    macro and include guard renamed to ``prefix``."""
+    if prefix == DEFAULT_PREFIX:
+        return text
+    text = re.sub(rf"\b{DEFAULT_PREFIX}_", f"{prefix}_", text)
+    return re.sub(rf"\b{DEFAULT_PREFIX.upper()}_", f"{prefix.upper()}_", text)
 
 
 def c_double(v: float) -> str:

@@ -100,7 +100,7 @@ def test_without_the_recovery_a_dropout_bangs(params):
     """The criteria can fail: feedback at once after the outage drives the currents to a bound."""
     from unittest import mock
 
-    full = em.Recovery(hold=0, ramp=1, drop=0.0)
+    full = em.Recovery(hold=0, ramp=1, drop_units=0)
     with mock.patch.object(em, "recovery_schedule", lambda poles, limits: full):
         bare = em.design_embedded_controller(params)
     r = fault_response(params, bare, Fault("x_n", "nan", 100), FORCE_N, noisy=False)

@@ -49,5 +49,5 @@ def test_every_compiling_module_uses_the_one_lookup():
     for rel in modules:
         text = (root / rel).read_text()
         assert "from cabledamp.core.toolchain import" in text, rel
-        assert 'environ.get("CC"' not in text and "which(\"cc\")" not in text, rel
+        assert 'environ.get("CC"' not in text and 'which("cc")' not in text, rel
     assert os.path.basename(toolchain.__file__) == "toolchain.py"

@@ -30,7 +30,13 @@ class ControllerFolder:
 
 def load_controller_folder(path: str | Path) -> ControllerFolder:
     """Read a generated folder; refuse one that is not (InputError, exit 2)."""
-    from cabledamp.codegen.manifest import MANIFEST, PARAMETERS, check_folder, folder_precision
+    from cabledamp.codegen.manifest import (
+        MANIFEST,
+        PARAMETERS,
+        check_folder,
+        folder_precision,
+        folder_prefix,
+    )
     from cabledamp.codegen.sources import Options
     from cabledamp.control.embedded import design_embedded_controller
     from cabledamp.derivation.parameters import load_params
@@ -45,7 +51,8 @@ def load_controller_folder(path: str | Path) -> ControllerFolder:
     params = load_params(folder / PARAMETERS)
     precision = folder_precision(folder) or "double"
     notes = []
-    result = check_folder(folder, Options(precision=precision))
+    prefix = folder_prefix(folder) or Options.prefix
+    result = check_folder(folder, Options(precision=precision, prefix=prefix))
     if result.differing:
         notes.append(
             f"{folder} is not what this cabledamp generates from its parameters.toml "

@@ -25,7 +25,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from cabledamp.codegen.sources import PRECISIONS, Options
+from cabledamp.codegen.sources import PRECISIONS, Options, check_prefix
 from cabledamp.commands.common import (
     OUTPUT_DIR,
     add_json_option,
@@ -37,6 +37,7 @@ from cabledamp.commands.common import (
 
 DEFAULT_SUBSTEPS = Options.substeps
 DEFAULT_PRECISION = Options.precision
+DEFAULT_PREFIX = Options.prefix
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -75,11 +76,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="of the controller: double (default) or single (float throughout, for an FPU "
         "without double such as the Cortex-M4F's); with --check, the folder's own",
     )
+    parser.add_argument(
+        "--prefix",
+        default=None,
+        metavar="NAME",
+        help=f"of every external C symbol (NAME_...) and macro (NAME_ in upper case), so that "
+        f"two folders link into one program (default: {DEFAULT_PREFIX}; with --check, the "
+        "folder's own)",
+    )
     add_json_option(parser)
 
 
 def _command(
-    params_file: str | None, out: Path, substeps: int, precision: str = DEFAULT_PRECISION
+    params_file: str | None,
+    out: Path,
+    substeps: int,
+    precision: str = DEFAULT_PRECISION,
+    prefix: str = DEFAULT_PREFIX,
 ) -> str:
     parts = ["cabledamp generate"]
     if params_file:
@@ -88,6 +101,8 @@ def _command(
         parts.append(f"--substeps {substeps}")
     if precision != DEFAULT_PRECISION:
         parts.append(f"--precision {precision}")
+    if prefix != DEFAULT_PREFIX:
+        parts.append(f"--prefix {prefix}")
     parts.append(f"--out {shlex.quote(str(out))}")
     return " ".join(parts)
 
@@ -109,6 +124,7 @@ def run(args: argparse.Namespace) -> int:
     options = Options(
         substeps=args.substeps or DEFAULT_SUBSTEPS,
         precision=args.precision or DEFAULT_PRECISION,
+        prefix=check_prefix(args.prefix or DEFAULT_PREFIX),
     )
     result = generate(params, out, options, force=args.force)
     write_json(args.json, result.as_dict())
@@ -123,14 +139,17 @@ def _check(args: argparse.Namespace, out: Path) -> int:
         check_folder,
         folder_inputs,
         folder_precision,
+        folder_prefix,
         parameters_text,
     )
 
     own, own_substeps = folder_inputs(out)
     substeps = args.substeps or own_substeps or DEFAULT_SUBSTEPS
     precision = args.precision or folder_precision(out) or DEFAULT_PRECISION
-    options = Options(substeps=substeps, precision=precision)
+    prefix = check_prefix(args.prefix or folder_prefix(out) or DEFAULT_PREFIX)
+    options = Options(substeps=substeps, precision=precision, prefix=prefix)
     args.precision = precision
+    args.prefix = prefix
     chosen = bool(args.params or args.set)
     params: Any = None
     if chosen or own is None:
@@ -150,6 +169,7 @@ def _check(args: argparse.Namespace, out: Path) -> int:
     payload["parameters_file"] = params_file or "bundled defaults"
     payload["substeps"] = substeps
     payload["precision"] = precision
+    payload["prefix"] = prefix
     if result.comparison is not None:
         print(result.comparison.report())
     if not result.differing:
@@ -197,15 +217,17 @@ def _report_stale(
             advice.append(
                 f"{out} was generated from another parameter set ({own}); to regenerate it "
                 f"from yours (replacing that set): "
-                f"{_command(args.params, out, substeps, args.precision)}"
+                f"{_command(args.params, out, substeps, args.precision, args.prefix)}"
             )
     if own is not None:
         advice.append(
             f"to bring {out} up to date with its own parameter set: "
-            f"{_command(str(own), out, own_substeps or substeps, args.precision)}"
+            f"{_command(str(own), out, own_substeps or substeps, args.precision, args.prefix)}"
         )
     else:
-        advice.append(f"regenerate with: {_command(params_file, out, substeps, args.precision)}")
+        advice.append(
+            f"regenerate with: {_command(params_file, out, substeps, args.precision, args.prefix)}"
+        )
     payload["reproduce"] = advice[-1].split(": ", 1)[1]
     write_json(args.json, payload)
     for line in advice:

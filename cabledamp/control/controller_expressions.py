@@ -15,11 +15,13 @@ import sympy as sp
 
 from cabledamp.control.discrete_design import LinearDesign
 from cabledamp.control.fault_logic import (
+    FAULT_LIMITS,
     ONE,
     ZERO,
     FaultInputs,
     FaultLogic,
     ResolutionLimits,
+    fault_count,
     fault_logic,
     fault_recover,
     feedback_share,
@@ -242,8 +244,11 @@ def controller_pieces(
     nxt = logic.next_states
     s_next = observer_next(lin, v, logic, du, (y_x, st["x_prev"]))
     s_next += [logic.pick(y_x, st["x_prev"]), nxt["phi1_prev"], nxt["phi2_prev"]]
-    s_next += [nxt["xn_at_phi1"], nxt["xn_at_phi2"], logic.pick(ZERO, st["n_consec"] + 1)]
-    s_next.append(st["n_faults"] + bad)
+    # the counters stay exact in float: the consecutive faults stop at the count that opens
+    # the jump gate (only ">= reacquire" is asked), the fault count at FAULT_COUNT_CAP
+    consec = sp.Min(st["n_consec"] + ONE, sp.Float(FAULT_LIMITS["reacquire"]))
+    s_next += [nxt["xn_at_phi1"], nxt["xn_at_phi2"], logic.pick(ZERO, consec)]
+    s_next.append(fault_count(st["n_faults"], bad))
     left_out = logic.pick(ZERO, ZERO, (ONE, ONE, ONE))  # a valid sample, an encoder stuck
     s_next.append(st["n_stuck"] + left_out)
     # start-up: the first valid sample is the operating point (the encoders count from where

@@ -107,6 +107,7 @@ from cabledamp.control.fault_logic import (
     FAULT_BITS,
     FAULT_LIMITS,
     ResolutionLimits,
+    fault_count,
     recovery_schedule,
     resolution_limits,
 )
@@ -537,5 +538,5 @@ def design_embedded_controller(
         linear=lin,
         limits=limits,
         info=info,
-        fault=(flag, S[layout.index("n_faults")] + bad),
+        fault=(flag, fault_count(S[layout.index("n_faults")], bad)),
     )

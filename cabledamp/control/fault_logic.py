@@ -18,7 +18,7 @@ import numpy as np
 import sympy as sp
 
 from cabledamp.control.quiet_design import DriveTipRatio
-from cabledamp.core.controller_info import Recovery
+from cabledamp.core.controller_info import FAULT_COUNT_CAP, Recovery
 
 FAULT_LIMITS: dict[str, float] = {
     "x_n_range": 0.02,  # m, largest |x_n - x_n_op| taken as a valid tracker reading
@@ -132,7 +132,8 @@ def recovery_schedule(observer_poles: np.ndarray, limits: dict[str, float]) -> R
     """Hold until the slowest observer mode has decayed to ``settle_decay``, ramp as long."""
     rho = float(np.max(np.abs(observer_poles)))
     hold = max(1, int(np.ceil(np.log(limits["settle_decay"]) / np.log(rho))))
-    return Recovery(hold=hold, ramp=hold, drop=2.0 * hold / limits["outage_full"])
+    unit = int(limits["outage_full"])  # a drop of 2 hold / outage_full samples, as counts
+    return Recovery(hold=hold, ramp=hold, drop_units=2 * hold, unit=unit)
 
 
 def _small(expr: sp.Expr, bound: float) -> sp.Basic:
@@ -295,6 +296,11 @@ def fault_logic(f: FaultInputs) -> FaultLogic:
     )
 
 
+def fault_count(n_faults: sp.Symbol, bad: sp.Expr) -> sp.Expr:
+    """The faulty samples so far, stopping at `FAULT_COUNT_CAP` (exact in float)."""
+    return sp.Min(n_faults + bad, sp.Float(FAULT_COUNT_CAP))
+
+
 def feedback_share(recover: sp.Symbol, rec: Recovery) -> sp.Expr:
     """The feedback's share after a fault, recover / ramp clipped to [0, 1] (the full share
     a branch of its own: the running loop's linearization does not see it)."""
@@ -303,10 +309,12 @@ def feedback_share(recover: sp.Symbol, rec: Recovery) -> sp.Expr:
 
 
 def fault_recover(recover: sp.Symbol, rec: Recovery) -> sp.Expr:
-    """``recover`` after a faulty sample: down by ``drop``, to -hold at the lowest."""
-    return sp.Max(recover - sp.Float(rec.drop), sp.Float(-rec.hold))
+    """``recover`` after a faulty sample: down by ``drop_units``, to the floor at the lowest."""
+    return sp.Max(recover - sp.Float(rec.drop_units), sp.Float(rec.floor))
 
 
 def recover_next(logic: FaultLogic, recover: sp.Symbol, rec: Recovery) -> sp.Expr:
-    """Up by one per valid sample to the ramp's end, down by ``drop`` per fault to -hold."""
-    return logic.pick(sp.Min(recover + ONE, sp.Float(rec.cap)), fault_recover(recover, rec))
+    """Up by one sample per valid sample to the ramp's end, down by ``drop_units`` per fault
+    to the floor (whole counts: exact in float)."""
+    up = sp.Min(recover + sp.Float(rec.unit), sp.Float(rec.cap))
+    return logic.pick(up, fault_recover(recover, rec))

@@ -18,6 +18,11 @@ CART_STATES: tuple[str, ...] = ("x_prev",)  # the cart's last position (velocity
 FAULT_STATES: tuple[str, ...] = ("phi1_prev", "phi2_prev", "xn_at_phi1", "xn_at_phi2", "n_consec")
 COUNT_STATES: tuple[str, ...] = ("n_faults", "n_stuck")
 START_STATES: tuple[str, ...] = ("x_n_ref", "phi1_ref", "phi2_ref", "started")
+# the states that count: whole numbers, exact in float; the generated C keeps the first three
+# as int32_t fields of its controller struct (and the fault count of flagged samples besides)
+INTEGER_STATES: tuple[str, ...] = ("n_consec", "started", "recover", "n_faults")
+COUNTER_FIELDS: tuple[str, ...] = INTEGER_STATES[:3]
+FAULT_COUNT_CAP = 2**24  # n_faults stops here: every count below is exact in float
 SUPERVISION_STATES: tuple[str, ...] = (
     "x_n_prev",
     "phi1_at_xn",
@@ -38,7 +43,10 @@ class StateLayout:
     their last change, the tip estimate then, consecutive faults), the fault count, the
     samples with an encoder left out as stuck, the start-up references and started, the
     tracker supervision (its reading at its last change, the encoder readings then, the
-    samples each reading has stayed unchanged, the feedback's recovery)].  Only the
+    samples each reading has stayed unchanged, the feedback's recovery)].  The counters
+    ``n_consec``, ``started``, ``recover`` and ``n_faults`` (`INTEGER_STATES`) only ever hold
+    whole numbers small enough to be exact in float (`FAULT_COUNT_CAP`); the generated C
+    keeps the first three as int32_t fields beside the real-valued state.  Only the
     estimate, the commands on their way and x_prev take part in the linear loop (`linear`).
     """
 
@@ -92,27 +100,40 @@ class StateLayout:
 class Recovery:
     """The feedback's return after a fault, in samples: held at the preload, then ramped in.
 
-    The state ``recover`` counts up by one per valid sample to ``ramp`` (full feedback) and
-    down by ``drop`` per faulty sample to ``-hold``; the feedback's share is recover / ramp,
-    clipped to [0, 1].  The hold lets the observer's error decay before it is fed back: the
-    Kalman filter's slowest modes are real poles near z = -1 (the sampled plant's zeros that
-    the large current-error noise recovers the LQR loop through), so a large innovation on
-    the first valid sample after an outage rings at half the sample rate.
+    The state ``recover`` is a whole number of 1/``unit`` samples, so that it counts exactly
+    in float too: up by ``unit`` per valid sample to `cap` (``ramp`` samples: full feedback)
+    and down by ``drop_units`` per faulty sample to `floor` (``-hold`` samples); the
+    feedback's share is recover / cap, clipped to [0, 1].  The hold lets the observer's error
+    decay before it is fed back: the Kalman filter's slowest modes are real poles near z = -1
+    (the sampled plant's zeros that the large current-error noise recovers the LQR loop
+    through), so a large innovation on the first valid sample after an outage rings at half
+    the sample rate.
     """
 
     hold: int  # samples at the preload after a long outage
     ramp: int  # samples over which the feedback returns
-    drop: float  # fall of ``recover`` per faulty sample
+    drop_units: int  # fall of ``recover`` per faulty sample, in 1/unit samples
+    unit: int = 1  # counts of ``recover`` per sample
 
     @property
-    def cap(self) -> float:
+    def cap(self) -> int:
         """``recover`` in normal operation (full feedback)."""
-        return float(self.ramp)
+        return self.ramp * self.unit
+
+    @property
+    def floor(self) -> int:
+        """The lowest ``recover``: the whole hold ahead."""
+        return -self.hold * self.unit
+
+    @property
+    def drop(self) -> float:
+        """Fall of ``recover`` per faulty sample, in samples."""
+        return self.drop_units / self.unit
 
     @property
     def single_fault_share(self) -> float:
         """The feedback's share on the valid sample after a single faulty one."""
-        return 1.0 - self.drop / self.cap
+        return 1.0 - self.drop_units / self.cap
 
 
 @dataclass(frozen=True, eq=False)
