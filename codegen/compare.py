@@ -8,7 +8,9 @@ of numbers agrees within ``|a - b| <= rtol * max(|a|, |b|) + atol * scale``, ``s
 largest magnitude among the numbers of that line in either file (the floor for the rounding
 residue of exact zeros beside numbers of order one).  Integer literals, version strings and
 identifiers belong to the skeleton.  Of the MANIFEST only the input hash is compared (the file
-hashes follow the numbers); a file that is not UTF-8 text is compared byte for byte.
+hashes follow the numbers), and the design hash the controller header carries (the MANIFEST's
+content hash) is masked for the same reason; a file that is not UTF-8 text is compared byte
+for byte.
 """
 
 from __future__ import annotations
@@ -164,9 +166,15 @@ class Comparison:
         }
 
 
+# the design hash in the controller header is the MANIFEST's content hash: it follows the
+# numbers, so it belongs to neither skeleton nor numbers
+DESIGN_HASH = re.compile(r'(_DESIGN_HASH ")[0-9a-f]{64}(")')
+
+
 def split_numbers(line: str) -> tuple[str, list[str]]:
-    """(skeleton, the floating-point literals in order) of one line."""
+    """(skeleton, the floating-point literals in order) of one line (a design hash masked)."""
     numbers: list[str] = []
+    line = DESIGN_HASH.sub(r"\1<content hash>\2", line)
 
     def take(m: re.Match[str]) -> str:
         numbers.append(m.group("num"))

@@ -8,6 +8,7 @@ import os
 import re
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -216,3 +217,40 @@ def test_c_tests_and_harness_on_qemu(folders, tmp_path, precision, cpu):
         proc = _run(cmd, timeout=900)
         assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     assert "100% tests passed" in proc.stdout
+
+
+def _doc_lines(page: Path) -> list[str]:
+    """The shell lines of a page's first ```sh block that cross-builds, continuations joined."""
+    block = next(
+        b
+        for b in re.findall(r"```sh\n(.*?)```", page.read_text(encoding="utf-8"), flags=re.S)
+        if "arm-none-eabi.cmake" in b
+    )
+    return [ln for ln in block.replace("\\\n", " ").splitlines() if ln.strip()]
+
+
+def test_the_documented_cross_build_names_absolute_toolchain_files():
+    lines = _doc_lines(ROOT / "docs" / "embedded.md")
+    files = [m for ln in lines for m in re.findall(r"-DCMAKE_TOOLCHAIN_FILE=(\S+)", ln)]
+    assert len(files) == 2 and all(f.startswith("$PWD/") for f in files)
+    # every configured build folder is also built and tested
+    for folder in re.findall(r"cmake -S \S+ -B (\S+)", "\n".join(lines)):
+        assert f"cmake --build {folder} && ctest --test-dir {folder}" in "\n".join(lines), folder
+
+
+@needs_arm
+@pytest.mark.slow
+def test_the_documented_cross_build_runs_as_printed(tmp_path):
+    """docs/embedded.md's lines run literally (but apt-get) beside a copy of generated/: the
+    single folder on the M4F and the double one on the M7, their tests on QEMU."""
+    shutil.copytree(ROOT / "generated", tmp_path / "generated")
+    env = dict(os.environ, PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}")
+    ran = []
+    for line in _doc_lines(ROOT / "docs" / "embedded.md"):
+        if line.startswith("apt-get"):
+            continue
+        proc = _run(["bash", "-ec", line], cwd=tmp_path, env=env, timeout=1800)
+        assert proc.returncode == 0, line + "\n" + proc.stdout[-3000:] + proc.stderr[-3000:]
+        ran.append(proc.stdout)
+    assert sum("100% tests passed" in out for out in ran) == 2
+    assert (tmp_path / "build-m7" / "cabledamp_tests").is_file()
