@@ -4,7 +4,7 @@
 # In a controller project:   add_subdirectory(generated)  then  target_link_libraries(app PRIVATE cabledamp)
 #                            (or cabledamp_controller: the controller alone, no plant, no trigonometry)
 # On its own:                cmake -S generated -B build && cmake --build build && ctest --test-dir build
-# On a Cortex-M under QEMU:  cmake -S generated -B build-m4 -DCMAKE_TOOLCHAIN_FILE=generated/arm-none-eabi.cmake
+# On a Cortex-M under QEMU:  cmake -S generated -B build-m4 -DCMAKE_TOOLCHAIN_FILE=$PWD/generated/arm-none-eabi.cmake
 #                            cmake --build build-m4 && ctest --test-dir build-m4   (or: --target cabledamp_qemu_check)
 # Precision of this folder's controller: double
 cmake_minimum_required(VERSION 3.13)

@@ -3,9 +3,9 @@
 # libnewlib-arm-none-eabi) for a Cortex-M4F, or with -DCABLEDAMP_ARM_CPU=cortex-m7 a Cortex-M7
 # with its double-precision FPU.
 #
-#   cmake -S . -B build-m4 -DCMAKE_TOOLCHAIN_FILE=arm-none-eabi.cmake
+#   cmake -S . -B build-m4 -DCMAKE_TOOLCHAIN_FILE=$PWD/arm-none-eabi.cmake
 #   cmake --build build-m4 && ctest --test-dir build-m4      (the C tests on QEMU, semihosting)
-#   cmake -S . -B build-m7 -DCMAKE_TOOLCHAIN_FILE=arm-none-eabi.cmake -DCABLEDAMP_ARM_CPU=cortex-m7
+#   cmake -S . -B build-m7 -DCMAKE_TOOLCHAIN_FILE=$PWD/arm-none-eabi.cmake -DCABLEDAMP_ARM_CPU=cortex-m7
 #
 # The M4F's FPU is single precision only: use a folder generated with --precision single there
 # (a double controller runs in software, about 25 times slower).  The C tests and the harness

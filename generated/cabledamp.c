@@ -116,10 +116,10 @@ int cabledamp_loop_step(cabledamp_loop_t *loop, casadi_real w) {
 int cabledamp_loop_step_measured(cabledamp_loop_t *loop, casadi_real w,
                                  const casadi_real y[CABLEDAMP_CONTROLLER_NY]) {
     casadi_real d[CABLEDAMP_PLANT_ND] = {0};
-    casadi_real y_c[CABLEDAMP_CONTROLLER_NY], u_cmd[CABLEDAMP_CONTROLLER_NU];
+    cabledamp_real_t y_c[CABLEDAMP_CONTROLLER_NY], u_cmd[CABLEDAMP_CONTROLLER_NU];
     int flag, i;
     d[2] = w;
-    for (i = 0; i < CABLEDAMP_CONTROLLER_NY; ++i) y_c[i] = (casadi_real)y[i];
+    for (i = 0; i < CABLEDAMP_CONTROLLER_NY; ++i) y_c[i] = (cabledamp_real_t)y[i];
     flag = cabledamp_controller_update(&loop->controller, y_c, u_cmd);
     if (flag) return flag;
 #if CABLEDAMP_IO_DELAY > 0

@@ -4,10 +4,14 @@
  *
  * Link cabledamp_controller.c and controller.c (the library cabledamp_controller) into a
  * firmware image; cabledamp.h adds the plant model and the closed loop on top of this header.
- * No heap, no mutable globals, reentrant: the state lives in a cabledamp_controller_t the
- * caller owns.  Precision: double (casadi_real = double).
+ * This header stands on its own: it includes <stdint.h> only, its real type is
+ * cabledamp_real_t (double: precision double), and it neither uses nor defines
+ * casadi_real or casadi_int, so it means the same whatever another header defined before it.
+ * controller.h (the CasADi function, for tools) is not needed to call the controller.  Every
+ * external symbol starts with cabledamp_, every macro with CABLEDAMP_ (cabledamp generate
+ * --prefix NAME): folders of two designs link into one image.
  *
- * Signals, SI units, signs of Eqs. (1)-(5):
+ * Signals, SI units, signs of Eqs. (1)-(5), by index (CABLEDAMP_Y_*, CABLEDAMP_U_*):
  *   y = [x_n, phi1, phi2, x]   x_n [m] beam-tip position (tracker), phi1, phi2 [rad] drive
  *       angles (encoders), x [m] cart position; x_n and x along the same axis, positive from
  *       drive pulley 1 (at x = -dx_1) towards drive pulley 2 (at x = +dx_2); phi_i positive in
@@ -20,7 +24,7 @@
  * Encoder zero and tracker reference: the design works about y_op (CABLEDAMP_Y_OP_*), what the
  * sensors read at rest under the preload when the encoders count from the unloaded cables
  * (x_n = 0, phi = 0: the cable extensions are zero).  The sensors need not be zeroed that way:
- * the first valid sample after init (s[CABLEDAMP_S_STARTED] == 0) sets the references
+ * the first valid sample after init (started == 0) sets the references
  * s[CABLEDAMP_S_X_N_REF], s[CABLEDAMP_S_PHI1_REF], s[CABLEDAMP_S_PHI2_REF] = y - y_op, i.e. it
  * takes the stand to rest at the operating point then.  Start with the stand at rest under the
  * preload currents (or hand over, cabledamp_controller_start).
@@ -28,27 +32,68 @@
  * Timing: call cabledamp_controller_update once every CABLEDAMP_TS s; the design assumes
  * CABLEDAMP_IO_DELAY sample(s) from the measurement y_k to the drives receiving u_k.
  *
- * cabledamp_controller_step(arg, res, ...) (controller.c): s_next must NOT alias s (CasADi's
- * code writes outputs before it has read all inputs); cabledamp_controller_update keeps two
- * arrays and copies.  Stack of the step: its locals only (CasADi's work arrays live in
- * cabledamp_controller_t, sized by the cabledamp_controller_step_SZ_* macros); measure it for
- * your target with -fstack-usage.
+ * Status: init, update, start and fault_reset return a cabledamp_status_t (CABLEDAMP_OK = 0).
+ * A sensor fault is not an error: update returns CABLEDAMP_OK with u at or fading to the
+ * preload, and the fault stays in fault_flag / fault_count.  On any other status the call
+ * changed nothing (update: u is the preload, the state is kept).
+ *
+ * Concurrency: no heap, no globals; a function touches only the object it is given, so two
+ * controllers (two axes) run independently, in interrupts of any priority.  One object:
+ *   - update runs in one context only, the 1 kHz sample interrupt (or the cyclic task);
+ *   - init, start and fault_reset rewrite the object: call them before the interrupt is
+ *     enabled, inside the interrupt (a request flag a task sets and the interrupt polls), or
+ *     with the interrupt masked around the call -- never from a task while update can run;
+ *   - fault_flag, fault_count and the int32_t fields are aligned 32-bit words: a task may
+ *     read them while update runs (each read is whole; flag and count may belong to
+ *     successive samples).  Read nothing larger (s, y, u) from a task while update can run:
+ *     copy it in the interrupt into a double buffer (two copies and an index the interrupt
+ *     flips after writing) that the task reads;
+ *   - y and u belong to the caller: the interrupt reads the sensors into y and writes u to
+ *     the drives.  A task that supplies y or consumes u does so through such a double buffer.
+ *
+ * Stack of one update (-fstack-usage of its call chain, -O2, benchmarks/results/targets.md):
+ *   x86-64, double: 1376 B
+ *   Cortex-M4F, single: 680 B
+ *   Cortex-M4F, double: 1256 B
+ *   Cortex-M7, double: 1248 B
+ * plus the caller's frame (on a Cortex-M with FPU the interrupt's lazily stacked FP context).
+ * The object itself is sizeof(cabledamp_controller_t), wherever the caller puts it.
  */
 #ifndef CABLEDAMP_CONTROLLER_API_H
 #define CABLEDAMP_CONTROLLER_API_H
 
 #include <stdint.h>
 
-#include "controller.h"
-
 #ifdef __cplusplus
 extern "C" {
 #endif
 
+/* The controller's real type: what y, u, s0 and the currents are. */
+typedef double cabledamp_real_t;
+#define CABLEDAMP_REAL_IS_FLOAT 0
+
+/* Which design this is: the MANIFEST's content hash (sha256 over the generation's inputs --
+   parameter set, options, templates, generator sources, tool versions -- and what was derived
+   from them; it covers none of the generated files, whose own hashes are the MANIFEST's file
+   lines).  cabledamp_controller_design_hash() returns the library's. */
+#define CABLEDAMP_DESIGN_HASH "9c5ee2b3066c8e00fb0336b3b2872ea10d8b370f9708db37dca3f8f169e225ed"
+
 /* An array length that is valid C even when the size is zero. */
-#ifndef CABLEDAMP_ALLOC
 #define CABLEDAMP_ALLOC(n) ((n) > 0 ? (n) : 1)
-#endif
+
+/* Sample time [s] and sizes (the same tokens as controller.h's). */
+#define CABLEDAMP_TS 0.001
+#define CABLEDAMP_CONTROLLER_NY 4
+#define CABLEDAMP_CONTROLLER_NS 28
+#define CABLEDAMP_CONTROLLER_NU 2
+
+/* y[CABLEDAMP_Y_*] and u[CABLEDAMP_U_*] by name. */
+#define CABLEDAMP_Y_X_N 0
+#define CABLEDAMP_Y_PHI1 1
+#define CABLEDAMP_Y_PHI2 2
+#define CABLEDAMP_Y_X 3
+#define CABLEDAMP_U_I1 0
+#define CABLEDAMP_U_I2 1
 
 /* Samples from the controller's output to the drives the design assumes. */
 #define CABLEDAMP_IO_DELAY 1
@@ -65,25 +110,25 @@ extern "C" {
 #define CABLEDAMP_Y_OP_PHI2 (-0.04909445934542613) /* rad, y at the operating point */
 #define CABLEDAMP_Y_OP_X 0.0 /* m, y at the operating point */
 
-/* Fault flag bits (fault[0], fault_flag). */
+/* Fault flag bits (fault_flag). */
 #define CABLEDAMP_FAULT_RANGE 1
 #define CABLEDAMP_FAULT_JUMP 2
 #define CABLEDAMP_FAULT_STUCK 4
 #define CABLEDAMP_FAULT_FROZEN 8
 
-/* Fault thresholds and the return to feedback after a fault. */
+/* Fault thresholds and the return to feedback after a fault (counts are integers). */
 #define CABLEDAMP_FAULT_DWELL_NOISY 0.005 /* s, the same for a sensor whose noise is at least its step */
-#define CABLEDAMP_FAULT_DWELL_PHI1 25.0 /* samples encoder 1's reading must stay unchanged before it can be stuck */
-#define CABLEDAMP_FAULT_DWELL_PHI2 25.0 /* samples encoder 2's reading must stay unchanged before it can be stuck */
+#define CABLEDAMP_FAULT_DWELL_PHI1 25 /* samples encoder 1's reading must stay unchanged before it can be stuck */
+#define CABLEDAMP_FAULT_DWELL_PHI2 25 /* samples encoder 2's reading must stay unchanged before it can be stuck */
 #define CABLEDAMP_FAULT_DWELL_TIME 0.025 /* s, a reading unchanged for less is never stuck or frozen */
-#define CABLEDAMP_FAULT_DWELL_X_N 5.0 /* samples the tracker reading must stay unchanged before it can be frozen */
+#define CABLEDAMP_FAULT_DWELL_X_N 5 /* samples the tracker reading must stay unchanged before it can be frozen */
 #define CABLEDAMP_FAULT_FROZEN_DPHI1 0.0009007002271514881 /* rad, encoder-1 travel since the tracker last changed that makes it frozen */
 #define CABLEDAMP_FAULT_FROZEN_DPHI2 0.0011060055631886914 /* rad, encoder-2 travel since the tracker last changed that makes it frozen */
 #define CABLEDAMP_FAULT_MOTION_SIGMAS 8.0 /* noise sigmas beyond those steps */
 #define CABLEDAMP_FAULT_MOTION_STEPS 3.0 /* reading steps the model must see a sensor move before stuck or frozen */
-#define CABLEDAMP_FAULT_OUTAGE_FULL 10.0 /* faulty samples after which the feedback returns from the full hold */
+#define CABLEDAMP_FAULT_OUTAGE_FULL 10 /* faulty samples after which the feedback returns from the full hold */
 #define CABLEDAMP_FAULT_PHI_RANGE 3.0 /* rad, |phi_i - y_op| above this is out of range */
-#define CABLEDAMP_FAULT_REACQUIRE 50.0 /* faulty samples in a row after which a lasting tracker offset is accepted */
+#define CABLEDAMP_FAULT_REACQUIRE 50 /* faulty samples in a row after which a lasting tracker offset is accepted */
 #define CABLEDAMP_FAULT_SAME_PHI1 4.7936899621426287e-05 /* rad, an encoder-1 change below this is an unchanged reading */
 #define CABLEDAMP_FAULT_SAME_PHI2 4.7936899621426287e-05 /* rad, an encoder-2 change below this is an unchanged reading */
 #define CABLEDAMP_FAULT_SAME_X_N 5e-07 /* m, a tracker change below this is an unchanged reading (half a step) */
@@ -95,14 +140,20 @@ extern "C" {
 #define CABLEDAMP_FAULT_X_RANGE 1.0 /* m, |x| above this is out of range */
 #define CABLEDAMP_FAULT_PHI1_GATE 0.15 /* rad, x_n_gate / r_1 */
 #define CABLEDAMP_FAULT_PHI2_GATE 0.15 /* rad, x_n_gate / r_2 */
+#define CABLEDAMP_FAULT_COUNT_CAP 16777216 /* s[n_faults] stops here (exact in float) */
 #define CABLEDAMP_RECOVERY_HOLD 8 /* samples at the preload after an outage */
 #define CABLEDAMP_RECOVERY_RAMP 8 /* samples over which the feedback returns */
-#define CABLEDAMP_RECOVERY_DROP 1.6 /* fall of s[recover] per faulty sample */
+#define CABLEDAMP_RECOVERY_UNIT 10 /* counts of recover per sample */
+#define CABLEDAMP_RECOVERY_CAP 80 /* recover at full feedback (ramp samples) */
+#define CABLEDAMP_RECOVERY_FLOOR (-80) /* the lowest recover (hold samples ahead) */
+#define CABLEDAMP_RECOVERY_DROP 16 /* fall of recover per faulty sample */
 
 /* Samples over which cabledamp_controller_start hands the current over to the feedback. */
 #define CABLEDAMP_HANDOVER_SAMPLES 8
 
-/* The internal state s, by name: s[CABLEDAMP_S_<NAME>]. */
+/* The controller state s, by name: s[CABLEDAMP_S_<NAME>] (the layout of the CasADi step's s).
+   The counters n_consec, started, recover are the int32_t fields below; update
+   writes them into their entries of s for the step and back. */
 #define CABLEDAMP_S_ZHAT_X_N 0
 #define CABLEDAMP_S_ZHAT_PHI1 1
 #define CABLEDAMP_S_ZHAT_PHI2 2
@@ -132,49 +183,84 @@ extern "C" {
 #define CABLEDAMP_S_SAME_X_N 26
 #define CABLEDAMP_S_RECOVER 27
 
-/* Initial controller state s0. */
-extern const casadi_real cabledamp_controller_s0[CABLEDAMP_ALLOC(CABLEDAMP_CONTROLLER_NS)];
-/* Preload currents (the output on a fault) and the measurement y at the operating point. */
-extern const casadi_real cabledamp_controller_u_pre[CABLEDAMP_CONTROLLER_NU];
-extern const casadi_real cabledamp_controller_y_op[CABLEDAMP_CONTROLLER_NY];
+/* CasADi's work sizes of the step (checked against controller.h when the library builds). */
+#define CABLEDAMP_CONTROLLER_SZ_ARG 2
+#define CABLEDAMP_CONTROLLER_SZ_RES 3
+#define CABLEDAMP_CONTROLLER_SZ_IW 0
+#define CABLEDAMP_CONTROLLER_SZ_W 91
 
-/* The discrete-time controller: its state and CasADi's work arrays. */
+/* What a call returns. */
+typedef enum {
+    CABLEDAMP_OK = 0,                 /* done (a sensor fault included: see fault_flag) */
+    CABLEDAMP_ERR_NULL_ARGUMENT = 1,  /* a pointer argument is NULL; nothing was done */
+    CABLEDAMP_ERR_NONFINITE_STATE = 2, /* init: s0 holds NaN or inf, or a counter that is not a
+                                        whole number in range; update: the step's new state is
+                                        not finite (u := preload, the state kept) */
+    CABLEDAMP_ERR_NONFINITE_INPUT = 3, /* start: a current given is NaN or inf; nothing done */
+    CABLEDAMP_ERR_PRECISION = 4,      /* init: header and library of different precisions */
+    CABLEDAMP_ERR_STEP = 5            /* update: the CasADi step reported an error */
+} cabledamp_status_t;
+
+/* The controller: its counters, its state and CasADi's work arrays, owned by the caller. */
 typedef struct {
-    casadi_real s[CABLEDAMP_ALLOC(CABLEDAMP_CONTROLLER_NS)];
-    casadi_real s_next[CABLEDAMP_ALLOC(CABLEDAMP_CONTROLLER_NS)];
-    casadi_real fault[2]; /* [flag of the last sample, faulty samples since init] */
-    int32_t fault_flag;   /* fault[0] as an integer: the CABLEDAMP_FAULT_* bits of the last sample */
-    int32_t fault_count;  /* faulty samples since init or the last reset, exact (stops at INT32_MAX) */
-    const casadi_real *arg[CABLEDAMP_ALLOC(cabledamp_controller_step_SZ_ARG)];
-    casadi_real *res[CABLEDAMP_ALLOC(cabledamp_controller_step_SZ_RES)];
-    casadi_int iw[CABLEDAMP_ALLOC(cabledamp_controller_step_SZ_IW)];
-    casadi_real w[CABLEDAMP_ALLOC(cabledamp_controller_step_SZ_W)];
-    /* hand-over (cabledamp_controller_start): the current handed over, then its offset from
-       the feedback's output, fading over handover_left more samples */
-    casadi_real handover[CABLEDAMP_CONTROLLER_NU];
-    int32_t handover_left;
+    int32_t fault_flag;   /* the CABLEDAMP_FAULT_* bits of the last sample (0: valid) */
+    int32_t fault_count;  /* samples with a nonzero flag since init or the last reset (stops at
+                             INT32_MAX; s[CABLEDAMP_S_N_FAULTS], the step's own count of the
+                             samples it did not use, stops at CABLEDAMP_FAULT_COUNT_CAP) */
+    int32_t n_consec;     /* faulty samples in a row, counted up to CABLEDAMP_FAULT_REACQUIRE */
+    int32_t recover;      /* the feedback's return, in 1/CABLEDAMP_RECOVERY_UNIT samples:
+                             CABLEDAMP_RECOVERY_CAP is full feedback, below 0 the hold */
+    int32_t started;      /* 1 once a valid sample has set the references */
+    int32_t handover_left; /* samples of the hand-over still to fade */
     int32_t handover_first;
+    /* read-only for the caller: */
+    cabledamp_real_t s[CABLEDAMP_ALLOC(CABLEDAMP_CONTROLLER_NS)]; /* the state after the last update */
+    cabledamp_real_t fault[2]; /* the step's [flag, count] of the last sample, as reals */
+    /* private: */
+    cabledamp_real_t s_next[CABLEDAMP_ALLOC(CABLEDAMP_CONTROLLER_NS)];
+    cabledamp_real_t handover[CABLEDAMP_CONTROLLER_NU];
+    const cabledamp_real_t *arg[CABLEDAMP_ALLOC(CABLEDAMP_CONTROLLER_SZ_ARG)];
+    cabledamp_real_t *res[CABLEDAMP_ALLOC(CABLEDAMP_CONTROLLER_SZ_RES)];
+    long long int iw[CABLEDAMP_ALLOC(CABLEDAMP_CONTROLLER_SZ_IW)];
+    cabledamp_real_t w[CABLEDAMP_ALLOC(CABLEDAMP_CONTROLLER_SZ_W)];
 } cabledamp_controller_t;
 
-/* s := s0 (s0 == NULL: the generated cabledamp_controller_s0). */
-void cabledamp_controller_init(cabledamp_controller_t *c, const casadi_real *s0);
-/* One sample: u = [i_1, i_2] from y = [x_n, phi1, phi2, x]; the state advances and c->fault
-   (c->fault_flag, c->fault_count) holds the sample's fault flag and count.  0 on success (a
-   sensor fault is not an error). */
-int cabledamp_controller_update(cabledamp_controller_t *c, const casadi_real y[CABLEDAMP_CONTROLLER_NY],
-                                casadi_real u[CABLEDAMP_CONTROLLER_NU]);
+/* Initial controller state s0. */
+extern const cabledamp_real_t cabledamp_controller_s0[CABLEDAMP_ALLOC(CABLEDAMP_CONTROLLER_NS)];
+/* Preload currents (the output on a fault) and the measurement y at the operating point. */
+extern const cabledamp_real_t cabledamp_controller_u_pre[CABLEDAMP_CONTROLLER_NU];
+extern const cabledamp_real_t cabledamp_controller_y_op[CABLEDAMP_CONTROLLER_NY];
+/* sizeof the library's real type, under a name that says which: a program whose header and
+   library differ in precision does not link (init refers to it). */
+extern const int32_t cabledamp_controller_real_double;
+
+/* s := s0 (s0 == NULL: cabledamp_controller_s0), counters from it, no hand-over. */
+cabledamp_status_t cabledamp_controller_init(cabledamp_controller_t *c, const cabledamp_real_t *s0);
+/* init, after checking that the library's real type has real_size bytes (the macro below). */
+cabledamp_status_t cabledamp_controller_init_checked(cabledamp_controller_t *c, const cabledamp_real_t *s0,
+                                                  const int32_t *real_size);
+#define cabledamp_controller_init(c, s0) \
+    cabledamp_controller_init_checked((c), (s0), &cabledamp_controller_real_double)
+/* One sample: u = [i_1, i_2] from y = [x_n, phi1, phi2, x]; the state advances and fault_flag,
+   fault_count hold the sample's fault.  CABLEDAMP_OK also on a sensor fault. */
+cabledamp_status_t cabledamp_controller_update(cabledamp_controller_t *c, const cabledamp_real_t y[CABLEDAMP_CONTROLLER_NY],
+                                            cabledamp_real_t u[CABLEDAMP_CONTROLLER_NU]);
 /* The fault flag of the last sample (CABLEDAMP_FAULT_* bits, 0: valid) and the faulty samples
-   since init or the last reset, as integers. */
+   since init or the last reset (c == NULL: 0). */
 int32_t cabledamp_controller_fault_flag(const cabledamp_controller_t *c);
 int32_t cabledamp_controller_fault_count(const cabledamp_controller_t *c);
 /* Fault reset: the fault count and the consecutive-fault counter to zero; the observer's
    estimate, the commands on their way, the references and the return to feedback are kept. */
-void cabledamp_controller_fault_reset(cabledamp_controller_t *c);
+cabledamp_status_t cabledamp_controller_fault_reset(cabledamp_controller_t *c);
 /* Hand-over from another controller whose last command i = [i_1, i_2] is on its way to the
    drives (limited to the current limits): s := s0 with the commands on their way = i, and the
    feedback ramping in from zero.  The first output of cabledamp_controller_update is i; the
    difference to the feedback's output fades out over CABLEDAMP_HANDOVER_SAMPLES samples. */
-void cabledamp_controller_start(cabledamp_controller_t *c, const casadi_real i[CABLEDAMP_CONTROLLER_NU]);
+cabledamp_status_t cabledamp_controller_start(cabledamp_controller_t *c, const cabledamp_real_t i[CABLEDAMP_CONTROLLER_NU]);
+/* The library's CABLEDAMP_DESIGN_HASH (compare it with the header's, report it). */
+const char *cabledamp_controller_design_hash(void);
+/* A status in words (one line, no newline). */
+const char *cabledamp_status_text(cabledamp_status_t status);
 
 #ifdef __cplusplus
 } /* extern "C" */

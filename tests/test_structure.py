@@ -1,7 +1,8 @@
 """The shape of the sources, read from their syntax trees alone (nothing is imported).
 
 Modules of at most 600 lines, functions of at most 100; a ``type: ignore`` only with its error
-code and a reason after it; neither the package nor the tests import ``benchmarks/``.
+code and a reason after it; neither the package nor the tests import ``benchmarks/``; templates
+of at most 400 lines, documentation pages of at most 300.
 """
 
 from __future__ import annotations
@@ -158,3 +159,25 @@ def test_the_benchmark_import_rule_itself(tmp_path, source, hits):
     path = tmp_path / "probe.py"
     path.write_text(source, encoding="utf-8")
     assert len(_benchmark_imports(path)) == hits
+
+
+MAX_TEMPLATE_LINES = 400
+MAX_PAGE_LINES = 300
+
+
+def test_every_template_fits_in_400_lines():
+    long = {
+        p.name: n
+        for p in sorted((ROOT / "templates").glob("*.j2"))
+        if (n := len(p.read_text(encoding="utf-8").splitlines())) > MAX_TEMPLATE_LINES
+    }
+    assert long == {}
+
+
+def test_every_docs_page_fits_in_300_lines():
+    long = {
+        p.name: n
+        for p in sorted((ROOT / "docs").glob("*.md"))
+        if (n := len(p.read_text(encoding="utf-8").splitlines())) > MAX_PAGE_LINES
+    }
+    assert long == {}

@@ -124,7 +124,7 @@ def run(args: argparse.Namespace) -> int:
     options = Options(
         substeps=args.substeps or DEFAULT_SUBSTEPS,
         precision=args.precision or DEFAULT_PRECISION,
-        prefix=check_prefix(args.prefix or DEFAULT_PREFIX),
+        prefix=check_prefix(DEFAULT_PREFIX if args.prefix is None else args.prefix),
     )
     result = generate(params, out, options, force=args.force)
     write_json(args.json, result.as_dict())
@@ -146,7 +146,8 @@ def _check(args: argparse.Namespace, out: Path) -> int:
     own, own_substeps = folder_inputs(out)
     substeps = args.substeps or own_substeps or DEFAULT_SUBSTEPS
     precision = args.precision or folder_precision(out) or DEFAULT_PRECISION
-    prefix = check_prefix(args.prefix or folder_prefix(out) or DEFAULT_PREFIX)
+    prefix = args.prefix if args.prefix is not None else folder_prefix(out) or DEFAULT_PREFIX
+    check_prefix(prefix)
     options = Options(substeps=substeps, precision=precision, prefix=prefix)
     args.precision = precision
     args.prefix = prefix
