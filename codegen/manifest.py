@@ -52,7 +52,15 @@ SOURCE_MODULES: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("cabledamp", ("__init__.py",)),
     (
         "cabledamp.core",
-        ("__init__.py", "controller_info.py", "errors.py", "fileio.py", "params.py", "sensors.py"),
+        (
+            "__init__.py",
+            "controller_info.py",
+            "errors.py",
+            "fileio.py",
+            "params.py",
+            "sensors.py",
+            "toolchain.py",
+        ),
     ),
     (
         "cabledamp.derivation",

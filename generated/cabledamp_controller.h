@@ -76,7 +76,7 @@ typedef double cabledamp_real_t;
    parameter set, options, templates, generator sources, tool versions -- and what was derived
    from them; it covers none of the generated files, whose own hashes are the MANIFEST's file
    lines).  cabledamp_controller_design_hash() returns the library's. */
-#define CABLEDAMP_DESIGN_HASH "9c5ee2b3066c8e00fb0336b3b2872ea10d8b370f9708db37dca3f8f169e225ed"
+#define CABLEDAMP_DESIGN_HASH "186a4359af6e356b06556a93a3f8710074bca4fd7a705780352cd6edd348e32d"
 
 /* An array length that is valid C even when the size is zero. */
 #define CABLEDAMP_ALLOC(n) ((n) > 0 ? (n) : 1)
