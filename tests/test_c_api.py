@@ -3,6 +3,7 @@ its own, the precision checked at link time, the design hash; two designs in one
 
 from __future__ import annotations
 
+import os
 import re
 import shutil
 import subprocess
@@ -136,8 +137,13 @@ def test_every_external_symbol_carries_the_prefix(folders, tmp_path):
 
 
 def test_a_prefixed_folder_passes_its_c_tests_and_its_check(folders, tmp_path, capsys):
+    """The C tests and the harness of the axis_y folder, built with ASan and UBSan."""
     folder = folders["axis_y"]
-    proc = _run(["make", "-s", "-C", str(folder), f"O={tmp_path}", "check"])
+    san = "-O1 -g -fsanitize=address,undefined -fno-sanitize-recover=all"
+    proc = _run(
+        ["make", "-s", "-C", str(folder), f"O={tmp_path}", f"CFLAGS={san}", "check"],
+        env={**os.environ, "ASAN_OPTIONS": "detect_leaks=1"},
+    )
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-2000:]
     assert re.search(r"^\d+ passed, 0 failed$", proc.stdout, re.M)
     assert (tmp_path / "axis_y_tests").is_file() and (tmp_path / "libaxis_y.a").is_file()
@@ -248,3 +254,26 @@ def test_the_two_axes_example_builds_as_printed(tmp_path, monkeypatch):
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("axis_")]
     for axis, line in zip(("axis_x", "axis_y"), lines, strict=True):
         assert line.split()[:2] == [axis, read_manifest(tmp_path / axis).content_hash]
+
+
+ARM_TOOLS = ("arm-none-eabi-gcc", "qemu-system-arm", "cmake")
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(
+    any(shutil.which(t) is None for t in ARM_TOOLS),
+    reason="the cross toolchain and QEMU are not installed",
+)
+def test_a_prefixed_single_folder_on_the_m4f_under_qemu(folders, tmp_path):
+    """axis_y's CMake with its toolchain file (options prefixed): its C tests and harness on
+    QEMU's mps2-an386."""
+    src, build = folders["axis_y"], tmp_path / "build-m4"
+    for cmd in (
+        ["cmake", "-S", str(src), "-B", str(build), "-DCMAKE_BUILD_TYPE=Release",
+         f"-DCMAKE_TOOLCHAIN_FILE={src / 'arm-none-eabi.cmake'}", "-DAXIS_Y_ARM_CPU=cortex-m4"],
+        ["cmake", "--build", str(build), "-j", "2"],
+        ["ctest", "--test-dir", str(build), "--output-on-failure", "--timeout", "600"],
+    ):  # fmt: skip
+        proc = _run(cmd)
+        assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    assert "100% tests passed" in proc.stdout and "axis_y_unit_tests" in proc.stdout
