@@ -44,7 +44,7 @@ from cabledamp.codegen.fmu_spec import (
 )
 from cabledamp.codegen.fmu_types import Unknown
 from cabledamp.codegen.generate import generate_files
-from cabledamp.codegen.sources import build_sources
+from cabledamp.codegen.sources import DEFAULT_PREFIX, Options, build_sources, check_prefix
 from cabledamp.core.params import Params
 from cabledamp.numerics.controller_functions import ControllerFunction
 
@@ -143,9 +143,12 @@ def _blocks(ctrl: ControllerFunction) -> list[tuple[str, Rows]]:
     ]
 
 
-def controller_fmu(params: Params) -> tuple[FmuSpec, dict[str, bytes]]:
-    """The controller FMU's spec and its C files (the generated folder's, byte for byte)."""
-    src = build_sources(params)
+def controller_fmu(
+    params: Params, prefix: str = DEFAULT_PREFIX
+) -> tuple[FmuSpec, dict[str, bytes]]:
+    """The controller FMU's spec and its C files (the generated folder's with that ``prefix``,
+    byte for byte); its model identifier is ``<prefix>_embedded_controller``."""
+    src = build_sources(params, Options(prefix=check_prefix(prefix)))
     ctrl = src.controller
     if ctrl.step_fault is None:
         raise ValueError("the embedded controller has no fault output")
@@ -156,7 +159,7 @@ def controller_fmu(params: Params) -> tuple[FmuSpec, dict[str, bytes]]:
         Unknown(v.index, ()) for v in variables if v.causality == "output"
     ]  # held from the last sample: no direct feedthrough of the inputs
     spec = FmuSpec(
-        model_identifier=CONTROLLER_ID,
+        model_identifier=f"{prefix}{CONTROLLER_ID[len(DEFAULT_PREFIX) :]}",
         model_name="cabledamp controller",
         description=(
             "Cable-damping stand (Neusser et al. 2022): the embedded discrete controller alone "
@@ -180,6 +183,7 @@ def controller_fmu(params: Params) -> tuple[FmuSpec, dict[str, bytes]]:
         params=dict(params),
         notes=[],
         controller_only=True,
+        c_prefix=prefix,
     )
     return spec, c_files
 
@@ -192,4 +196,6 @@ def controller_context(spec: FmuSpec) -> dict[str, Any]:
         "vr_fault_count": vr["fault_count"],
         "vr_fault_reset": vr["fault_reset"],
         "step_rtol": repr(STEP_RTOL),
+        "api_prefix": spec.c_prefix,
+        "API_PREFIX": spec.c_prefix.upper(),
     }

@@ -32,6 +32,7 @@ from cabledamp.codegen.fmu_controller import controller_context, controller_fmu
 from cabledamp.codegen.fmu_spec import DEFAULT_CS_MAX_STEP, FmuSpec, fmu_spec
 from cabledamp.codegen.fmu_units import base_units
 from cabledamp.codegen.render import TEMPLATE_PACKAGE, render
+from cabledamp.codegen.sources import apply_prefix
 from cabledamp.core.params import Params
 from cabledamp.core.toolchain import find_compiler, no_compiler_message
 from cabledamp.derivation.parameters import to_toml
@@ -95,7 +96,7 @@ def _render_files(spec: FmuSpec, guid: str, casadi_files: dict[str, bytes]) -> d
         "n_real": len(reals),
         "off": spec.offsets,
         "fn": spec.fn_names,
-        "functions": [f.name() for f in spec.functions],
+        "functions": [apply_prefix(f.name(), spec.c_prefix) for f in spec.functions],
         "variables": reals,
         "nominals": [repr(float(v)) for v in spec.nominals],
         "y_vr": spec.y_vr,
@@ -184,13 +185,14 @@ def fmu_sources(
     closed_loop: bool = False,
     cs_max_step: float = DEFAULT_CS_MAX_STEP,
     controller: bool = False,
+    prefix: str = "cabledamp",
 ) -> FmuSources:
     """Render modelDescription.xml, the sources and buildDescription.xml (deterministic): of
     the plant, the closed loop, or (``controller``) the controller alone."""
     if controller and closed_loop:
         raise ValueError("an FMU is of the closed loop or of the controller, not both")
     if controller:
-        spec, casadi_files = controller_fmu(params)
+        spec, casadi_files = controller_fmu(params, prefix)
     else:
         spec = fmu_spec(params, closed_loop, cs_max_step)
         casadi_files = _emit_casadi(spec)
@@ -310,10 +312,12 @@ def export_fmu(
     cs_max_step: float = DEFAULT_CS_MAX_STEP,
     cc: str | None = None,
     controller: bool = False,
+    prefix: str = "cabledamp",
 ) -> FmuExport:
     """Write the FMU (sources, modelDescription.xml and a Linux x86-64 binary) to ``out``: of
-    the plant, of plant and controller (``closed_loop``) or of the controller (``controller``)."""
-    src = fmu_sources(params, closed_loop, cs_max_step, controller)
+    the plant, of plant and controller (``closed_loop``) or of the controller (``controller``,
+    its C under ``prefix``)."""
+    src = fmu_sources(params, closed_loop, cs_max_step, controller, prefix)
     ident = src.spec.model_identifier
     with tempfile.TemporaryDirectory(prefix="cabledamp-fmu-") as tmp:
         sdir = Path(tmp) / "sources"

@@ -132,6 +132,7 @@ class FmuSpec:
     notes: list[str] = field(default_factory=list)
     controller_only: bool = False  # the controller FMU (Co-Simulation only, no plant)
     io_delay: int = 0  # closed loop: samples from a measurement to the drives (the design's)
+    c_prefix: str = "cabledamp"  # the controller FMU: the generated C's prefix (--prefix)
 
     def by_name(self, name: str) -> Variable:
         """The variable with this name."""

@@ -63,7 +63,7 @@ typedef struct {
     double mode[CD_NZ]; /* Model Exchange: the switches' modes, changed only at events */
 #endif
 #ifdef CD_CONTROLLER_ONLY
-    cabledamp_controller_t ctl; /* the controller API's state (its arg/res are set per call) */
+    CD_API_T ctl; /* the controller API's state (its arg/res are set per call) */
     fmi2Boolean fault_reset;    /* input: reset the fault count before each fmi2DoStep */
 #endif
 } cd_data;
@@ -278,11 +278,11 @@ static fmi2Status cd_refresh(cd_instance *c)
 /* one sample of the controller API on the held inputs y = r[CD_Y ..]: u and s into r */
 static int cd_sample(cd_instance *c)
 {
-    casadi_real u[CABLEDAMP_CONTROLLER_NU];
+    casadi_real u[CD_API_NU];
     int i;
-    if (cabledamp_controller_update(&c->d.ctl, c->d.r + CD_Y, u)) return 1;
-    for (i = 0; i < CABLEDAMP_CONTROLLER_NU; ++i) c->d.r[CD_U + i] = u[i];
-    for (i = 0; i < CABLEDAMP_CONTROLLER_NS; ++i) c->d.r[CD_S + i] = c->d.ctl.s[i];
+    if (CD_API(update)(&c->d.ctl, c->d.r + CD_Y, u)) return 1;
+    for (i = 0; i < CD_API_NU; ++i) c->d.r[CD_U + i] = u[i];
+    for (i = 0; i < CD_API_NS; ++i) c->d.r[CD_S + i] = c->d.ctl.s[i];
     c->d.k_next += 1;
     return 0;
 }
@@ -309,7 +309,7 @@ static void cd_defaults(cd_instance *c)
     }
 #endif
 #ifdef CD_CONTROLLER_ONLY
-    cabledamp_controller_init(&c->d.ctl, c->d.r + CD_S);
+    CD_API(init)(&c->d.ctl, c->d.r + CD_S);
     c->d.fault_reset = fmi2False;
 #endif
 }
@@ -445,7 +445,7 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component comp)
         return cd_fail(c, "fmi2ExitInitializationMode: not in initialization mode");
 #ifdef CD_CONTROLLER_ONLY
     if (c->type != fmi2CoSimulation) return cd_fail(c, "the controller FMU is Co-Simulation only");
-    cabledamp_controller_init(&c->d.ctl, c->d.r + CD_S); /* from the states' start values */
+    CD_API(init)(&c->d.ctl, c->d.r + CD_S); /* from the states' start values */
 #else
     if (!(c->d.r[CD_HMAX] > 0.0)) return cd_fail(c, "cs_max_step must be positive");
 #endif
@@ -538,9 +538,9 @@ fmi2Status fmi2GetInteger(fmi2Component comp, const fmi2ValueReference vr[], siz
     if (nvr > 0 && (!vr || !value)) return cd_fail(c, "fmi2GetInteger: null argument");
     for (i = 0; i < nvr; ++i) {
         if (vr[i] == CD_VR_FAULT_FLAG)
-            value[i] = (fmi2Integer)cabledamp_controller_fault_flag(&c->d.ctl);
+            value[i] = (fmi2Integer)CD_API(fault_flag)(&c->d.ctl);
         else if (vr[i] == CD_VR_FAULT_COUNT)
-            value[i] = (fmi2Integer)cabledamp_controller_fault_count(&c->d.ctl);
+            value[i] = (fmi2Integer)CD_API(fault_count)(&c->d.ctl);
         else
             return cd_fail(c, "fmi2GetInteger: unknown value reference");
     }
@@ -919,7 +919,7 @@ static fmi2Status cd_controller_steps(cd_instance *c, double h)
                  "controller's sample time Ts = %.17g s (controller.Ts)", h, CD_TS);
         return cd_fail(c, msg);
     }
-    if (c->d.fault_reset) cabledamp_controller_fault_reset(&c->d.ctl);
+    if (c->d.fault_reset) CD_API(fault_reset)(&c->d.ctl);
     for (k = 0; k < (long)n; ++k) {
         if (cd_sample(c)) return cd_fail(c, "controller evaluation failed");
     }

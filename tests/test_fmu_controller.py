@@ -33,7 +33,7 @@ from cabledamp.cli import main
 from cabledamp.codegen.fmu import CONTROLLER_ID, build_binary
 from cabledamp.codegen.fmu_controller import CONTROLLER_FILES
 from cabledamp.codegen.generate import generate_files
-from cabledamp.codegen.sources import build_sources
+from cabledamp.codegen.sources import Options, build_sources
 from cabledamp.control.closed_loop import simulate_embedded
 from cabledamp.control.embedded import design_embedded_controller
 from cabledamp.derivation.parameters import to_toml
@@ -247,3 +247,26 @@ def test_sil_example_reproduces_the_loops(alt_params, plant_fmu, loop_fmu, ctrl_
         assert d["x_n_rel"] < 1e-9 and d["i1"] < 1e-9 and d["i2"] < 1e-9, d
     # the sample of delay matters: the closed-loop FMU has the design's
     assert at_once["closed_loop_fmu"]["x_n_rel"] > 1e-3
+
+
+def test_a_prefixed_controller_fmu_gives_the_same_currents(alt_params, ctrl_fmu, tmp_path):
+    """export-fmu --controller --prefix axis_y: the axis_y folder's C inside, the model
+    identifier axis_y_embedded_controller, the currents of the default FMU bit for bit."""
+    out = tmp_path / "axis_y.fmu"
+    pfile = tmp_path / "p.toml"
+    pfile.write_text(to_toml(alt_params))
+    args = ["export-fmu", "--controller", "--prefix", "axis_y", "--params", str(pfile)]
+    assert main([*args, "--out", str(out)]) == 0
+    assert validate_fmu(str(out)) == []
+    md = read_model_description(str(out))
+    assert md.coSimulation.modelIdentifier == "axis_y_embedded_controller"
+    _, files = generate_files(build_sources(alt_params, Options(prefix="axis_y")))
+    with zipfile.ZipFile(out) as zf:
+        for name in CONTROLLER_FILES:
+            assert zf.read(f"sources/{name}") == files[name].encode(), name
+        assert "binaries/linux64/axis_y_embedded_controller.so" in zf.namelist()
+    y = _trajectory_short(ctrl_fmu, tmp_path)
+    Ts = float(alt_params["Ts"])
+    mine = _replay(out, y, Ts, tmp_path / "a")
+    assert np.array_equal(mine, _replay(ctrl_fmu.path, y, Ts, tmp_path / "b"))
+    assert main(["export-fmu", "--prefix", "axis_y", "--out", str(tmp_path / "p.fmu")]) == 2

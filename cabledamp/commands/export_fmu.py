@@ -21,6 +21,7 @@ from cabledamp.codegen.fmu import (
     FmuBuildError,
     export_fmu,
 )
+from cabledamp.codegen.sources import check_prefix
 from cabledamp.commands.common import (
     OUTPUT_FILE,
     add_json_option,
@@ -46,6 +47,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="the embedded controller alone, Co-Simulation, one sample per Ts "
         "(inputs x_n, phi1, phi2, x; outputs i1, i2, fault_flag, fault_count); "
         "not with --closed-loop",
+    )
+    parser.add_argument(
+        "--prefix",
+        default=None,
+        metavar="NAME",
+        help="with --controller: the prefix of the generated C inside (as generate --prefix; "
+        "default cabledamp), and the model identifier NAME_embedded_controller",
     )
     add_path_option(
         parser,
@@ -73,8 +81,13 @@ def run(args: argparse.Namespace) -> int:
             "--controller",
             "is the controller alone and --closed-loop plant and controller: give one of them",
         )
+    if args.prefix is not None and not args.controller:
+        raise InputError("<command line>", "--prefix", "goes with --controller only")
+    prefix = check_prefix("cabledamp" if args.prefix is None else args.prefix)
     params = params_from(args)
     ident = CONTROLLER_ID if args.controller else CLOSED_LOOP_ID if args.closed_loop else PLANT_ID
+    if args.controller:
+        ident = prefix + ident[len("cabledamp") :]
     default = f"{ident}.fmu"
     out = Path(args.out or default)
     if out.suffix.lower() != ".fmu":
@@ -90,6 +103,7 @@ def run(args: argparse.Namespace) -> int:
             closed_loop=args.closed_loop,
             cs_max_step=args.cs_max_step,
             controller=args.controller,
+            prefix=prefix,
         )
     except FmuBuildError as exc:
         print(f"cabledamp export-fmu: {exc}", file=sys.stderr)
