@@ -50,7 +50,8 @@ TARGETS = [  # (label, cpu or None for the host, precision)
     ("Cortex-M7, double", "m7", "double"),
 ]
 CONTROLLER_API = ("cabledamp_controller_init", "cabledamp_controller_update")
-STEP_CHAIN = ("cabledamp_controller_update", "cabledamp_controller_step", "casadi_f0")
+# the update, the CasADi step and its body (CASADI_PREFIX(f0): the prefix's name for it)
+STEP_CHAIN = ("cabledamp_controller_update", "cabledamp_controller_step", "cabledamp_controller_f0")
 
 DRIVER = r"""
 #include <stdint.h>
@@ -158,7 +159,8 @@ def stack_of_step(build: Path) -> int:
     for su in build.glob("*.su"):
         for row in su.read_text().splitlines():
             where, size, _ = row.split("\t")
-            usage[where.rsplit(":", 1)[-1]] = int(size)
+            name = where.rsplit(":", 1)[-1].split(".")[0]  # f0.constprop.0: a clone of f0
+            usage[name] = max(usage.get(name, 0), int(size))
     return sum(usage.get(name, 0) for name in STEP_CHAIN)
 
 

@@ -64,10 +64,10 @@ COUNT_LIMITS: tuple[str, ...] = (
 # (benchmarks/bench_targets.py, -O2, arm-none-eabi-gcc 12.2.1; -fstack-usage of the step's
 # call chain); tests/test_controller_lib.py checks the table against that file
 MEASURED_STACK: tuple[tuple[str, str, int], ...] = (
-    ("x86-64", "double", 1376),
-    ("Cortex-M4F", "single", 680),
-    ("Cortex-M4F", "double", 1256),
-    ("Cortex-M7", "double", 1248),
+    ("x86-64", "double", 3008),
+    ("Cortex-M4F", "single", 360),
+    ("Cortex-M4F", "double", 752),
+    ("Cortex-M7", "double", 3792),
 )
 
 

@@ -52,10 +52,10 @@
  *     the drives.  A task that supplies y or consumes u does so through such a double buffer.
  *
  * Stack of one update (-fstack-usage of its call chain, -O2, benchmarks/results/targets.md):
- *   x86-64, double: 1376 B
- *   Cortex-M4F, single: 680 B
- *   Cortex-M4F, double: 1256 B
- *   Cortex-M7, double: 1248 B
+ *   x86-64, double: 3008 B
+ *   Cortex-M4F, single: 360 B
+ *   Cortex-M4F, double: 752 B
+ *   Cortex-M7, double: 3792 B
  * plus the caller's frame (on a Cortex-M with FPU the interrupt's lazily stacked FP context).
  * The object itself is sizeof(cabledamp_controller_t), wherever the caller puts it.
  */
@@ -76,7 +76,7 @@ typedef double cabledamp_real_t;
    parameter set, options, templates, generator sources, tool versions -- and what was derived
    from them; it covers none of the generated files, whose own hashes are the MANIFEST's file
    lines).  cabledamp_controller_design_hash() returns the library's. */
-#define CABLEDAMP_DESIGN_HASH "186a4359af6e356b06556a93a3f8710074bca4fd7a705780352cd6edd348e32d"
+#define CABLEDAMP_DESIGN_HASH "1d39d71bf4e3d9c76a49e727219ed6c9bf4357bb7645005860050e05cd539522"
 
 /* An array length that is valid C even when the size is zero. */
 #define CABLEDAMP_ALLOC(n) ((n) > 0 ? (n) : 1)
