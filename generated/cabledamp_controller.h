@@ -76,7 +76,7 @@ typedef double cabledamp_real_t;
    parameter set, options, templates, generator sources, tool versions -- and what was derived
    from them; it covers none of the generated files, whose own hashes are the MANIFEST's file
    lines).  cabledamp_controller_design_hash() returns the library's. */
-#define CABLEDAMP_DESIGN_HASH "1d39d71bf4e3d9c76a49e727219ed6c9bf4357bb7645005860050e05cd539522"
+#define CABLEDAMP_DESIGN_HASH "91598cd604052cff157360ceb795a2a87f267a576fc33c889e0aadfeca41e563"
 
 /* An array length that is valid C even when the size is zero. */
 #define CABLEDAMP_ALLOC(n) ((n) > 0 ? (n) : 1)
