@@ -17,7 +17,8 @@ nav:
   - FMU export: fmu.md
   - Python API and examples: python-api.md
   - Layout: layout.md
-  - Architecture notes: architecture.md
+  - Architecture: architecture.md
+  - Design notes: design-notes.md
 markdown_extensions:
   - tables
   - toc:
