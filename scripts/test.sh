@@ -12,3 +12,7 @@ python3 -m venv .venv
 # the test files spread over one process a core (up to 4), each file in one process (its
 # module fixtures built once)
 .venv/bin/python -m pytest -n auto --maxprocesses 4 --dist loadfile "$@"
+# the tests that compare numbers across machines once more with another CPU's BLAS kernels
+# (OpenBLAS picks them by OPENBLAS_CORETYPE): no outcome may hinge on the last bits
+OPENBLAS_CORETYPE=Zen .venv/bin/python -m pytest -q -n auto --maxprocesses 4 --dist loadfile \
+  tests/test_refit.py tests/test_codegen_check.py
