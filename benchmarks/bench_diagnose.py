@@ -11,7 +11,7 @@ diagnose-calibration, diagnose-confusion, diagnose-simulation).
 
 Timing: `cabledamp diagnose` in a fresh process (Python start, imports, CSV read, the whole
 workflow; --report adds the plots) on records written by `cabledamp simulate-experiment`.
-Calibration: records of the hidden-effect family (`cabledamp.diagnosis.cases`, our own
+Calibration: records of the hidden-effect family (`stands.cases`, our own
 simulate-experiment, seeds other than the tests'); for each candidate the largest held-out
 improvement it reached on noise alone, and the final model's gap over the record's noise floor
 where the right effects were named (what UNEXPLAINED_RATIO must stay above).  Prints Markdown.
@@ -85,12 +85,12 @@ def timing(repeat: int) -> None:
 
 def calibrate(n: int, seed: int) -> None:
     """Thresholds and the unexplained ratio from records of the calibration family
-    (`cabledamp.diagnosis.cases`): n effect-free records and n per named effect."""
+    (`stands.cases`): n effect-free records and n per named effect."""
     from cabledamp.derivation.effects import FIT
     from cabledamp.diagnosis import candidates
-    from cabledamp.diagnosis.cases import calibration_cases
     from cabledamp.diagnosis.locate import ratio_limit
     from cabledamp.diagnosis.workflow import diagnose
+    from stands.cases import calibration_cases
 
     threshold = candidates.ENCODER_THRESHOLD
     candidates.ENCODER_THRESHOLD = float("inf")  # the encoders' improvements on x_n's selection
@@ -175,8 +175,8 @@ def calibrate(n: int, seed: int) -> None:
 
 def confusion(n: int, seed: int) -> None:
     from cabledamp.derivation.effects import EFFECT_NAMES
-    from cabledamp.diagnosis.cases import confusion_matrix, format_confusion, make_case
     from cabledamp.diagnosis.workflow import diagnose
+    from stands.cases import confusion_matrix, format_confusion, make_case
 
     rng = np.random.default_rng(seed)
     pairs = []

@@ -8,7 +8,7 @@ Writes benchmarks/results/diagnose_closed_loop.md (--name): one row per record -
 effect and its form, what `diagnose` named, the held-out gap before -> after, right or wrong,
 and the seconds of the record's simulation and of `diagnose` (a fresh process each).
 
-The records come from `cabledamp.diagnosis.independent_loop` (the hand-written stand of
+The records come from `stands.independent_loop` (the hand-written stand of
 `independent_stand`, its effects in their own forms, the stand's parameters +-10 % around the
 parameter file, the generated C through ctypes, quantized encoders inside the loop), never from
 cabledamp's own closed-loop simulation.  Scoring: right when the named effects are exactly the
@@ -30,7 +30,7 @@ import results_file
 
 from cabledamp.core.records import write_record
 from cabledamp.derivation.parameters import to_toml
-from cabledamp.diagnosis.independent_loop import (
+from stands.independent_loop import (
     ENCODER_BITS,
     CController,
     ClosedLoopRecord,

@@ -4,7 +4,7 @@ Run:
   .venv/bin/python benchmarks/bench_free_drive.py --calibrate 8
 
 The slack records of `bench_diagnose.py --calibrate N` (the calibration family of
-`cabledamp.diagnosis.cases`, seed 777) are generated twice: as they are, and with the current
+`stands.cases`, seed 777) are generated twice: as they are, and with the current
 sensors' offset drift left out of the generator (everything else, noise included, the same).
 For each, `diagnose`'s answer and its final gap over the noise floor, and how far a low-pass
 of the swept drive's measured current (what a drift estimate from the record alone would
@@ -20,10 +20,10 @@ from unittest import mock
 import numpy as np
 from results_file import write
 
-from cabledamp.diagnosis.cases import Case, calibration_cases
 from cabledamp.diagnosis.workflow import diagnose
 from cabledamp.numerics import experiments
 from cabledamp.numerics.signals import DRIFT_CUTOFF, lowpass
+from stands.cases import Case, calibration_cases
 
 
 def slack_cases(n: int, seed: int) -> list[Case]:

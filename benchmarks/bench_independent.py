@@ -6,7 +6,7 @@ Run:
 Writes benchmarks/results/NAME.md (default: independent-SEED): the summary as printed and one
 row per record.
 
-The records come from `cabledamp.diagnosis.independent_stand` (hand-written right-hand side, scipy
+The records come from `stands.independent_stand` (hand-written right-hand side, scipy
 solve_ivp, other effect forms, excitations and noise), never from the generator the thresholds
 were calibrated on; the seed (default 90210) was never used for calibration.  Scoring:
 
@@ -28,8 +28,8 @@ from collections.abc import Callable
 import numpy as np
 from results_file import write
 
-from cabledamp.diagnosis.cases import SHORT_NAMES
-from cabledamp.diagnosis.independent_stand import LISTED, PAIRS, UNLISTED, make_record
+from stands.cases import SHORT_NAMES
+from stands.independent_stand import LISTED, PAIRS, UNLISTED, make_record
 
 SHORT = SHORT_NAMES
 

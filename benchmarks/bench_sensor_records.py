@@ -11,7 +11,7 @@ Writes benchmarks/results/NAME.md (default: sensor_records).
   keys at their defaults: 1e-5 rad encoder noise, 2 um tracker noise in 1 um steps), identified
   from the file's values; the errors [%] against the stand's.  A continuous row (N = 0) is the
   reference.
-* diagnose: records of the independent stand (`cabledamp.diagnosis.independent_stand`: 16 s,
+* diagnose: records of the independent stand (`stands.independent_stand`: 16 s,
   its own drawn stand, excitation and noise levels) with no effect, dry friction or a current
   lag hidden, read through encoders of N counts and the default tracker; a seed's stand and
   noise are the same for every N (`make_record` draws them whatever the sensors), so only the
@@ -32,10 +32,10 @@ from results_file import write
 from cabledamp.core.records import Record
 from cabledamp.core.sensors import Sensors
 from cabledamp.derivation.parameters import load_params
-from cabledamp.diagnosis.independent_stand import make_record
 from cabledamp.diagnosis.workflow import diagnose
 from cabledamp.identification.cable_drive import identify
 from cabledamp.numerics.experiments import sweep_experiment
+from stands.independent_stand import make_record
 
 COUNTS = (2**14, 2**16, 2**20)
 REPORTED = ("k_L", "b_L", "I_1", "I_2", "k_t1", "k_t2")

@@ -15,6 +15,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
+if str(ROOT) not in sys.path:  # stands/, the record generators the benchmarks share with the tests
+    sys.path.insert(0, str(ROOT))
 
 
 def machine() -> str:

@@ -18,12 +18,12 @@ from cabledamp.cli import main
 from cabledamp.core.records import write_record
 from cabledamp.derivation.effects import EFFECT_KEYS, EFFECT_NAMES, active_effects, build_model
 from cabledamp.derivation.parameters import load_params, to_toml, validate
-from cabledamp.diagnosis import independent_stand as stand
 from cabledamp.diagnosis import record
 from cabledamp.diagnosis.workflow import diagnose
 from cabledamp.numerics.experiments import preload_currents, sweep_experiment
+from stands import independent_stand as stand
 
-# records of the independent stand simulator (`cabledamp.diagnosis.independent_stand`:
+# records of the independent stand simulator (`stands.independent_stand`:
 # hand-written right-hand side, scipy solve_ivp, other effect forms, excitations and noise);
 # seed 100 and up were never used for calibration.  The full confusion runs are in
 # benchmarks/bench_independent.py.
@@ -206,7 +206,7 @@ def _slack_case() -> tuple[dict[str, np.ndarray], dict[str, float]]:
     """A calibration-family record of cable slack (a sweep of drive 2 whose right model leaves
     3 times the noise floor) from its stand and sweep settings, and the parameter file the
     diagnosis starts from (the bundled one with the geometry and the beam as measured)."""
-    from cabledamp.diagnosis.cases import KNOWN
+    from stands.cases import KNOWN
 
     spec = json.loads((DATA / "slack_case.json").read_text())
     nominal = load_params()
@@ -240,7 +240,7 @@ def test_a_slack_model_is_not_unexplained_by_the_drift_its_free_drive_integrates
 def test_the_record_generators_are_reproducible_from_their_seed() -> None:
     """Both record generators (the calibration family and the independent stand) give the
     same record for the same seed and another record for another seed."""
-    from cabledamp.diagnosis.cases import make_case
+    from stands.cases import make_case
 
     def case(seed: int) -> dict[str, np.ndarray]:
         return make_case("coulomb_friction", np.random.default_rng(seed), duration=2.0).columns

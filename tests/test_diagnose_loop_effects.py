@@ -2,7 +2,7 @@
 
 Records of 12 s (the sweep 0.5-20 Hz over 11 s) of the Sec. 4 test with the bundled
 controller: from cabledamp's own loop with one effect hidden, and from the independent closed-
-loop stand (`cabledamp.diagnosis.independent_loop`, the generated C in the loop, quantized
+loop stand (`stands.independent_loop`, the generated C in the loop, quantized
 encoders) whose parameters differ from those the controller was designed for.
 """
 
@@ -60,7 +60,7 @@ def test_no_effect_no_alarm(design):
 def test_a_stand_unlike_the_design_model_no_alarm(design):
     """The independent stand, its parameters drawn about the ones the controller was designed
     for: the refit nominal parameters take the difference up, nothing is named."""
-    from cabledamp.diagnosis import independent_loop as il
+    from stands import independent_loop as il
 
     p, ctrl = design
     if il.find_compiler() is None:
@@ -77,7 +77,7 @@ def test_unequal_second_order_current_loops_are_named_a_lag(design):
     """The independent stand's current loops of second order (zeta 0.7), unequal drives: the
     lag changes how the sensor noise feeds through the loop, and is named (`actuator_lag`,
     the first-order form with the same low-frequency delay)."""
-    from cabledamp.diagnosis import independent_loop as il
+    from stands import independent_loop as il
 
     p, ctrl = design
     if il.find_compiler() is None:

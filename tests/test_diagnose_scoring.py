@@ -10,7 +10,7 @@ import pytest
 
 from cabledamp.diagnosis import record
 
-# records of the independent stand simulator (`cabledamp.diagnosis.independent_stand`:
+# records of the independent stand simulator (`stands.independent_stand`:
 # hand-written right-hand side, scipy solve_ivp, other effect forms, excitations and noise);
 # seed 100 and up were never used for calibration.  The full confusion runs are in
 # benchmarks/bench_independent.py.

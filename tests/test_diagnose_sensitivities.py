@@ -10,7 +10,7 @@ from cabledamp.diagnosis import outputs, record
 from cabledamp.numerics.experiments import preload_currents, sweep_experiment
 from cabledamp.numerics.record_prep import filtered_derivatives
 
-# records of the independent stand simulator (`cabledamp.diagnosis.independent_stand`:
+# records of the independent stand simulator (`stands.independent_stand`:
 # hand-written right-hand side, scipy solve_ivp, other effect forms, excitations and noise);
 # seed 100 and up were never used for calibration.  The full confusion runs are in
 # benchmarks/bench_independent.py.

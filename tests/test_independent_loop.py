@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from cabledamp.core.records import RECORD_COLUMNS
-from cabledamp.diagnosis import independent_loop as il
-from cabledamp.diagnosis.independent_stand import LISTED
+from stands import independent_loop as il
+from stands.independent_stand import LISTED
 
 
 @pytest.fixture(scope="module")
@@ -73,7 +73,7 @@ def test_encoders_quantized_inside_the_loop(ctrl: il.CController) -> None:
 
 def test_stand_spreads(ctrl: il.CController) -> None:
     from cabledamp.derivation.parameters import load_params
-    from cabledamp.diagnosis.independent_stand import BEAM, GEOMETRY, PERTURBED
+    from stands.independent_stand import BEAM, GEOMETRY, PERTURBED
 
     nominal = dict(load_params())
     rng = np.random.default_rng(5)

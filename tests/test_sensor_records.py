@@ -14,8 +14,8 @@ from cabledamp.cli import main
 from cabledamp.core.params import Params
 from cabledamp.core.records import read_record
 from cabledamp.core.sensors import Sensors
-from cabledamp.diagnosis import independent_stand as stand
 from cabledamp.numerics.experiments import sweep_experiment
+from stands import independent_stand as stand
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -101,7 +101,7 @@ def test_independent_stand_reads_through_its_sensors() -> None:
 def test_independent_loop_reads_through_given_sensors() -> None:
     """The closed-loop stand: encoders of 17-20 bits and a continuous tracker by default, the
     readings of given sensors instead (the generated C sees the same)."""
-    from cabledamp.diagnosis import independent_loop as il
+    from stands import independent_loop as il
 
     if il.find_compiler() is None:
         pytest.skip("no C compiler (cc, gcc or clang; or $CC) to build generated/ with")

@@ -42,7 +42,7 @@ def test_every_compiling_module_uses_the_one_lookup():
     root = Path(__file__).resolve().parents[1]
     modules = [
         "cabledamp/numerics/compiled.py",
-        "cabledamp/diagnosis/independent_loop.py",
+        "stands/independent_loop.py",
         "cabledamp/reports/codegen.py",
         "codegen/fmu_package.py",
     ]

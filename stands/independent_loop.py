@@ -37,7 +37,8 @@ import numpy as np
 
 from cabledamp.core.sensors import Sensors, quantize
 from cabledamp.core.toolchain import find_compiler
-from cabledamp.diagnosis.independent_stand import (
+from cabledamp.numerics.compiled import cache_folder
+from stands.independent_stand import (
     BEAM,
     GEOMETRY,
     PERTURBED,
@@ -51,9 +52,8 @@ from cabledamp.diagnosis.independent_stand import (
     _sweep,
     draw_effect,
 )
-from cabledamp.numerics.compiled import cache_folder
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[1]
 GENERATED = ROOT / "generated"
 SOURCES = ("controller.c", "controller.h", "cabledamp_controller.c", "cabledamp_controller.h")
 LEAD_IN = 1.0  # s at rest while the controller takes its references (Sec. 4)

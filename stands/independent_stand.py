@@ -27,9 +27,9 @@ the parameter file's): encoder noise and counts, the tracker's step.  Stands are
 around the file's k_L, b_L and drive values, geometry +-15 %, the beam +-20 %; the diagnosis is
 given the geometry and beam as measured and the file's k_L, b_L and drive values as its guess.
 
-The generator that calibrates the diagnosis' thresholds (`cabledamp.diagnosis.cases`, our own
+The generator that calibrates the diagnosis' thresholds (`stands.cases`, our own
 simulate-experiment) is kept apart: this module only tests.  Run it as a script
-(``python -m cabledamp.diagnosis.independent_stand`` or ``benchmarks/independent_stand.py``) for a
+(``python -m stands.independent_stand`` from the repository) for a
 sanity check against cabledamp's own simulation of the effect-free stand.
 """
 
