@@ -22,6 +22,7 @@ from cabledamp.core.params import Params
 
 __all__ = [
     "build_model",
+    "commission",
     "design",
     "diagnose",
     "diagnose_closed_loop",
@@ -296,3 +297,30 @@ def export_fmu(
     ident = CONTROLLER_ID if controller else CLOSED_LOOP_ID if closed_loop else PLANT_ID
     path = Path(out) if out is not None else Path(f"{ident}.fmu")
     return _export(params, path, closed_loop=closed_loop, controller=controller)
+
+
+def commission(
+    records: Sequence[str | Path],
+    params: Params | None = None,
+    out: str | Path = "commission",
+    precision: str = "double",
+    amplitude_n: float = 2.0,
+    progress: Callable[[str], None] | None = None,
+) -> Any:
+    """A new stand from its records to a checked controller folder, as ``cabledamp
+    commission``: identify (Secs. 2.1.2-2.1.3), diagnose each record, the corrected model in
+    ``out/parameters.toml``, the embedded controller for it (Sec. 4), ``out/generated/``, the
+    predicted |x_n/w| against the beam alone and ``out/report.md``.
+
+    Returns the `cabledamp.reports.commission.Commissioning` (``.prediction``, ``.verdict``,
+    ``.merged``); ``cabledamp.reports.commission_report.result_json`` gives its JSON."""
+    from cabledamp.reports.commission import Settings
+    from cabledamp.reports.commission import commission as _commission
+    from cabledamp.reports.commission_report import write_report
+
+    params = load_params() if params is None else params
+    settings = Settings(precision=precision, amplitude_n=amplitude_n)
+    folder = Path(out)
+    result = _commission([str(r) for r in records], params, folder, settings, progress or print)
+    write_report(result, folder)
+    return result

@@ -37,6 +37,7 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("simulate-experiment", "simulate_experiment", "records of the paper's experiments"),
     ("calibrate-geometry", "calibrate_geometry", "infer a cable geometry from eigenfrequencies"),
     ("robustness", "robustness", "margins and the uncertainty-box run of the embedded controller"),
+    ("commission", "commission", "a new stand from its records to a checked controller folder"),
 )
 
 # a negative number, exponents included (argparse alone takes "-70e9" for an option)
