@@ -26,6 +26,7 @@ REQUIRED = {
     "identify": ["--data", "{record}"],
     "identify-beam": ["--data", "{decay}", "--E", "7e10", "--J", "1e-8", "--L", "0.95"],
     "diagnose": ["--data", "{record}"],
+    "commission": ["--data", "{record}", "--out", "{tmp}/commissioned"],
     "simulate-experiment": ["--experiment", "drive1", "--out", "{tmp}/sim.csv"],
 }
 

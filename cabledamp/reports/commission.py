@@ -240,7 +240,7 @@ def frequency_grid(params: Params, settings: Settings) -> tuple[list[float], flo
     from cabledamp.control.frequency import beam_resonance_hz
 
     f_res = float(beam_resonance_hz(params))
-    grid = sorted({round(f, 6) for f in (*settings.f_hz, f_res)})
+    grid = sorted({float(f) for f in settings.f_hz if abs(f - f_res) > 1e-3} | {f_res})
     return grid, f_res
 
 

@@ -131,7 +131,7 @@ def _prediction_lines(c: Commissioning) -> list[str]:
         "| --- | --- | --- | --- | --- |",
     ]
     for f, b, a, r, i in zip(p.f_hz, p.beam, p.loop, p.reduction_db, p.i_peak_a, strict=True):
-        mark = " (resonance)" if f == round(p.f_resonance_hz, 6) else ""
+        mark = " (resonance)" if f == p.f_resonance_hz else ""
         lines.append(f"| {f:.3g}{mark} | {b:.3e} | {a:.3e} | {r:.1f} | {i:.3f} |")
     s1, s2 = p.rest_noise_std_a
     lines += [

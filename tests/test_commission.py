@@ -1,0 +1,120 @@
+"""`cabledamp commission` on a stand of the independent simulator with a hidden current-loop
+lag: the effect is named, the folder checks, and the generated C run against the *true* stand
+(`independent_loop.run_loop`, its own equations and integrator) damps as the report predicts."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from cabledamp.cli import main
+from cabledamp.control.closed_loop import sine_response
+from cabledamp.control.frequency import beam_frf
+from cabledamp.core.records import write_record
+from cabledamp.core.sensors import Sensors
+from cabledamp.derivation.parameters import load_params, to_toml
+from cabledamp.diagnosis import independent_loop as il
+from cabledamp.diagnosis.independent_stand import Stand, make_record
+
+SEED = 1  # a sweep of drive 1 then drive 2, 0.5-30 Hz, a first-order current-loop lag
+AMPLITUDE = 2.0  # N
+
+
+def _true_reduction(
+    stand: Stand, ctrl: il.CController, steps: tuple, f_hz: float, amplitude: float
+) -> float:
+    """20 log10 |beam alone| / |x_n/w| of the generated C on the true stand, noise-free."""
+    seconds = 1.0 + max(1.0, 2.0 / f_hz)
+    n = int(round(seconds / ctrl.Ts))
+    seen = il._Sensors(
+        xn_noise=np.zeros(n),
+        x_seen=np.zeros(n),
+        phi_noise=np.zeros((n, 2)),
+        steps=steps,
+        delay=0.0,
+        tracker=None,
+    )
+
+    def force(t: np.ndarray) -> np.ndarray:
+        return amplitude * np.sin(2 * np.pi * f_hz * np.asarray(t, float))
+
+    run = il.run_loop(stand, ctrl, n, force, seen, ctrl.io_delay, substeps=8)
+    t = np.arange(n) * ctrl.Ts
+    amp = abs(sine_response(t, run.z[:, 0], f_hz, 1.0)) / amplitude
+    beam = abs(beam_frf(stand.p, np.array([f_hz]))[0])
+    return float(20 * math.log10(beam / amp))
+
+
+@pytest.fixture(scope="module")
+def commissioned(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("commission")
+    rec = make_record(("actuator_lag",), np.random.default_rng(SEED), duration=12.0)
+    assert rec.effects["actuator_lag"]["order"] == 1
+    write_record(tmp / "sweeps.csv", rec.columns)
+    (tmp / "stand.toml").write_text(to_toml(rec.start), encoding="utf-8")
+    out = tmp / "out"
+    args = ["commission", "--params", str(tmp / "stand.toml"), "--data", str(tmp / "sweeps.csv")]
+    assert main([*args, "--out", str(out), "--json", str(tmp / "c.json")]) == 0
+    result = json.loads((tmp / "c.json").read_text(encoding="utf-8"))
+    return rec, out, result
+
+
+@pytest.mark.slow
+def test_the_lag_is_named_and_the_keys_identified(commissioned):
+    rec, out, result = commissioned
+    assert result["missing_effects"] == ["actuator_lag"]
+    params = result["parameters"]
+    for key in ("k_L", "b_L"):
+        assert abs(params[key] / rec.truth[key] - 1) < 0.05, key
+    lag = rec.effects["actuator_lag"]
+    assert abs(params["T_a1"] / lag["T1"] - 1) < 0.2
+    assert abs(params["T_a2"] / lag["T2"] - 1) < 0.2
+    assert result["verdict"] in ("meets", "does not meet")
+    assert result["sil"]["ran"] is False and result["sil"]["reason"]
+    assert (out / "report.md").read_text(encoding="utf-8").count("![") == 2
+    assert (out / "damping.png").stat().st_size > 1000
+    assert load_params(out / "parameters.toml")["T_a1"] == params["T_a1"]
+
+
+@pytest.mark.slow
+def test_the_folder_checks_against_the_corrected_model(commissioned):
+    _, out, _ = commissioned
+    args = ["generate", "--check", "--params", str(out / "parameters.toml")]
+    assert main([*args, "--out", str(out / "generated")]) == 0
+
+
+@pytest.mark.slow
+def test_the_firmware_on_the_true_stand_does_what_the_report_predicts(commissioned):
+    rec, out, result = commissioned
+    pred = result["predicted"]
+    assert pred["amplitude_n"] == AMPLITUDE
+    f_res = pred["f_resonance_hz"]
+    grid = pred["f_hz"]
+    assert 5.0 in grid and 15.0 in grid and f_res in grid
+    stand = Stand(dict(rec.truth), rec.effects)
+    stand.reference()
+    ctrl = il.CController(out / "generated")
+    steps = Sensors.of(load_params(out / "parameters.toml")).steps
+    for f in (5.0, f_res, 15.0):
+        predicted = pred["reduction_db"][grid.index(f)]
+        measured = _true_reduction(stand, ctrl, steps, f, AMPLITUDE)
+        assert abs(measured - predicted) < 2.0, (f, measured, predicted)
+        assert measured > 10.0, (f, measured)
+
+
+def test_bad_input_is_one_line_and_writes_nothing(tmp_path, capsys):
+    bad = tmp_path / "bad.csv"
+    bad.write_text("t,i1,i2,phi1,phi2,x\n0,0,0,0,0,0\n0.001,0,0,0,0,0\n", encoding="utf-8")
+    out = tmp_path / "out"
+    args = ["commission", "--data", str(bad), "--out", str(out), "--json", str(tmp_path / "j")]
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("cabledamp commission: ")
+    assert "x_n" in err[0]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.csv"]
+    assert main([*args[:-2], "--amplitude", "-1"]) == 2
+    assert len(capsys.readouterr().err.strip().splitlines()) == 1
+    assert not out.exists()
