@@ -12,6 +12,7 @@ nav:
   - Diagnose: diagnose.md
   - Diagnose a closed-loop test: diagnose-closed-loop.md
   - Robustness: robustness.md
+  - Commissioning a stand: commission.md
   - The stand's sensors: sensors.md
   - Sensor faults and start-up: faults.md
   - FMU export: fmu.md
