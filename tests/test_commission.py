@@ -4,11 +4,11 @@ lag: the effect is named, the folder checks, and the generated C run against the
 
 from __future__ import annotations
 
-import json
 import math
 
 import numpy as np
 import pytest
+from fixtures import strict_json
 
 from cabledamp.cli import main
 from cabledamp.control.closed_loop import sine_response
@@ -58,7 +58,7 @@ def commissioned(tmp_path_factory):
     out = tmp / "out"
     args = ["commission", "--params", str(tmp / "stand.toml"), "--data", str(tmp / "sweeps.csv")]
     assert main([*args, "--out", str(out), "--json", str(tmp / "c.json")]) == 0
-    result = json.loads((tmp / "c.json").read_text(encoding="utf-8"))
+    result = strict_json((tmp / "c.json").read_text(encoding="utf-8"))  # standard JSON
     return rec, out, result
 
 

@@ -146,7 +146,7 @@ def test_a_non_finite_result_is_written_as_null(tmp_path: Path, monkeypatch, cap
 
 # the commands that take minutes (run: tests/test_run.py parses its JSON as strictly)
 SLOW_COMMANDS = ("identify", "diagnose", "generate", "export-fmu", "robustness")
-ELSEWHERE = {"run", "simulate-experiment", "identify-beam"}
+ELSEWHERE = {"run", "simulate-experiment", "identify-beam", "commission"}
 
 
 def _json_commands() -> set[str]:
