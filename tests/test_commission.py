@@ -73,7 +73,7 @@ def test_the_lag_is_named_and_the_keys_identified(commissioned):
     assert abs(params["T_a1"] / lag["T1"] - 1) < 0.2
     assert abs(params["T_a2"] / lag["T2"] - 1) < 0.2
     assert result["verdict"] in ("meets", "does not meet")
-    assert result["sil"]["ran"] is False and result["sil"]["reason"]
+    assert result["pil"]["ran"] is False and result["pil"]["reason"]
     assert (out / "report.md").read_text(encoding="utf-8").count("![") == 2
     assert (out / "damping.png").stat().st_size > 1000
     assert load_params(out / "parameters.toml")["T_a1"] == params["T_a1"]
@@ -118,3 +118,15 @@ def test_bad_input_is_one_line_and_writes_nothing(tmp_path, capsys):
     assert main([*args[:-2], "--amplitude", "-1"]) == 2
     assert len(capsys.readouterr().err.strip().splitlines()) == 1
     assert not out.exists()
+
+
+@pytest.mark.slow
+def test_the_fmus_in_the_loop_agree_with_the_prediction(commissioned):
+    _, out, result = commissioned
+    sil, pred = result["sil"], result["predicted"]
+    assert sil["ran"] is True
+    assert sil["f_hz"] == [5.0, pred["f_resonance_hz"], 15.0]
+    for f, got in zip(sil["f_hz"], sil["reduction_db"], strict=True):
+        assert abs(got - pred["reduction_db"][pred["f_hz"].index(f)]) < 2.0, (f, got)
+    assert sil["largest_difference_db"] < 2.0
+    assert all((out / "fmu" / name).is_file() for name in ("plant.fmu", "controller.fmu"))

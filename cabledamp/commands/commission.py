@@ -49,6 +49,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="N",
         help="sine tip force of the prediction, N",
     )
+    parser.add_argument(
+        "--no-sil",
+        action="store_true",
+        help="leave out the software-in-the-loop run (plant and controller FMUs with FMPy)",
+    )
     add_json_option(parser)
 
 
@@ -64,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
     params = params_from(args)
     for path in args.data:  # every record is read (and checked) before anything is written
         read_record(path)
-    settings = Settings(precision=args.precision, amplitude_n=args.amplitude)
+    settings = Settings(precision=args.precision, amplitude_n=args.amplitude, sil=not args.no_sil)
     update, stop = spinner("commission")
     try:
         result = commission(list(args.data), params, Path(args.out), settings, update)
@@ -80,6 +85,13 @@ def run(args: argparse.Namespace) -> int:
     )
     for reason in result.reasons:
         print(reason)
+    if result.sil is not None:
+        s = result.sil
+        print(
+            "SIL [dB] at "
+            + ", ".join(f"{f:.3g} Hz {r:.1f}" for f, r in zip(s.f_hz, s.reduction_db, strict=True))
+            + f" (largest difference to the prediction {s.largest_difference_db:.2f} dB)"
+        )
     print(f"verdict: {result.verdict}")
     print(f"wrote {Path(args.out) / 'parameters.toml'}, {result.generated['folder']}, {report}")
     write_json(args.json, to_plain(result_json(result)))

@@ -48,6 +48,7 @@ class Settings:
     f_hz: tuple[float, ...] = (0.5, 1.0, 2.0, 5.0, 10.0, 15.0, 20.0)  # the resonance is added
     k_sigma: float = 3.0  # the box: +- k_sigma standard errors
     n_blocks: int = 8  # of each diagnosis
+    sil: bool = True  # the FMUs in an FMPy loop at 5 Hz, the resonance and 15 Hz
 
 
 @dataclass(frozen=True)
@@ -130,6 +131,7 @@ class Commissioning:
     reasons: list[str]
     notes: list[str] = field(default_factory=list)
     seconds: float = 0.0
+    sil: Any = None  # `commission_sil.SilResult` when it ran
 
 
 def identify_stand(records: list[Any], params: Params) -> Identified:
@@ -366,6 +368,15 @@ def commission(
     gen = generate(corrected, out / "generated", Options(precision=settings.precision))
     pred = predict(corrected, ctrl, settings, progress)
     word, reasons = verdict(pred, rob)
+    sil = None
+    if settings.sil:
+        from cabledamp.reports.commission_sil import run_sil
+
+        progress("software in the loop: plant and controller FMUs")
+        freqs = [5.0, pred.f_resonance_hz, 15.0]
+        sil = run_sil(
+            corrected, ctrl, out / "fmu", freqs, [pred.at(f) for f in freqs], settings.amplitude_n
+        )
     notes = [n for n in ident.notes]
     if "coulomb_friction" in merged.effects:
         notes.append(FRICTION_NOTE)
@@ -388,4 +399,5 @@ def commission(
         reasons,
         notes,
         time.perf_counter() - t0,
+        sil,
     )

@@ -9,10 +9,7 @@ import numpy as np
 
 from cabledamp.reports.commission import Commissioning
 
-SIL_REASON = (
-    "not run: this version predicts with the CasADi loop of the corrected model and does not "
-    "connect the plant and controller FMUs with fmpy"
-)
+SIL_REASON = "not run (--no-sil)"
 PIL_REASON = "not run: this version does not run the closed-loop harness on a Cortex-M target"
 
 
@@ -58,10 +55,42 @@ def result_json(c: Commissioning) -> dict[str, Any]:
         "reasons": c.reasons,
         "notes": c.notes,
         "generated": c.generated,
-        "sil": {"ran": False, "reason": SIL_REASON},
+        "sil": _sil_json(c),
         "pil": {"ran": False, "reason": PIL_REASON},
         "seconds": c.seconds,
     }
+
+
+def _sil_json(c: Commissioning) -> dict[str, Any]:
+    s = c.sil
+    if s is None:
+        return {"ran": False, "reason": SIL_REASON}
+    return {
+        "ran": True,
+        "f_hz": s.f_hz,
+        "reduction_db": s.reduction_db,
+        "predicted_db": s.predicted_db,
+        "largest_difference_db": s.largest_difference_db,
+        "fmus": [s.plant_fmu, s.controller_fmu],
+        "seconds": s.seconds,
+    }
+
+
+def _sil_lines(c: Commissioning) -> list[str]:
+    s = c.sil
+    if s is None:
+        return [f"- SIL: {SIL_REASON}."]
+    lines = [
+        "SIL: the plant FMU of the corrected model and the controller FMU in an FMPy master "
+        "loop at T_s (one sample of I/O delay), the same sine tip force.",
+        "",
+        "| f [Hz] | SIL [dB] | predicted [dB] |",
+        "| --- | --- | --- |",
+    ]
+    for f, a, b in zip(s.f_hz, s.reduction_db, s.predicted_db, strict=True):
+        lines.append(f"| {f:.3g} | {a:.1f} | {b:.1f} |")
+    lines += ["", f"Largest difference {s.largest_difference_db:.2f} dB ({s.seconds:.0f} s)."]
+    return lines
 
 
 def _damping_figure(c: Commissioning, out: Path) -> Path:
@@ -211,7 +240,8 @@ def write_report(c: Commissioning, out: Path) -> Path:
         "",
         "## Software and processor in the loop",
         "",
-        f"- SIL: {SIL_REASON}.",
+        *_sil_lines(c),
+        "",
         f"- PIL: {PIL_REASON}.",
         "",
         "## Notes",
