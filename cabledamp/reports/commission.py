@@ -351,7 +351,12 @@ def commission(
     from cabledamp.control.embedded import design_embedded_controller
     from cabledamp.core.records import read_record
 
+    from cabledamp.codegen.sources import PRECISIONS
+    from cabledamp.core.errors import InputError
+
     settings = settings or Settings()
+    if settings.precision not in PRECISIONS:
+        raise InputError("commission", "precision", f"must be one of {', '.join(PRECISIONS)}")
     t0 = time.perf_counter()
     records = [read_record(p) for p in record_paths]
     progress(f"identify: Eqs. (14)-(23) on {len(records)} record(s)")
