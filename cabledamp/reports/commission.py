@@ -347,12 +347,10 @@ def commission(
 ) -> Commissioning:
     """The whole commissioning of a stand (see the module docstring); writes OUT/."""
     from cabledamp.codegen.generate import generate
-    from cabledamp.codegen.sources import Options
+    from cabledamp.codegen.sources import PRECISIONS, Options
     from cabledamp.control.embedded import design_embedded_controller
-    from cabledamp.core.records import read_record
-
-    from cabledamp.codegen.sources import PRECISIONS
     from cabledamp.core.errors import InputError
+    from cabledamp.core.records import read_record
 
     settings = settings or Settings()
     if settings.precision not in PRECISIONS:
