@@ -18,6 +18,7 @@ from cabledamp.core.sensors import Sensors
 from cabledamp.derivation.parameters import load_params, to_toml
 from cabledamp.diagnosis import independent_loop as il
 from cabledamp.diagnosis.independent_stand import Stand, make_record
+from cabledamp.reports.commission_pil import missing_tools
 
 SEED = 1  # a sweep of drive 1 then drive 2, 0.5-30 Hz, a first-order current-loop lag
 AMPLITUDE = 2.0  # N
@@ -73,7 +74,6 @@ def test_the_lag_is_named_and_the_keys_identified(commissioned):
     assert abs(params["T_a1"] / lag["T1"] - 1) < 0.2
     assert abs(params["T_a2"] / lag["T2"] - 1) < 0.2
     assert result["verdict"] in ("meets", "does not meet")
-    assert result["pil"]["ran"] is False and result["pil"]["reason"]
     assert (out / "report.md").read_text(encoding="utf-8").count("![") == 2
     assert (out / "damping.png").stat().st_size > 1000
     assert load_params(out / "parameters.toml")["T_a1"] == params["T_a1"]
@@ -130,3 +130,15 @@ def test_the_fmus_in_the_loop_agree_with_the_prediction(commissioned):
         assert abs(got - pred["reduction_db"][pred["f_hz"].index(f)]) < 2.0, (f, got)
     assert sil["largest_difference_db"] < 2.0
     assert all((out / "fmu" / name).is_file() for name in ("plant.fmu", "controller.fmu"))
+
+
+@pytest.mark.slow
+def test_the_harness_on_the_target_matches_x86_or_says_why_not(commissioned):
+    _, _, result = commissioned
+    pil = result["pil"]
+    if missing_tools():
+        assert pil["ran"] is False and "not installed" in pil["reason"]
+        return
+    assert pil["ran"] is True and pil["passed"] is True
+    assert pil["target"] == "cortex-m7"  # a double folder
+    assert max(pil["max_abs_difference"][k] for k in ("i1", "i2")) < 1e-6

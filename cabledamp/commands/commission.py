@@ -54,6 +54,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="leave out the software-in-the-loop run (plant and controller FMUs with FMPy)",
     )
+    parser.add_argument(
+        "--no-pil",
+        action="store_true",
+        help="leave out the processor-in-the-loop run (the harness on QEMU)",
+    )
+    parser.add_argument(
+        "--target",
+        choices=("cortex-m7", "cortex-m4"),
+        default=None,
+        help="the PIL target (default: cortex-m7 for double, cortex-m4 for single)",
+    )
     add_json_option(parser)
 
 
@@ -92,6 +103,13 @@ def run(args: argparse.Namespace) -> int:
             + ", ".join(f"{f:.3g} Hz {r:.1f}" for f, r in zip(s.f_hz, s.reduction_db, strict=True))
             + f" (largest difference to the prediction {s.largest_difference_db:.2f} dB)"
         )
+    if result.pil is not None:
+        pil = result.pil
+        worst = max(pil.max_abs.get("i1", 0.0), pil.max_abs.get("i2", 0.0))
+        word = "passed" if pil.passed else "FAILED"
+        print(f"PIL on {pil.target} (QEMU): {word}, currents within {worst:.3g} A of x86")
+    else:
+        print(f"PIL: {result.pil_reason}")
     print(f"verdict: {result.verdict}")
     print(f"wrote {Path(args.out) / 'parameters.toml'}, {result.generated['folder']}, {report}")
     write_json(args.json, to_plain(result_json(result)))

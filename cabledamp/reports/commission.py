@@ -12,6 +12,7 @@ loop with the controller against the beam alone (Eq. 28).
 
 from __future__ import annotations
 
+import subprocess
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -49,6 +50,8 @@ class Settings:
     k_sigma: float = 3.0  # the box: +- k_sigma standard errors
     n_blocks: int = 8  # of each diagnosis
     sil: bool = True  # the FMUs in an FMPy loop at 5 Hz, the resonance and 15 Hz
+    pil: bool = True  # the harness on a Cortex-M target under QEMU, where the tools are
+    target: str | None = None  # default: the M7 for double, the M4F for single
 
 
 @dataclass(frozen=True)
@@ -132,6 +135,8 @@ class Commissioning:
     notes: list[str] = field(default_factory=list)
     seconds: float = 0.0
     sil: Any = None  # `commission_sil.SilResult` when it ran
+    pil: Any = None  # `commission_pil.PilResult` when it ran
+    pil_reason: str = ""  # why it did not
 
 
 def identify_stand(records: list[Any], params: Params) -> Identified:
@@ -353,6 +358,8 @@ def commission(
     from cabledamp.core.records import read_record
 
     settings = settings or Settings()
+    if settings.target not in (None, "cortex-m7", "cortex-m4"):
+        raise InputError("commission", "target", "must be cortex-m7 or cortex-m4")
     if settings.precision not in PRECISIONS:
         raise InputError("commission", "precision", f"must be one of {', '.join(PRECISIONS)}")
     t0 = time.perf_counter()
@@ -385,6 +392,7 @@ def commission(
         notes.append(FRICTION_NOTE)
     if merged.unexplained:
         notes.append(f"a rest no named effect explains remains in: {', '.join(merged.unexplained)}")
+    pil, pil_reason = _pil(out / "generated", settings, progress)
     return Commissioning(
         list(record_paths),
         settings,
@@ -403,4 +411,23 @@ def commission(
         notes,
         time.perf_counter() - t0,
         sil,
+        pil,
+        pil_reason,
     )
+
+
+def _pil(folder: Path, settings: Settings, progress: Progress) -> tuple[Any, str]:
+    """The processor-in-the-loop run, or why it was not run."""
+    from cabledamp.reports.commission_pil import default_target, missing_tools, run_pil
+
+    if not settings.pil:
+        return None, "not run (--no-pil)"
+    missing = missing_tools()
+    if missing:
+        return None, f"not run: {', '.join(missing)} not installed"
+    target = settings.target or default_target(settings.precision)
+    progress(f"processor in the loop: the harness on {target} (QEMU)")
+    try:
+        return run_pil(folder, target), ""
+    except (RuntimeError, OSError, subprocess.TimeoutExpired) as exc:
+        return None, f"not run: the cross build failed ({exc})"

@@ -10,7 +10,6 @@ import numpy as np
 from cabledamp.reports.commission import Commissioning
 
 SIL_REASON = "not run (--no-sil)"
-PIL_REASON = "not run: this version does not run the closed-loop harness on a Cortex-M target"
 
 
 def result_json(c: Commissioning) -> dict[str, Any]:
@@ -56,7 +55,7 @@ def result_json(c: Commissioning) -> dict[str, Any]:
         "notes": c.notes,
         "generated": c.generated,
         "sil": _sil_json(c),
-        "pil": {"ran": False, "reason": PIL_REASON},
+        "pil": _pil_json(c),
         "seconds": c.seconds,
     }
 
@@ -74,6 +73,40 @@ def _sil_json(c: Commissioning) -> dict[str, Any]:
         "fmus": [s.plant_fmu, s.controller_fmu],
         "seconds": s.seconds,
     }
+
+
+def _pil_json(c: Commissioning) -> dict[str, Any]:
+    p = c.pil
+    if p is None:
+        return {"ran": False, "reason": c.pil_reason}
+    return {
+        "ran": True,
+        "target": p.target,
+        "passed": p.passed,
+        "max_abs_difference": p.max_abs,
+        "max_rel_difference": p.max_rel,
+        "instructions_per_step": None,
+        "stack_bytes": None,
+        "not_measured": "instructions per step and stack: benchmarks/bench_targets.py",
+        "seconds": p.seconds,
+    }
+
+
+def _pil_lines(c: Commissioning) -> list[str]:
+    p = c.pil
+    if p is None:
+        return [f"- PIL: {c.pil_reason}."]
+    lines = [
+        f"PIL: the folder's closed-loop harness cross-built for {p.target} and run on QEMU, "
+        f"against the x86 reference it carries: {'passed' if p.passed else 'FAILED'}.",
+        "",
+        "| signal | max abs difference | relative |",
+        "| --- | --- | --- |",
+    ]
+    for k, v in p.max_abs.items():
+        lines.append(f"| {k} | {v:.3g} | {p.max_rel[k]:.3g} |")
+    lines += ["", "Instructions per step and stack are not measured here."]
+    return lines
 
 
 def _sil_lines(c: Commissioning) -> list[str]:
@@ -242,7 +275,7 @@ def write_report(c: Commissioning, out: Path) -> Path:
         "",
         *_sil_lines(c),
         "",
-        f"- PIL: {PIL_REASON}.",
+        *_pil_lines(c),
         "",
         "## Notes",
         "",
