@@ -4,15 +4,11 @@ lag: the effect is named, the folder checks, and the generated C run against the
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
 from fixtures import strict_json
 
 from cabledamp.cli import main
-from cabledamp.control.closed_loop import sine_response
-from cabledamp.control.frequency import beam_frf
 from cabledamp.core.records import write_record
 from cabledamp.core.sensors import Sensors
 from cabledamp.derivation.parameters import load_params, to_toml
@@ -22,31 +18,6 @@ from cabledamp.reports.commission_pil import missing_tools
 
 SEED = 1  # a sweep of drive 1 then drive 2, 0.5-30 Hz, a first-order current-loop lag
 AMPLITUDE = 2.0  # N
-
-
-def _true_reduction(
-    stand: Stand, ctrl: il.CController, steps: tuple, f_hz: float, amplitude: float
-) -> float:
-    """20 log10 |beam alone| / |x_n/w| of the generated C on the true stand, noise-free."""
-    seconds = 1.0 + max(1.0, 2.0 / f_hz)
-    n = int(round(seconds / ctrl.Ts))
-    seen = il._Sensors(
-        xn_noise=np.zeros(n),
-        x_seen=np.zeros(n),
-        phi_noise=np.zeros((n, 2)),
-        steps=steps,
-        delay=0.0,
-        tracker=None,
-    )
-
-    def force(t: np.ndarray) -> np.ndarray:
-        return amplitude * np.sin(2 * np.pi * f_hz * np.asarray(t, float))
-
-    run = il.run_loop(stand, ctrl, n, force, seen, ctrl.io_delay, substeps=8)
-    t = np.arange(n) * ctrl.Ts
-    amp = abs(sine_response(t, run.z[:, 0], f_hz, 1.0)) / amplitude
-    beam = abs(beam_frf(stand.p, np.array([f_hz]))[0])
-    return float(20 * math.log10(beam / amp))
 
 
 @pytest.fixture(scope="module")
@@ -100,7 +71,7 @@ def test_the_firmware_on_the_true_stand_does_what_the_report_predicts(commission
     steps = Sensors.of(load_params(out / "parameters.toml")).steps
     for f in (5.0, f_res, 15.0):
         predicted = pred["reduction_db"][grid.index(f)]
-        measured = _true_reduction(stand, ctrl, steps, f, AMPLITUDE)
+        measured = il.sine_reduction(stand, ctrl, f, AMPLITUDE, steps)
         assert abs(measured - predicted) < 2.0, (f, measured, predicted)
         assert measured > 10.0, (f, measured)
 

@@ -427,6 +427,33 @@ def make_loop_record(
     )
 
 
+def sine_reduction(
+    stand: Stand,
+    ctrl: CController,
+    f_hz: float,
+    amplitude: float,
+    steps: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    settle: float = 1.0,
+) -> float:
+    """20 log10 of the beam alone's |x_n/w| (Eq. 28) over the loop's: the generated C on the
+    stand, a sine tip force of ``amplitude`` N at ``f_hz``, noise-free readings rounded to
+    ``steps``, fitted after ``settle`` s."""
+    from cabledamp.control.closed_loop import sine_response
+    from cabledamp.control.frequency import beam_frf
+
+    n = int(round((settle + max(1.0, 2.0 / f_hz)) / ctrl.Ts))
+    seen = _Sensors(np.zeros(n), np.zeros(n), np.zeros((n, 2)), steps, 0.0, None)
+
+    def force(t: np.ndarray) -> np.ndarray:
+        return amplitude * np.sin(2 * np.pi * f_hz * np.asarray(t, float))
+
+    run = run_loop(stand, ctrl, n, force, seen, ctrl.io_delay, substeps=8)
+    t = np.arange(n) * ctrl.Ts
+    amp = abs(sine_response(t, run.z[:, 0], f_hz, settle)) / amplitude
+    beam = abs(beam_frf(stand.p, np.array([f_hz]))[0])
+    return float(20 * math.log10(beam / amp))
+
+
 def sanity_check_loop(duration: float = 24.0, substeps: int = 8) -> dict[str, float]:
     """The effect-free, noise-free nominal stand in closed loop with the generated C against
     cabledamp's own closed-loop simulation (`control.shaker`): relative RMS differences."""
