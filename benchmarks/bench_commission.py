@@ -46,7 +46,7 @@ def one(labels: tuple[str, ...], seed: int, work: Path) -> list[str]:
     (work / "stand.toml").write_text(to_toml(rec.start), encoding="utf-8")
     t0 = time.perf_counter()
     c = api.commission(
-        [work / "rec.csv"], load_params(work / "stand.toml"), work / "out", sil=False
+        [work / "rec.csv"], load_params(work / "stand.toml"), work / "out", sil=False, pil=False
     )
     seconds = time.perf_counter() - t0
     kl = 100 * (c.merged.params["k_L"] / rec.truth["k_L"] - 1)

@@ -306,13 +306,14 @@ def commission(
     precision: str = "double",
     amplitude_n: float = 2.0,
     sil: bool = True,
+    pil: bool = True,
     progress: Callable[[str], None] | None = None,
 ) -> Any:
     """A new stand from its records to a checked controller folder, as ``cabledamp
     commission``: identify (Secs. 2.1.2-2.1.3), diagnose each record, the corrected model in
     ``out/parameters.toml``, the embedded controller for it (Sec. 4), ``out/generated/``, the
     predicted |x_n/w| against the beam alone, the plant and controller FMUs in the loop
-    (``sil``) and ``out/report.md``.
+    (``sil``), the harness on QEMU (``pil``, where the tools are) and ``out/report.md``.
 
     Returns the `cabledamp.reports.commission.Commissioning` (``.prediction``, ``.verdict``,
     ``.merged``); ``cabledamp.reports.commission_report.result_json`` gives its JSON."""
@@ -321,7 +322,7 @@ def commission(
     from cabledamp.reports.commission_report import write_report
 
     params = load_params() if params is None else params
-    settings = Settings(precision=precision, amplitude_n=amplitude_n, sil=sil)
+    settings = Settings(precision=precision, amplitude_n=amplitude_n, sil=sil, pil=pil)
     folder = Path(out)
     quiet: Callable[[str], None] = lambda _msg: None  # noqa: E731
     result = _commission([str(r) for r in records], params, folder, settings, progress or quiet)
