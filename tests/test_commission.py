@@ -31,12 +31,12 @@ def commissioned(tmp_path_factory):
     args = ["commission", "--params", str(tmp / "stand.toml"), "--data", str(tmp / "sweeps.csv")]
     assert main([*args, "--out", str(out), "--json", str(tmp / "c.json")]) == 0
     result = strict_json((tmp / "c.json").read_text(encoding="utf-8"))  # standard JSON
-    return rec, out, result
+    return rec, out, result, tmp
 
 
 @pytest.mark.slow
 def test_the_lag_is_named_and_the_keys_identified(commissioned):
-    rec, out, result = commissioned
+    rec, out, result, _ = commissioned
     assert result["missing_effects"] == ["actuator_lag"]
     params = result["parameters"]
     for key in ("k_L", "b_L"):
@@ -45,6 +45,8 @@ def test_the_lag_is_named_and_the_keys_identified(commissioned):
     assert abs(params["T_a1"] / lag["T1"] - 1) < 0.2
     assert abs(params["T_a2"] / lag["T2"] - 1) < 0.2
     assert result["verdict"] in ("meets", "does not meet")
+    worst = result["box_worst_nonlinear"]
+    assert worst["stable"] is True and worst["resonance_db"] < -20.0
     assert (out / "report.md").read_text(encoding="utf-8").count("![") == 2
     assert (out / "damping.png").stat().st_size > 1000
     assert load_params(out / "parameters.toml")["T_a1"] == params["T_a1"]
@@ -52,14 +54,14 @@ def test_the_lag_is_named_and_the_keys_identified(commissioned):
 
 @pytest.mark.slow
 def test_the_folder_checks_against_the_corrected_model(commissioned):
-    _, out, _ = commissioned
+    _, out, _, _ = commissioned
     args = ["generate", "--check", "--params", str(out / "parameters.toml")]
     assert main([*args, "--out", str(out / "generated")]) == 0
 
 
 @pytest.mark.slow
 def test_the_firmware_on_the_true_stand_does_what_the_report_predicts(commissioned):
-    rec, out, result = commissioned
+    rec, out, result, _ = commissioned
     pred = result["predicted"]
     assert pred["amplitude_n"] == AMPLITUDE
     f_res = pred["f_resonance_hz"]
@@ -93,7 +95,7 @@ def test_bad_input_is_one_line_and_writes_nothing(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_the_fmus_in_the_loop_agree_with_the_prediction(commissioned):
-    _, out, result = commissioned
+    _, out, result, _ = commissioned
     sil, pred = result["sil"], result["predicted"]
     assert sil["ran"] is True
     assert sil["f_hz"] == [5.0, pred["f_resonance_hz"], 15.0]
@@ -105,7 +107,7 @@ def test_the_fmus_in_the_loop_agree_with_the_prediction(commissioned):
 
 @pytest.mark.slow
 def test_the_harness_on_the_target_matches_x86_or_says_why_not(commissioned):
-    _, _, result = commissioned
+    _, _, result, _ = commissioned
     pil = result["pil"]
     if missing_tools():
         assert pil["ran"] is False and "not installed" in pil["reason"]
@@ -113,3 +115,21 @@ def test_the_harness_on_the_target_matches_x86_or_says_why_not(commissioned):
     assert pil["ran"] is True and pil["passed"] is True
     assert pil["target"] == "cortex-m7"  # a double folder
     assert max(pil["max_abs_difference"][k] for k in ("i1", "i2")) < 1e-6
+
+
+@pytest.mark.slow
+def test_a_single_precision_folder_without_sil_and_pil(commissioned):
+    _, _, first, tmp = commissioned
+    out = tmp / "single"
+    args = ["commission", "--params", str(tmp / "stand.toml"), "--data", str(tmp / "sweeps.csv")]
+    args += ["--precision", "single", "--no-sil", "--no-pil", "--out", str(out)]
+    assert main([*args, "--json", str(tmp / "s.json")]) == 0
+    result = strict_json((tmp / "s.json").read_text(encoding="utf-8"))
+    assert result["generated"]["precision"] == "single"
+    assert result["sil"] == {"ran": False, "reason": "not run (--no-sil)"}
+    assert result["pil"]["ran"] is False
+    assert "float" in (out / "generated" / "README.md").read_text(encoding="utf-8")
+    check = ["generate", "--check", "--params", str(out / "parameters.toml")]
+    assert main([*check, "--out", str(out / "generated")]) == 0
+    # the prediction is the design's loop: the folder's precision does not enter it
+    assert result["predicted"]["reduction_db"] == first["predicted"]["reduction_db"]

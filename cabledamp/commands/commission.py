@@ -80,7 +80,13 @@ def run(args: argparse.Namespace) -> int:
     params = params_from(args)
     for path in args.data:  # every record is read (and checked) before anything is written
         read_record(path)
-    settings = Settings(precision=args.precision, amplitude_n=args.amplitude, sil=not args.no_sil)
+    settings = Settings(
+        precision=args.precision,
+        amplitude_n=args.amplitude,
+        sil=not args.no_sil,
+        pil=not args.no_pil,
+        target=args.target,
+    )
     update, stop = spinner("commission")
     try:
         result = commission(list(args.data), params, Path(args.out), settings, update)

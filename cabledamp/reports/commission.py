@@ -95,6 +95,7 @@ class Robustness:
     corners: list[dict[str, Any]]
     worst_resonance_db: float | None
     worst_band_db: float | None
+    nonlinear: dict[str, Any] | None = None  # the worst corner on the nonlinear stand
 
 
 @dataclass(frozen=True)
@@ -220,8 +221,34 @@ def effect_box(ident: Identified, effects: dict[str, dict[str, Any]], k_sigma: f
     return box_from_identification(table, base, k_sigma, "identification")
 
 
-def check_robustness(ctrl: Any, params: Params, box: Any, progress: Progress) -> Robustness:
-    """Margins (`all_margins`) and every corner of the box on the linearized stand."""
+def _worst_nonlinear(
+    ctrl: Any, params: Params, cases: list[Any], rows: list[dict[str, Any]], amplitude: float
+) -> dict[str, Any]:
+    """The corner with the least linear reduction over 2-15 Hz (an unstable one first) on the
+    nonlinear stand (`nonlinear_check`: its dry friction included), at ``amplitude`` N."""
+    from cabledamp.control import robustness as rb
+
+    def key(k: int) -> tuple[bool, float]:
+        r = rows[k]
+        return (r["rho"] < 1.0, -r.get("worst_band_db", float("inf")))
+
+    case = cases[min(range(len(cases)), key=key)]
+    out = rb.nonlinear_check(ctrl, params, case, sine_amp=amplitude)
+    return {
+        "case": case.name,
+        "stable": out.stable,
+        "resonance_db": out.resonance_db,
+        "band_db": out.band_db,
+        "passed": out.passed,
+        "failing": out.failing(),
+    }
+
+
+def check_robustness(
+    ctrl: Any, params: Params, box: Any, progress: Progress, amplitude: float = 2.0
+) -> Robustness:
+    """Margins (`all_margins`), every corner of the box on the linearized stand and the worst
+    of them on the nonlinear stand."""
     from cabledamp.control import robustness as rb
 
     margins = [m.as_dict() for m in rb.all_margins(ctrl)]
@@ -233,12 +260,14 @@ def check_robustness(ctrl: Any, params: Params, box: Any, progress: Progress) ->
     res = [r["at_resonance_db"] for r in rows if "at_resonance_db" in r]
     band = [r["worst_band_db"] for r in rows if "worst_band_db" in r]
     unstable = any(r["rho"] >= 1.0 for r in rows)
+    progress("box: the worst corner on the nonlinear stand")
     return Robustness(
         margins,
         box.as_dict(),
         rows,
         None if unstable or not res else float(max(res)),
         None if unstable or not band else float(max(band)),
+        _worst_nonlinear(ctrl, params, cases, rows, amplitude),
     )
 
 
@@ -326,6 +355,14 @@ def verdict(pred: Prediction, rob: Robustness) -> tuple[str, list[str]]:
             f"{'met' if ok else 'missed'}: margins at {m['where']}: gain {gm:.3g}, phase "
             f"{pm:.1f} deg (needs >= {MIN_GAIN_MARGIN:g} and >= {MIN_PHASE_MARGIN_DEG:g} deg)"
         )
+    nl = rob.nonlinear
+    if nl is not None:
+        word = "met" if nl["passed"] else "missed"
+        why = f" ({', '.join(nl['failing'])})" if nl["failing"] else ""
+        reasons.append(
+            f"{word}: the box's worst corner on the nonlinear stand{why}: {nl['resonance_db']:.1f} "
+            f"dB at the resonance, {nl['band_db']:.1f} dB worst over 2-15 Hz"
+        )
     if max(pred.i_peak_a) >= pred.i_max_a:
         reasons.append(f"missed: the current demand reaches the limit {pred.i_max_a:g} A")
     meets = all(r.startswith("met") for r in reasons)
@@ -373,7 +410,7 @@ def commission(
     progress("design: the embedded controller for the corrected model")
     ctrl = design_embedded_controller(corrected)
     box = effect_box(ident, merged.effects, settings.k_sigma)
-    rob = check_robustness(ctrl, corrected, box, progress)
+    rob = check_robustness(ctrl, corrected, box, progress, settings.amplitude_n)
     progress("generate: the C folder")
     gen = generate(corrected, out / "generated", Options(precision=settings.precision))
     pred = predict(corrected, ctrl, settings, progress)

@@ -50,6 +50,7 @@ def result_json(c: Commissioning) -> dict[str, Any]:
         "margins": c.robustness.margins,
         "box": c.robustness.box,
         "box_corners": c.robustness.corners,
+        "box_worst_nonlinear": c.robustness.nonlinear,
         "verdict": c.verdict,
         "reasons": c.reasons,
         "notes": c.notes,
@@ -224,6 +225,15 @@ def _robustness_lines(c: Commissioning) -> list[str]:
         f"stand; worst reduction at the resonance {_f(r.worst_resonance_db, '.1f')} dB, worst "
         f"over 2-15 Hz {_f(r.worst_band_db, '.1f')} dB (negative: below the beam alone).",
     ]
+    nl = r.nonlinear
+    if nl is not None:
+        lines += [
+            "",
+            f"The worst corner ({nl['case']}) on the nonlinear stand, dry friction included: "
+            f"stable {nl['stable']}, {nl['resonance_db']:.1f} dB at the resonance, "
+            f"{nl['band_db']:.1f} dB worst over 2-15 Hz, "
+            f"{'all criteria met' if nl['passed'] else 'missed: ' + ', '.join(nl['failing'])}.",
+        ]
     return lines
 
 
