@@ -22,8 +22,8 @@ from cabledamp import api
 from cabledamp.core.records import write_record
 from cabledamp.core.sensors import Sensors
 from cabledamp.derivation.parameters import load_params, to_toml
-from cabledamp.diagnosis import independent_loop as il
-from cabledamp.diagnosis.independent_stand import Stand, make_record
+from stands import independent_loop as il
+from stands.independent_stand import Stand, make_record
 
 EFFECTS = ((), ("actuator_lag",), ("coulomb_friction",))
 AMPLITUDE = 2.0

@@ -12,9 +12,9 @@ from cabledamp.cli import main
 from cabledamp.core.records import write_record
 from cabledamp.core.sensors import Sensors
 from cabledamp.derivation.parameters import load_params, to_toml
-from cabledamp.diagnosis import independent_loop as il
-from cabledamp.diagnosis.independent_stand import Stand, make_record
 from cabledamp.reports.commission_pil import missing_tools
+from stands import independent_loop as il
+from stands.independent_stand import Stand, make_record
 
 SEED = 1  # a sweep of drive 1 then drive 2, 0.5-30 Hz, a first-order current-loop lag
 AMPLITUDE = 2.0  # N
