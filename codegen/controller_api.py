@@ -36,6 +36,7 @@ FAULT_LIMIT_TEXT: dict[str, str] = {
     "frozen_dphi2": "rad, encoder-2 travel since the tracker last changed that makes it frozen",
     "settle_decay": "observer error fraction the hold after an outage waits for",
     "outage_full": "faulty samples after which the feedback returns from the full hold",
+    "ramp_holds": "holds the ramp back to feedback lasts",
 }
 
 Y_UNITS: tuple[tuple[str, str], ...] = (
@@ -58,6 +59,7 @@ COUNT_LIMITS: tuple[str, ...] = (
     "dwell_phi1",
     "dwell_phi2",
     "outage_full",
+    "ramp_holds",
 )
 
 # the stack of one update measured per target: benchmarks/results/targets.md

@@ -22,8 +22,8 @@
  * its steps; it stopped updating).  On a fault the observer predicts without the measurement, s stays
  * finite and u fades to the preload (cabledamp_controller_u_pre) with the feedback's share.  After a fault the feedback returns gradually: each faulty sample lowers its share,
  * so that after an outage of 10 samples or more it stays at the preload for 14 valid
- * samples (the observer's error decays) and then ramps back in over 14 samples; a single
- * faulty sample costs a share of 0.8.  After 50 faulty samples in a row a lasting
+ * samples (the observer's error decays) and then ramps back in over 42 samples; a single
+ * faulty sample costs a share of 0.87.  After 50 faulty samples in a row a lasting
  * tracker offset is accepted.
  * fault = [flag, count]: flag = sum of the CABLEDAMP_FAULT_* bits of this sample (0: valid),
  * count = faulty samples since s0; cabledamp_controller_t holds both as exact integers too

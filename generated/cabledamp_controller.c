@@ -42,7 +42,7 @@ const cabledamp_real_t cabledamp_controller_s0[CABLEDAMP_ALLOC(CABLEDAMP_CONTROL
     0.0,
     0.0,
     0.0,
-    140.0,
+    420.0,
 };
 
 const cabledamp_real_t cabledamp_controller_u_pre[CABLEDAMP_CONTROLLER_NU] = { 2.666666666666667, -2.0 };

@@ -76,7 +76,7 @@ typedef double cabledamp_real_t;
    parameter set, options, templates, generator sources, tool versions -- and what was derived
    from them; it covers none of the generated files, whose own hashes are the MANIFEST's file
    lines).  cabledamp_controller_design_hash() returns the library's. */
-#define CABLEDAMP_DESIGN_HASH "a29dbfdcdadd17bb4a3d5db8ad51e9a17061b9504d108fe6909329209475ecd9"
+#define CABLEDAMP_DESIGN_HASH "8a23bb9586da1775a80c9396f1ac925e99b5493ab88adc3a8998d5c4b7afda20"
 
 /* An array length that is valid C even when the size is zero. */
 #define CABLEDAMP_ALLOC(n) ((n) > 0 ? (n) : 1)
@@ -128,6 +128,7 @@ typedef double cabledamp_real_t;
 #define CABLEDAMP_FAULT_MOTION_STEPS 3.0 /* reading steps the model must see a sensor move before stuck or frozen */
 #define CABLEDAMP_FAULT_OUTAGE_FULL 10 /* faulty samples after which the feedback returns from the full hold */
 #define CABLEDAMP_FAULT_PHI_RANGE 3.0 /* rad, |phi_i - y_op| above this is out of range */
+#define CABLEDAMP_FAULT_RAMP_HOLDS 3 /* holds the ramp back to feedback lasts */
 #define CABLEDAMP_FAULT_REACQUIRE 50 /* faulty samples in a row after which a lasting tracker offset is accepted */
 #define CABLEDAMP_FAULT_SAME_PHI1 4.7936899621426287e-05 /* rad, an encoder-1 change below this is an unchanged reading */
 #define CABLEDAMP_FAULT_SAME_PHI2 4.7936899621426287e-05 /* rad, an encoder-2 change below this is an unchanged reading */
@@ -142,14 +143,14 @@ typedef double cabledamp_real_t;
 #define CABLEDAMP_FAULT_PHI2_GATE 0.15 /* rad, x_n_gate / r_2 */
 #define CABLEDAMP_FAULT_COUNT_CAP 16777216 /* s[n_faults] stops here (exact in float) */
 #define CABLEDAMP_RECOVERY_HOLD 14 /* samples at the preload after an outage */
-#define CABLEDAMP_RECOVERY_RAMP 14 /* samples over which the feedback returns */
+#define CABLEDAMP_RECOVERY_RAMP 42 /* samples over which the feedback returns */
 #define CABLEDAMP_RECOVERY_UNIT 10 /* counts of recover per sample */
-#define CABLEDAMP_RECOVERY_CAP 140 /* recover at full feedback (ramp samples) */
+#define CABLEDAMP_RECOVERY_CAP 420 /* recover at full feedback (ramp samples) */
 #define CABLEDAMP_RECOVERY_FLOOR (-140) /* the lowest recover (hold samples ahead) */
-#define CABLEDAMP_RECOVERY_DROP 28 /* fall of recover per faulty sample */
+#define CABLEDAMP_RECOVERY_DROP 56 /* fall of recover per faulty sample */
 
 /* Samples over which cabledamp_controller_start hands the current over to the feedback. */
-#define CABLEDAMP_HANDOVER_SAMPLES 14
+#define CABLEDAMP_HANDOVER_SAMPLES 42
 
 /* The controller state s, by name: s[CABLEDAMP_S_<NAME>] (the layout of the CasADi step's s).
    The counters n_consec, started, recover are the int32_t fields below; update

@@ -172,9 +172,9 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a41=arg[1]? arg[1][3] : 0;
   a39=(a39*a41);
   a30=(a30+a39);
-  a42=140.;
+  a42=420.;
   a43=-140.;
-  a44=-28.;
+  a44=-56.;
   a45=arg[1]? arg[1][27] : 0;
   a44=(a44+a45);
   a43=casadi_fmax(a43,a44);
@@ -182,7 +182,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a46=(a44?a05:0);
   a44=(!a44);
   a47=0.;
-  a48=7.1428571428571426e-03;
+  a48=2.3809523809523812e-03;
   a49=(a48*a43);
   a49=casadi_fmax(a47,a49);
   a44=(a44?a49:0);

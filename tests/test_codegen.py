@@ -418,3 +418,20 @@ def test_report_section_on_other_parameters(tmp_path):
     assert "| sample time CABLEDAMP_TS | 0.0005 s |" in md
     assert "closed loop matches the reference" in md
     assert (tmp_path / "codegen_closed_loop.png").stat().st_size > 10_000
+
+
+@pytest.mark.slow
+def test_the_c_tests_pass_on_a_lighter_lagged_stand(tmp_path):
+    """The folder of a stand unlike the paper's (a softer, lighter beam at 9.6 Hz, weaker drives,
+    current-loop lags, as `cabledamp commission` corrects one): its own C tests pass, the
+    dropouts in motion included (the feedback returns over a ramp, no current at a bound)."""
+    from cabledamp.codegen.generate import generate
+
+    params = dict(load_params())
+    params.update(m=1.018, k=3734.6, b=0.694, k_L=16551.0, b_L=161.0, I_1=7.39e-4, I_2=1.255e-3)
+    params.update(b_M1=0.0308, k_t1=0.1739, k_t2=0.1792, y_1=0.3908, y_2=0.2032)
+    params.update(dx_1=0.426, dx_2=0.4529, T_a1=1.59e-3, T_a2=2.34e-3)
+    out = tmp_path / "lagged"
+    assert generate(params, out).written
+    compile_folder(out, tmp_path / "build", [])
+    run_c_tests(tmp_path / "build")  # every check passed, none failed

@@ -111,7 +111,9 @@ def test_recovery_schedule_from_the_observer(ctrl):
     rec = ctrl.info.recovery
     rho = np.max(np.abs(ctrl.info.observer_poles_z))
     assert rho**rec.hold <= em.FAULT_LIMITS["settle_decay"] < rho ** (rec.hold - 1)
-    assert rec.ramp == rec.hold
+    assert rec.ramp == int(em.FAULT_LIMITS["ramp_holds"]) * rec.hold
+    # an outage of outage_full samples costs the whole hold and ramp
+    assert rec.drop_units * em.FAULT_LIMITS["outage_full"] == (rec.ramp + rec.hold) * rec.unit
 
 
 # ------------------------------------------------ through the generated C library

@@ -38,6 +38,8 @@ FAULT_LIMITS: dict[str, float] = {
     "settle_decay": 0.05,  # after a long outage, feedback returns once the observer's slowest
     # mode has decayed to this fraction (hold), then ramps in over as many samples again
     "outage_full": 10.0,  # faulty samples in a row after which the whole hold and ramp apply
+    "ramp_holds": 3.0,  # the ramp back to feedback lasts this many holds: a beam that rang
+    # while the feedback was off is caught over about a quarter of its period, not in one step
 }
 FAULT_BITS: dict[str, int] = {"range": 1, "jump": 2, "stuck": 4, "frozen": 8}
 
@@ -129,11 +131,13 @@ def resolution_limits(
 
 
 def recovery_schedule(observer_poles: np.ndarray, limits: dict[str, float]) -> Recovery:
-    """Hold until the slowest observer mode has decayed to ``settle_decay``, ramp as long."""
+    """Hold until the slowest observer mode has decayed to ``settle_decay``, then ramp over
+    ``ramp_holds`` times as long; ``outage_full`` faults in a row cost the whole hold and ramp."""
     rho = float(np.max(np.abs(observer_poles)))
     hold = max(1, int(np.ceil(np.log(limits["settle_decay"]) / np.log(rho))))
-    unit = int(limits["outage_full"])  # a drop of 2 hold / outage_full samples, as counts
-    return Recovery(hold=hold, ramp=hold, drop_units=2 * hold, unit=unit)
+    ramp = int(limits["ramp_holds"]) * hold
+    unit = int(limits["outage_full"])  # a drop of (ramp + hold) / outage_full samples, as counts
+    return Recovery(hold=hold, ramp=ramp, drop_units=ramp + hold, unit=unit)
 
 
 def _small(expr: sp.Expr, bound: float) -> sp.Basic:
