@@ -24,6 +24,20 @@ def pytest_configure(config: pytest.Config) -> None:
         os.environ["CABLEDAMP_CACHE"] = folder
 
 
+# fixtures that generate a folder, compile it or build FMUs (seconds each): a test that uses one
+# is slow wherever it is (`pytest -m "not slow"` leaves it out)
+SLOW_FIXTURES = frozenset(
+    {"fresh", "built", "folders", "plant_fmu", "loop_fmu", "ctrl_fmu", "friction_fmu"}
+)
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Mark slow the tests that stand on a slow fixture."""
+    for item in items:
+        if SLOW_FIXTURES.intersection(getattr(item, "fixturenames", ())):
+            item.add_marker(pytest.mark.slow)
+
+
 def pytest_unconfigure(config: pytest.Config) -> None:
     """The run's cache folder removed."""
     folder = config.stash.get(_CACHE, None)

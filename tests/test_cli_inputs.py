@@ -276,6 +276,7 @@ def test_params_prints_every_key_with_unit(capsys):
 # ---------------------------------------------------------------------------------------
 # generate --check and the Makefile
 # ---------------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_check_compares_with_the_folders_own_parameters(tmp_path, capsys):
     out = tmp_path / "gen_stiff"
     assert main(["generate", "--set", "k_L=3e4", "--out", str(out)]) == 0

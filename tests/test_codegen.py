@@ -315,6 +315,7 @@ def test_render_is_strict_and_stamps_the_preamble():
     assert "cabledamp.h.j2" in render.template_names()
 
 
+@pytest.mark.slow
 def test_plant_step_is_rk4_over_ts_on_other_parameters():
     from scipy.integrate import solve_ivp
 

@@ -34,6 +34,7 @@ def design():
     return p, design_embedded_controller(p)
 
 
+@pytest.mark.slow
 def test_shaker_record_from_the_command(tmp_path, capsys):
     out = tmp_path / "shaker.csv"
     args = ["simulate-experiment", "--experiment", "shaker", "--out", str(out)]
@@ -142,6 +143,7 @@ def _one_line(capsys) -> str:
     return err
 
 
+@pytest.mark.slow
 def test_bad_controller_folders_and_records(tmp_path, capsys, design):
     p, ctrl = design
     cols = shaker_experiment(p, ctrl, ShakerTest(duration=9.0), noise=1.0)

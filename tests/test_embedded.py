@@ -113,6 +113,7 @@ def test_casadi_translation_matches_sympy(ctrl_default):
 
 
 @pytest.mark.parametrize("nd", [0, 1, 2])
+@pytest.mark.slow
 def test_discrete_poles_placed_with_delay(params, nd):
     """The paper's design, delay compensated: poles exp(s Ts), the delay's poles at 0."""
     c = design_embedded_controller(dict(params, n_delay=nd), design="experiment")
@@ -127,6 +128,7 @@ def test_discrete_poles_placed_with_delay(params, nd):
     assert np.max(np.abs(np.linalg.eigvals(linear_loop(c).system.A))) < 1.0
 
 
+@pytest.mark.slow
 def test_default_design_is_lqg_for_the_delayed_loop(ctrl_default):
     """The default: LQR of the delay-augmented model; the loop stays stable with one more
     sample of delay, where the delay-free design with a fast observer does not."""
@@ -177,6 +179,7 @@ def _resonance_reduction_db(p, ctrl):
 
 
 @pytest.mark.parametrize("which", ["default", "other"])
+@pytest.mark.slow
 def test_nonlinear_loop_stable_and_20db(which, params, other_params):
     p = params if which == "default" else other_params
     ctrl = design_embedded_controller(p)
@@ -193,6 +196,7 @@ def test_nonlinear_loop_stable_and_20db(which, params, other_params):
     assert dev[-50:].max() < 1e-3 * dev.max()
 
 
+@pytest.mark.slow
 def test_embedded_close_to_continuous(params):
     """At the beam's resonance the 1 kHz loop is within 2 dB of the ideal continuous one."""
     ctrl = design_embedded_controller(dict(params, n_delay=0), design="experiment")

@@ -100,6 +100,7 @@ COMMANDS = {
 
 
 @pytest.mark.parametrize("name", list(COMMANDS))
+@pytest.mark.slow
 def test_a_command_writes_standard_json(name: str, tmp_path: Path, capsys) -> None:
     """The command's --json file parses as strict JSON and holds its result."""
     out = tmp_path / f"{name}.json"

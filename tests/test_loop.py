@@ -89,6 +89,7 @@ def _simulated_response(ctrl: em.EmbeddedController, f_hz: float, seconds: float
 @pytest.mark.parametrize(
     "extra", [{}, {"T_a1": 1e-3, "T_a2": 2e-3, "n_delay": 2.0}], ids=["default", "lag+delay2"]
 )
+@pytest.mark.slow
 def test_sampled_loop_frf_against_a_time_simulation(params, extra):
     """The sinusoid-input response agrees with the simulated steady state at the samples,
     and differs from the held-w loop by far more than the tolerance."""
