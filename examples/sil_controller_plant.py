@@ -33,8 +33,8 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-from fmpy import extract, read_model_description
-from fmpy.fmi2 import FMU2Slave
+
+from cabledamp.codegen.fmu_instance import FmuInstance
 
 MEASURED = ("x_n", "phi1", "phi2")  # plant outputs the controller measures (then the cart x)
 PLANT_STATES = ("x_n", "phi1", "phi2", "xd_n", "phid1", "phid2")
@@ -46,38 +46,7 @@ def tip_force(t: np.ndarray, Ts: float) -> np.ndarray:
     return 1.0 + 2.0 * np.sin(2 * np.pi * 20.0 * tk)
 
 
-class Slave:
-    """A Co-Simulation FMU instance (an .fmu file, or an unzipped one's folder), its variables
-    by name."""
-
-    def __init__(self, fmu: str | Path, work: Path, start: dict[str, float] | None = None):
-        md = read_model_description(str(fmu))
-        self.vr = {v.name: v.valueReference for v in md.modelVariables}
-        self.fmu = FMU2Slave(
-            guid=md.guid,
-            unzipDirectory=str(fmu) if Path(fmu).is_dir() else extract(str(fmu), str(work)),
-            modelIdentifier=md.coSimulation.modelIdentifier,
-            instanceName=md.coSimulation.modelIdentifier,
-        )
-        self.fmu.instantiate()
-        self.fmu.setupExperiment(startTime=0.0)
-        self.fmu.enterInitializationMode()
-        if start:
-            self.set(start)
-        self.fmu.exitInitializationMode()
-
-    def set(self, values: dict[str, float]) -> None:
-        """Set Real variables."""
-        self.fmu.setReal([self.vr[k] for k in values], list(values.values()))
-
-    def get(self, *names: str) -> list[float]:
-        """Read Real variables."""
-        return list(self.fmu.getReal([self.vr[k] for k in names]))
-
-    def close(self) -> None:
-        """Terminate and free the instance."""
-        self.fmu.terminate()
-        self.fmu.freeInstance()
+Slave = FmuInstance  # the FMU instances the loop steps (cabledamp's own wrapper of FMPy)
 
 
 def run_sil(

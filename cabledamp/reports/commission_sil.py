@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cabledamp.codegen.fmu_instance import FmuInstance
 from cabledamp.control.embedded import EmbeddedController
 from cabledamp.core.params import Params
 
@@ -37,46 +38,13 @@ class SilResult:
         )
 
 
-class _Slave:
-    """A Co-Simulation FMU instance, its variables by name."""
-
-    def __init__(self, fmu: Path, work: Path, start: dict[str, float] | None = None) -> None:
-        from fmpy import extract, read_model_description
-        from fmpy.fmi2 import FMU2Slave
-
-        md = read_model_description(str(fmu))
-        self.vr = {v.name: v.valueReference for v in md.modelVariables}
-        self.fmu = FMU2Slave(
-            guid=md.guid,
-            unzipDirectory=extract(str(fmu), str(work)),
-            modelIdentifier=md.coSimulation.modelIdentifier,
-            instanceName=md.coSimulation.modelIdentifier,
-        )
-        self.fmu.instantiate()
-        self.fmu.setupExperiment(startTime=0.0)
-        self.fmu.enterInitializationMode()
-        if start:
-            self.set(start)
-        self.fmu.exitInitializationMode()
-
-    def set(self, values: dict[str, float]) -> None:
-        self.fmu.setReal([self.vr[k] for k in values], list(values.values()))
-
-    def get(self, *names: str) -> list[float]:
-        return list(self.fmu.getReal([self.vr[k] for k in names]))
-
-    def close(self) -> None:
-        self.fmu.terminate()
-        self.fmu.freeInstance()
-
-
 def _x_n(
     plant: Path, controller: Path, x0: dict[str, float], n: int, Ts: float, w: np.ndarray
 ) -> np.ndarray:
     """x_n at the samples of the master loop (w held over each step)."""
     with tempfile.TemporaryDirectory(prefix="sil-") as tmp:
-        p = _Slave(plant, Path(tmp) / "plant", start=x0)
-        c = _Slave(controller, Path(tmp) / "controller")
+        p = FmuInstance(plant, Path(tmp) / "plant", start=x0)
+        c = FmuInstance(controller, Path(tmp) / "controller")
         out = np.empty(n)
         for k in range(n):
             y = p.get(*MEASURED)
